@@ -1,0 +1,83 @@
+"""The ``viewvote`` command end to end, in a subprocess as a user runs it."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "viewvote", *args], capture_output=True, text=True, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def test_classify_writes_result_json_and_predictions(mug_path, tmp_path):
+    out = tmp_path / "out"
+    proc = run("classify", str(mug_path), "--target", "coffee mug, cup", "--azimuth-step", "24", "--out", str(out))
+    result = json.loads((out / "result.json").read_text())
+    assert result["network"] == "efficientnet_lite0"
+    assert result["n_views"] == 15 * 7
+    assert result["labels"]["majority"] in {"coffee mug", "cup"}
+    assert result["labels"]["soft"] in {"coffee mug", "cup"}
+    assert sum(result["votes"].values()) == 105
+    assert result["target"]["name"] == "coffee mug, cup"
+    assert 0.3 < result["target"]["top1_share"] <= 1
+    with np.load(out / "predictions.npz") as z:
+        assert z["probabilities"].shape == (105, 1000)
+        assert z["azimuth"].shape == z["polar"].shape == (105,)
+    assert "label:" in proc.stdout and "top-5" in proc.stdout and "top-1 in" in proc.stdout
+    assert "render+classify" in proc.stderr  # the progress bar
+
+
+def test_render_writes_views_and_contact_sheet(frypan_path, tmp_path):
+    run("render", str(frypan_path), "--out", str(tmp_path), "--azimuth-step", "60", "--size", "64", "-q")
+    assert len(list((tmp_path / "views").glob("*.png"))) == 6 * 7
+    from PIL import Image
+
+    assert Image.open(tmp_path / "contact_sheet.png").size == (6 * 64, 7 * 64)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["classify", "{bad}"], "{bad}: cannot read"),
+    (["classify", "{mug}", "--network", "resnet5O"], "unknown network"),
+    (["classify", "{mug}", "--target", "coffe mug"], "did you mean 'coffee mug'"),
+    (["classify", "{mug}", "--max-polar", "270"], "polar range"),
+])
+def test_bad_input_gives_one_line_error_and_non_zero_exit(tmp_path, mug_path, args, message):
+    bad = tmp_path / "broken.glb"
+    bad.write_bytes(b"\x00garbage" * 20)
+    args = [a.format(bad=bad, mug=mug_path) for a in args]
+    proc = run(*args, check=False)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("viewvote: error:")
+    assert message.format(bad=bad) in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_missing_texture_is_a_one_line_warning(mug_path, tmp_path):
+    import shutil
+
+    for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl"):
+        shutil.copy(mug_path.parent / name, tmp_path / name)
+    proc = run("render", str(tmp_path / "red_coffee_mug.obj"), "--out", str(tmp_path / "r"), "--azimuth-step", "120",
+               "--size", "32", "-q")
+    warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
+    assert warnings == [f"viewvote: warning: {tmp_path / 'red_coffee_mug.mtl'}: texture file 'red_coffee_mug_texture.png' "
+                        "is missing; rendering untextured"]
+
+
+@pytest.mark.slow
+def test_demo_labels_the_bundled_frying_pan(tmp_path):
+    proc = run("demo", "--out", str(tmp_path), "-q")
+    assert "demo OK" in proc.stdout
+    assert json.loads((tmp_path / "result.json").read_text())["labels"]["soft"] == "frying pan"
+
+
+def test_networks_lists_the_registry():
+    out = run("networks").stdout
+    assert "efficientnet_lite0" in out and "EfficientNet-Lite2" in out

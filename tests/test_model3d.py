@@ -1,0 +1,115 @@
+"""Loading real models in every supported format, normalisation, and clear errors."""
+
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+import trimesh
+
+from viewvote import MissingTextureWarning, ModelLoadError, load_model
+from viewvote.errors import SettingsError
+from viewvote.model3d import UP_AXES, missing_textures, rotation_to_z
+
+
+def _assert_normalised(model):
+    v = model.all_vertices().astype(np.float64)
+    assert np.linalg.norm(v, axis=1).max() == pytest.approx(1.0, abs=1e-5)
+    np.testing.assert_allclose((v.min(0) + v.max(0)) / 2, 0, atol=1e-5)
+
+
+def test_textured_obj_loads_normalised_with_texture(mug, mug_path):
+    assert mug.n_faces == 11224
+    assert mug.is_textured
+    (part,) = mug.parts
+    assert part.texture.shape == (4096, 4096, 3) and part.uv.shape == (len(part.vertices), 2)
+    _assert_normalised(mug)
+    np.testing.assert_allclose(np.linalg.norm(part.normals, axis=1), 1, atol=1e-5)
+    assert mug.scale == pytest.approx(1 / np.linalg.norm(trimesh.load(mug_path).bounding_box.extents / 2), rel=0.2)
+    assert len(mug.sha256) == 64
+
+
+def test_multi_part_obj_merges_every_part_with_its_material(bottle_paths):
+    body = load_model(bottle_paths[0])
+    assert sorted(p.name for p in body.parts) == ["Glass", "Label", "Wine"]
+    whole = load_model(bottle_paths)
+    assert len(whole.parts) == 5
+    assert whole.n_faces == sum(load_model(p).n_faces for p in bottle_paths)
+    colours = {p.name: tuple(np.round(p.base_color[:3], 2)) for p in body.parts}
+    assert colours["Wine"][0] > 0.5 > colours["Wine"][1]  # red wine, from the MTL's Kd
+    _assert_normalised(whole)
+    assert whole.source == tuple(str(p) for p in bottle_paths)
+
+
+def test_up_axis_turns_the_object_top_onto_z(mug_path):
+    z_up = load_model(mug_path, up="z").all_vertices()
+    y_up = load_model(mug_path, up="-y").all_vertices()  # pretend the file were -y up
+    # the file's -y axis now points along +z
+    np.testing.assert_allclose(y_up[:, 2], -z_up[:, 1], atol=1e-5)
+    for axis in UP_AXES:
+        r = rotation_to_z(axis)
+        a = np.zeros(3)
+        a["xyz".index(axis[-1])] = -1 if axis.startswith("-") else 1
+        np.testing.assert_allclose(r @ a, [0, 0, 1], atol=1e-12)
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1)
+    with pytest.raises(SettingsError):
+        rotation_to_z("w")
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".off", ".stl", ".glb"])
+def test_other_formats_of_the_real_mug(mug_path, tmp_path, suffix):
+    source = trimesh.load(mug_path, process=False)
+    if suffix == ".ply":
+        source.visual = source.visual.to_color()  # vertex colours sampled from the texture
+    path = tmp_path / f"mug{suffix}"
+    source.export(path)
+    model = load_model(path)
+    assert model.n_faces == 11224
+    _assert_normalised(model)
+    part = model.parts[0]
+    if suffix == ".ply":
+        assert part.vertex_colors is not None and part.texture is None
+        assert part.vertex_colors[:, 0].mean() > part.vertex_colors[:, 2].mean() + 40  # a red mug
+    elif suffix == ".glb":
+        assert model.is_textured
+    else:
+        assert not model.is_textured and part.vertex_colors is None
+
+
+def test_missing_texture_warns_with_its_name_and_loads_untextured(mug_path, tmp_path):
+    for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl"):
+        shutil.copy(mug_path.parent / name, tmp_path / name)
+    assert [n for _, n in missing_textures(tmp_path / "red_coffee_mug.obj")] == ["red_coffee_mug_texture.png"]
+    with pytest.warns(MissingTextureWarning, match="red_coffee_mug_texture.png"):
+        model = load_model(tmp_path / "red_coffee_mug.obj")
+    assert not model.is_textured
+    assert model.n_faces == 11224
+
+
+def test_complete_model_raises_no_texture_warning(frypan_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MissingTextureWarning)
+        load_model(frypan_path)
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("garbage.glb", b"\x00\x01not a gltf binary at all" * 10, "cannot read"),
+    ("empty.obj", b"", "empty"),
+    ("text.obj", b"this is not\nan obj file\n", "no triangles"),
+    ("nan.obj", b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),
+    ("point.obj", b"v 1 1 1\nv 1 1 1\nv 1 1 1\nf 1 2 3\n", "zero size"),
+    ("model.fbx", b"binary", "unsupported file type"),
+])
+def test_bad_files_raise_one_line_errors_naming_the_file(tmp_path, name, content, message):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(ModelLoadError, match=message) as info:
+        load_model(path)
+    text = str(info.value)
+    assert str(path) in text and "\n" not in text
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ModelLoadError, match="no such file"):
+        load_model(tmp_path / "nope.obj")

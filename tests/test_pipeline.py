@@ -1,0 +1,66 @@
+"""The whole method through the Python API, on real scanned models with real weights."""
+
+import json
+
+import numpy as np
+import pytest
+
+from viewvote import ClassificationResult, RenderSettings, UnknownNameError, ViewSphere, classify_model
+
+
+@pytest.mark.slow
+def test_bundled_example_is_labelled_a_frying_pan(frypan_path, lite0, renderer, tmp_path):
+    result = classify_model(frypan_path, lite0, target="frying pan", out_dir=tmp_path, renderer=renderer)
+    assert isinstance(result, ClassificationResult)
+    assert result.n_views == 420
+    assert result.soft.label == result.majority.label == "frying pan"
+    assert result.target.top1_share > 0.6
+    # the edge-on ring (polar 90) is the hard one, the paper's observation for flat objects
+    by_polar = result.target.top1_share_by_polar
+    assert by_polar["90"] < min(by_polar["30"], by_polar["60"])
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved["labels"]["majority"] == "frying pan" and saved["n_views"] == 420
+    assert sum(saved["votes"].values()) == 420
+    assert not list(tmp_path.glob(".checkpoint-*"))
+
+
+def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer, tmp_path):
+    sphere = ViewSphere(azimuth_step=30)  # 12 x 7 = 84 views
+    settings = RenderSettings(size=224)
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_two_batches(stage, done, total):
+        if done >= 32:
+            raise Stop
+
+    with pytest.raises(Stop):
+        classify_model(mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16,
+                       progress=stop_after_two_batches, renderer=renderer)
+    assert not (tmp_path / "result.json").exists()
+    (checkpoint,) = tmp_path.glob(".checkpoint-*.npz")
+    with np.load(checkpoint) as z:
+        assert len(z["probabilities"]) == 32
+
+    starts = []
+    resumed = classify_model(mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16,
+                             progress=lambda s, d, t: starts.append(d), renderer=renderer)
+    assert starts[0] == 32 and starts[-1] == 84
+    fresh = classify_model(mug_path, lite0, sphere, settings, batch_size=16, renderer=renderer)
+    np.testing.assert_allclose(resumed.predictions.probabilities, fresh.predictions.probabilities, atol=1e-6)
+    assert resumed.majority == fresh.majority
+    assert not list(tmp_path.glob(".checkpoint-*"))
+
+
+def test_unknown_target_fails_before_rendering(mug_path, lite0):
+    with pytest.raises(UnknownNameError, match="coffee mug"):
+        classify_model(mug_path, lite0, target="cofee mug")
+
+
+def test_mug_from_the_side_is_a_cup_or_mug(mug_path, lite0, renderer):
+    result = classify_model(mug_path, lite0, ViewSphere(azimuth_step=30, min_polar=60, max_polar=90),
+                            target="coffee mug, cup", renderer=renderer)
+    assert result.n_views == 24
+    assert result.soft.label in {"coffee mug", "cup"}
+    assert result.target.top1_share > 0.6

@@ -1,0 +1,115 @@
+"""Classify rendered views: a :class:`Network` over view batches -> :class:`Predictions`."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .io import write_npz_atomic
+from .networks import Network
+from .render import RenderBatch
+
+
+@dataclass
+class Predictions:
+    """Per-image class probabilities of one network.
+
+    Attributes
+    ----------
+    probabilities : (N, C) float32
+        Softmax outputs; rows sum to 1.
+    labels : tuple of str
+        The C class names.
+    network : str
+        Registry name of the network.
+    weights_id : str
+        Identifies the weights used.
+    azimuth, polar : (N,) float64
+        View angles in degrees (NaN for images that are not views).
+    azimuth_index, polar_index : (N,) int
+        Grid coordinates of the views (-1 for other images).
+    """
+
+    probabilities: NDArray[np.float32]
+    labels: tuple[str, ...]
+    network: str
+    weights_id: str = ""
+    azimuth: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    polar: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    azimuth_index: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    polar_index: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return len(self.probabilities)
+
+    @property
+    def top1(self) -> NDArray[np.int64]:
+        """(N,) int64 index of each image's most probable class."""
+        return self.probabilities.argmax(axis=1)
+
+    def top1_labels(self) -> list[str]:
+        """Each image's most probable class name."""
+        return [self.labels[i] for i in self.top1]
+
+    def target_score(self, classes: Iterable[int]) -> NDArray[np.float64]:
+        """(N,) float64 probability mass of the target ``classes`` per image."""
+        return self.probabilities[:, list(classes)].sum(axis=1, dtype=np.float64)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write an ``.npz`` (probabilities, labels, view angles) atomically."""
+        write_npz_atomic(path, probabilities=self.probabilities, labels=np.array(self.labels),
+                         network=np.array(self.network), weights_id=np.array(self.weights_id),
+                         azimuth=self.azimuth, polar=self.polar, azimuth_index=self.azimuth_index,
+                         polar_index=self.polar_index)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Predictions:
+        """Read an ``.npz`` written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as z:
+            return cls(z["probabilities"], tuple(str(s) for s in z["labels"]), str(z["network"]), str(z["weights_id"]),
+                       z["azimuth"], z["polar"], z["azimuth_index"], z["polar_index"])
+
+
+def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_size: int = 32,
+                     on_batch: Callable[[int], None] | None = None) -> Predictions:
+    """Run ``network`` over rendered view batches.
+
+    Parameters
+    ----------
+    network : Network
+    batches : iterable of RenderBatch
+        E.g. :meth:`Renderer.iter_batches`; consumed lazily, so rendering and inference
+        interleave and memory stays bounded.
+    batch_size : int
+        Images per forward pass.
+    on_batch : callable, optional
+        Called with the number of views finished in each step (for progress bars).
+
+    Returns
+    -------
+    Predictions
+    """
+    probs, az, po, ai, pi = [], [], [], [], []
+    for batch in batches:
+        for p in network.iter_proba(batch.images, batch_size):
+            probs.append(p)
+            if on_batch is not None:
+                on_batch(len(p))
+        az += [v.azimuth for v in batch.views]
+        po += [v.polar for v in batch.views]
+        ai += [v.azimuth_index for v in batch.views]
+        pi += [v.polar_index for v in batch.views]
+    probabilities = np.concatenate(probs) if probs else np.zeros((0, network.spec.num_classes), np.float32)
+    return Predictions(probabilities, network.labels, network.name, network.spec.weights_id,
+                       np.asarray(az, float), np.asarray(po, float), np.asarray(ai, np.int64), np.asarray(pi, np.int64))
+
+
+def classify_images(network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = 32) -> Predictions:
+    """Classify plain images (photos, negatives): (N, H, W, 3) uint8 or a list of RGB arrays."""
+    n = len(images)
+    return Predictions(network.predict_proba(images, batch_size), network.labels, network.name, network.spec.weights_id,
+                       np.full(n, np.nan), np.full(n, np.nan), np.full(n, -1, np.int64), np.full(n, -1, np.int64))

@@ -1,0 +1,237 @@
+"""The ``viewvote`` command line: a thin layer over the Python API."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .errors import ViewvoteError
+from .render import LIGHTS, PROJECTIONS, RenderSettings
+from .views import ViewSphere
+
+PROG = "viewvote"
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by every command that loads, views and renders a model."""
+    p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
+    g = p.add_argument_group("model")
+    g.add_argument("--up", default="z", choices=["x", "y", "z", "-x", "-y", "-z"], help="the file's up axis (default z)")
+    g = p.add_argument_group("view sphere")
+    g.add_argument("--azimuth-step", type=float, default=6.0, metavar="DEG", help="degrees between azimuths (default 6)")
+    g.add_argument("--polar-step", type=float, default=30.0, metavar="DEG", help="degrees between polar rings (default 30)")
+    g.add_argument("--max-polar", type=float, default=180.0, metavar="DEG", help="largest polar angle (default 180)")
+    g.add_argument("--min-polar", type=float, default=0.0, metavar="DEG", help="smallest polar angle (default 0)")
+    g.add_argument("--layout", choices=["grid", "fibonacci"], default="grid", help="azimuth x polar grid or an even Fibonacci sphere")
+    g.add_argument("--n-views", type=int, default=420, help="views of the Fibonacci layout (default 420)")
+    g.add_argument("--radius", type=float, default=None, help="camera distance in model radii (default: set by --fill)")
+    g = p.add_argument_group("rendering")
+    g.add_argument("--size", type=int, default=None, metavar="PX", help="image side (default: the network's input size)")
+    g.add_argument("--projection", choices=PROJECTIONS, default="perspective")
+    g.add_argument("--fov", type=float, default=30.0, metavar="DEG", help="vertical field of view (default 30)")
+    g.add_argument("--fill", type=float, default=0.9, help="share of the frame the bounding sphere spans (default 0.9)")
+    g.add_argument("--crop", action="store_true", help="frame each view on the object's silhouette box")
+    g.add_argument("--crop-margin", type=float, default=0.05, help="border around the silhouette box (default 0.05)")
+    g.add_argument("--light", choices=LIGHTS, default="headlight", help="light following the camera, or from above")
+    g.add_argument("--ambient", type=float, default=0.35, help="ambient share of the light (default 0.35)")
+    g.add_argument("--background", default="255,255,255", metavar="R,G,B", help="background colour (default white)")
+    g.add_argument("--msaa", type=int, default=4, help="multisample anti-aliasing samples, 0 = off (default 4)")
+
+
+def _background(text: str) -> tuple[int, int, int]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
+        raise ViewvoteError(f"--background {text!r}: expected three integers 0..255 such as 255,255,255")
+    return values  # type: ignore[return-value]
+
+
+def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
+    return ViewSphere(azimuth_step=args.azimuth_step, polar_step=args.polar_step, max_polar=args.max_polar,
+                      min_polar=args.min_polar, radius=args.radius, layout=args.layout, n_views=args.n_views)
+
+
+def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
+    return RenderSettings(size=args.size, projection=args.projection, fov=args.fov, fill=args.fill, crop=args.crop,
+                          crop_margin=args.crop_margin, light=args.light, ambient=args.ambient,
+                          background=_background(args.background), msaa=args.msaa)
+
+
+class _Progress:
+    """A tqdm bar per stage, written to stderr; silent with --quiet."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.bars: dict[str, Any] = {}
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        bar = self.bars.get(stage)
+        if bar is None:
+            bar = self.bars[stage] = tqdm(total=total, desc=stage, unit="view", file=sys.stderr, leave=True)
+        bar.update(done - bar.n)
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()
+
+
+def _print_summary(result: Any) -> None:
+    n = result.n_views
+    votes = result.votes
+    print(f"label: {result.majority.label}  (most common labeling: {votes.get(result.majority.label, 0)}/{n} views)")
+    print(f"soft vote: {result.soft.label} (mean p={result.soft.score:.3f})   log vote: {result.log.label}")
+    print("top-5 of the vote histogram:")
+    for label, count in list(votes.items())[:5]:
+        print(f"  {count:5d}  {100 * count / n:5.1f}%  {label}")
+    if result.target is not None:
+        t = result.target
+        print(f"target {t.name!r} ({', '.join(t.classes)}): top-1 in {100 * t.top1_share:.1f}% of views, mean score {t.mean_score:.3f}")
+        rings = "  ".join(f"{polar}:{100 * share:.0f}%" for polar, share in t.top1_share_by_polar.items())
+        print(f"  top-1 share by polar angle: {rings}")
+
+
+def cmd_classify(args: argparse.Namespace) -> int:
+    from .pipeline import classify_model
+
+    progress = _Progress(args.quiet)
+    try:
+        result = classify_model(args.model, network=args.network, views=sphere_from_args(args),
+                                render=render_settings_from_args(args), target=args.target, up=args.up,
+                                weights=args.weights, batch_size=args.batch_size, out_dir=args.out,
+                                save_views=args.save_views, progress=progress)
+    finally:
+        progress.close()
+    _print_summary(result)
+    if args.out:
+        print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from PIL import Image
+
+    from .io import write_atomic, write_json_atomic
+    from .pipeline import render_model
+    from .render import contact_sheet
+
+    progress = _Progress(args.quiet)
+    settings = render_settings_from_args(args)
+    if settings.size is None:
+        settings = settings.with_size(224)
+    try:
+        batch = render_model(args.model, sphere_from_args(args), settings, up=args.up, progress=progress)
+    finally:
+        progress.close()
+    out = Path(args.out)
+    (out / "views").mkdir(parents=True, exist_ok=True)
+    for view, image in zip(batch.views, batch.images):
+        Image.fromarray(image).save(out / "views" / f"{view.index:04d}_az{view.azimuth:06.2f}_po{view.polar:06.2f}.png")
+    sheet = contact_sheet(batch.images, columns=args.sheet_columns, tile=min(settings.size, 128))
+    write_atomic(out / "contact_sheet.png", lambda f: Image.fromarray(sheet).save(f, format="PNG"))
+    write_json_atomic(out / "views.json", [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar} for v in batch.views])
+    print(f"wrote {len(batch)} views to {out / 'views'} and {out / 'contact_sheet.png'}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .examples import get_example
+    from .pipeline import classify_model
+
+    example = get_example()
+    print(f"demo: {example.credit}\n  {example.path}\n  expected ImageNet class: {example.imagenet_class!r}")
+    progress = _Progress(args.quiet)
+    try:
+        result = classify_model(example.path, network=args.network, up=example.up, target=example.imagenet_class,
+                                out_dir=args.out, progress=progress)
+    finally:
+        progress.close()
+    _print_summary(result)
+    ok = result.soft.label == example.imagenet_class
+    print(f"demo {'OK' if ok else 'MISMATCH'}: the soft vote {'is' if ok else 'is not'} {example.imagenet_class!r}")
+    if args.out:
+        print(f"wrote {Path(args.out) / 'result.json'}")
+    return 0 if ok else 1
+
+
+def cmd_networks(args: argparse.Namespace) -> int:
+    from .networks import describe
+
+    rows = describe()
+    print(f"{'name':22s} {'display name':20s} {'input':>5s} {'classes':>7s} {'params':>8s}  weights")
+    for r in rows:
+        print(f"{r['name']:22s} {r['display_name']:20s} {r['input_size']:5d} {r['num_classes']:7d} "
+              f"{r['num_params'] / 1e6:7.1f}M  {r['weights']}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("classify", help="render a model from the view sphere, classify every view and vote")
+    add_model_options(p)
+    p.add_argument("--network", default="efficientnet_lite0", help="network name (see 'viewvote networks')")
+    p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
+    p.add_argument("--target", default=None, help="expected class name(s), comma separated ('coffee mug, cup')")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
+    p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")
+    p.add_argument("--json", action="store_true", help="print result.json to stdout")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_classify)
+
+    p = sub.add_parser("render", help="render the views of a model and a contact sheet")
+    add_model_options(p)
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--sheet-columns", type=int, default=None, help="tiles per contact-sheet row (default: azimuth steps)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("demo", help="classify the bundled real example (a scanned frying pan)")
+    p.add_argument("--network", default="efficientnet_lite0")
+    p.add_argument("--out", default=None, metavar="DIR")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("networks", help="list the registered networks")
+    p.set_defaults(func=cmd_networks)
+    return parser
+
+
+def _show_warning(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
+    print(f"{PROG}: warning: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "sheet_columns", 0) is None and args.command == "render":
+        args.sheet_columns = len(sphere_from_args(args).azimuths) if args.layout == "grid" else None
+    warnings.showwarning = _show_warning  # one line per warning, no source echo
+    try:
+        return args.func(args)
+    except ViewvoteError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

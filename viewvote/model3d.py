@@ -1,0 +1,336 @@
+"""Load 3D models with trimesh and normalise them for rendering.
+
+A :class:`Model3D` is a list of :class:`MeshPart` in *normalised* coordinates: the model's up
+axis turned onto +Z, its bounding-box centre at the origin and every vertex inside the unit
+sphere. ``scale`` and ``offset`` record how to get back to the file's units
+(``original = normalised / scale + offset``, before the up rotation is undone).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import re
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ModelLoadError, SettingsError
+
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+MAX_TEXTURE_SIZE = 4096
+
+
+class MissingTextureWarning(UserWarning):
+    """A material names a texture file that does not exist; the part renders untextured."""
+
+
+@dataclass
+class MeshPart:
+    """One triangle mesh with a single material.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float32
+        Positions, normalised model units.
+    normals : (V, 3) float32
+        Unit vertex normals.
+    faces : (F, 3) uint32
+        Vertex indices of the triangles.
+    uv : (V, 2) float32 or None
+        Texture coordinates, origin at the image's bottom-left (OBJ convention).
+    texture : (H, W, 3 or 4) uint8 or None
+        The diffuse texture image, rows top to bottom.
+    vertex_colors : (V, 4) uint8 or None
+        Per-vertex RGBA colours (e.g. from a PLY).
+    base_color : (4,) float32
+        Material colour in [0, 1], multiplied with the texture or used alone.
+    name : str
+        Geometry name in the source file.
+    """
+
+    vertices: NDArray[np.float32]
+    normals: NDArray[np.float32]
+    faces: NDArray[np.uint32]
+    uv: NDArray[np.float32] | None = None
+    texture: NDArray[np.uint8] | None = None
+    vertex_colors: NDArray[np.uint8] | None = None
+    base_color: NDArray[np.float32] = field(default_factory=lambda: np.ones(4, np.float32))
+    name: str = ""
+
+
+@dataclass
+class Model3D:
+    """A normalised, renderable 3D model.
+
+    Attributes
+    ----------
+    parts : list of MeshPart
+    source : tuple of str
+        The file(s) it was loaded from.
+    sha256 : str
+        Hash of the source files' bytes (identifies the model in caches).
+    up : str
+        The file's up axis that was turned onto +Z.
+    scale : float
+        Normalised units per file unit.
+    offset : (3,) float64
+        Bounding-box centre after the up rotation, file units.
+    """
+
+    parts: list[MeshPart]
+    source: tuple[str, ...] = ()
+    sha256: str = ""
+    up: str = "z"
+    scale: float = 1.0
+    offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def n_vertices(self) -> int:
+        return sum(len(p.vertices) for p in self.parts)
+
+    @property
+    def n_faces(self) -> int:
+        return sum(len(p.faces) for p in self.parts)
+
+    @property
+    def is_textured(self) -> bool:
+        return any(p.texture is not None for p in self.parts)
+
+    def all_vertices(self) -> NDArray[np.float32]:
+        """All parts' vertices stacked, (V, 3) float32."""
+        return np.concatenate([p.vertices for p in self.parts])
+
+    def hull_vertices(self) -> NDArray[np.float64]:
+        """Vertices of the convex hull, (K, 3) float64: enough to bound every projection."""
+        points = self.all_vertices().astype(np.float64)
+        try:
+            from scipy.spatial import ConvexHull
+
+            return points[ConvexHull(points).vertices]
+        except Exception:  # flat or degenerate point sets: the points themselves bound it
+            return points
+
+
+def rotation_to_z(up: str) -> NDArray[np.float64]:
+    """Rotation matrix (3, 3) that turns the named axis (``'y'``, ``'-x'``...) onto +Z."""
+    if up not in UP_AXES:
+        raise SettingsError(f"unknown up axis {up!r}; use one of {', '.join(UP_AXES)}")
+    axis = np.zeros(3)
+    axis["xyz".index(up[-1])] = -1.0 if up.startswith("-") else 1.0
+    z = np.array([0.0, 0.0, 1.0])
+    if np.allclose(axis, z):
+        return np.eye(3)
+    if np.allclose(axis, -z):
+        return np.diag([1.0, -1.0, -1.0])  # half turn about X
+    k = np.cross(axis, z)
+    k /= np.linalg.norm(k)
+    angle = math.acos(float(np.clip(axis @ z, -1, 1)))
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
+
+
+def _file_hash(paths: Sequence[Path]) -> str:
+    digest = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    return digest.hexdigest()
+
+
+_MTLLIB = re.compile(rb"^mtllib[ \t]+(.+?)\s*$", re.MULTILINE)
+_MAP = re.compile(r"^\s*map_Kd\s+(.+?)\s*$", re.MULTILINE)
+
+
+def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
+    """Texture files that an OBJ's materials name but that do not exist.
+
+    Returns
+    -------
+    list of (mtl file, texture name) pairs.
+    """
+    missing: list[tuple[Path, str]] = []
+    for match in _MTLLIB.finditer(obj_path.read_bytes()):
+        mtl = obj_path.parent / match.group(1).decode("utf-8", "replace")
+        if not mtl.is_file():
+            missing.append((obj_path, mtl.name))
+            continue
+        for tex in _MAP.findall(mtl.read_text("utf-8", "replace")):
+            name = tex.split()[-1]  # options such as "-s 1 1 1" come before the file name
+            if not (mtl.parent / name).is_file():
+                missing.append((mtl, name))
+    return missing
+
+
+def _trimesh_meshes(path: Path) -> list[object]:
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path), process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise ModelLoadError(f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
+    if isinstance(loaded, trimesh.Scene):
+        meshes = []
+        for node in loaded.graph.nodes_geometry:
+            transform, geometry_name = loaded.graph[node]
+            geometry = loaded.geometry[geometry_name]
+            if isinstance(geometry, trimesh.Trimesh):
+                mesh = geometry.copy()
+                mesh.apply_transform(transform)
+                mesh.metadata["name"] = geometry_name
+                meshes.append(mesh)
+        return meshes
+    if isinstance(loaded, trimesh.Trimesh):
+        return [loaded]
+    if isinstance(loaded, trimesh.PointCloud):
+        raise ModelLoadError(f"{path}: holds a point cloud without triangles, not a mesh")
+    raise ModelLoadError(f"{path}: holds no triangle mesh (trimesh read a {type(loaded).__name__})")
+
+
+def _image_array(image: object) -> NDArray[np.uint8] | None:
+    if image is None:
+        return None
+    from PIL import Image
+
+    if not isinstance(image, Image.Image):
+        return None
+    if image.mode not in ("RGB", "RGBA"):
+        image = image.convert("RGBA" if "A" in image.mode or image.mode == "P" else "RGB")
+    if max(image.size) > MAX_TEXTURE_SIZE:
+        factor = MAX_TEXTURE_SIZE / max(image.size)
+        image = image.resize((max(1, round(image.width * factor)), max(1, round(image.height * factor))), Image.LANCZOS)
+    return np.asarray(image, dtype=np.uint8)
+
+
+def _material(visual: object) -> tuple[NDArray[np.float32], NDArray[np.uint8] | None]:
+    """Base colour (4,) in [0, 1] and texture of a trimesh visual's material."""
+    material = getattr(visual, "material", None)
+    color = np.ones(4, np.float32)
+    texture = None
+    if material is None:
+        return color, None
+    if hasattr(material, "baseColorFactor"):  # PBRMaterial (glTF)
+        factor = material.baseColorFactor
+        texture = _image_array(material.baseColorTexture)
+    else:  # SimpleMaterial (OBJ/MTL)
+        factor = getattr(material, "diffuse", None)
+        texture = _image_array(getattr(material, "image", None))
+    if factor is not None:
+        factor = np.asarray(factor, dtype=np.float32).ravel()
+        if factor.max(initial=0) > 1.0:
+            factor = factor / 255.0
+        color[: len(factor)] = factor[:4]
+    if texture is not None and getattr(material, "diffuse", None) is not None and not hasattr(material, "baseColorFactor"):
+        # OBJ's Kd is usually a default grey next to a texture: show the texture as scanned.
+        color[:3] = 1.0
+    return color, texture
+
+
+def _part_from_trimesh(mesh: object, rotation: NDArray[np.float64]) -> MeshPart | None:
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0 or len(vertices) == 0:
+        return None
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    visual = mesh.visual
+    uv = vertex_colors = texture = None
+    base_color = np.ones(4, np.float32)
+    if visual.kind == "texture" or getattr(visual, "uv", None) is not None:
+        base_color, texture = _material(visual)
+        raw_uv = getattr(visual, "uv", None)
+        if raw_uv is not None and len(raw_uv) == len(vertices) and texture is not None:
+            uv = np.asarray(raw_uv, dtype=np.float32)
+        else:
+            texture = None
+    elif visual.kind in ("vertex", "face"):
+        vertex_colors = np.asarray(visual.vertex_colors, dtype=np.uint8)
+    elif getattr(visual, "main_color", None) is not None and visual.kind is not None:
+        base_color = np.asarray(visual.main_color, np.float32) / 255.0
+    return MeshPart(
+        vertices=(vertices @ rotation.T).astype(np.float32),
+        normals=(normals @ rotation.T).astype(np.float32),
+        faces=faces.astype(np.uint32),
+        uv=uv,
+        texture=texture,
+        vertex_colors=vertex_colors,
+        base_color=base_color,
+        name=str(mesh.metadata.get("name", "")),
+    )
+
+
+def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = "z") -> Model3D:
+    """Load one model from one file, or from several files that are its parts.
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, STL or OFF. Several files are
+        merged into one model (e.g. a bottle's body, label and cork).
+    up : {'x', 'y', 'z', '-x', '-y', '-z'}
+        The file's up axis; it is turned onto +Z so that polar angle 0 looks down on the
+        object's top. GSO scans are ``'z'``, many OBJ exports (and glTF) ``'y'``.
+
+    Returns
+    -------
+    Model3D
+        Centred on its bounding-box centre and scaled so that every vertex lies in the unit
+        sphere (the farthest vertex at distance 1).
+
+    Raises
+    ------
+    ModelLoadError
+        A file that is missing, of an unsupported type, unreadable, without triangles or
+        with non-finite coordinates. The message names the file.
+
+    Warns
+    -----
+    MissingTextureWarning
+        A material's texture file is missing; that part renders in its material colour.
+    """
+    path_list = [Path(paths)] if isinstance(paths, (str, os.PathLike)) else [Path(p) for p in paths]
+    if not path_list:
+        raise ModelLoadError("no model file given")
+    rotation = rotation_to_z(up)
+    parts: list[MeshPart] = []
+    for path in path_list:
+        if not path.is_file():
+            raise ModelLoadError(f"{path}: no such file")
+        if path.suffix.lower() not in MESH_SUFFIXES:
+            raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(MESH_SUFFIXES)}")
+        if path.stat().st_size == 0:
+            raise ModelLoadError(f"{path}: file is empty")
+        if path.suffix.lower() == ".obj":
+            for mtl, name in missing_textures(path):
+                warnings.warn(f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2)
+        file_parts = [p for p in (_part_from_trimesh(m, rotation) for m in _trimesh_meshes(path)) if p is not None]
+        if not file_parts:
+            raise ModelLoadError(f"{path}: contains no triangles")
+        for part in file_parts:
+            if not np.isfinite(part.vertices).all():
+                raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
+        parts.extend(file_parts)
+    return normalise(Model3D(parts, tuple(str(p) for p in path_list), _file_hash(path_list), up))
+
+
+def normalise(model: Model3D) -> Model3D:
+    """Centre ``model`` on its bounding-box centre and scale it into the unit sphere (in place)."""
+    vertices = model.all_vertices().astype(np.float64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    center = (lo + hi) / 2
+    radius = float(np.linalg.norm(vertices - center, axis=1).max())
+    if not radius > 0:
+        raise ModelLoadError(f"{', '.join(model.source) or 'model'}: all vertices coincide (zero size)")
+    for part in model.parts:
+        part.vertices = ((part.vertices - center) / radius).astype(np.float32)
+        lengths = np.linalg.norm(part.normals, axis=1, keepdims=True)
+        part.normals = np.divide(part.normals, lengths, out=np.zeros_like(part.normals), where=lengths > 0)
+    model.scale = 1.0 / radius
+    model.offset = center
+    return model

@@ -1,0 +1,414 @@
+"""Offscreen rendering of a :class:`~viewvote.model3d.Model3D` from many views (moderngl).
+
+One OpenGL context (EGL, headless) is created per :class:`Renderer` and reused for every view
+and model. The model is uploaded once; views are drawn one at a time into an RGBA framebuffer
+(multisampled when ``msaa > 0``) and read back in batches, so memory does not depend on the
+number of views.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import weakref
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import crop_to_box, distance_for_fill, orthographic, perspective
+from ..errors import RenderError, SettingsError
+from ..model3d import Model3D
+from ..views import View
+from .shaders import MESH_FRAGMENT, MESH_VERTEX
+
+PROJECTIONS = ("perspective", "orthographic")
+LIGHTS = ("headlight", "above")
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How each view is rendered.
+
+    Parameters
+    ----------
+    size : int or None
+        Square image side, pixels; None means the classifying network's input size (224 when
+        rendering alone).
+    projection : {'perspective', 'orthographic'}
+    fov : float
+        Vertical field of view of the perspective camera, degrees.
+    fill : float
+        Fraction of the frame that the object's bounding sphere spans, in (0, 1]; sets the
+        camera distance (perspective) or the view-volume size (orthographic).
+    crop : bool
+        Re-frame each view on the object's silhouette box (plus ``crop_margin``) so that the
+        object fills the image from every angle, through an off-axis projection (no resampling).
+    crop_margin : float
+        Border around the silhouette box, as a fraction of its half-side.
+    light : {'headlight', 'above'}
+        A directional light that follows the camera (the paper's recommendation: direct
+        illumination, no shadows) or one shining from above the object (+Z, the paper's set-up).
+    ambient : float
+        Ambient share of the lighting, in [0, 1].
+    background : tuple of 3 int
+        Background colour, RGB 0..255 (default white).
+    msaa : int
+        Multisample anti-aliasing samples (0 = off).
+    """
+
+    size: int | None = None
+    projection: str = "perspective"
+    fov: float = 30.0
+    fill: float = 0.9
+    crop: bool = False
+    crop_margin: float = 0.05
+    light: str = "headlight"
+    ambient: float = 0.35
+    background: tuple[int, int, int] = (255, 255, 255)
+    msaa: int = 4
+
+    def __post_init__(self) -> None:
+        if self.projection not in PROJECTIONS:
+            raise SettingsError(f"unknown projection {self.projection!r}; use one of {', '.join(PROJECTIONS)}")
+        if self.light not in LIGHTS:
+            raise SettingsError(f"unknown light {self.light!r}; use one of {', '.join(LIGHTS)}")
+        if self.size is not None and not 8 <= self.size <= 4096:
+            raise SettingsError(f"image size must be within 8..4096 pixels, got {self.size}")
+        if not 0 < self.fill <= 1:
+            raise SettingsError(f"fill fraction must be in (0, 1], got {self.fill}")
+        if not 0 <= self.ambient <= 1:
+            raise SettingsError(f"ambient must be in [0, 1], got {self.ambient}")
+        if self.crop_margin < 0:
+            raise SettingsError(f"crop margin must be >= 0, got {self.crop_margin}")
+
+    def with_size(self, size: int) -> RenderSettings:
+        """A copy with ``size`` set (used to default to the network's input size)."""
+        return RenderSettings(**{**asdict(self), "size": size})
+
+    def to_dict(self) -> dict[str, object]:
+        d = asdict(self)
+        d["background"] = list(self.background)
+        return d
+
+
+@dataclass
+class RenderBatch:
+    """Rendered views.
+
+    Attributes
+    ----------
+    views : list of View
+    images : (B, H, W, 3) uint8
+        RGB, rows top to bottom.
+    masks : (B, H, W) bool or None
+        True where the object covers the pixel (coverage >= 50 %).
+    depths : (B, H, W) float32 or None
+        Eye-space distance along the viewing axis, normalised model units; inf on background.
+    distances : (B,) float64
+        Camera distance from the look-at centre of each view.
+    """
+
+    views: list[View]
+    images: NDArray[np.uint8]
+    masks: NDArray[np.bool_] | None = None
+    depths: NDArray[np.float32] | None = None
+    distances: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+
+def projection_matrix(settings: RenderSettings, distance: float) -> NDArray[np.float64]:
+    """Projection (4, 4) for a camera at ``distance`` from the centre of the unit sphere."""
+    near = max(distance - 1.05, 1e-3)
+    far = distance + 1.05
+    if settings.projection == "perspective":
+        return perspective(settings.fov, 1.0, near, far)
+    half = 1.0 / settings.fill
+    return orthographic(-half, half, -half, half, near, far)
+
+
+def camera_distance(settings: RenderSettings) -> float:
+    """Camera distance at which the unit bounding sphere spans ``settings.fill`` of the frame.
+
+    The orthographic camera keeps the perspective one's distance; its view-volume size sets the
+    fill there.
+    """
+    return distance_for_fill(1.0, settings.fill, settings.fov)
+
+
+def silhouette_box(points: NDArray[np.float64], mvp: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """NDC bounding box (min (2,), max (2,)) of ``points`` (K, 3) under ``mvp`` (4, 4)."""
+    clip = np.c_[points, np.ones(len(points))] @ mvp.T
+    ndc = clip[:, :2] / clip[:, 3:4]
+    return ndc.min(axis=0), ndc.max(axis=0)
+
+
+def _preload_triton() -> None:
+    """Import triton (if installed) before any GL context exists.
+
+    triton, which CUDA builds of torch pull in lazily, ships its own LLVM. Loading it after
+    Mesa's llvmpipe has loaded the system libLLVM crashes the process (a segfault on
+    ``import torchvision``); loaded first, both work.
+    """
+    if importlib.util.find_spec("triton") is not None:
+        try:
+            import triton  # noqa: F401
+        except Exception:  # a broken triton must not stop rendering
+            pass
+
+
+class Renderer:
+    """A headless OpenGL renderer; use as a context manager or call :meth:`release`.
+
+    Parameters
+    ----------
+    backend : str or None
+        moderngl standalone backend; ``'egl'`` (default) runs without a display, on Mesa's
+        llvmpipe or on a GPU driver's EGL.
+    """
+
+    def __init__(self, backend: str | None = "egl") -> None:
+        import moderngl
+
+        _preload_triton()
+        try:
+            self.ctx = moderngl.create_standalone_context(backend=backend) if backend else moderngl.create_standalone_context()
+        except Exception as exc:
+            raise RenderError(
+                f"cannot create a headless OpenGL context ({exc}); install EGL and Mesa: "
+                "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
+            ) from exc
+        self.program = self.ctx.program(vertex_shader=MESH_VERTEX, fragment_shader=MESH_FRAGMENT)
+        self._targets: dict[tuple[int, int], tuple[object, ...]] = {}
+        self._model_ref: weakref.ref[Model3D] | None = None  # the last model uploaded, kept on the GPU
+        self._parts: list[tuple[object, object, object, NDArray[np.float32], bool]] = []
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def release(self) -> None:
+        """Free the framebuffers, the uploaded model and the context."""
+        self._free_model()
+        for target in self._targets.values():
+            for obj in target:
+                if obj is not None:
+                    obj.release()
+        self._targets.clear()
+        self.ctx.release()
+
+    @property
+    def info(self) -> dict[str, str]:
+        """The OpenGL renderer, vendor and version strings."""
+        return {k: str(self.ctx.info[k]) for k in ("GL_RENDERER", "GL_VENDOR", "GL_VERSION")}
+
+    def _target(self, size: int, msaa: int) -> tuple[object, ...]:
+        key = (size, msaa)
+        if key not in self._targets:
+            ctx = self.ctx
+            resolve = ctx.framebuffer(ctx.renderbuffer((size, size), 4), ctx.depth_renderbuffer((size, size)))
+            if msaa > 0:
+                samples = min(msaa, ctx.max_samples)
+                draw = ctx.framebuffer(ctx.renderbuffer((size, size), 4, samples=samples),
+                                       ctx.depth_renderbuffer((size, size), samples=samples))
+            else:
+                draw = None
+            self._targets[key] = (resolve, draw)
+        return self._targets[key]
+
+    def _free_model(self) -> None:
+        for vao, buffers, texture, _, _ in self._parts:
+            vao.release()
+            for b in buffers:
+                b.release()
+            if texture is not None:
+                texture.release()
+        self._parts, self._model_ref = [], None
+
+    def _model_on_gpu(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
+        """Upload ``model`` unless it is the one uploaded last (rendering it again is common)."""
+        if self._model_ref is None or self._model_ref() is not model:
+            self._free_model()
+            self._parts = self._upload(model)
+            self._model_ref = weakref.ref(model)
+        return self._parts
+
+    def _upload(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
+        ctx = self.ctx
+        uploaded = []
+        for part in model.parts:
+            n = len(part.vertices)
+            uv = part.uv if part.uv is not None else np.zeros((n, 2), np.float32)
+            colors = (part.vertex_colors.astype(np.float32) / 255.0 if part.vertex_colors is not None
+                      else np.ones((n, 4), np.float32))
+            data = np.hstack([part.vertices, part.normals, uv, colors]).astype(np.float32)
+            vbo = ctx.buffer(data.tobytes())
+            ibo = ctx.buffer(part.faces.astype(np.uint32).tobytes())
+            vao = ctx.vertex_array(self.program, [(vbo, "3f 3f 2f 4f", "in_position", "in_normal", "in_uv", "in_color")],
+                                   index_buffer=ibo, index_element_size=4)
+            texture = None
+            if part.texture is not None and part.uv is not None:
+                image = np.ascontiguousarray(np.flipud(part.texture))  # GL's first row is v = 0
+                texture = ctx.texture((image.shape[1], image.shape[0]), image.shape[2], image.tobytes())
+                texture.build_mipmaps()
+                texture.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
+                # no anisotropic filtering: on Mesa's llvmpipe it made some views 50x slower
+                texture.repeat_x = texture.repeat_y = True
+            uploaded.append((vao, (vbo, ibo), texture, part.base_color, texture is not None))
+        return uploaded
+
+    def iter_batches(self, model: Model3D, views: Sequence[View], settings: RenderSettings | None = None,
+                     batch_size: int = 64, depth: bool = False, mask: bool = False) -> Iterator[RenderBatch]:
+        """Render ``views`` of ``model`` and yield them ``batch_size`` at a time.
+
+        Parameters
+        ----------
+        model : Model3D
+            A normalised model (inside the unit sphere).
+        views : sequence of View
+        settings : RenderSettings, optional
+        batch_size : int
+            Views per yielded batch; memory is O(batch_size * size^2).
+        depth, mask : bool
+            Also return depth maps and object masks.
+
+        Yields
+        ------
+        RenderBatch
+        """
+        settings = settings or RenderSettings()
+        size = settings.size or 224
+        ctx = self.ctx
+        resolve, draw = self._target(size, settings.msaa)
+        depth_target = self._target(size, 0)[0] if depth and draw is not None else resolve
+        hull = model.hull_vertices() if settings.crop else None
+        background = tuple(c / 255.0 for c in settings.background)
+        parts = self._model_on_gpu(model)
+        ctx.enable(ctx.DEPTH_TEST)
+        ctx.disable(ctx.CULL_FACE)
+        self.program["u_ambient"].value = settings.ambient
+        for start in range(0, len(views), batch_size):
+            chunk = list(views[start:start + batch_size])
+            images = np.empty((len(chunk), size, size, 3), np.uint8)
+            masks = np.empty((len(chunk), size, size), bool) if mask else None
+            depths = np.empty((len(chunk), size, size), np.float32) if depth else None
+            distances = np.empty(len(chunk))
+            for i, view in enumerate(chunk):
+                distance = view.radius if view.radius is not None else camera_distance(settings)
+                distances[i] = distance
+                view_m = view.view_matrix(distance)
+                proj = projection_matrix(settings, distance)
+                if hull is not None:
+                    lo, hi = silhouette_box(hull, proj @ view_m)
+                    proj = crop_to_box(lo, hi, settings.crop_margin) @ proj
+                mvp = proj @ view_m
+                light = np.array([0.0, 0.0, 1.0]) if settings.light == "headlight" else view_m[:3, :3] @ np.array([0.0, 0.0, 1.0])
+                self.program["u_mvp"].write(mvp.T.astype("f4").tobytes())
+                self.program["u_view"].write(view_m.T.astype("f4").tobytes())
+                self.program["u_light_dir"].value = tuple(float(x) for x in light / np.linalg.norm(light))
+                fbo = draw if draw is not None else resolve
+                self._draw(fbo, parts, background)
+                if draw is not None:
+                    ctx.copy_framebuffer(resolve, draw)
+                rgba = np.frombuffer(resolve.read(components=4, alignment=1), np.uint8).reshape(size, size, 4)[::-1]
+                images[i] = rgba[..., :3]
+                if masks is not None:
+                    masks[i] = rgba[..., 3] >= 128
+                if depths is not None:
+                    if depth_target is not resolve:
+                        self._draw(depth_target, parts, background)
+                    z = np.frombuffer(depth_target.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(size, size)[::-1]
+                    depths[i] = linear_depth(z, proj)
+            yield RenderBatch(chunk, images, masks, depths, distances)
+
+    def _draw(self, fbo: object, parts: list[tuple[object, object, object, NDArray[np.float32], bool]],
+              background: tuple[float, ...]) -> None:
+        fbo.use()
+        fbo.clear(*background, 0.0, depth=1.0)
+        for vao, _, texture, base_color, textured in parts:
+            self.program["u_base_color"].value = tuple(float(c) for c in base_color)
+            self.program["u_use_texture"].value = textured
+            if texture is not None:
+                texture.use(0)
+                self.program["u_texture"].value = 0
+            vao.render()
+
+
+def linear_depth(z_window: NDArray[np.float32], proj: NDArray[np.float64]) -> NDArray[np.float32]:
+    """Eye-space depth (distance along -Z) from window depth in [0, 1]; inf where z == 1.
+
+    Inverts the projection's z row: ``z_ndc = (P22 * z_e + P23) / (P32 * z_e)`` for
+    perspective and ``z_ndc = P22 * z_e + P23`` for orthographic matrices.
+    """
+    z_ndc = z_window.astype(np.float64) * 2 - 1
+    a, b = proj[2, 2], proj[2, 3]
+    if proj[3, 2] != 0:  # perspective: z_e = b / (-z_ndc - a) with P32 = -1
+        z_eye = b / (-z_ndc - a)
+    else:
+        z_eye = (z_ndc - b) / a
+    out = (-z_eye).astype(np.float32)
+    out[z_window >= 1.0] = np.inf
+    return out
+
+
+def render_views(model: Model3D, views: Sequence[View], settings: RenderSettings | None = None, *,
+                 depth: bool = False, mask: bool = False, renderer: Renderer | None = None) -> RenderBatch:
+    """Render all ``views`` of ``model`` into one :class:`RenderBatch`.
+
+    For many views or large images prefer :meth:`Renderer.iter_batches`, which keeps memory
+    bounded. A temporary :class:`Renderer` is created when none is given.
+    """
+    own = renderer is None
+    renderer = renderer or Renderer()
+    try:
+        batches = list(renderer.iter_batches(model, views, settings, batch_size=max(1, len(views)), depth=depth, mask=mask))
+    finally:
+        if own:
+            renderer.release()
+    if not batches:
+        size = (settings or RenderSettings()).size or 224
+        return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))
+    (batch,) = batches
+    return batch
+
+
+def contact_sheet(images: NDArray[np.uint8], columns: int | None = None, labels: Sequence[str] | None = None,
+                  tile: int | None = None) -> NDArray[np.uint8]:
+    """Tile images (N, H, W, 3) uint8 into one (rows*h, columns*w, 3) uint8 sheet.
+
+    Parameters
+    ----------
+    images : (N, H, W, 3) uint8
+    columns : int, optional
+        Tiles per row (default: about sqrt(N)).
+    labels : sequence of str, optional
+        A caption drawn on each tile.
+    tile : int, optional
+        Downscale every tile to this side, pixels.
+    """
+    from PIL import Image, ImageDraw
+
+    n = len(images)
+    if n == 0:
+        raise SettingsError("contact sheet needs at least one image")
+    columns = columns or math.ceil(math.sqrt(n))
+    rows = math.ceil(n / columns)
+    h, w = images.shape[1:3]
+    if tile:
+        h, w = tile, round(tile * images.shape[2] / images.shape[1])
+    sheet = Image.new("RGB", (columns * w, rows * h), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    for i, image in enumerate(images):
+        im = Image.fromarray(image)
+        if im.size != (w, h):
+            im = im.resize((w, h), Image.LANCZOS)
+        x, y = (i % columns) * w, (i // columns) * h
+        sheet.paste(im, (x, y))
+        if labels is not None:
+            draw.text((x + 3, y + 2), str(labels[i])[:40], fill=(0, 0, 0))
+    return np.asarray(sheet)

@@ -1,0 +1,47 @@
+"""GLSL 3.30 shaders of the mesh pass: Lambert lighting with an ambient term, no shadows."""
+
+MESH_VERTEX = """
+#version 330
+uniform mat4 u_mvp;
+uniform mat4 u_view;
+in vec3 in_position;
+in vec3 in_normal;
+in vec2 in_uv;
+in vec4 in_color;
+out vec3 v_normal;
+out vec3 v_position;
+out vec2 v_uv;
+out vec4 v_color;
+void main() {
+    gl_Position = u_mvp * vec4(in_position, 1.0);
+    v_normal = mat3(u_view) * in_normal;
+    v_position = (u_view * vec4(in_position, 1.0)).xyz;
+    v_uv = in_uv;
+    v_color = in_color;
+}
+"""
+
+# Scanned meshes often have inconsistent winding, so the normal is turned towards the viewer
+# (two-sided lighting) instead of trusting gl_FrontFacing.
+MESH_FRAGMENT = """
+#version 330
+uniform vec3 u_light_dir;      // eye space, unit, pointing towards the light
+uniform float u_ambient;
+uniform vec4 u_base_color;
+uniform bool u_use_texture;
+uniform sampler2D u_texture;
+in vec3 v_normal;
+in vec3 v_position;
+in vec2 v_uv;
+in vec4 v_color;
+out vec4 f_color;
+void main() {
+    vec3 n = normalize(v_normal);
+    if (dot(n, -v_position) < 0.0) n = -n;
+    float diffuse = max(dot(n, u_light_dir), 0.0);
+    vec4 albedo = u_base_color * v_color;
+    if (u_use_texture) albedo *= texture(u_texture, v_uv);
+    vec3 rgb = albedo.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
+    f_color = vec4(clamp(rgb, 0.0, 1.0), 1.0);
+}
+"""

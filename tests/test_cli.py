@@ -81,3 +81,33 @@ def test_demo_labels_the_bundled_frying_pan(tmp_path):
 def test_networks_lists_the_registry():
     out = run("networks").stdout
     assert "efficientnet_lite0" in out and "EfficientNet-Lite2" in out
+
+
+def test_evaluate_runs_and_report(mug_path, tmp_path):
+    from viewvote.evaluate.negatives import write_negative_folder
+
+    negatives = write_negative_folder(tmp_path / "negatives")
+    (negatives / "broken.jpg").write_bytes(b"\xff\xd8\xff truncated")
+    store, out = tmp_path / "runs.db", tmp_path / "eval"
+    proc = run("evaluate", str(mug_path), "--target", "coffee mug", "--negatives", str(negatives), "--azimuth-step", "60",
+               "--network", "efficientnet_lite0", "--store", str(store), "--out", str(out), "--bootstrap", "100", "-q")
+    assert "| efficientnet_lite0 |" in proc.stdout and "most successful network: efficientnet_lite0" in proc.stdout
+    assert "broken.jpg" in proc.stderr and "1 negative file(s) skipped" in proc.stderr
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert evaluation["networks"][0]["n_views"] == 42
+    assert (out / "table.md").read_text().count("\n") >= 3
+    assert (out / "figures" / "efficientnet_lite0" / "rates.svg").read_text().lstrip().startswith("<?xml")
+
+    listing = run("runs", "list", "--store", str(store)).stdout
+    assert evaluation["id"] in listing and "renders 1, classifications 2" in listing
+    shown = json.loads(run("runs", "show", evaluation["id"], "--store", str(store)).stdout)
+    assert shown["kind"] == "evaluation"
+    html = tmp_path / "report.html"
+    run("report", evaluation["id"], "--html", str(html), "--store", str(store))
+    text = html.read_text()
+    assert "data:image/png;base64," in text and "efficientnet_lite0" in text and "http://" not in text
+    assert "renders 1, classifications 2" in run("runs", "list", "--store", str(store)).stdout  # the report re-ran nothing
+
+    proc = run("runs", "show", "nosuchrun", "--store", str(store), check=False)
+    assert proc.returncode == 2 and proc.stderr.startswith("viewvote: error: unknown run id 'nosuchrun'")
+    assert len(proc.stderr.strip().splitlines()) == 1

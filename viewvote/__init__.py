@@ -22,6 +22,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts  # noqa: E402
 from .classify import Predictions, classify_batches, classify_images  # noqa: E402
+from .evaluate import Evaluation, evaluate_model  # noqa: E402
 from .errors import (ImageDecodeError, ModelLoadError, RenderError, SettingsError, UnknownNameError,  # noqa: E402
                      ViewvoteError, WeightsUnavailableError)
 from .model3d import MeshPart, MissingTextureWarning, Model3D, load_model  # noqa: E402
@@ -33,9 +34,9 @@ from .views import View, ViewSphere  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "ClassificationResult", "ImageDecodeError", "MeshPart", "MissingTextureWarning", "Model3D", "ModelLoadError",
+    "ClassificationResult", "Evaluation", "ImageDecodeError", "MeshPart", "MissingTextureWarning", "Model3D", "ModelLoadError",
     "Predictions", "RenderError", "RenderSettings", "Renderer", "SettingsError", "TargetSummary", "UnknownNameError",
     "View", "ViewSphere", "ViewvoteError", "Vote", "WeightsUnavailableError", "classify_batches", "classify_images",
-    "classify_model", "get_network", "list_networks", "load_model", "log_vote", "majority_vote", "render_model",
+    "classify_model", "evaluate_model", "get_network", "list_networks", "load_model", "log_vote", "majority_vote", "render_model",
     "render_views", "soft_vote", "top_k", "vote_counts",
 ]

@@ -178,6 +178,66 @@ def cmd_networks(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate.evaluation import evaluate_model
+
+    progress = _Progress(args.quiet)
+    try:
+        evaluation = evaluate_model(
+            args.model, args.target, negatives=args.negatives, negative_models=args.negative_model,
+            networks=args.network or ["efficientnet_lite0"], views=sphere_from_args(args),
+            render=render_settings_from_args(args), up=args.up, store=args.store, grid_step=args.grid_step,
+            n_boot=args.bootstrap, progress=progress)
+    finally:
+        progress.close()
+    for path, reason in evaluation.failed_negatives:
+        print(f"{PROG}: warning: {path}: not decoded ({reason})", file=sys.stderr)
+    if evaluation.failed_negatives:
+        print(f"{PROG}: warning: {len(evaluation.failed_negatives)} negative file(s) skipped", file=sys.stderr)
+    print(evaluation.markdown())
+    best = evaluation.networks[[e.network for e in evaluation.networks].index(evaluation.best_network)]
+    print(f"most successful network: {evaluation.best_network} (overall success {best.row.overall_success:.1f}% "
+          f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)")
+    print(f"stored as evaluation {evaluation.id} in {args.store}")
+    if args.out:
+        evaluation.save(args.out, figures=not args.no_figures)
+        print(f"wrote {Path(args.out) / 'evaluation.json'}, table.md/csv/json" + ("" if args.no_figures else " and figures/"))
+    return 0
+
+
+def cmd_runs(args: argparse.Namespace) -> int:
+    from .store import ResultStore
+
+    with ResultStore(args.store) as store:
+        if args.runs_command == "show":
+            print(json.dumps(store.get_run(args.id).to_dict(), indent=2))
+            return 0
+        runs = store.list_runs(args.kind)
+        print(f"{'id':14s} {'kind':10s} {'created':20s} {'network':20s} {'images':>6s}  model / target")
+        for r in runs:
+            what = (r.result or {}).get("target", "") if r.kind == "evaluation" else (r.model_path or "")
+            print(f"{r.id:14s} {r.kind:10s} {r.created[:19]:20s} {r.network or '-':20s} {r.n_images or 0:6d}  {what}")
+        counters = store.counters()
+        print(f"{len(runs)} run(s); renders {counters.get('renders', 0)}, classifications "
+              f"{counters.get('classifications', 0)}, cache hits {counters.get('cache_hits', 0)}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .evaluate.evaluation import evaluation_from_store
+    from .evaluate.report_figures import report_sections
+    from .report import build_html_report
+    from .store import ResultStore
+
+    with ResultStore(args.store) as store:
+        sections = []
+        for run_id in args.runs:
+            sections += report_sections(evaluation_from_store(store, run_id))
+    out = build_html_report(sections, args.html, title=f"viewvote report: {', '.join(args.runs)}")
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -207,6 +267,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("evaluate", help="score views against negatives at every threshold and compare networks")
+    add_model_options(p)
+    p.add_argument("--target", required=True, help="the object's class name(s), comma separated")
+    p.add_argument("--negatives", default=None, metavar="DIR", help="folder of negative images (jpg/png/webp/bmp)")
+    p.add_argument("--negative-model", action="append", default=[], metavar="MODEL[@UP]",
+                   help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)")
+    p.add_argument("--network", action="append", default=[], help="network to evaluate (repeatable; default efficientnet_lite0)")
+    p.add_argument("--store", default="viewvote.db", metavar="PATH", help="result store (default ./viewvote.db)")
+    p.add_argument("--grid-step", type=float, default=0.04, help="threshold grid of the plots (default 0.04, the paper's)")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N", help="bootstrap replicates (default 1000, 0 = none)")
+    p.add_argument("--out", default=None, metavar="DIR", help="write evaluation.json, the table and the figures here")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("runs", help="list or show the runs of the result store")
+    runs = p.add_subparsers(dest="runs_command", required=True, metavar="ACTION")
+    q = runs.add_parser("list", help="all runs, newest first")
+    q.add_argument("--kind", choices=["views", "negatives", "evaluation"], default=None)
+    q.add_argument("--store", default="viewvote.db", metavar="PATH")
+    q = runs.add_parser("show", help="one run as JSON")
+    q.add_argument("id")
+    q.add_argument("--store", default="viewvote.db", metavar="PATH")
+    p.set_defaults(func=cmd_runs)
+
+    p = sub.add_parser("report", help="a self-contained HTML report of stored evaluations")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="evaluation run ids (see 'viewvote runs list')")
+    p.add_argument("--html", required=True, metavar="OUT.html")
+    p.add_argument("--store", default="viewvote.db", metavar="PATH")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("networks", help="list the registered networks")
     p.set_defaults(func=cmd_networks)

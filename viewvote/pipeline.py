@@ -152,6 +152,7 @@ def classify_model(
     save_views: bool = False,
     progress: ProgressCallback | None = None,
     renderer: Renderer | None = None,
+    on_render: Callable[[RenderBatch], None] | None = None,
 ) -> ClassificationResult:
     """Render ``model`` from every view, classify each view and aggregate.
 
@@ -182,6 +183,8 @@ def classify_model(
         ``progress(stage, done, total)``.
     renderer : Renderer, optional
         Reuse an OpenGL context across calls.
+    on_render : callable, optional
+        Called with every :class:`RenderBatch` before it is classified (thumbnails, previews).
 
     Returns
     -------
@@ -220,6 +223,8 @@ def classify_model(
         for batch in gl.iter_batches(mesh, view_list[finished:], settings, batch_size=batch_size):
             if save_views and out is not None:
                 _save_views(batch, out / "views")
+            if on_render is not None:
+                on_render(batch)
             part = classify_batches(net, [batch], batch_size)
             chunks.append(part.probabilities)
             finished += len(batch)

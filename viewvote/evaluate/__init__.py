@@ -1,6 +1,9 @@
 """Evaluation of view-voting results: threshold sweeps, metrics, bootstrap intervals, tables.
 
-See :mod:`viewvote.evaluate.metrics` (paper section 5, Eqs. 3-7),
+:func:`evaluate_model` runs the paper's evaluation of networks on one object through the result
+store (:mod:`viewvote.evaluate.evaluation`); negative images come from
+:mod:`viewvote.evaluate.negatives`, figures (Figs. 10-11, view-sphere heatmaps, contact sheets)
+from :mod:`viewvote.evaluate.figures`. See :mod:`viewvote.evaluate.metrics` (paper section 5, Eqs. 3-7),
 :mod:`viewvote.evaluate.bootstrap` (azimuth-block bootstrap intervals) and
 :mod:`viewvote.evaluate.table` (the paper's Tables 3-9).
 """
@@ -16,6 +19,8 @@ from .bootstrap import (
     draw_resamples,
     gather_column_views,
 )
+from .evaluation import (Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluate_network,
+                         evaluation_from_store)
 from .metrics import (
     BestThreshold,
     Counts,
@@ -35,9 +40,22 @@ from .metrics import (
     youden_index,
     youden_threshold,
 )
+from .negatives import NegativeImages, bundled_photo_negatives, load_negative_images, read_rgb, write_negative_folder
 from .table import Row, comparison_table, row_from_best, row_from_scores, to_csv, to_json, to_markdown
 
 __all__ = [
+    "Evaluation",
+    "ImageSet",
+    "NegativeImages",
+    "NegativeModel",
+    "NetworkEvaluation",
+    "bundled_photo_negatives",
+    "evaluate_model",
+    "evaluate_network",
+    "evaluation_from_store",
+    "load_negative_images",
+    "read_rgb",
+    "write_negative_folder",
     "BestThreshold",
     "Counts",
     "Row",

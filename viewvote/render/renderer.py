@@ -409,6 +409,9 @@ def contact_sheet(images: NDArray[np.uint8], columns: int | None = None, labels:
             im = im.resize((w, h), Image.LANCZOS)
         x, y = (i % columns) * w, (i // columns) * h
         sheet.paste(im, (x, y))
-        if labels is not None:
-            draw.text((x + 3, y + 2), str(labels[i])[:40], fill=(0, 0, 0))
+        if labels is not None:  # black on a white box: readable on dark tiles too
+            text = str(labels[i])[:40]
+            box = draw.textbbox((x + 3, y + 2), text)
+            draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(255, 255, 255))
+            draw.text((x + 3, y + 2), text, fill=(0, 0, 0))
     return np.asarray(sheet)

@@ -1,0 +1,108 @@
+"""The paper's evaluation end to end: real mug views against real photos and rendered models."""
+
+import json
+
+import numpy as np
+import pytest
+
+from viewvote import RenderSettings, UnknownNameError, ViewSphere, ViewvoteError
+from viewvote.errors import ImageDecodeError
+from viewvote.evaluate.evaluation import NegativeModel, evaluate_model, evaluation_from_store
+from viewvote.evaluate.negatives import write_negative_folder
+from viewvote.store import ResultStore, UnknownRunError
+
+SPHERE = ViewSphere(azimuth_step=24)  # 15 x 7 = 105 views per model
+
+
+@pytest.fixture(scope="module")
+def duck_path():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("pybullet_data")
+    assert spec is not None, "the test extra is missing: pip install -e '.[test]' (pybullet)"
+    return Path(spec.submodule_search_locations[0]) / "duck.obj"
+
+
+@pytest.fixture(scope="module")
+def photo_folder(tmp_path_factory):
+    return write_negative_folder(tmp_path_factory.mktemp("negatives"))
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory, mug_path, bottle_paths, duck_path, photo_folder, renderer):
+    store = ResultStore(tmp_path_factory.mktemp("store") / "viewvote.db")
+    evaluation = evaluate_model(mug_path, "coffee mug, cup", negatives=photo_folder,
+                                negative_models=[NegativeModel(str(duck_path), "y"), str(bottle_paths[0])],
+                                views=SPHERE, render=RenderSettings(), store=store, renderer=renderer, n_boot=200)
+    yield store, evaluation
+    store.close()
+
+
+def test_table_row_is_complete_and_plausible(evaluated):
+    store, evaluation = evaluated
+    (row,) = evaluation.table
+    e = evaluation.get("efficientnet_lite0")
+    n_photos = len(list(e.negatives[-1].paths))
+    assert len(e.view_scores) == 105 and len(e.negative_scores) == 2 * 105 + n_photos
+    assert row.network == evaluation.best_network == "efficientnet_lite0"
+    assert row.labeling in {"coffee mug", "cup"}
+    # the mug is recognised from most views and the duck, the bottle and the photos are not
+    assert 85 <= row.overall_success <= 100 and row.view_success >= 70
+    lo, hi = row.overall_success_ci
+    assert lo <= row.overall_success <= hi
+    best = e.best
+    assert best.counts.tp + best.counts.fn == 105
+    assert best.accuracy == pytest.approx((best.counts.tp + best.counts.tn) / (105 + len(e.negative_scores)))
+    assert e.summary.roc_auc > 0.9
+    assert evaluation.id and store.get_run(evaluation.id).kind == "evaluation"
+
+
+def test_files_and_figures_are_written(evaluated, tmp_path):
+    _, evaluation = evaluated
+    written = evaluation.save(tmp_path)
+    names = {p.name for p in written}
+    assert {"table.md", "table.csv", "table.json", "evaluation.json", "accuracy.png", "accuracy.svg", "rates.png",
+            "rates.svg", "sphere_score.png", "sphere_correct.png", "worst_views.png", "fooling_negatives.png"} <= names
+    saved = json.loads((tmp_path / "evaluation.json").read_text())
+    assert saved["best_network"] == "efficientnet_lite0"
+    assert saved["networks"][0]["row"]["labeling"] in {"coffee mug", "cup"}
+    assert len(saved["networks"][0]["grid_sweep"]["thresholds"]) == 26
+    from PIL import Image
+
+    assert Image.open(tmp_path / "figures" / "efficientnet_lite0" / "accuracy.png").size[0] > 300
+
+
+def test_second_evaluation_is_served_from_the_store(evaluated, mug_path, bottle_paths, duck_path, photo_folder):
+    store, first = evaluated
+    before = store.counters()
+    again = evaluate_model(mug_path, "coffee mug", negatives=photo_folder,
+                           negative_models=[NegativeModel(str(duck_path), "y"), str(bottle_paths[0])],
+                           views=SPHERE, store=store, grid_step=0.1, n_boot=0)
+    after = store.counters()
+    assert after["renders"] == before["renders"] and after["classifications"] == before["classifications"]
+    assert after["cache_hits"] == before["cache_hits"] + 4  # mug, duck, bottle views and the photos
+    e = again.get("efficientnet_lite0")
+    assert len(e.grid.thresholds) == 11
+    assert not e.views.computed and all(not s.computed for s in e.negatives)
+    np.testing.assert_array_equal(e.views.predictions.probabilities, first.get("efficientnet_lite0").views.predictions.probabilities)
+    rebuilt = evaluation_from_store(store, first.id, n_boot=200)
+    assert rebuilt.table[0].overall_success == pytest.approx(first.table[0].overall_success)
+    assert store.counters()["renders"] == before["renders"]
+
+
+def test_bad_inputs(evaluated, mug_path, tmp_path, photo_folder):
+    store, _ = evaluated
+    with pytest.raises(ImageDecodeError, match="no images"):
+        evaluate_model(mug_path, "coffee mug", negatives=tmp_path, views=SPHERE, store=store)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "a.jpg").write_bytes(b"not a jpeg")
+    with pytest.raises(ImageDecodeError, match="a.jpg"):
+        evaluate_model(mug_path, "coffee mug", negatives=bad, views=SPHERE, store=store)
+    with pytest.raises(UnknownNameError, match="coffee mug"):
+        evaluate_model(mug_path, "coffe mugg", negatives=photo_folder, views=SPHERE, store=store)
+    with pytest.raises(ViewvoteError, match="needs negatives"):
+        evaluate_model(mug_path, "coffee mug", views=SPHERE, store=store)
+    with pytest.raises(UnknownRunError, match="unknown run id"):
+        evaluation_from_store(store, "0000deadbeef")

@@ -1,0 +1,284 @@
+"""Negative images: photos that do not show the object, scored against its rendered views.
+
+The paper judges a network on one object by the scores of the object's generated views (the
+positives) and of negative images (photos of other things): a threshold on the target score
+must accept the views and reject the negatives (see :mod:`viewvote.evaluate.metrics`).
+
+Preprocessing policy
+--------------------
+Rendered views are produced at the network's input size and are taken as rendered: the
+renderer has already framed them (fill fraction, crop). Negatives are photos of any size and
+get the network's evaluation transform, exactly like any other image
+(:class:`~viewvote.networks.preprocess.Preprocessing`: the shorter side is resized to
+``input_size / crop_pct``, then the centre is cropped to ``input_size``). Nothing here resizes
+them; :func:`load_negative_images` only decodes them to RGB.
+
+Decoding
+--------
+Files are decoded with Pillow. The EXIF orientation is honoured; greyscale, palette, CMYK and
+16-bit images are converted to 8-bit RGB; images with transparency (RGBA, LA, palettes or
+greyscale with a transparent colour) are composited onto white, the background of the renders,
+so that a transparent negative does not differ from the views by its background alone.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image, ImageOps, UnidentifiedImageError
+
+from ..errors import ImageDecodeError
+from ..io import write_atomic
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".bmp")
+_SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L", "I;16N")
+_LISTED_FAILURES = 5
+_DECODE_ERRORS = (OSError, ValueError, EOFError, SyntaxError, Image.DecompressionBombError)
+
+# Real photos shipped inside installed packages: (name, package, file inside the package).
+_BUNDLED_PHOTOS = (
+    ("astronaut", "skimage.data", "astronaut.png"),
+    ("brick", "skimage.data", "brick.png"),
+    ("camera", "skimage.data", "camera.png"),
+    ("chelsea", "skimage.data", "chelsea.png"),
+    ("coffee", "skimage.data", "coffee.png"),
+    ("coins", "skimage.data", "coins.png"),
+    ("grass", "skimage.data", "grass.png"),
+    ("gravel", "skimage.data", "gravel.png"),
+    ("hubble_deep_field", "skimage.data", "hubble_deep_field.jpg"),
+    ("motorcycle", "skimage.data", "motorcycle_left.png"),
+    ("rocket", "skimage.data", "rocket.jpg"),
+    ("china", "sklearn.datasets", "images/china.jpg"),
+    ("flower", "sklearn.datasets", "images/flower.jpg"),
+    ("grace_hopper", "matplotlib", "mpl-data/sample_data/grace_hopper.jpg"),
+)
+
+
+@dataclass
+class NegativeImages:
+    """Decoded negative images.
+
+    Attributes
+    ----------
+    images : list of (H_i, W_i, 3) uint8
+        RGB, any size, in the order of ``paths``.
+    paths : list of str
+        The file of each image.
+    failed : list of (str, str)
+        ``(path, one-line reason)`` of each file that does not decode.
+    """
+
+    images: list[NDArray[np.uint8]] = field(default_factory=list)
+    paths: list[str] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def _to_rgb(im: Image.Image) -> NDArray[np.uint8]:
+    """Convert an oriented image to (H, W, 3) uint8 RGB, transparency composited onto white."""
+    if im.mode in _SIXTEEN_BIT_MODES:
+        grey = np.rint(np.asarray(im, dtype=np.float64) * (255.0 / 65535.0))
+        return np.repeat(np.clip(grey, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    if im.has_transparency_data:
+        white = Image.new("RGBA", im.size, (255, 255, 255, 255))
+        im = Image.alpha_composite(white, im.convert("RGBA"))
+    return np.asarray(im.convert("RGB"))
+
+
+def _reason(exc: Exception) -> str:
+    """One-line reason why a file does not decode."""
+    if isinstance(exc, UnidentifiedImageError):
+        return "not an image Pillow can identify"
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def read_rgb(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
+    """Decode one image file to RGB.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    (H, W, 3) uint8
+        Upright (EXIF orientation applied), transparency composited onto white.
+
+    Raises
+    ------
+    ImageDecodeError
+        The file does not decode; the message names it.
+    """
+    try:
+        return _decode(path)
+    except _DECODE_ERRORS as exc:
+        raise ImageDecodeError(f"cannot decode image {path}: {_reason(exc)}") from exc
+
+
+def _decode(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
+    """:func:`read_rgb` that lets Pillow's errors through."""
+    with Image.open(path) as im:
+        im.load()
+        return _to_rgb(ImageOps.exif_transpose(im))
+
+
+def _is_hidden(name: str) -> bool:
+    return name.startswith(".")
+
+
+def _folder_images(folder: Path, recursive: bool) -> list[Path]:
+    """Image files in ``folder`` (sorted; hidden files and folders skipped)."""
+    found: list[Path] = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not _is_hidden(d)) if recursive else []
+        found += [Path(root) / f for f in files if not _is_hidden(f) and Path(f).suffix.lower() in IMAGE_SUFFIXES]
+    return sorted(found)
+
+
+def _decode_all(paths: Sequence[Path]) -> NegativeImages:
+    out = NegativeImages()
+    for path in paths:
+        try:
+            out.images.append(_decode(path))
+        except _DECODE_ERRORS as exc:
+            out.failed.append((str(path), _reason(exc)))
+        else:
+            out.paths.append(str(path))
+    return out
+
+
+def _none_decodes(failed: list[tuple[str, str]], where: str, base: Path | None) -> ImageDecodeError:
+    """The error for a source where no file decodes, listing the first failures."""
+    def name(path: str) -> str:
+        return str(Path(path).relative_to(base)) if base is not None else path
+
+    listed = ", ".join(f"{name(p)} ({reason})" for p, reason in failed[:_LISTED_FAILURES])
+    more = f", and {len(failed) - _LISTED_FAILURES} more" if len(failed) > _LISTED_FAILURES else ""
+    return ImageDecodeError(f"none of the {len(failed)} images {where}decodes: {listed}{more}")
+
+
+def load_negative_images(source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+                         recursive: bool = True) -> NegativeImages:
+    """Decode the negative images of a folder or of a list of files.
+
+    Parameters
+    ----------
+    source : path-like or sequence of path-like
+        A folder, whose ``.jpg/.jpeg/.png/.webp/.bmp`` files (any case) are loaded in sorted
+        path order; other files and hidden files or folders are ignored. Or explicit image
+        files, loaded in the given order whatever their suffix.
+    recursive : bool
+        Also load the images of sub-folders (folder sources only).
+
+    Returns
+    -------
+    NegativeImages
+        Files that do not decode are listed in ``failed``; callers should report them.
+
+    Raises
+    ------
+    ImageDecodeError
+        The folder or a listed file is missing, the folder holds no image files, or none of
+        the images decodes.
+    """
+    if isinstance(source, (str, os.PathLike)):
+        return _load_folder(Path(source), recursive)
+    return _load_files([Path(p) for p in source])
+
+
+def _load_folder(folder: Path, recursive: bool) -> NegativeImages:
+    if not folder.is_dir():
+        problem = "is not a folder" if folder.exists() else "does not exist"
+        raise ImageDecodeError(f"negative image folder {folder} {problem}")
+    paths = _folder_images(folder, recursive)
+    if not paths:
+        raise ImageDecodeError(f"no images (jpg/png/webp/bmp) in {folder}")
+    loaded = _decode_all(paths)
+    if not loaded.images:
+        raise _none_decodes(loaded.failed, f"in {folder} ", folder)
+    return loaded
+
+
+def _load_files(paths: list[Path]) -> NegativeImages:
+    if not paths:
+        raise ImageDecodeError("no negative images given")
+    for path in paths:
+        if not path.is_file():
+            raise ImageDecodeError(f"negative image {path} does not exist")
+    loaded = _decode_all(paths)
+    if not loaded.images:
+        raise _none_decodes(loaded.failed, "", None)
+    return loaded
+
+
+def _package_file(package: str, relative: str) -> Path | None:
+    """``relative`` inside an installed ``package``'s folder, or None when either is missing."""
+    try:
+        spec = importlib.util.find_spec(package)
+    except ImportError:  # a parent package that is not installed
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(list(spec.submodule_search_locations)[0]) / relative
+    return path if path.is_file() else None
+
+
+def bundled_photo_negatives() -> list[tuple[str, NDArray[np.uint8]]]:
+    """Real photos shipped inside installed packages, for use as negatives.
+
+    The photos of scikit-image (``skimage.data``: astronaut, cat, coffee, rocket, motorcycle,
+    textures, ...), scikit-learn's sample images (``china``, ``flower``) and matplotlib's
+    ``grace_hopper``. Only files inside the installed packages are read (nothing is
+    downloaded); photos of packages that are not installed are skipped.
+
+    Returns
+    -------
+    list of (str, (H, W, 3) uint8)
+        ``(name, RGB image)`` sorted by name; greyscale photos are converted to RGB.
+    """
+    found = []
+    for name, package, relative in _BUNDLED_PHOTOS:
+        path = _package_file(package, relative)
+        if path is not None:
+            found.append((name, read_rgb(path)))
+    return sorted(found, key=lambda item: item[0])
+
+
+def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
+    write_atomic(path, lambda f: Image.fromarray(image).save(f, format="PNG"))
+
+
+def write_negative_folder(dest: str | os.PathLike[str]) -> Path:
+    """Write :func:`bundled_photo_negatives` as ``<name>.png`` files into ``dest``.
+
+    Parameters
+    ----------
+    dest : path-like
+        Folder, created if missing; existing files of the same names are replaced atomically.
+
+    Returns
+    -------
+    Path
+        ``dest``.
+
+    Raises
+    ------
+    ImageDecodeError
+        No bundled photo is installed.
+    """
+    folder = Path(dest)
+    photos = bundled_photo_negatives()
+    if not photos:
+        raise ImageDecodeError("no bundled photos found: install scikit-image, scikit-learn or matplotlib")
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, image in photos:
+        _write_png(folder / f"{name}.png", image)
+    return folder

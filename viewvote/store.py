@@ -1,0 +1,579 @@
+"""The result store: every prediction kept in SQLite, so no evaluation renders or classifies twice.
+
+A :class:`ResultStore` is one SQLite file (``viewvote.db`` by default) plus a folder of ``.npz``
+predictions beside it (``viewvote.predictions/``); each row of ``runs`` points to its file by a
+path relative to the database's folder, so the pair can be moved or copied together::
+
+    with ResultStore("results/viewvote.db") as store:
+        key = cache_key("views", model.sha256, settings, "efficientnet_lite0", weights_id)
+        hit = store.get_predictions(key)
+        if hit is None:
+            record = store.put_predictions(key, predictions, kind="views", ...)
+        else:
+            record, predictions = hit
+
+Crash safety: :meth:`ResultStore.put_predictions` writes the ``.npz`` atomically *first* and only
+then inserts the row, in one transaction with the counters. A process killed in between leaves
+at most an unreferenced ``.npz`` (see :meth:`ResultStore.orphan_files`), never a row that points
+to a missing or half-written file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import secrets
+import sqlite3
+import time
+import zipfile
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .classify import Predictions
+from .errors import SettingsError, ViewvoteError, closest_names
+
+SCHEMA_VERSION = 1
+"""``PRAGMA user_version`` of the stores this module writes."""
+
+PREDICTION_KINDS = ("views", "negatives")
+"""Kinds of run that carry predictions; ``'evaluation'`` runs carry a summary instead."""
+
+RUN_KINDS = (*PREDICTION_KINDS, "evaluation")
+
+COUNTERS = ("renders", "classifications", "cache_hits")
+"""``renders``: views runs computed; ``classifications``: views or negatives predictions
+computed; ``cache_hits``: predictions served from the store."""
+
+_VERSIONED_PACKAGES = ("numpy", "torch", "torchvision", "moderngl", "trimesh", "viewvote")
+
+_SCHEMA = (
+    """CREATE TABLE IF NOT EXISTS runs (
+        id TEXT PRIMARY KEY,
+        kind TEXT NOT NULL,
+        created TEXT NOT NULL,
+        duration_s REAL,
+        cache_key TEXT UNIQUE,
+        model_path TEXT,
+        model_sha256 TEXT,
+        settings_json TEXT,
+        network TEXT,
+        weights_id TEXT,
+        versions_json TEXT,
+        predictions_path TEXT,
+        n_images INTEGER,
+        result_json TEXT)""",
+    "CREATE INDEX IF NOT EXISTS runs_kind_created ON runs (kind, created)",
+    "CREATE TABLE IF NOT EXISTS counters (name TEXT PRIMARY KEY, value INTEGER NOT NULL DEFAULT 0)",
+    """CREATE TABLE IF NOT EXISTS evaluation_inputs (
+        evaluation_id TEXT NOT NULL,
+        run_id TEXT NOT NULL,
+        PRIMARY KEY (evaluation_id, run_id))""",
+)
+
+_COLUMNS = ("id", "kind", "created", "duration_s", "cache_key", "model_path", "model_sha256", "settings_json",
+            "network", "weights_id", "versions_json", "predictions_path", "n_images", "result_json")
+
+
+class StoreError(ViewvoteError):
+    """A store that cannot be used: written by a newer viewvote, or a run's file is gone."""
+
+
+class UnknownRunError(ViewvoteError, KeyError):
+    """A run id that is not in the store; the message names the store and suggests close ids."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One row of the ``runs`` table, with its JSON columns parsed.
+
+    Attributes
+    ----------
+    id : str
+        Short random hex id (12 characters).
+    kind : str
+        ``'views'``, ``'negatives'`` or ``'evaluation'``.
+    created : str
+        ISO 8601 UTC time of the insert.
+    duration_s : float or None
+        Seconds the computation took.
+    cache_key : str or None
+        See :func:`cache_key`; ``None`` for evaluations.
+    model_path, model_sha256 : str or None
+        The 3D model (views runs).
+    settings : dict
+        View and render settings, or what identifies a negative image set.
+    network, weights_id : str or None
+    versions : dict
+        Package versions at the time of the run (``None`` for packages that were missing).
+    predictions_path : str or None
+        ``.npz`` path relative to the database's folder.
+    n_images : int or None
+        Rows of the predictions.
+    result : object
+        Evaluations: the summary; views: the aggregated labels; else whatever was stored.
+    inputs : tuple of str
+        Evaluations: the ids of the runs they used.
+    """
+
+    id: str
+    kind: str
+    created: str
+    duration_s: float | None
+    cache_key: str | None
+    model_path: str | None
+    model_sha256: str | None
+    settings: dict[str, Any]
+    network: str | None
+    weights_id: str | None
+    versions: dict[str, str | None]
+    predictions_path: str | None
+    n_images: int | None
+    result: Any = None
+    inputs: tuple[str, ...] = field(default=())
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types (``inputs`` as a list)."""
+        d = asdict(self)
+        d["inputs"] = list(self.inputs)
+        return d
+
+    @classmethod
+    def _from_row(cls, row: sqlite3.Row, inputs: tuple[str, ...] = ()) -> RunRecord:
+        return cls(id=row["id"], kind=row["kind"], created=row["created"], duration_s=row["duration_s"],
+                   cache_key=row["cache_key"], model_path=row["model_path"], model_sha256=row["model_sha256"],
+                   settings=_loads(row["settings_json"]) or {}, network=row["network"],
+                   weights_id=row["weights_id"], versions=_loads(row["versions_json"]) or {},
+                   predictions_path=row["predictions_path"], n_images=row["n_images"],
+                   result=_loads(row["result_json"]), inputs=inputs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Keys, hashes, versions, JSON
+
+
+def _json_default(value: Any) -> Any:
+    """Make numpy scalars/arrays, paths and sets JSON-serialisable."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if isinstance(value, (set, frozenset)):
+        return sorted(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _dumps(value: Any) -> str | None:
+    return None if value is None else json.dumps(value, sort_keys=True, default=_json_default)
+
+
+def _loads(text: str | None) -> Any:
+    return None if text is None else json.loads(text)
+
+
+def canonical_json(value: Any) -> str:
+    """Compact JSON with sorted keys: equal values give equal text (the hash input of keys)."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_json_default)
+
+
+def cache_key(kind: str, content_hash: str, settings: Mapping[str, Any], network: str, weights_id: str) -> str:
+    """The key under which a run's predictions are stored.
+
+    Parameters
+    ----------
+    kind : str
+        ``'views'`` or ``'negatives'``.
+    content_hash : str
+        What the images are made from: the model's sha256, or :func:`files_sha256` of a
+        negative image set.
+    settings : mapping
+        View and render settings (anything that changes the images). ``1`` and ``1.0`` hash
+        differently, so pass the settings' own ``to_dict()``.
+    network, weights_id : str
+        The classifier.
+
+    Returns
+    -------
+    str
+        64 hex characters: sha256 of the canonical JSON of all fields.
+    """
+    fields = {"kind": kind, "content": content_hash, "settings": dict(settings), "network": network,
+              "weights": weights_id, "schema": SCHEMA_VERSION}
+    return hashlib.sha256(canonical_json(fields).encode("utf-8")).hexdigest()
+
+
+def files_sha256(paths: Iterable[str | os.PathLike[str]]) -> str:
+    """sha256 over the contents of ``paths`` *in the given order* (row order of the predictions).
+
+    File names do not enter the hash: renaming a negative image keeps its predictions valid.
+    """
+    outer = hashlib.sha256()
+    for path in paths:
+        inner = hashlib.sha256()
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                inner.update(chunk)
+        outer.update(inner.digest())
+    return outer.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def package_versions() -> dict[str, str | None]:
+    """Versions of python and the packages that shape the results (``None`` if not installed)."""
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in _VERSIONED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+def _new_id() -> str:
+    return secrets.token_hex(6)
+
+
+# ---------------------------------------------------------------------------------------------
+# The store
+
+
+class ResultStore:
+    """Predictions and evaluations in one SQLite file plus a folder of ``.npz`` files.
+
+    Parameters
+    ----------
+    path : path
+        The database file; its parent folder is created. Predictions go to
+        ``<parent>/<stem>.predictions/<run id>.npz``.
+    timeout_s : float
+        How long to wait for another process's write lock.
+
+    Several processes (or several ``ResultStore`` objects) may use one file at once: writes are
+    serialised by SQLite (WAL mode), and the same cache key written twice keeps one row.
+    """
+
+    def __init__(self, path: str | os.PathLike[str] = "viewvote.db", *, timeout_s: float = 30.0) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.root = self.path.parent
+        self.predictions_dir = self.root / f"{self.path.stem}.predictions"
+        self._conn: sqlite3.Connection | None = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        self._conn.row_factory = sqlite3.Row
+        try:
+            self._conn.execute("PRAGMA journal_mode=WAL")
+            self._init_schema()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Close the connection (idempotent)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> ResultStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"ResultStore({os.fspath(self.path)!r})"
+
+    def __len__(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
+
+    @property
+    def _db(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise StoreError(f"the store {self.path} is closed")
+        return self._conn
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """``BEGIN IMMEDIATE`` ... commit, or roll back on any exception."""
+        conn = self._db
+        conn.execute("BEGIN IMMEDIATE")
+        with conn:  # commits on success, rolls back on an exception
+            yield conn
+
+    def _init_schema(self) -> None:
+        with self._transaction() as conn:
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+            if version > SCHEMA_VERSION:
+                raise StoreError(f"the store {self.path} has schema version {version}; this viewvote reads "
+                                 f"up to {SCHEMA_VERSION}, upgrade viewvote")
+            for statement in _SCHEMA:
+                conn.execute(statement)
+            conn.executemany("INSERT OR IGNORE INTO counters (name, value) VALUES (?, 0)", [(c,) for c in COUNTERS])
+            if version < SCHEMA_VERSION:
+                conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    # -- predictions ---------------------------------------------------------------------------
+
+    def get_predictions(self, key: str) -> tuple[RunRecord, Predictions] | None:
+        """The stored run and predictions under ``key``, or ``None`` (a miss).
+
+        A row whose ``.npz`` is missing or unreadable is stale: it is deleted and counts as a
+        miss. A hit increments the ``cache_hits`` counter.
+        """
+        row = self._db.execute("SELECT * FROM runs WHERE cache_key = ?", (key,)).fetchone()
+        if row is None:
+            return None
+        record = RunRecord._from_row(row)
+        predictions = self._read_npz(record)
+        if predictions is None:
+            self._delete_stale(record)
+            return None
+        with self._transaction() as conn:
+            _increment(conn, "cache_hits")
+        return record, predictions
+
+    def put_predictions(self, key: str, predictions: Predictions, *, kind: str, model_path: str | os.PathLike[str] | None = None,
+                        model_sha256: str | None = None, settings: Mapping[str, Any] | None = None,
+                        network: str | None = None, weights_id: str | None = None, duration_s: float | None = None,
+                        result: Any = None) -> RunRecord:
+        """Store freshly computed ``predictions`` under ``key``.
+
+        The ``.npz`` is written atomically first; then the row is inserted and the counters
+        (``classifications``, plus ``renders`` for views) incremented in one transaction. If
+        that fails the file is removed again. If another writer stored ``key`` first, its record
+        is returned and this file is dropped.
+
+        Parameters
+        ----------
+        key : str
+            From :func:`cache_key`.
+        predictions : Predictions
+        kind : str
+            ``'views'`` or ``'negatives'``.
+        model_path, model_sha256 : optional
+            The 3D model of a views run.
+        settings : mapping, optional
+            View and render settings, or what identifies the negative set.
+        network, weights_id : str, optional
+            Default: ``predictions.network`` and ``predictions.weights_id``.
+        duration_s : float, optional
+            Seconds the rendering and classification took.
+        result : JSON-serialisable, optional
+            E.g. the aggregated labels of a views run.
+
+        Returns
+        -------
+        RunRecord
+        """
+        if kind not in PREDICTION_KINDS:
+            raise SettingsError(f"unknown prediction run kind {kind!r}; expected one of {', '.join(PREDICTION_KINDS)}")
+        run_id = _new_id()
+        relative = f"{self.predictions_dir.name}/{run_id}.npz"
+        values = {"id": run_id, "kind": kind, "created": _now(), "duration_s": duration_s, "cache_key": key,
+                  "model_path": None if model_path is None else os.fspath(model_path), "model_sha256": model_sha256,
+                  "settings_json": _dumps(dict(settings or {})), "network": network or predictions.network,
+                  "weights_id": predictions.weights_id if weights_id is None else weights_id,
+                  "versions_json": _dumps(package_versions()), "predictions_path": relative,
+                  "n_images": len(predictions), "result_json": _dumps(result)}
+        final = self.root / relative
+        predictions.save(final)
+        try:
+            existing = self._commit_prediction_row(values)
+        except BaseException:
+            final.unlink(missing_ok=True)
+            raise
+        if existing is not None:
+            final.unlink(missing_ok=True)
+            return existing
+        return self.get_run(run_id)
+
+    def _commit_prediction_row(self, values: dict[str, Any]) -> RunRecord | None:
+        """Insert ``values`` and count the work, in one transaction.
+
+        Returns the record that already holds the cache key (its file present), else ``None``.
+        """
+        with self._transaction() as conn:
+            _increment(conn, "classifications")
+            if values["kind"] == "views":
+                _increment(conn, "renders")
+            row = conn.execute("SELECT * FROM runs WHERE cache_key = ?", (values["cache_key"],)).fetchone()
+            if row is not None:
+                record = RunRecord._from_row(row)
+                if self._npz_path(record).is_file():
+                    return record
+                conn.execute("DELETE FROM runs WHERE id = ?", (record.id,))  # stale: replace it
+            if not self._insert_run(conn, values):
+                row = conn.execute("SELECT * FROM runs WHERE cache_key = ?", (values["cache_key"],)).fetchone()
+                return RunRecord._from_row(row)
+        return None
+
+    def _insert_run(self, conn: sqlite3.Connection, values: dict[str, Any]) -> bool:
+        """``INSERT`` one ``runs`` row; ``False`` if its cache key was already there."""
+        names = ", ".join(_COLUMNS)
+        marks = ", ".join("?" for _ in _COLUMNS)
+        cursor = conn.execute(f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT (cache_key) DO NOTHING",
+                              [values[c] for c in _COLUMNS])
+        return cursor.rowcount == 1
+
+    def load_predictions(self, record: RunRecord | str) -> Predictions:
+        """The predictions of a run (a record or its id).
+
+        Raises
+        ------
+        StoreError
+            If the run has no predictions (an evaluation) or its file is gone.
+        UnknownRunError
+            If an id is not in the store.
+        """
+        record = self.get_run(record) if isinstance(record, str) else record
+        if record.predictions_path is None:
+            raise StoreError(f"run {record.id!r} ({record.kind}) has no predictions")
+        predictions = self._read_npz(record)
+        if predictions is None:
+            raise StoreError(f"the predictions of run {record.id!r} are missing or unreadable: {self._npz_path(record)}")
+        return predictions
+
+    def _npz_path(self, record: RunRecord) -> Path:
+        return self.root / (record.predictions_path or "")
+
+    def _read_npz(self, record: RunRecord) -> Predictions | None:
+        path = self._npz_path(record)
+        if record.predictions_path is None or not path.is_file():
+            return None
+        try:
+            return Predictions.load(path)
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # damaged by something else
+            return None
+
+    def _delete_stale(self, record: RunRecord) -> None:
+        with self._transaction() as conn:
+            conn.execute("DELETE FROM runs WHERE id = ? AND predictions_path IS ?", (record.id, record.predictions_path))
+        self._npz_path(record).unlink(missing_ok=True)
+
+    # -- evaluations ---------------------------------------------------------------------------
+
+    def add_evaluation(self, summary: Mapping[str, Any], inputs: Iterable[str | RunRecord], duration_s: float | None = None,
+                       *, settings: Mapping[str, Any] | None = None, network: str | None = None,
+                       weights_id: str | None = None) -> RunRecord:
+        """Record an evaluation: its summary and the runs it used.
+
+        Parameters
+        ----------
+        summary : mapping
+            JSON-serialisable (numpy scalars and arrays are converted).
+        inputs : iterable of str or RunRecord
+            The runs whose predictions it used; each must be in the store.
+        duration_s : float, optional
+        settings, network, weights_id : optional
+            What the evaluation was run with.
+
+        Returns
+        -------
+        RunRecord
+            ``kind='evaluation'``, ``result`` = the summary, ``inputs`` = the run ids.
+        """
+        input_ids = tuple(dict.fromkeys(r.id if isinstance(r, RunRecord) else str(r) for r in inputs))
+        for run_id in input_ids:
+            self.get_run(run_id)
+        run_id = _new_id()
+        values = {"id": run_id, "kind": "evaluation", "created": _now(), "duration_s": duration_s, "cache_key": None,
+                  "model_path": None, "model_sha256": None, "settings_json": _dumps(dict(settings or {})),
+                  "network": network, "weights_id": weights_id, "versions_json": _dumps(package_versions()),
+                  "predictions_path": None, "n_images": None, "result_json": _dumps(dict(summary))}
+        with self._transaction() as conn:
+            self._insert_run(conn, values)
+            conn.executemany("INSERT INTO evaluation_inputs (evaluation_id, run_id) VALUES (?, ?)",
+                             [(run_id, i) for i in input_ids])
+        return self.get_run(run_id)
+
+    # -- queries -------------------------------------------------------------------------------
+
+    def list_runs(self, kind: str | None = None) -> list[RunRecord]:
+        """All runs, newest first; only those of ``kind`` if given."""
+        if kind is not None and kind not in RUN_KINDS:
+            raise SettingsError(f"unknown run kind {kind!r}; expected one of {', '.join(RUN_KINDS)}")
+        where, args = ("WHERE kind = ?", (kind,)) if kind else ("", ())
+        rows = self._db.execute(f"SELECT * FROM runs {where} ORDER BY created DESC, rowid DESC", args).fetchall()
+        inputs = self._inputs_by_evaluation()
+        return [RunRecord._from_row(r, inputs.get(r["id"], ())) for r in rows]
+
+    def get_run(self, run_id: str) -> RunRecord:
+        """The run ``run_id``.
+
+        Raises
+        ------
+        UnknownRunError
+            With the store's size, its newest ids and the closest ids.
+        """
+        row = self._db.execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()
+        if row is None:
+            raise self._unknown_run(run_id)
+        inputs = self._db.execute("SELECT run_id FROM evaluation_inputs WHERE evaluation_id = ? ORDER BY rowid",
+                                  (run_id,)).fetchall()
+        return RunRecord._from_row(row, tuple(r[0] for r in inputs))
+
+    def _inputs_by_evaluation(self) -> dict[str, tuple[str, ...]]:
+        out: dict[str, list[str]] = {}
+        for evaluation_id, run_id in self._db.execute("SELECT evaluation_id, run_id FROM evaluation_inputs ORDER BY rowid"):
+            out.setdefault(evaluation_id, []).append(run_id)
+        return {k: tuple(v) for k, v in out.items()}
+
+    def _unknown_run(self, run_id: str) -> UnknownRunError:
+        ids = [r[0] for r in self._db.execute("SELECT id FROM runs ORDER BY created DESC, rowid DESC")]
+        newest = f" (newest: {', '.join(ids[:3])})" if ids else ""
+        suggestions = closest_names(str(run_id), ids)
+        hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
+        one_line = " ".join(str(run_id).split())
+        return UnknownRunError(f"unknown run id {one_line!r}; the store {self.path} has {len(ids)} "
+                               f"run{'' if len(ids) == 1 else 's'}{newest}{hint}")
+
+    def counters(self) -> dict[str, int]:
+        """``renders``, ``classifications``, ``cache_hits`` (and any other counter) -> value."""
+        counts = {name: 0 for name in COUNTERS}
+        counts.update({name: int(value) for name, value in self._db.execute("SELECT name, value FROM counters")})
+        return counts
+
+    # -- housekeeping --------------------------------------------------------------------------
+
+    def orphan_files(self, min_age_s: float = 3600.0) -> list[Path]:
+        """``.npz`` files in the predictions folder that no run points to.
+
+        Only files older than ``min_age_s`` are listed, so a file that another process has
+        written but not yet committed is not mistaken for an orphan.
+        """
+        if not self.predictions_dir.is_dir():
+            return []
+        referenced = {r[0] for r in self._db.execute("SELECT predictions_path FROM runs WHERE predictions_path IS NOT NULL")}
+        cutoff = time.time() - min_age_s
+        return sorted(p for p in self.predictions_dir.glob("*.npz")
+                      if f"{self.predictions_dir.name}/{p.name}" not in referenced and p.stat().st_mtime <= cutoff)
+
+    def remove_orphans(self, min_age_s: float = 3600.0) -> list[Path]:
+        """Delete :meth:`orphan_files` (left by killed processes); returns what was deleted."""
+        orphans = self.orphan_files(min_age_s)
+        for path in orphans:
+            path.unlink(missing_ok=True)
+        return orphans
+
+
+def _increment(conn: sqlite3.Connection, name: str, by: int = 1) -> None:
+    conn.execute("INSERT INTO counters (name, value) VALUES (?, ?) ON CONFLICT (name) DO UPDATE SET value = value + ?",
+                 (name, by, by))

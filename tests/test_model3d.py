@@ -113,3 +113,19 @@ def test_bad_files_raise_one_line_errors_naming_the_file(tmp_path, name, content
 def test_missing_file(tmp_path):
     with pytest.raises(ModelLoadError, match="no such file"):
         load_model(tmp_path / "nope.obj")
+
+
+def test_model_hash_covers_mtl_and_textures_without_loading(mug_path, tmp_path):
+    from viewvote.model3d import model_sha256, source_files
+
+    for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl", "red_coffee_mug_texture.png"):
+        shutil.copy(mug_path.parent / name, tmp_path / name)
+    obj = tmp_path / "red_coffee_mug.obj"
+    assert [p.name for p in source_files([obj])] == ["red_coffee_mug.obj", "red_coffee_mug.mtl", "red_coffee_mug_texture.png"]
+    before = model_sha256(obj)
+    assert before == model_sha256(mug_path) == load_model(mug_path).sha256
+    texture = tmp_path / "red_coffee_mug_texture.png"
+    data = bytearray(texture.read_bytes())
+    data[-20] ^= 0xFF
+    texture.write_bytes(bytes(data))
+    assert model_sha256(obj) != before

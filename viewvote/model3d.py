@@ -75,7 +75,7 @@ class Model3D:
     source : tuple of str
         The file(s) it was loaded from.
     sha256 : str
-        Hash of the source files' bytes (identifies the model in caches).
+        Hash of the bytes of the source files, MTL and textures included (:func:`model_sha256`).
     up : str
         The file's up axis that was turned onto +Z.
     scale : float
@@ -167,6 +167,36 @@ def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
             if not (mtl.parent / name).is_file():
                 missing.append((mtl, name))
     return missing
+
+
+def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """Every file a model is read from: each given file, and for an OBJ its MTL and textures.
+
+    Missing MTL or texture files are left out (they warn at load time).
+    """
+    files: list[Path] = []
+    for path in map(Path, paths):
+        files.append(path)
+        if path.suffix.lower() == ".obj" and path.is_file():
+            for match in _MTLLIB.finditer(path.read_bytes()):
+                mtl = path.parent / match.group(1).decode("utf-8", "replace")
+                if mtl.is_file():
+                    files.append(mtl)
+                    files += [mtl.parent / t.split()[-1] for t in _MAP.findall(mtl.read_text("utf-8", "replace"))
+                              if (mtl.parent / t.split()[-1]).is_file()]
+    return files
+
+
+def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> str:
+    """SHA-256 over the bytes of every file of a model (:func:`source_files`), without loading it.
+
+    It identifies the model in caches: a changed texture changes it too.
+    """
+    path_list = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    for path in map(Path, path_list):
+        if not path.is_file():
+            raise ModelLoadError(f"{path}: no such file")
+    return _file_hash(source_files(path_list))
 
 
 def _trimesh_meshes(path: Path) -> list[object]:
@@ -316,7 +346,7 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
             if not np.isfinite(part.vertices).all():
                 raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
         parts.extend(file_parts)
-    return normalise(Model3D(parts, tuple(str(p) for p in path_list), _file_hash(path_list), up))
+    return normalise(Model3D(parts, tuple(str(p) for p in path_list), model_sha256(path_list), up))
 
 
 def normalise(model: Model3D) -> Model3D:

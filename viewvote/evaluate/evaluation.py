@@ -20,6 +20,7 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -30,14 +31,14 @@ from ..aggregate import majority_vote, vote_counts
 from ..classify import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
 from ..io import write_atomic, write_json_atomic, write_npz_atomic
-from ..model3d import UP_AXES, Model3D, load_model
+from ..model3d import UP_AXES, Model3D, load_model, model_sha256
 from ..networks import Network, get_network, get_network_spec, resolve_target
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..store import ResultStore, RunRecord, cache_key
 from ..views import ViewSphere
 from .bootstrap import bootstrap_interval
 from .metrics import ScoreSummary, ThresholdSweep, summarize, sweep_grid
-from .negatives import NegativeImages, load_negative_images, read_rgb
+from .negatives import NegativeImages, list_negative_files, load_negative_images, read_rgb
 from .table import Row, comparison_table, row_from_best, to_csv, to_json, to_markdown
 
 THUMBNAIL = 112
@@ -64,6 +65,28 @@ class NegativeModel:
             raise SettingsError(f"negative model {self.path}: unknown up axis {self.up!r}")
 
 
+class ModelSource:
+    """A 3D model identified by its files' hash, loaded only when its views must be rendered."""
+
+    def __init__(self, model: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D, up: str = "z") -> None:
+        if isinstance(model, Model3D):
+            self._model: Model3D | None = model
+            self.paths, self.up, self.sha256 = model.source, model.up, model.sha256
+        else:
+            self._model = None
+            self.paths = (os.fspath(model),) if isinstance(model, (str, os.PathLike)) else tuple(map(os.fspath, model))
+            self.up, self.sha256 = up, model_sha256(self.paths)
+
+    @property
+    def name(self) -> str:
+        return ", ".join(self.paths)
+
+    def load(self) -> Model3D:
+        if self._model is None:
+            self._model = load_model(self.paths, up=self.up)
+        return self._model
+
+
 @dataclass
 class ImageSet:
     """Classified images of one source: the object's views, a negative model's views or photos.
@@ -77,18 +100,29 @@ class ImageSet:
         Where the store keeps them.
     computed : bool
         True when this evaluation rendered/classified them, False when read from the store.
-    thumbnails : (N, t, t, 3) uint8 or None
-        Small copies of rendered views, for contact sheets.
+    thumbnail_file : Path or None
+        Where small copies of rendered views are kept (see :attr:`thumbnails`).
     paths : list of str
         Image files of a photo set.
+    failed : list of (path, reason)
+        Files of a photo set that do not decode.
     """
 
     name: str
     predictions: Predictions
     run: RunRecord
     computed: bool
-    thumbnails: NDArray[np.uint8] | None = None
+    thumbnail_file: Path | None = None
     paths: list[str] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)
+
+    @cached_property
+    def thumbnails(self) -> NDArray[np.uint8] | None:
+        """(N, t, t, 3) uint8 small copies of the rendered views, read on first use."""
+        if self.thumbnail_file is None or not self.thumbnail_file.is_file():
+            return None
+        with np.load(self.thumbnail_file) as z:
+            return z["thumbnails"]
 
 
 @dataclass
@@ -207,6 +241,7 @@ class PredictionCache:
         self._networks: dict[str, Network] = {}
         self.progress = progress
         self.weights = weights or {}
+        self._decoded: dict[str, NegativeImages] = {}
 
     def close(self) -> None:
         if self._own_renderer and self._renderer is not None:
@@ -227,10 +262,10 @@ class PredictionCache:
         weights = self.weights.get(name)
         return f"file:{Path(weights).name}" if weights else get_network_spec(name).weights_id
 
-    def _thumbnails_path(self, key: str) -> Path:
+    def thumbnails_path(self, key: str) -> Path:
         return self.store.predictions_dir / f"thumbnails-{key[:32]}.npz"
 
-    def views(self, model: Model3D, sphere: ViewSphere, render: RenderSettings, network: str) -> ImageSet:
+    def views(self, model: ModelSource, sphere: ViewSphere, render: RenderSettings, network: str) -> ImageSet:
         """The predictions of every view of ``model`` (rendered and classified on a miss)."""
         from ..pipeline import classify_model
 
@@ -238,54 +273,54 @@ class PredictionCache:
         settings = render if render.size is not None else render.with_size(spec.input_size)
         config = {"views": sphere.to_dict(), "render": settings.to_dict(), "up": model.up}
         key = cache_key("views", model.sha256, config, network, self._weights_id(network))
-        name = ", ".join(model.source)
         hit = self.store.get_predictions(key)
         if hit is not None:
             record, predictions = hit
-            return ImageSet(name, predictions, record, False, self._load_thumbnails(key))
+            return ImageSet(model.name, predictions, record, False, self.thumbnails_path(key))
         thumbs: list[NDArray[np.uint8]] = []
         start = time.perf_counter()
-        result = classify_model(model, self.network(network), sphere, settings, renderer=self.renderer(),
-                                progress=self._stage(f"{network}: {Path(model.source[0]).name if model.source else 'model'}"),
+        result = classify_model(model.load(), self.network(network), sphere, settings, renderer=self.renderer(),
+                                progress=self._stage(f"{network}: {Path(model.paths[0]).name}"),
                                 on_render=lambda batch: thumbs.append(_thumbnails(batch)))
-        thumbnails = np.concatenate(thumbs) if thumbs else None
-        if thumbnails is not None:
-            write_npz_atomic(self._thumbnails_path(key), thumbnails=thumbnails)
+        if thumbs:
+            write_npz_atomic(self.thumbnails_path(key), thumbnails=np.concatenate(thumbs))
         record = self.store.put_predictions(
-            key, result.predictions, kind="views", model_path=name, model_sha256=model.sha256, settings=config,
+            key, result.predictions, kind="views", model_path=model.name, model_sha256=model.sha256, settings=config,
             network=network, weights_id=self._weights_id(network), duration_s=time.perf_counter() - start,
             result={"majority": result.majority.label, "soft": result.soft.label})
-        return ImageSet(name, result.predictions, record, True, thumbnails)
+        return ImageSet(model.name, result.predictions, record, True, self.thumbnails_path(key))
 
-    def photos(self, negatives: NegativeImages, source: str, network: str) -> ImageSet:
-        """The predictions of a set of negative images (classified on a miss)."""
+    def photos(self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: str) -> ImageSet:
+        """The predictions of a set of negative images (decoded and classified on a miss).
+
+        The set is identified by the bytes of its files; files that do not decode are kept in
+        the run's settings (``failed``) and reported again on a hit.
+        """
         from ..store import files_sha256
 
+        files = list_negative_files(source)
+        name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
         spec = get_network_spec(network)
-        content = files_sha256(negatives.paths)
-        config = {"files": [Path(p).name for p in negatives.paths], "preprocessing": spec.preprocessing.to_dict()}
-        key = cache_key("negatives", content, config, network, self._weights_id(network))
+        config = {"files": [f.name for f in files], "preprocessing": spec.preprocessing.to_dict()}
+        key = cache_key("negatives", files_sha256(files), config, network, self._weights_id(network))
         hit = self.store.get_predictions(key)
         if hit is not None:
             record, predictions = hit
-            return ImageSet(source, predictions, record, False, paths=list(negatives.paths))
+            stored = record.settings or {}
+            return ImageSet(name, predictions, record, False, paths=list(stored.get("paths", [])),
+                            failed=[tuple(f) for f in stored.get("failed", [])])
+        negatives = self._decoded.get(name) or load_negative_images(source)
+        self._decoded[name] = negatives
         start = time.perf_counter()
         stage = self._stage(f"{network}: negatives")
         predictions = classify_images(self.network(network), negatives.images)
         if stage:
             stage("", len(negatives), len(negatives))
         record = self.store.put_predictions(
-            key, predictions, kind="negatives", model_path=source, model_sha256=content,
-            settings={**config, "paths": list(negatives.paths)}, network=network, weights_id=self._weights_id(network),
-            duration_s=time.perf_counter() - start)
-        return ImageSet(source, predictions, record, True, paths=list(negatives.paths))
-
-    def _load_thumbnails(self, key: str) -> NDArray[np.uint8] | None:
-        path = self._thumbnails_path(key)
-        if not path.is_file():
-            return None
-        with np.load(path) as z:
-            return z["thumbnails"]
+            key, predictions, kind="negatives", model_path=name, model_sha256=files_sha256(files),
+            settings={**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
+            network=network, weights_id=self._weights_id(network), duration_s=time.perf_counter() - start)
+        return ImageSet(name, predictions, record, True, paths=list(negatives.paths), failed=list(negatives.failed))
 
     def _stage(self, label: str) -> ProgressCallback | None:
         if self.progress is None:
@@ -388,9 +423,10 @@ def evaluate_model(
     negative_models = [m if isinstance(m, NegativeModel) else NegativeModel.parse(m) for m in negative_models]
     if negatives is None and not negative_models:
         raise ViewvoteError("an evaluation needs negatives: give --negatives DIR and/or --negative-model MODEL")
-    photos = load_negative_images(negatives) if negatives is not None else None
-    mesh = model if isinstance(model, Model3D) else load_model(model, up=up)
-    others = [load_model(m.path, up=m.up) for m in negative_models]
+    if negatives is not None:
+        list_negative_files(negatives)  # a missing or empty folder fails before any work
+    source = ModelSource(model, up)
+    others = [ModelSource(m.path, m.up) for m in negative_models]
 
     own_store = not isinstance(store, ResultStore)
     db = ResultStore(store) if own_store else store
@@ -398,14 +434,15 @@ def evaluate_model(
     try:
         results = []
         for name in networks:
-            object_views = cache.views(mesh, sphere, settings, name)
+            object_views = cache.views(source, sphere, settings, name)
             negative_sets = [cache.views(other, sphere, settings, name) for other in others]
-            if photos is not None:
-                negative_sets.append(cache.photos(photos, str(negatives if isinstance(negatives, (str, os.PathLike)) else "images"), name))
+            if negatives is not None:
+                negative_sets.append(cache.photos(negatives, name))
             results.append(evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step,
                                             n_boot=n_boot, seed=seed))
-        evaluation = Evaluation(", ".join(mesh.source), results[0].target, results, comparison_table(r.row for r in results),
-                                photos.failed if photos is not None else [], time.perf_counter() - start)
+        failed = [f for s in results[0].negatives for f in s.failed]
+        evaluation = Evaluation(source.name, results[0].target, results, comparison_table(r.row for r in results),
+                                failed, time.perf_counter() - start)
         inputs = [s.run.id for r in results for s in [r.views, *r.negatives]]
         record = db.add_evaluation(evaluation.to_dict(), inputs, evaluation.duration_s)
         evaluation.id = record.id
@@ -428,11 +465,11 @@ def evaluation_from_store(store: ResultStore, evaluation_id: str, *, grid_step: 
     for entry in saved.get("networks", []):
         view_record = store.get_run(entry["runs"]["views"])
         view_set = ImageSet(view_record.model_path or "", store.load_predictions(view_record), view_record, False,
-                            cache._load_thumbnails(view_record.cache_key or ""))
+                            cache.thumbnails_path(view_record.cache_key or ""))
         negative_sets = []
         for run_id in entry["runs"]["negatives"]:
             r = store.get_run(run_id)
-            thumbs = cache._load_thumbnails(r.cache_key or "") if r.kind == "views" else None
+            thumbs = cache.thumbnails_path(r.cache_key or "") if r.kind == "views" else None
             negative_sets.append(ImageSet(r.model_path or "", store.load_predictions(r), r, False, thumbs,
                                           list((r.settings or {}).get("paths", []))))
         results.append(evaluate_network(view_set, negative_sets, entry["network"], entry["target"], grid_step=grid_step,

@@ -189,34 +189,42 @@ def load_negative_images(source: str | os.PathLike[str] | Sequence[str | os.Path
         The folder or a listed file is missing, the folder holds no image files, or none of
         the images decodes.
     """
-    if isinstance(source, (str, os.PathLike)):
-        return _load_folder(Path(source), recursive)
-    return _load_files([Path(p) for p in source])
-
-
-def _load_folder(folder: Path, recursive: bool) -> NegativeImages:
-    if not folder.is_dir():
-        problem = "is not a folder" if folder.exists() else "does not exist"
-        raise ImageDecodeError(f"negative image folder {folder} {problem}")
-    paths = _folder_images(folder, recursive)
-    if not paths:
-        raise ImageDecodeError(f"no images (jpg/png/webp/bmp) in {folder}")
+    paths = list_negative_files(source, recursive)
     loaded = _decode_all(paths)
     if not loaded.images:
-        raise _none_decodes(loaded.failed, f"in {folder} ", folder)
+        folder = Path(source) if isinstance(source, (str, os.PathLike)) else None
+        raise _none_decodes(loaded.failed, f"in {folder} " if folder else "", folder)
     return loaded
 
 
-def _load_files(paths: list[Path]) -> NegativeImages:
+def list_negative_files(source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+                        recursive: bool = True) -> list[Path]:
+    """The image files a negative source names, without decoding them.
+
+    A folder gives its ``.jpg/.jpeg/.png/.webp/.bmp`` files in sorted order (hidden ones
+    skipped); a sequence gives its files in the given order.
+
+    Raises
+    ------
+    ImageDecodeError
+        The folder or a listed file is missing, or there is no image file.
+    """
+    if isinstance(source, (str, os.PathLike)):
+        folder = Path(source)
+        if not folder.is_dir():
+            problem = "is not a folder" if folder.exists() else "does not exist"
+            raise ImageDecodeError(f"negative image folder {folder} {problem}")
+        paths = _folder_images(folder, recursive)
+        if not paths:
+            raise ImageDecodeError(f"no images (jpg/png/webp/bmp) in {folder}")
+        return paths
+    paths = [Path(p) for p in source]
     if not paths:
         raise ImageDecodeError("no negative images given")
     for path in paths:
         if not path.is_file():
             raise ImageDecodeError(f"negative image {path} does not exist")
-    loaded = _decode_all(paths)
-    if not loaded.images:
-        raise _none_decodes(loaded.failed, "", None)
-    return loaded
+    return paths
 
 
 def _package_file(package: str, relative: str) -> Path | None:

@@ -103,7 +103,7 @@ def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_siz
         po += [v.polar for v in batch.views]
         ai += [v.azimuth_index for v in batch.views]
         pi += [v.polar_index for v in batch.views]
-    probabilities = np.concatenate(probs) if probs else np.zeros((0, network.spec.num_classes), np.float32)
+    probabilities = np.concatenate(probs) if probs else np.zeros((0, len(network.labels)), np.float32)
     return Predictions(probabilities, network.labels, network.name, network.spec.weights_id,
                        np.asarray(az, float), np.asarray(po, float), np.asarray(ai, np.int64), np.asarray(pi, np.int64))
 

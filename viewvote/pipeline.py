@@ -207,7 +207,7 @@ def classify_model(
 
     out = Path(out_dir) if out_dir is not None else None
     checkpoint = out / f".checkpoint-{_fingerprint(mesh, sphere, settings, net)}.npz" if out else None
-    done_probs = np.zeros((0, net.spec.num_classes), np.float32)
+    done_probs = np.zeros((0, len(net.labels)), np.float32)
     if checkpoint is not None and checkpoint.exists():
         with np.load(checkpoint) as z:
             done_probs = z["probabilities"]
@@ -237,7 +237,7 @@ def classify_model(
             gl.release()
     timings["render_classify_s"] = time.perf_counter() - t2
 
-    probabilities = np.concatenate(chunks) if chunks else np.zeros((0, net.spec.num_classes), np.float32)
+    probabilities = np.concatenate(chunks) if chunks else np.zeros((0, len(net.labels)), np.float32)
     predictions = Predictions(probabilities, net.labels, net.name, net.spec.weights_id,
                               np.array([v.azimuth for v in view_list]), np.array([v.polar for v in view_list]),
                               np.array([v.azimuth_index for v in view_list]), np.array([v.polar_index for v in view_list]))

@@ -3,6 +3,7 @@
 from .labels import get_labels, imagenet_1k_labels, resolve_target
 from .preprocess import Preprocessing
 from .registry import Network, NetworkSpec, describe, get_network, get_network_spec, list_networks, register_network
+from .runners import Runner, TorchRunner
 
-__all__ = ["Network", "NetworkSpec", "Preprocessing", "describe", "get_labels", "get_network", "get_network_spec",
+__all__ = ["Network", "NetworkSpec", "Preprocessing", "Runner", "TorchRunner", "describe", "get_labels", "get_network", "get_network_spec",
            "imagenet_1k_labels", "list_networks", "register_network", "resolve_target"]

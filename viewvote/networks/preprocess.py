@@ -69,11 +69,15 @@ class Preprocessing:
         x /= np.asarray(self.std, np.float32)
         return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
 
+    def crop_batch(self, images: NDArray[np.uint8] | Sequence[NDArray[np.uint8]]) -> NDArray[np.uint8]:
+        """(N, H, W, 3) uint8 or a list of (H_i, W_i, 3) -> (N, S, S, 3) uint8 network input."""
+        if isinstance(images, np.ndarray) and images.ndim == 4 and images.shape[1:3] == (self.input_size,) * 2:
+            return images
+        return np.stack([self.crop_image(np.asarray(im)) for im in images])
+
     def __call__(self, images: NDArray[np.uint8] | Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
         """Preprocess a batch: (N, H, W, 3) uint8 or a list of (H_i, W_i, 3) -> (N, 3, S, S) float32."""
-        if isinstance(images, np.ndarray) and images.ndim == 4 and images.shape[1:3] == (self.input_size,) * 2:
-            return self.normalise(images)
-        return self.normalise(np.stack([self.crop_image(np.asarray(im)) for im in images]))
+        return self.normalise(self.crop_batch(images))
 
     def to_dict(self) -> dict[str, object]:
         return {"input_size": self.input_size, "crop_pct": self.crop_pct, "interpolation": self.interpolation,

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from ..errors import unknown_name
 from .labels import get_labels
 from .preprocess import Preprocessing
+from .runners import Runner
 
 
 @dataclass(frozen=True)
@@ -44,9 +45,18 @@ class NetworkSpec:
     weights_id : str
         Identifies the weights (file name or hub tag): part of every cache key.
     build : callable
-        ``build(weights_path or None) -> torch.nn.Module`` in eval mode, returning logits.
+        ``build(weights_path or None, **options)`` -> a torch module returning logits (wrapped
+        by the chosen runtime), or a ready :class:`~viewvote.networks.runners.Runner`.
     weights_hint : str
         How to get the weights when they are missing.
+    kind : {'classifier', 'detector', 'zero-shot'}
+        Classifiers give softmax probabilities; detectors the best detection confidence per
+        class; zero-shot models probabilities over labels given at build time.
+    extra : str or None
+        The pip extra the network needs (``pip install 'viewvote[keras]'``), if any.
+    availability : callable
+        ``availability() -> str``: whether the weights are ``'present'``, ``'would download'``,
+        ``'missing'`` or need an extra, for ``viewvote networks``.
     """
 
     name: str
@@ -58,8 +68,11 @@ class NetworkSpec:
     num_params: int
     dataset: str
     weights_id: str
-    build: Callable[[str | None], Any] = field(repr=False, compare=False)
+    build: Callable[..., Any] = field(repr=False, compare=False)
     weights_hint: str = ""
+    kind: str = "classifier"
+    extra: str | None = None
+    availability: Callable[[], str] = field(default=lambda: "present", repr=False, compare=False)
 
     @property
     def input_size(self) -> int:
@@ -96,8 +109,17 @@ def get_network_spec(name: str) -> NetworkSpec:
     return _REGISTRY[key]
 
 
+# Modules that register networks on import; a family is one module here.
+ZOO_MODULES = ("efficientnet_lite", "torchvision_zoo", "timm_zoo", "keras_zoo", "detectors", "clip_zoo")
+
+
 def _ensure_loaded() -> None:
-    from . import efficientnet_lite  # noqa: F401  (registers its entries on import)
+    import importlib
+    import importlib.util
+
+    for module in ZOO_MODULES:
+        if importlib.util.find_spec(f"{__package__}.{module}") is not None:
+            importlib.import_module(f"{__package__}.{module}")
 
 
 def default_device() -> str:
@@ -108,24 +130,27 @@ def default_device() -> str:
 
 
 class Network:
-    """A built network: preprocessing, a torch module and its class names.
+    """A built network: preprocessing, a runner and its class names.
 
     Use :func:`get_network` to make one.
 
     Parameters
     ----------
     spec : NetworkSpec
-    module : torch.nn.Module
-        In eval mode, mapping (B, 3, S, S) float32 to (B, C) logits.
-    device : str
+    runner : Runner
+        Maps (B, S, S, 3) uint8 network input to (B, C) float32 scores.
+    labels : tuple of str, optional
+        Class names when they are chosen at build time (zero-shot models); default the spec's.
+    runtime : str
+        The runtime that executes it.
     """
 
-    def __init__(self, spec: NetworkSpec, module: Any, device: str = "cpu") -> None:
-        import torch
-
+    def __init__(self, spec: NetworkSpec, runner: Runner, labels: tuple[str, ...] | None = None,
+                 runtime: str = "torch") -> None:
         self.spec = spec
-        self.device = device
-        self.module = module.eval().to(device, memory_format=torch.channels_last)
+        self.runner = runner
+        self.runtime = runtime
+        self._labels = labels
 
     @property
     def name(self) -> str:
@@ -133,14 +158,19 @@ class Network:
 
     @property
     def labels(self) -> tuple[str, ...]:
-        return self.spec.labels
+        return self._labels if self._labels is not None else self.spec.labels
 
     @property
     def input_size(self) -> int:
         return self.spec.input_size
 
+    @property
+    def module(self) -> Any:
+        """The torch module, for runners that have one (else None)."""
+        return getattr(self.runner, "module", None)
+
     def predict_proba(self, images: NDArray[np.uint8], batch_size: int = 32) -> NDArray[np.float32]:
-        """Class probabilities of a batch of images.
+        """Class scores of a batch of images.
 
         Parameters
         ----------
@@ -150,23 +180,21 @@ class Network:
 
         Returns
         -------
-        (N, C) float32, rows summing to 1.
+        (N, C) float32
+            Probabilities (rows sum to 1) for classifiers; see :attr:`NetworkSpec.kind`.
         """
-        return np.concatenate(list(self.iter_proba(images, batch_size))) if len(images) else np.zeros((0, self.spec.num_classes), np.float32)
+        if not len(images):
+            return np.zeros((0, len(self.labels)), np.float32)
+        return np.concatenate(list(self.iter_proba(images, batch_size)))
 
     def iter_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = 32) -> Iterator[NDArray[np.float32]]:
-        """Yield (b, C) float32 probabilities, ``batch_size`` images at a time."""
-        import torch
-
+        """Yield (b, C) float32 scores, ``batch_size`` images at a time."""
         for start in range(0, len(images), batch_size):
-            x = torch.from_numpy(self.spec.preprocessing(images[start:start + batch_size]))
-            x = x.to(self.device).contiguous(memory_format=torch.channels_last)
-            with torch.inference_mode():
-                logits = self.module(x)
-            yield torch.softmax(logits.float(), dim=1).cpu().numpy()
+            yield self.runner.predict(self.spec.preprocessing.crop_batch(images[start:start + batch_size]))
 
 
-def get_network(name: str, weights: str | os.PathLike[str] | None = None, device: str | None = None) -> Network:
+def get_network(name: str, weights: str | os.PathLike[str] | None = None, device: str | None = None,
+                runtime: str = "torch", **options: Any) -> Network:
     """Build a registered network with its pre-trained weights.
 
     Parameters
@@ -177,6 +205,10 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
         A weights file to use instead of the network's default source.
     device : str, optional
         Torch device; default ``'cuda'`` when available, else ``'cpu'``.
+    runtime : str
+        Inference runtime (see :mod:`viewvote.networks.runtimes`).
+    **options
+        Passed to the network's builder (e.g. the labels of a zero-shot model).
 
     Raises
     ------
@@ -185,10 +217,14 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
     WeightsUnavailableError
         The weights are not on disk and cannot be downloaded.
     """
+    from .runtimes import make_runner
+
     _configure_threads()
     spec = get_network_spec(name)
-    module = spec.build(None if weights is None else os.fspath(weights))
-    return Network(spec, module, device or default_device())
+    built = spec.build(None if weights is None else os.fspath(weights), **options)
+    if isinstance(built, Runner):
+        return Network(spec, built, getattr(built, "labels", None), runtime=getattr(built, "runtime", "torch"))
+    return Network(spec, make_runner(built, spec, runtime, device or default_device()), runtime=runtime)
 
 
 def _configure_threads() -> None:
@@ -199,11 +235,12 @@ def _configure_threads() -> None:
 
 
 def describe(names: Iterable[str] | None = None) -> list[dict[str, object]]:
-    """One dict per network (name, display name, source, input size, classes, params, dataset)."""
+    """One dict per network (name, display name, source, input size, classes, params, dataset, weights status)."""
     rows = []
     for name in names or list_networks():
         spec = get_network_spec(name)
         rows.append({"name": spec.name, "display_name": spec.display_name, "source": spec.source,
                      "input_size": spec.input_size, "label_set": spec.label_set, "num_classes": spec.num_classes,
-                     "num_params": spec.num_params, "dataset": spec.dataset, "weights": spec.weights_id})
+                     "num_params": spec.num_params, "dataset": spec.dataset, "weights": spec.weights_id,
+                     "kind": spec.kind, "extra": spec.extra, "availability": spec.availability()})
     return rows

@@ -1,0 +1,57 @@
+"""Runners: what turns a batch of network-ready images into class scores.
+
+Every network, whatever its library, is used through a :class:`Runner`: ``predict`` takes images
+already resized and cropped to the network's input, (B, S, S, 3) uint8 RGB, and returns (B, C)
+float32 scores (softmax probabilities for classifiers, best detection confidences for detectors,
+zero-shot probabilities for CLIP-style models). Normalisation happens inside the runner, so a
+runner can also be an exported ONNX or OpenVINO model.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .preprocess import Preprocessing
+
+
+@runtime_checkable
+class Runner(Protocol):
+    """Maps (B, S, S, 3) uint8 images to (B, C) float32 scores."""
+
+    def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]: ...
+
+
+class TorchRunner:
+    """A torch classifier (logits out) in eval mode: normalise, channels-last, inference mode, softmax.
+
+    Parameters
+    ----------
+    module : torch.nn.Module
+        Maps (B, 3, S, S) float32 to (B, C) logits.
+    preprocessing : Preprocessing
+        Its ``mean`` and ``std`` normalise the images.
+    device : str
+        Torch device (``'cpu'``, ``'cuda'``).
+    half : bool
+        Run in float16 autocast (CUDA only).
+    """
+
+    def __init__(self, module: Any, preprocessing: Preprocessing, device: str = "cpu", half: bool = False) -> None:
+        import torch
+
+        self.preprocessing = preprocessing
+        self.device = device
+        self.half = half and device.startswith("cuda")
+        self.module = module.eval().to(device, memory_format=torch.channels_last)
+
+    def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
+        import torch
+
+        x = torch.from_numpy(self.preprocessing.normalise(images)).to(self.device)
+        x = x.contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16, enabled=self.half):
+            logits = self.module(x)
+        return torch.softmax(logits.float(), dim=1).cpu().numpy()

@@ -15,7 +15,7 @@ SPHERE_SMALL = ViewSphere(azimuth_step=45)  # 8 azimuths x 7 rings = 56 views
 def _unit_sphere() -> Model3D:
     ico = trimesh.creation.icosphere(subdivisions=5)
     part = MeshPart(ico.vertices.astype(np.float32), ico.vertex_normals.astype(np.float32), ico.faces.astype(np.uint32))
-    return normalise(Model3D([part], ("icosphere",)))
+    return normalise(Model3D([part], source=("icosphere",)))
 
 
 def test_background_is_exactly_white_and_mask_matches_it(renderer, frypan):

@@ -23,6 +23,7 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
     g = p.add_argument_group("model")
     g.add_argument("--up", default="z", choices=["x", "y", "z", "-x", "-y", "-z"], help="the file's up axis (default z)")
+    g.add_argument("--max-points", type=int, default=2_000_000, help="voxel-downsample larger point clouds (default 2000000)")
     g = p.add_argument_group("view sphere")
     g.add_argument("--azimuth-step", type=float, default=6.0, metavar="DEG", help="degrees between azimuths (default 6)")
     g.add_argument("--polar-step", type=float, default=30.0, metavar="DEG", help="degrees between polar rings (default 30)")
@@ -42,6 +43,8 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ambient", type=float, default=0.35, help="ambient share of the light (default 0.35)")
     g.add_argument("--background", default="255,255,255", metavar="R,G,B", help="background colour (default white)")
     g.add_argument("--msaa", type=int, default=4, help="multisample anti-aliasing samples, 0 = off (default 4)")
+    g.add_argument("--point-radius", type=float, default=None, help="point-cloud splat radius in model radii (default: from the spacing)")
+    g.add_argument("--point-size", type=float, default=None, metavar="PX", help="fixed point-cloud splat diameter in pixels")
 
 
 def _background(text: str) -> tuple[int, int, int]:
@@ -54,6 +57,12 @@ def _background(text: str) -> tuple[int, int, int]:
     return values  # type: ignore[return-value]
 
 
+def _load(args: argparse.Namespace) -> Any:
+    from .model3d import load_model
+
+    return load_model(args.model, up=args.up, max_points=args.max_points)
+
+
 def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
     return ViewSphere(azimuth_step=args.azimuth_step, polar_step=args.polar_step, max_polar=args.max_polar,
                       min_polar=args.min_polar, radius=args.radius, layout=args.layout, n_views=args.n_views)
@@ -62,7 +71,8 @@ def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
 def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
     return RenderSettings(size=args.size, projection=args.projection, fov=args.fov, fill=args.fill, crop=args.crop,
                           crop_margin=args.crop_margin, light=args.light, ambient=args.ambient,
-                          background=_background(args.background), msaa=args.msaa)
+                          background=_background(args.background), msaa=args.msaa, point_radius=args.point_radius,
+                          point_size=args.point_size)
 
 
 class _Progress:
@@ -107,7 +117,7 @@ def cmd_classify(args: argparse.Namespace) -> int:
 
     progress = _Progress(args.quiet)
     try:
-        result = classify_model(args.model, network=args.network, views=sphere_from_args(args),
+        result = classify_model(_load(args), network=args.network, views=sphere_from_args(args),
                                 render=render_settings_from_args(args), target=args.target, up=args.up,
                                 weights=args.weights, batch_size=args.batch_size, out_dir=args.out,
                                 save_views=args.save_views, progress=progress)
@@ -133,7 +143,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     if settings.size is None:
         settings = settings.with_size(224)
     try:
-        batch = render_model(args.model, sphere_from_args(args), settings, up=args.up, progress=progress)
+        batch = render_model(_load(args), sphere_from_args(args), settings, progress=progress)
     finally:
         progress.close()
     out = Path(args.out)

@@ -21,8 +21,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ModelLoadError, SettingsError
+from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+SUFFIXES = MESH_SUFFIXES + POINT_SUFFIXES
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_TEXTURE_SIZE = 4096
 
@@ -72,6 +74,9 @@ class Model3D:
     Attributes
     ----------
     parts : list of MeshPart
+        Triangle meshes.
+    clouds : list of PointCloud
+        Point clouds (rendered as splats), in normalised units.
     source : tuple of str
         The file(s) it was loaded from.
     sha256 : str
@@ -85,6 +90,7 @@ class Model3D:
     """
 
     parts: list[MeshPart]
+    clouds: list[PointCloud] = field(default_factory=list)
     source: tuple[str, ...] = ()
     sha256: str = ""
     up: str = "z"
@@ -96,6 +102,10 @@ class Model3D:
         return sum(len(p.vertices) for p in self.parts)
 
     @property
+    def n_points(self) -> int:
+        return sum(len(c) for c in self.clouds)
+
+    @property
     def n_faces(self) -> int:
         return sum(len(p.faces) for p in self.parts)
 
@@ -104,8 +114,8 @@ class Model3D:
         return any(p.texture is not None for p in self.parts)
 
     def all_vertices(self) -> NDArray[np.float32]:
-        """All parts' vertices stacked, (V, 3) float32."""
-        return np.concatenate([p.vertices for p in self.parts])
+        """All mesh vertices and cloud points stacked, (V, 3) float32."""
+        return np.concatenate([p.vertices for p in self.parts] + [c.points for c in self.clouds])
 
     def hull_vertices(self) -> NDArray[np.float64]:
         """Vertices of the convex hull, (K, 3) float64: enough to bound every projection."""
@@ -220,7 +230,7 @@ def _trimesh_meshes(path: Path) -> list[object]:
     if isinstance(loaded, trimesh.Trimesh):
         return [loaded]
     if isinstance(loaded, trimesh.PointCloud):
-        raise ModelLoadError(f"{path}: holds a point cloud without triangles, not a mesh")
+        raise ModelLoadError(f"{path}: holds a point cloud, not a mesh")
     raise ModelLoadError(f"{path}: holds no triangle mesh (trimesh read a {type(loaded).__name__})")
 
 
@@ -295,17 +305,22 @@ def _part_from_trimesh(mesh: object, rotation: NDArray[np.float64]) -> MeshPart 
     )
 
 
-def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = "z") -> Model3D:
+def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = "z",
+               max_points: int = DEFAULT_MAX_POINTS) -> Model3D:
     """Load one model from one file, or from several files that are its parts.
 
     Parameters
     ----------
     paths : path or sequence of paths
-        OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, STL or OFF. Several files are
-        merged into one model (e.g. a bottle's body, label and cork).
+        Meshes: OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, STL, OFF. Point clouds:
+        PLY without faces, PCD, XYZ/TXT/PTS columns, NPY. Several files are merged into one
+        model (e.g. a bottle's body, label and cork, or several scans).
     up : {'x', 'y', 'z', '-x', '-y', '-z'}
         The file's up axis; it is turned onto +Z so that polar angle 0 looks down on the
         object's top. GSO scans are ``'z'``, many OBJ exports (and glTF) ``'y'``.
+    max_points : int
+        Point clouds larger than this are voxel-downsampled to at most this many points (with
+        a :class:`~viewvote.pointcloud.PointCloudNoteWarning`).
 
     Returns
     -------
@@ -317,7 +332,7 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
     ------
     ModelLoadError
         A file that is missing, of an unsupported type, unreadable, without triangles or
-        with non-finite coordinates. The message names the file.
+        points, or with non-finite mesh coordinates. The message names the file.
 
     Warns
     -----
@@ -329,14 +344,19 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
         raise ModelLoadError("no model file given")
     rotation = rotation_to_z(up)
     parts: list[MeshPart] = []
+    clouds: list[PointCloud] = []
     for path in path_list:
         if not path.is_file():
             raise ModelLoadError(f"{path}: no such file")
-        if path.suffix.lower() not in MESH_SUFFIXES:
-            raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(MESH_SUFFIXES)}")
+        suffix = path.suffix.lower()
+        if suffix not in SUFFIXES:
+            raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
         if path.stat().st_size == 0:
             raise ModelLoadError(f"{path}: file is empty")
-        if path.suffix.lower() == ".obj":
+        if suffix in POINT_SUFFIXES or (suffix == ".ply" and _ply_has_no_faces(path)):
+            clouds.append(_rotated_cloud(_limited(read_point_cloud(path), max_points, path), rotation))
+            continue
+        if suffix == ".obj":
             for mtl, name in missing_textures(path):
                 warnings.warn(f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2)
         file_parts = [p for p in (_part_from_trimesh(m, rotation) for m in _trimesh_meshes(path)) if p is not None]
@@ -346,7 +366,29 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
             if not np.isfinite(part.vertices).all():
                 raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
         parts.extend(file_parts)
-    return normalise(Model3D(parts, tuple(str(p) for p in path_list), model_sha256(path_list), up))
+    return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), model_sha256(path_list), up))
+
+
+def _ply_has_no_faces(path: Path) -> bool:
+    """True for a PLY whose header declares no faces (a point cloud)."""
+    with open(path, "rb") as f:
+        header = f.read(4096).split(b"end_header")[0].decode("ascii", "replace")
+    faces = re.search(r"element\s+face\s+(\d+)", header)
+    return faces is None or int(faces.group(1)) == 0
+
+
+def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:
+    if len(cloud) <= max_points:
+        return cloud
+    small, side = voxel_downsample(cloud, max_points)
+    warnings.warn(f"{path}: {len(cloud)} points voxel-downsampled to {len(small)} (voxel {side:.4g} file units; "
+                  f"limit max_points={max_points})", PointCloudNoteWarning, stacklevel=3)
+    return small
+
+
+def _rotated_cloud(cloud: PointCloud, rotation: NDArray[np.float64]) -> PointCloud:
+    normals = None if cloud.normals is None else (cloud.normals @ rotation.T).astype(np.float32)
+    return PointCloud((cloud.points.astype(np.float64) @ rotation.T).astype(np.float32), cloud.colors, normals)
 
 
 def normalise(model: Model3D) -> Model3D:
@@ -361,6 +403,8 @@ def normalise(model: Model3D) -> Model3D:
         part.vertices = ((part.vertices - center) / radius).astype(np.float32)
         lengths = np.linalg.norm(part.normals, axis=1, keepdims=True)
         part.normals = np.divide(part.normals, lengths, out=np.zeros_like(part.normals), where=lengths > 0)
+    for cloud in model.clouds:
+        cloud.points = ((cloud.points - center) / radius).astype(np.float32)
     model.scale = 1.0 / radius
     model.offset = center
     return model

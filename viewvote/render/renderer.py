@@ -21,9 +21,10 @@ from ..camera import crop_to_box, distance_for_fill, orthographic, perspective
 from ..errors import RenderError, SettingsError
 from ..model3d import Model3D
 from ..views import View
-from .shaders import MESH_FRAGMENT, MESH_VERTEX
+from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
 
 PROJECTIONS = ("perspective", "orthographic")
+SPLAT_SPACING_FACTOR = 2.5  # default splat radius / median point spacing
 LIGHTS = ("headlight", "above")
 
 
@@ -56,6 +57,12 @@ class RenderSettings:
         Background colour, RGB 0..255 (default white).
     msaa : int
         Multisample anti-aliasing samples (0 = off).
+    point_radius : float or None
+        Splat radius of point clouds, normalised model units (the model fits the unit sphere);
+        None: 2.5 x the cloud's median nearest-neighbour spacing, which closes the gaps of a
+        randomly sampled surface (1 x left holes that turned a mug into a 'vase').
+    point_size : float or None
+        Fixed splat diameter in pixels (screen-space splats) instead of ``point_radius``.
     """
 
     size: int | None = None
@@ -68,6 +75,8 @@ class RenderSettings:
     ambient: float = 0.35
     background: tuple[int, int, int] = (255, 255, 255)
     msaa: int = 4
+    point_radius: float | None = None
+    point_size: float | None = None
 
     def __post_init__(self) -> None:
         if self.projection not in PROJECTIONS:
@@ -82,6 +91,12 @@ class RenderSettings:
             raise SettingsError(f"ambient must be in [0, 1], got {self.ambient}")
         if self.crop_margin < 0:
             raise SettingsError(f"crop margin must be >= 0, got {self.crop_margin}")
+        if self.msaa < 0:
+            raise SettingsError(f"msaa samples must be >= 0, got {self.msaa}")
+        if self.point_radius is not None and not self.point_radius > 0:
+            raise SettingsError(f"point radius must be positive, got {self.point_radius}")
+        if self.point_size is not None and not self.point_size > 0:
+            raise SettingsError(f"point size must be positive, got {self.point_size}")
 
     def with_size(self, size: int) -> RenderSettings:
         """A copy with ``size`` set (used to default to the network's input size)."""
@@ -182,9 +197,12 @@ class Renderer:
                 "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
             ) from exc
         self.program = self.ctx.program(vertex_shader=MESH_VERTEX, fragment_shader=MESH_FRAGMENT)
+        self.point_program = self.ctx.program(vertex_shader=POINT_VERTEX, fragment_shader=POINT_FRAGMENT)
+        self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
         self._targets: dict[tuple[int, int], tuple[object, ...]] = {}
         self._model_ref: weakref.ref[Model3D] | None = None  # the last model uploaded, kept on the GPU
         self._parts: list[tuple[object, object, object, NDArray[np.float32], bool]] = []
+        self._clouds: list[tuple[object, object, bool, float]] = []
 
     def __enter__(self) -> Renderer:
         return self
@@ -228,15 +246,33 @@ class Renderer:
                 b.release()
             if texture is not None:
                 texture.release()
-        self._parts, self._model_ref = [], None
+        for vao, vbo, _, _ in self._clouds:
+            vao.release()
+            vbo.release()
+        self._parts, self._clouds, self._model_ref = [], [], None
 
     def _model_on_gpu(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
         """Upload ``model`` unless it is the one uploaded last (rendering it again is common)."""
         if self._model_ref is None or self._model_ref() is not model:
             self._free_model()
             self._parts = self._upload(model)
+            self._clouds = self._upload_clouds(model)
             self._model_ref = weakref.ref(model)
         return self._parts
+
+    def _upload_clouds(self, model: Model3D) -> list[tuple[object, object, bool, float]]:
+        """One VAO per point cloud: (vao, vbo, has normals, median point spacing)."""
+        from ..pointcloud import point_spacing
+
+        uploaded = []
+        for cloud in model.clouds:
+            n = len(cloud)
+            normals = cloud.normals if cloud.normals is not None else np.zeros((n, 3), np.float32)
+            data = np.hstack([cloud.points, normals, cloud.colors.astype(np.float32) / 255.0]).astype(np.float32)
+            vbo = self.ctx.buffer(data.tobytes())
+            vao = self.ctx.vertex_array(self.point_program, [(vbo, "3f 3f 4f", "in_position", "in_normal", "in_color")])
+            uploaded.append((vao, vbo, cloud.normals is not None, point_spacing(cloud.points)))
+        return uploaded
 
     def _upload(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
         ctx = self.ctx
@@ -291,7 +327,6 @@ class Renderer:
         parts = self._model_on_gpu(model)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE)
-        self.program["u_ambient"].value = settings.ambient
         for start in range(0, len(views), batch_size):
             chunk = list(views[start:start + batch_size])
             images = np.empty((len(chunk), size, size, 3), np.uint8)
@@ -308,11 +343,15 @@ class Renderer:
                     proj = crop_to_box(lo, hi, settings.crop_margin) @ proj
                 mvp = proj @ view_m
                 light = np.array([0.0, 0.0, 1.0]) if settings.light == "headlight" else view_m[:3, :3] @ np.array([0.0, 0.0, 1.0])
-                self.program["u_mvp"].write(mvp.T.astype("f4").tobytes())
-                self.program["u_view"].write(view_m.T.astype("f4").tobytes())
-                self.program["u_light_dir"].value = tuple(float(x) for x in light / np.linalg.norm(light))
+                light_dir = tuple(float(x) for x in light / np.linalg.norm(light))
+                for program in (self.program, self.point_program):
+                    program["u_mvp"].write(mvp.T.astype("f4").tobytes())
+                    program["u_view"].write(view_m.T.astype("f4").tobytes())
+                    program["u_light_dir"].value = light_dir
+                    program["u_ambient"].value = settings.ambient
+                self.point_program["u_radius_scale"].value = float(proj[1, 1] * size / 2)
                 fbo = draw if draw is not None else resolve
-                self._draw(fbo, parts, background)
+                self._draw(fbo, parts, background, settings)
                 if draw is not None:
                     ctx.copy_framebuffer(resolve, draw)
                 rgba = np.frombuffer(resolve.read(components=4, alignment=1), np.uint8).reshape(size, size, 4)[::-1]
@@ -321,13 +360,13 @@ class Renderer:
                     masks[i] = rgba[..., 3] >= 128
                 if depths is not None:
                     if depth_target is not resolve:
-                        self._draw(depth_target, parts, background)
+                        self._draw(depth_target, parts, background, settings)
                     z = np.frombuffer(depth_target.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(size, size)[::-1]
                     depths[i] = linear_depth(z, proj)
             yield RenderBatch(chunk, images, masks, depths, distances)
 
     def _draw(self, fbo: object, parts: list[tuple[object, object, object, NDArray[np.float32], bool]],
-              background: tuple[float, ...]) -> None:
+              background: tuple[float, ...], settings: RenderSettings) -> None:
         fbo.use()
         fbo.clear(*background, 0.0, depth=1.0)
         for vao, _, texture, base_color, textured in parts:
@@ -337,6 +376,11 @@ class Renderer:
                 texture.use(0)
                 self.program["u_texture"].value = 0
             vao.render()
+        for vao, _, has_normals, spacing in self._clouds:
+            self.point_program["u_has_normals"].value = has_normals
+            self.point_program["u_radius"].value = float(settings.point_radius or SPLAT_SPACING_FACTOR * spacing)
+            self.point_program["u_pixel_size"].value = float(settings.point_size or 0.0)
+            vao.render(mode=self.ctx.POINTS)
 
 
 def linear_depth(z_window: NDArray[np.float32], proj: NDArray[np.float64]) -> NDArray[np.float32]:

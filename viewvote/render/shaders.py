@@ -45,3 +45,50 @@ void main() {
     f_color = vec4(clamp(rgb, 0.0, 1.0), 1.0);
 }
 """
+
+# Point clouds as round splats facing the camera. The size is in pixels: either fixed
+# (u_pixel_size > 0) or the projection of a world-space radius, which needs w_clip
+# (the eye depth for perspective, 1 for orthographic).
+POINT_VERTEX = """
+#version 330
+uniform mat4 u_mvp;
+uniform mat4 u_view;
+uniform float u_radius;        // splat radius, normalised model units
+uniform float u_radius_scale;  // P[1][1] * viewport height / 2
+uniform float u_pixel_size;    // > 0: fixed diameter in pixels
+in vec3 in_position;
+in vec3 in_normal;
+in vec4 in_color;
+out vec3 v_normal;
+out vec3 v_position;
+out vec4 v_color;
+void main() {
+    gl_Position = u_mvp * vec4(in_position, 1.0);
+    gl_PointSize = u_pixel_size > 0.0 ? u_pixel_size : max(1.0, 2.0 * u_radius * u_radius_scale / gl_Position.w);
+    v_normal = mat3(u_view) * in_normal;
+    v_position = (u_view * vec4(in_position, 1.0)).xyz;
+    v_color = in_color;
+}
+"""
+
+POINT_FRAGMENT = """
+#version 330
+uniform vec3 u_light_dir;
+uniform float u_ambient;
+uniform bool u_has_normals;
+in vec3 v_normal;
+in vec3 v_position;
+in vec4 v_color;
+out vec4 f_color;
+void main() {
+    vec2 d = gl_PointCoord * 2.0 - 1.0;
+    if (dot(d, d) > 1.0) discard;
+    float light = 1.0;
+    if (u_has_normals) {
+        vec3 n = normalize(v_normal);
+        if (dot(n, -v_position) < 0.0) n = -n;
+        light = u_ambient + (1.0 - u_ambient) * max(dot(n, u_light_dir), 0.0);
+    }
+    f_color = vec4(clamp(v_color.rgb * light, 0.0, 1.0), 1.0);
+}
+"""

@@ -104,12 +104,12 @@ def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_siz
         ai += [v.azimuth_index for v in batch.views]
         pi += [v.polar_index for v in batch.views]
     probabilities = np.concatenate(probs) if probs else np.zeros((0, len(network.labels)), np.float32)
-    return Predictions(probabilities, network.labels, network.name, network.spec.weights_id,
+    return Predictions(probabilities, network.labels, network.name, network.weights_id,
                        np.asarray(az, float), np.asarray(po, float), np.asarray(ai, np.int64), np.asarray(pi, np.int64))
 
 
 def classify_images(network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = 32) -> Predictions:
     """Classify plain images (photos, negatives): (N, H, W, 3) uint8 or a list of RGB arrays."""
     n = len(images)
-    return Predictions(network.predict_proba(images, batch_size), network.labels, network.name, network.spec.weights_id,
+    return Predictions(network.predict_proba(images, batch_size), network.labels, network.name, network.weights_id,
                        np.full(n, np.nan), np.full(n, np.nan), np.full(n, -1, np.int64), np.full(n, -1, np.int64))

@@ -130,7 +130,7 @@ def aggregate(predictions: Predictions, target: str | Sequence[str] | None = Non
 
 def _fingerprint(model: Model3D, sphere: ViewSphere, render: RenderSettings, network: Network) -> str:
     key = {"model": model.sha256, "up": model.up, "views": sphere.to_dict(), "render": render.to_dict(),
-           "network": network.name, "weights": network.spec.weights_id}
+           "network": network.name, "weights": network.weights_id}
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -238,13 +238,13 @@ def classify_model(
     timings["render_classify_s"] = time.perf_counter() - t2
 
     probabilities = np.concatenate(chunks) if chunks else np.zeros((0, len(net.labels)), np.float32)
-    predictions = Predictions(probabilities, net.labels, net.name, net.spec.weights_id,
+    predictions = Predictions(probabilities, net.labels, net.name, net.weights_id,
                               np.array([v.azimuth for v in view_list]), np.array([v.polar for v in view_list]),
                               np.array([v.azimuth_index for v in view_list]), np.array([v.polar_index for v in view_list]))
     agg = aggregate(predictions, target)
     timings["total_s"] = time.perf_counter() - t0
     result = ClassificationResult(
-        predictions=predictions, network=net.name, weights_id=net.spec.weights_id,
+        predictions=predictions, network=net.name, weights_id=net.weights_id,
         model={"source": list(mesh.source), "sha256": mesh.sha256, "up": mesh.up, "n_vertices": mesh.n_vertices,
                "n_faces": mesh.n_faces, "textured": mesh.is_textured},
         views=sphere.to_dict(), render=settings.to_dict(), timings=timings, **agg)

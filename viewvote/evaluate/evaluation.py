@@ -33,6 +33,7 @@ from ..errors import SettingsError, ViewvoteError
 from ..io import write_atomic, write_json_atomic, write_npz_atomic
 from ..model3d import UP_AXES, Model3D, load_model, model_sha256
 from ..networks import Network, get_network, get_network_spec, resolve_target
+from ..networks.registry import explicit_weights_id
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..store import ResultStore, RunRecord, cache_key
 from ..views import ViewSphere
@@ -260,7 +261,7 @@ class PredictionCache:
 
     def _weights_id(self, name: str) -> str:
         weights = self.weights.get(name)
-        return f"file:{Path(weights).name}" if weights else get_network_spec(name).weights_id
+        return explicit_weights_id(weights) if weights else get_network_spec(name).weights_id
 
     def thumbnails_path(self, key: str) -> Path:
         return self.store.predictions_dir / f"thumbnails-{key[:32]}.npz"

@@ -1,12 +1,47 @@
-"""Label sets of the networks, and resolving a user's target names to class indices."""
+"""Label sets of the networks, and resolving a user's target names to class indices.
+
+A target is one or more names: a string holds several separated by commas
+(``'coffee mug, cup'``), a sequence one per item. Each name is resolved on its own, by the first
+rule that matches:
+
+1. **exact** -- a class name, compared with underscores as spaces; a case-sensitive match wins
+   (``'Cardigan'`` is the dog, ``'cardigan'`` the sweater), else case-insensitive. A name also
+   matches the classes :func:`unique_labels` suffixed (``'crane'`` -> ``'crane [134]'``, ``'crane [517]'``).
+2. **wnid** -- an ImageNet WNID (``'n03063599'``) of a class.
+3. **synonym** -- a WordNet lemma of a class's synset (``'polar bear'`` -> ice bear,
+   ``'Tinca tinca'`` -> tench); plurals work (``'polar bears'``).
+4. **hyponym** -- every class below a WordNet sense of the name (or of a WNID that is not a class):
+   ``'bear'`` -> the four bear species, ``'dog'`` -> the 118 breeds, ``'n02084071'`` -> the same.
+   All noun senses count, so a name with several may match unrelated classes; give the WNID of one
+   sense to pick it.
+
+Exact class names win over the hierarchy: ``'pot'`` is the class pot (flowerpot). Prefix a name with
+``all:`` to ask for the hierarchy as well: ``'all:pot'`` is pot plus caldron, coffeepot, teapot
+(everything below any sense of "pot" and below the matched classes).
+
+Rules 2-4 need the label set's WNIDs (:data:`LABEL_WNIDS`; ImageNet-1k's come from timm) and
+3-4 WordNet 3.0 (:mod:`.wordnet`, Debian ``wordnet-base``); exact names work without either.
+"""
 
 from __future__ import annotations
 
+import re
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
-from ..errors import unknown_name
+from ..errors import SettingsError, UnknownNameError, ViewvoteError, closest_names, unknown_name
+from . import wordnet
+
+if TYPE_CHECKING:
+    from nltk.corpus.reader.wordnet import Synset
+
+HIERARCHY_PREFIX = "all:"
+"""Prefix of a target name that asks for the classes below it too, even when it is a class."""
+
+_UNIQUE_SUFFIX = re.compile(r" \[\d+\]$")
 
 
 def unique_labels(names: Sequence[str]) -> tuple[str, ...]:
@@ -27,27 +62,340 @@ def imagenet_1k_labels() -> tuple[str, ...]:
     return unique_labels(_IMAGENET_CATEGORIES)
 
 
-LABEL_SETS = {"imagenet-1k": imagenet_1k_labels}
+LABEL_SETS: dict[str, Callable[[], tuple[str, ...]]] = {"imagenet-1k": imagenet_1k_labels}
 
 
 def get_labels(label_set: str) -> tuple[str, ...]:
     """Class names of a named label set (e.g. ``'imagenet-1k'``)."""
+    if label_set not in LABEL_SETS:  # the zoo modules register their label sets on import
+        from .registry import load_zoo
+
+        load_zoo()
     if label_set not in LABEL_SETS:
         raise unknown_name("label set", label_set, LABEL_SETS)
     return LABEL_SETS[label_set]()
 
 
-def resolve_target(target: str | Sequence[str], labels: Sequence[str]) -> list[int]:
+# --------------------------------------------------------------------------------------------
+# WNIDs of label sets
+
+
+@lru_cache(maxsize=None)
+def timm_imagenet_wnids(subset: str = "imagenet-1k") -> tuple[str, ...]:
+    """WNIDs of an ImageNet subset in class-index order, from the lists timm ships.
+
+    Parameters
+    ----------
+    subset : str
+        A subset timm's :class:`~timm.data.ImageNetInfo` knows: ``'imagenet-1k'``,
+        ``'imagenet-21k-goog'`` (21843), ``'imagenet-21k-miil'``, ``'imagenet-22k'``, ``'imagenet-12k'`` ...
+
+    Raises
+    ------
+    ViewvoteError
+        timm is not installed.
+    """
+    try:
+        from timm.data import ImageNetInfo
+    except ImportError as error:
+        raise ViewvoteError(f"the WNIDs of {subset} come from timm, which is missing: pip install timm ({error})") from None
+    return tuple(ImageNetInfo(subset).label_names())
+
+
+def imagenet_1k_wnids() -> tuple[str, ...]:
+    """WNIDs of the 1000 ImageNet-1k classes in index order (``[0]`` is tench, ``n01440764``)."""
+    return timm_imagenet_wnids("imagenet-1k")
+
+
+LABEL_WNIDS: dict[str, Callable[[], Sequence[str]]] = {"imagenet-1k": imagenet_1k_wnids}
+"""Label set name -> function returning its classes' WNIDs in index order.
+
+A label set registered here (with its names in :data:`LABEL_SETS`) gets WNID, synonym and
+hierarchy matching. Register e.g. ``LABEL_WNIDS['imagenet-21k'] = partial(timm_imagenet_wnids,
+'imagenet-21k-goog')`` beside ``LABEL_SETS['imagenet-21k']``.
+"""
+
+
+def label_set_of(labels: Sequence[str], label_set: str | None = None) -> str | None:
+    """The label set with WNIDs that ``labels`` belong to, or ``None``.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The network's class names.
+    label_set : str, optional
+        The label set the caller knows (``NetworkSpec.label_set``). Without it the labels are
+        compared with every label set in :data:`LABEL_WNIDS` whose names are registered.
+
+    Returns
+    -------
+    str or None
+        ``None`` when the labels carry no WNIDs (COCO, zero-shot prompts, an unknown list).
+    """
+    if label_set is not None:
+        return label_set if label_set in LABEL_WNIDS else None
+    labels = tuple(labels)
+    for name in LABEL_WNIDS:
+        if name in LABEL_SETS:
+            try:
+                if get_labels(name) == labels:
+                    return name
+            except (ImportError, ViewvoteError):
+                continue
+    return None
+
+
+@lru_cache(maxsize=None)
+def _wnid_index(label_set: str) -> dict[str, int]:
+    """WNID -> class index of a label set in :data:`LABEL_WNIDS`."""
+    return {wnid: i for i, wnid in enumerate(LABEL_WNIDS[label_set]())}
+
+
+@dataclass(frozen=True)
+class _Hierarchy:
+    """A label set's classes within WordNet.
+
+    Attributes
+    ----------
+    below : dict
+        WNID of a class or of any of its hypernyms -> indices of the classes at or below it.
+    words : tuple of str
+        The lemmas of those synsets, for suggestions.
+    """
+
+    below: dict[str, tuple[int, ...]]
+    words: tuple[str, ...]
+
+
+@lru_cache(maxsize=None)
+def _hierarchy(label_set: str) -> _Hierarchy:
+    """Build (once) the inverted hypernym index of a label set; reads WordNet."""
+    memo: dict[str, frozenset[str]] = {}
+    seen: dict[str, Synset] = {}
+    below: dict[str, list[int]] = {}
+    for wnid, index in _wnid_index(label_set).items():
+        synset = wordnet.synset_of_wnid(wnid)
+        if synset is None:  # a few ImageNet-21k ids are not WordNet 3.0 synsets
+            continue
+        for ancestor in wordnet.hypernym_wnids(synset, memo, seen):
+            below.setdefault(ancestor, []).append(index)
+    words = dict.fromkeys(w for key in below for w in wordnet.lemma_names(seen[key]))
+    return _Hierarchy({k: tuple(sorted(v)) for k, v in below.items()}, tuple(words))
+
+
+# --------------------------------------------------------------------------------------------
+# Matching
+
+
+@dataclass(frozen=True)
+class Match:
+    """One class a target name resolved to, and how.
+
+    Attributes
+    ----------
+    name : str
+        The name as given (without the ``all:`` prefix).
+    index : int
+        Class index.
+    label : str
+        Class name.
+    how : str
+        ``'exact'``, ``'wnid'``, ``'synonym'`` or ``'hyponym'``.
+    via : str or None
+        The WordNet synset it matched through (``'bear.n.01 (n02131653)'``), for synonyms and hyponyms.
+    wnid : str or None
+        The class's WNID, where the label set has them.
+    """
+
+    name: str
+    index: int
+    label: str
+    how: str
+    via: str | None = None
+    wnid: str | None = None
+
+    @property
+    def text(self) -> str:
+        """One line for the CLI: ``"'bear' -> brown bear (hyponym of bear.n.01 (n02131653))"``."""
+        how = {"exact": "exact class name", "wnid": "WNID", "synonym": f"WordNet synonym: {self.via}",
+               "hyponym": f"hyponym of {self.via}"}[self.how]
+        return f"{self.name!r} -> {self.label} ({how})"
+
+
+def _spaced(text: str) -> str:
+    """Underscores as spaces, runs of white space as one space, stripped."""
+    return " ".join(text.replace("_", " ").split())
+
+
+def _exact_classes(name: str, labels: Sequence[str]) -> list[int]:
+    """Classes named ``name``: case-sensitive matches if any, else case-insensitive ones."""
+    forms = [(_spaced(label), _spaced(_UNIQUE_SUFFIX.sub("", label))) for label in labels]
+    key = _spaced(name)
+    hits = [i for i, form in enumerate(forms) if key in form]
+    if not hits:
+        key = key.lower()
+        hits = [i for i, (full, base) in enumerate(forms) if key in (full.lower(), base.lower())]
+    return hits
+
+
+def _target_names(target: str | Sequence[str], labels: Sequence[str]) -> list[str]:
+    """Split a target into names: a string at commas (unless the whole string is a class name)."""
+    if isinstance(target, str):
+        names = [target] if _exact_classes(target, labels) else target.split(",")
+    else:
+        names = list(target)
+    names = [n.strip() for n in names if n.strip()]
+    if not names:
+        raise SettingsError("empty target: give a class name, a WNID or several separated by commas")
+    return names
+
+
+def _split_prefix(name: str) -> tuple[str, bool]:
+    """``'all:pot'`` -> ``('pot', True)``; ``'pot'`` -> ``('pot', False)``."""
+    if name[: len(HIERARCHY_PREFIX)].lower() == HIERARCHY_PREFIX:
+        return name[len(HIERARCHY_PREFIX):].strip(), True
+    return name, False
+
+
+def _wordnet_missing_error(name: str, labels: Sequence[str]) -> UnknownNameError | None:
+    """The error for a name that needs WordNet when WordNet is missing, else ``None``."""
+    reason = wordnet.missing_reason()
+    if reason is None:
+        return None
+    suggestions = closest_names(name, labels)
+    hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
+    return wordnet.WordNetUnavailableError(
+        f"unknown class {name!r}: it is not a class name, and synonyms, WNIDs and hypernyms need WordNet ({reason}); "
+        f"exact class names work without it{hint}")
+
+
+def _synsets_of(name: str) -> list[Synset]:
+    """The WordNet noun synsets a name or WNID stands for."""
+    if wordnet.is_wnid(name):
+        synset = wordnet.synset_of_wnid(name)
+        return [synset] if synset is not None else []
+    return wordnet.noun_synsets(name)
+
+
+def _synonyms(name: str, synsets: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
+    """Rule 3: the classes that are one of ``synsets``."""
+    wnids, index_of = LABEL_WNIDS[label_set](), _wnid_index(label_set)
+    hits = [(index_of[wordnet.wnid_of(s)], s) for s in synsets if wordnet.wnid_of(s) in index_of]
+    return [Match(name, i, labels[i], "synonym", wordnet.synset_text(s), wnids[i]) for i, s in hits]
+
+
+def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
+    """Rule 4: the classes strictly below any of the synsets ``roots``."""
+    wnids, below = LABEL_WNIDS[label_set](), _hierarchy(label_set).below
+    return [Match(name, i, labels[i], "hyponym", wordnet.synset_text(s), wnids[i])
+            for s in roots for i in below.get(wordnet.wnid_of(s), ()) if wnids[i] != wordnet.wnid_of(s)]
+
+
+def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label_set: str,
+                     everything: bool) -> list[Match]:
+    """Rules 2-4 for one name; with ``everything`` (``all:``) also the classes below ``exact`` ones."""
+    wnids, index_of = LABEL_WNIDS[label_set](), _wnid_index(label_set)
+    found = list(exact)
+    if wordnet.is_wnid(name) and name.lower() in index_of:
+        i = index_of[name.lower()]
+        found.append(Match(name, i, labels[i], "wnid", wnid=wnids[i]))
+        if not everything:
+            return found
+    error = _wordnet_missing_error(name, labels)
+    if error is not None:
+        if found:  # 'all:' without WordNet: the exact classes only
+            return found
+        raise error
+    synsets = _synsets_of(name)
+    if not wordnet.is_wnid(name):
+        found += _synonyms(name, synsets, labels, label_set)
+    if everything or not found:
+        roots = synsets + [s for m in found if (s := wordnet.synset_of_wnid(wnids[m.index])) is not None]
+        found += _hyponyms(name, roots, labels, label_set)
+    if not found:
+        raise _unknown_class(name, labels, label_set, synsets)
+    return found
+
+
+def _unknown_class(name: str, labels: Sequence[str], label_set: str, synsets: list[Synset]) -> UnknownNameError:
+    """An unknown name, with the closest class names and WordNet words that lead to classes."""
+    suggestions = closest_names(name, [*labels, *_hierarchy(label_set).words])
+    hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
+    if synsets:
+        senses = ", ".join(wordnet.synset_text(s) for s in synsets[:3])
+        known = f" (WordNet knows it as {senses}, but no class of {label_set} is one)"
+    else:
+        known = " (no WordNet 3.0 noun synset has this WNID)" if wordnet.is_wnid(name) else ""
+    return UnknownNameError(f"unknown class {name!r}{known}{hint}")
+
+
+def _dedupe(matches: list[Match]) -> list[Match]:
+    """Keep the first (strongest) match of each class."""
+    first: dict[int, Match] = {}
+    for m in matches:
+        first.setdefault(m.index, m)
+    return list(first.values())
+
+
+def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -> list[Match]:
+    """Resolve one target name (see the module docstring for the rules).
+
+    Parameters
+    ----------
+    name : str
+        A class name, a WNID or a WordNet word, optionally prefixed ``all:``.
+    labels : sequence of str
+        The network's class names.
+    label_set : str, optional
+        The name of the label set with WNIDs ``labels`` are; found by comparing if not given.
+
+    Raises
+    ------
+    UnknownNameError
+        The name matches no class (the message suggests the closest names);
+        :class:`~.wordnet.WordNetUnavailableError` if it might with WordNet installed.
+    """
+    name, everything = _split_prefix(name.strip())
+    exact = [] if wordnet.is_wnid(name) else [Match(name, i, labels[i], "exact") for i in _exact_classes(name, labels)]
+    if exact and not everything:
+        return exact
+    label_set = label_set_of(labels, label_set)
+    try:
+        wnids = LABEL_WNIDS[label_set]() if label_set else ()
+    except ViewvoteError as error:  # timm missing
+        if exact:
+            return exact
+        raise wordnet.WordNetUnavailableError(f"unknown class {name!r}: it is not a class name, and {error}; "
+                                              "exact class names work without it") from None
+    if len(wnids) != len(labels):  # no WNIDs, or labels that are not this set's
+        if exact:
+            return exact
+        raise unknown_name("class", name, labels)
+    exact = [Match(m.name, m.index, m.label, m.how, wnid=wnids[m.index]) for m in exact]
+    return sorted(_dedupe(_wordnet_matches(name, exact, labels, label_set, everything)),
+                  key=lambda m: (m.how != "exact", m.index))
+
+
+def match_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> list[Match]:
+    """All matches of all names of ``target``, in the order of the names."""
+    return [m for name in _target_names(target, labels) for m in match_name(name, labels, label_set)]
+
+
+def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> list[int]:
     """Class indices of one or more target names.
 
     Parameters
     ----------
     target : str or sequence of str
-        Class names, matched case-insensitively; a string may hold several separated by
-        commas (``'coffee mug, cup'``). A name matches a class exactly, or one of the
-        comma-separated synonyms torchvision packs into some names.
+        Names, each a class name (case-insensitive), a WNID (``'n03063599'``), a WordNet synonym of
+        a class or a word whose hyponyms are classes (``'dog'``); ``all:name`` adds the hierarchy
+        below a class name. A string may hold several names separated by commas
+        (``'coffee mug, cup'``). The rules are in this module's docstring.
     labels : sequence of str
         The network's class names.
+    label_set : str, optional
+        The label set ``labels`` are (``NetworkSpec.label_set``); if not given, found by comparing
+        ``labels`` with the label sets in :data:`LABEL_WNIDS`.
 
     Returns
     -------
@@ -56,18 +404,34 @@ def resolve_target(target: str | Sequence[str], labels: Sequence[str]) -> list[i
     Raises
     ------
     UnknownNameError
-        A name matches no class; the message suggests the closest class names.
+        A name matches no class; the message suggests the closest class names and WordNet words.
+        :class:`~.wordnet.WordNetUnavailableError` (a subclass) when the name is not a class name
+        and WordNet (Debian ``wordnet-base``) is missing.
+    SettingsError
+        The target holds no name.
     """
-    names = [t.strip() for t in (target.split(",") if isinstance(target, str) else target)]
-    names = [n for n in names if n]
-    if not names:
-        raise ValueError("empty target")
-    lowered = [label.lower() for label in labels]
-    found: set[int] = set()
-    for name in names:
-        key = name.lower()
-        hits = [i for i, label in enumerate(lowered) if label == key or label.split(" [")[0] == key]
-        if not hits:
-            raise unknown_name("class", name, labels)
-        found.update(hits)
-    return sorted(found)
+    return sorted({m.index for m in match_target(target, labels, label_set)})
+
+
+def describe_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> dict[str, object]:
+    """What ``target`` resolves to and how each class was matched, for the CLI to print.
+
+    Parameters
+    ----------
+    target, labels, label_set
+        As for :func:`resolve_target`.
+
+    Returns
+    -------
+    dict
+        ``target`` (as given, a list joined by ", "), ``label_set`` (with WNIDs, else None),
+        ``indices`` and ``classes`` (sorted by index, as :func:`resolve_target`), and ``matches``:
+        one dict per (name, class) with ``name``, ``index``, ``label``, ``how`` (exact / wnid /
+        synonym / hyponym), ``via`` (the synset), ``wnid`` and ``text`` (one printable line).
+    """
+    matches = match_target(target, labels, label_set)
+    indices = sorted({m.index for m in matches})
+    return {"target": target if isinstance(target, str) else ", ".join(target),
+            "label_set": label_set_of(labels, label_set),
+            "indices": indices, "classes": [labels[i] for i in indices],
+            "matches": [{**asdict(m), "text": m.text} for m in matches]}

@@ -96,13 +96,13 @@ def register_network(spec: NetworkSpec) -> NetworkSpec:
 
 def list_networks() -> list[str]:
     """Registered network names, sorted."""
-    _ensure_loaded()
+    load_zoo()
     return sorted(_REGISTRY)
 
 
 def get_network_spec(name: str) -> NetworkSpec:
     """The spec of a registered network; unknown names get the closest suggestions."""
-    _ensure_loaded()
+    load_zoo()
     key = name.strip().lower().replace("-", "_")
     if key not in _REGISTRY:
         raise unknown_name("network", name, _REGISTRY)
@@ -113,7 +113,8 @@ def get_network_spec(name: str) -> NetworkSpec:
 ZOO_MODULES = ("efficientnet_lite", "torchvision_zoo", "timm_zoo", "keras_zoo", "detectors", "clip_zoo")
 
 
-def _ensure_loaded() -> None:
+def load_zoo() -> None:
+    """Import every zoo module (each registers its networks and label sets)."""
     import importlib
     import importlib.util
 
@@ -143,14 +144,17 @@ class Network:
         Class names when they are chosen at build time (zero-shot models); default the spec's.
     runtime : str
         The runtime that executes it.
+    weights_id : str, optional
+        Identifies the weights in caches; default the spec's (see :func:`explicit_weights_id`).
     """
 
     def __init__(self, spec: NetworkSpec, runner: Runner, labels: tuple[str, ...] | None = None,
-                 runtime: str = "torch") -> None:
+                 runtime: str = "torch", weights_id: str | None = None) -> None:
         self.spec = spec
         self.runner = runner
         self.runtime = runtime
         self._labels = labels
+        self.weights_id = weights_id or spec.weights_id
 
     @property
     def name(self) -> str:
@@ -222,9 +226,23 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
     _configure_threads()
     spec = get_network_spec(name)
     built = spec.build(None if weights is None else os.fspath(weights), **options)
+    weights_id = explicit_weights_id(weights) if weights is not None else None
+    if options.get("random_weights"):
+        weights_id = "random"
     if isinstance(built, Runner):
-        return Network(spec, built, getattr(built, "labels", None), runtime=getattr(built, "runtime", "torch"))
-    return Network(spec, make_runner(built, spec, runtime, device or default_device()), runtime=runtime)
+        return Network(spec, built, getattr(built, "labels", None), getattr(built, "runtime", "torch"), weights_id)
+    return Network(spec, make_runner(built, spec, runtime, device or default_device()), runtime=runtime, weights_id=weights_id)
+
+
+def explicit_weights_id(path: str | os.PathLike[str]) -> str:
+    """``'file:<name>:<sha256 prefix>'`` of a weights file: caches keep results of other weights apart."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return f"file:{os.path.basename(os.fspath(path))}:{digest.hexdigest()[:16]}"
 
 
 def _configure_threads() -> None:

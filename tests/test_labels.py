@@ -1,0 +1,156 @@
+"""Target names -> classes: exact names, WNIDs, WordNet synonyms and hypernyms.
+
+Real ImageNet-1k labels (torchvision), real WNIDs (timm) and the real WordNet 3.0 database of
+Debian's wordnet-base, read through nltk.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+from pathlib import Path
+
+import pytest
+
+from viewvote import UnknownNameError
+from viewvote.networks import imagenet_1k_labels, wordnet
+from viewvote.networks.labels import (
+    LABEL_WNIDS,
+    describe_target,
+    imagenet_1k_wnids,
+    label_set_of,
+    resolve_target,
+    unique_labels,
+)
+
+BEARS = {"brown bear", "American black bear", "ice bear", "sloth bear"}
+
+
+@pytest.fixture(scope="module")
+def labels() -> tuple[str, ...]:
+    reason = wordnet.missing_reason()
+    if reason is not None:
+        pytest.fail(f"these tests read the real WordNet: {reason}")
+    return imagenet_1k_labels()
+
+
+def classes(target, labels, **kwargs) -> set[str]:
+    return {labels[i] for i in resolve_target(target, labels, **kwargs)}
+
+
+def test_wnids_are_in_torchvision_index_order(labels):
+    wnids = imagenet_1k_wnids()
+    assert len(wnids) == len(set(wnids)) == 1000 and LABEL_WNIDS["imagenet-1k"]() == wnids
+    assert wnids[0] == "n01440764" and wnids[labels.index("coffee mug")] == "n03063599"
+    assert all(wordnet.synset_of_wnid(w) is not None for w in wnids)  # all are WordNet 3.0 noun synsets
+    assert wordnet.synset_of_wnid(wnids[labels.index("ice bear")]).name() == "ice_bear.n.01"
+    assert wordnet.synset_of_wnid(wnids[labels.index("golden retriever")]).name() == "golden_retriever.n.01"
+    assert label_set_of(labels) == "imagenet-1k" and label_set_of(["cup", "bottle"]) is None
+
+
+def test_reads_the_debian_database_with_nltk(labels):
+    wn = wordnet.get_wordnet()
+    assert wn is wordnet.get_wordnet() and wn.get_version() == "3.0"
+    dog = wordnet.synset_of_wnid("n02084071")
+    assert dog.name() == "dog.n.01" and dog.lexname() == "noun.animal"
+    assert wordnet.synset_of_wnid("n03063599").lexname() == "noun.artifact"
+    assert wordnet.synset_of_wnid("n03063598") is None and wordnet.synset_of_wnid("cup") is None
+    man = Path("/usr/share/man/man5/lexnames.5WN.gz")  # the lexnames(5WN) table of wordnet-base
+    if man.is_file():
+        rows = re.findall(r"^(\d\d)\t(\S+)", gzip.open(man, "rt").read(), re.MULTILINE)
+        assert tuple(name for _, name in rows) == wordnet.LEXNAMES
+
+
+def test_apple_is_granny_smith(labels):
+    d = describe_target("apple", labels)
+    assert d["classes"] == ["Granny Smith"] and d["label_set"] == "imagenet-1k"
+    assert d["matches"][0]["how"] == "hyponym" and d["matches"][0]["via"].startswith("apple.n.01")
+
+
+def test_bottle_is_the_bottles_wordnet_lists(labels):
+    assert classes("bottle", labels) == {"beer bottle", "pill bottle", "pop bottle", "water bottle", "wine bottle",
+                                         "water jug", "whiskey jug"}
+    assert classes("jug", labels) == {"water jug", "whiskey jug"}
+
+
+def test_bear_is_the_four_bears_not_the_teddy(labels):
+    assert classes("bear", labels) == classes("Bears", labels) == BEARS
+    assert classes("teddy bear", labels) == {"teddy"}  # a WordNet synonym of the class 'teddy'
+    assert classes("polar bear", labels) == classes("polar bears", labels) == {"ice bear"}
+
+
+def test_dog_is_the_118_breeds(labels):
+    dogs = resolve_target("dog", labels)
+    assert dogs == list(range(151, 269))  # ImageNet's block of dog classes
+    assert {"golden retriever", "Chihuahua", "Great Dane"} <= {labels[i] for i in dogs}
+    assert not {"grey wolf", "red fox", "hotdog", "tabby"} & {labels[i] for i in dogs}
+    assert resolve_target("n02084071", labels) == dogs  # dog.n.01 by its WNID
+
+
+def test_wnid_targets(labels):
+    mug, cup = labels.index("coffee mug"), labels.index("cup")
+    assert resolve_target("n03063599", labels) == resolve_target("N03063599 ", labels) == [mug]
+    assert resolve_target("n03063599, n07930864", labels) == sorted([mug, cup])
+    assert describe_target(["n03063599"], labels)["matches"][0]["how"] == "wnid"
+
+
+def test_several_targets_mix_kinds(labels):
+    assert classes("bear, apple, coffee mug", labels) == BEARS | {"Granny Smith", "coffee mug"}
+    assert classes(["bear", "n07930864", "Tinca tinca"], labels) == BEARS | {"cup", "tench"}
+    assert resolve_target("bear, brown bear", labels) == resolve_target("bear", labels)  # no repeats
+
+
+def test_exact_class_names_win_over_the_hierarchy(labels):
+    assert classes("pot", labels) == {"pot"}
+    assert classes("all:pot", labels) == {"pot", "caldron", "coffeepot", "teapot"}
+    assert classes("cup", labels) == {"cup"} and resolve_target("crane", labels) == [517]
+    assert classes("Cardigan", labels) == {"Cardigan"} and classes("cardigan", labels) == {"cardigan"}
+    assert classes("CARDIGAN", labels) == {"Cardigan", "cardigan"}
+    assert classes("coffee_mug", labels) == {"coffee mug"}
+    assert classes("mug", labels) == {"coffee mug"}  # not a class: coffee mug is a hyponym of mug.n.04
+
+
+def test_unknown_names_suggest_classes_and_wordnet_words(labels):
+    with pytest.raises(UnknownNameError, match="'frying pan'"):
+        resolve_target("fryingpan", labels)
+    with pytest.raises(UnknownNameError, match=r"beer\.n\.01.*'beer bottle'"):
+        resolve_target("beer", labels)  # WordNet knows it; no class is a beer
+    with pytest.raises(UnknownNameError, match="dog"):
+        resolve_target("dgo", labels)  # suggestions include words that lead to classes
+    with pytest.raises(UnknownNameError, match="no WordNet 3.0 noun synset"):
+        resolve_target("n12345678", labels)
+    with pytest.raises(ValueError, match="empty target"):
+        resolve_target(" , ", labels)
+
+
+def test_describe_target_says_how_each_class_matched(labels):
+    d = describe_target("bear, cup, polar bear", labels)
+    assert d["target"] == "bear, cup, polar bear" and set(d["classes"]) == BEARS | {"cup"}
+    assert d["indices"] == resolve_target("bear, cup, polar bear", labels)
+    how = {(m["name"], m["label"]): m["how"] for m in d["matches"]}
+    assert how[("cup", "cup")] == "exact" and how[("polar bear", "ice bear")] == "synonym"
+    assert how[("bear", "sloth bear")] == "hyponym"
+    bear = next(m for m in d["matches"] if m["label"] == "brown bear")
+    assert bear["wnid"] == "n02132136" and bear["text"] == "'bear' -> brown bear (hyponym of bear.n.01 (n02131653))"
+
+
+def test_without_wordnet_exact_names_still_work(labels, tmp_path, monkeypatch):
+    monkeypatch.setenv("WNSEARCHDIR", str(tmp_path))  # a folder without the database
+    assert not wordnet.wordnet_available()
+    assert resolve_target("coffee mug, cup", labels) == sorted([labels.index("coffee mug"), labels.index("cup")])
+    assert resolve_target("n03063599", labels) == [labels.index("coffee mug")]  # class WNIDs need no WordNet
+    with pytest.raises(wordnet.WordNetUnavailableError, match="apt-get install wordnet-base") as info:
+        resolve_target("bear", labels)
+    message = str(info.value)
+    assert isinstance(info.value, UnknownNameError) and "\n" not in message
+    assert "exact class names work without it" in message and "'brown bear'" in message  # closest class names
+    assert classes("all:pot", labels) == {"pot"}
+
+
+def test_labels_without_wnids_match_exactly():
+    labels = unique_labels(["cup", "bottle", "crane", "crane"])
+    assert resolve_target("Bottle", labels) == [1] and resolve_target("crane", labels) == [2, 3]
+    with pytest.raises(UnknownNameError, match="'bottle'") as info:
+        resolve_target("bottel", labels)
+    assert not isinstance(info.value, wordnet.WordNetUnavailableError)
+    assert describe_target("cup", labels)["label_set"] is None

@@ -111,3 +111,21 @@ def test_evaluate_runs_and_report(mug_path, tmp_path):
     proc = run("runs", "show", "nosuchrun", "--store", str(store), check=False)
     assert proc.returncode == 2 and proc.stderr.startswith("viewvote: error: unknown run id 'nosuchrun'")
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_offline_missing_weights_is_one_clear_line(mug_path, tmp_path, monkeypatch):
+    monkeypatch.setenv("VIEWVOTE_OFFLINE", "1")
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
+    proc = run("classify", str(mug_path), "--network", "resnet50", "--azimuth-step", "120", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    (line,) = [x for x in proc.stderr.splitlines() if x.strip()]
+    assert line.startswith("viewvote: error: resnet50: weights file resnet50-11ad3fa6.pth is not in ")
+    assert str(tmp_path / "torch") in line and "--weights PATH" in line
+
+
+def test_networks_list_shows_weight_status():
+    out = run("networks", "list").stdout
+    lines = {line.split()[0]: line for line in out.splitlines()[1:-1]}
+    assert lines["efficientnet_lite0"].rstrip().endswith("present")
+    assert "keras_nasnetlarge" in lines and "maskrcnn_resnet50_fpn" in lines and "clip_vit_b32" in lines
+    assert "resnetv2_50x1_bit.goog_in21k" in lines and " 21843 " in lines["resnetv2_50x1_bit.goog_in21k"]

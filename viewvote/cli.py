@@ -180,11 +180,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_networks(args: argparse.Namespace) -> int:
     from .networks import describe
 
+    if args.networks_command == "fetch":
+        from .networks.weights import fetch
+
+        for name in args.names:
+            print(f"{name}: {fetch(name)}")
+        return 0
     rows = describe()
-    print(f"{'name':22s} {'display name':20s} {'input':>5s} {'classes':>7s} {'params':>8s}  weights")
+    if args.kind:
+        rows = [r for r in rows if r["kind"] == args.kind]
+    print(f"{'name':34s} {'display name':30s} {'kind':10s} {'input':>5s} {'classes':>7s} {'params':>8s}  weights")
     for r in rows:
-        print(f"{r['name']:22s} {r['display_name']:20s} {r['input_size']:5d} {r['num_classes']:7d} "
-              f"{r['num_params'] / 1e6:7.1f}M  {r['weights']}")
+        print(f"{r['name']:34s} {r['display_name']:30s} {r['kind']:10s} {r['input_size']:5d} {r['num_classes']:7d} "
+              f"{r['num_params'] / 1e6:7.1f}M  {r['availability']}")
+    print(f"{len(rows)} networks; weights: 'present' = on disk, 'would download' = fetched on first use when online")
     return 0
 
 
@@ -257,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_options(p)
     p.add_argument("--network", default="efficientnet_lite0", help="network name (see 'viewvote networks')")
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
-    p.add_argument("--target", default=None, help="expected class name(s), comma separated ('coffee mug, cup')")
+    p.add_argument("--target", default=None, help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
+                   "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
     p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")
@@ -309,8 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--store", default="viewvote.db", metavar="PATH")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("networks", help="list the registered networks")
-    p.set_defaults(func=cmd_networks)
+    p = sub.add_parser("networks", help="list the registered networks, or download their weights")
+    nets = p.add_subparsers(dest="networks_command", metavar="ACTION")
+    q = nets.add_parser("list", help="every network with its input, classes and whether its weights are here")
+    q.add_argument("--kind", choices=["classifier", "detector", "zero-shot"], default=None)
+    q = nets.add_parser("fetch", help="download weights into the library's cache (on a connected machine)")
+    q.add_argument("names", nargs="+", metavar="NAME")
+    p.set_defaults(func=cmd_networks, networks_command="list", kind=None)
     return parser
 
 

@@ -7,6 +7,9 @@ Adding a network is one call of :func:`register_network` with its spec (see
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import json
 import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -225,19 +228,24 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
 
     _configure_threads()
     spec = get_network_spec(name)
+    device = device or default_device()
+    if "device" in inspect.signature(spec.build).parameters:  # builders that return a ready runner
+        options.setdefault("device", device)
     built = spec.build(None if weights is None else os.fspath(weights), **options)
-    weights_id = explicit_weights_id(weights) if weights is not None else None
+    weights_id = explicit_weights_id(weights) if weights is not None else spec.weights_id
     if options.get("random_weights"):
         weights_id = "random"
     if isinstance(built, Runner):
-        return Network(spec, built, getattr(built, "labels", None), getattr(built, "runtime", "torch"), weights_id)
-    return Network(spec, make_runner(built, spec, runtime, device or default_device()), runtime=runtime, weights_id=weights_id)
+        labels = getattr(built, "labels", None)
+        if spec.kind == "zero-shot" and labels is not None:  # the prompts are part of what was computed
+            prompts = json.dumps([list(labels), list(getattr(built, "templates", []))])
+            weights_id += ":labels-" + hashlib.sha256(prompts.encode()).hexdigest()[:16]
+        return Network(spec, built, labels, getattr(built, "runtime", "torch"), weights_id)
+    return Network(spec, make_runner(built, spec, runtime, device), runtime=runtime, weights_id=weights_id)
 
 
 def explicit_weights_id(path: str | os.PathLike[str]) -> str:
     """``'file:<name>:<sha256 prefix>'`` of a weights file: caches keep results of other weights apart."""
-    import hashlib
-
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):

@@ -136,3 +136,14 @@ def test_torchvision_imports_after_a_gl_context_exists():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "ok"
+
+
+def test_releasing_another_renderer_keeps_this_one_working(renderer, frypan_path):
+    from viewvote import Renderer
+
+    views = SPHERE_SMALL.views()[:3]
+    before = render_views(load_model(frypan_path), views, RenderSettings(size=64), renderer=renderer).images
+    with Renderer() as other:
+        render_views(load_model(frypan_path), views, RenderSettings(size=64), renderer=other)
+    after = render_views(load_model(frypan_path), views, RenderSettings(size=64), renderer=renderer).images
+    assert np.array_equal(before, after)

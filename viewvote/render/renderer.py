@@ -175,6 +175,36 @@ def _preload_triton() -> None:
             pass
 
 
+# One OpenGL context per backend and process, shared by every Renderer: releasing a standalone
+# EGL context terminates the EGL display, which broke the other renderers' contexts.
+_CONTEXTS: dict[str | None, list] = {}  # backend -> [context, number of renderers using it]
+
+
+def _acquire_context(backend: str | None) -> object:
+    if backend not in _CONTEXTS:
+        import moderngl
+
+        _preload_triton()
+        try:
+            ctx = moderngl.create_standalone_context(backend=backend) if backend else moderngl.create_standalone_context()
+        except Exception as exc:
+            raise RenderError(
+                f"cannot create a headless OpenGL context ({exc}); install EGL and Mesa: "
+                "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
+            ) from exc
+        _CONTEXTS[backend] = [ctx, 0]
+    _CONTEXTS[backend][1] += 1
+    return _CONTEXTS[backend][0]
+
+
+def _release_context(backend: str | None) -> None:
+    entry = _CONTEXTS[backend]
+    entry[1] -= 1
+    if entry[1] == 0:
+        del _CONTEXTS[backend]
+        entry[0].release()
+
+
 class Renderer:
     """A headless OpenGL renderer; use as a context manager or call :meth:`release`.
 
@@ -182,20 +212,12 @@ class Renderer:
     ----------
     backend : str or None
         moderngl standalone backend; ``'egl'`` (default) runs without a display, on Mesa's
-        llvmpipe or on a GPU driver's EGL.
+        llvmpipe or on a GPU driver's EGL. Renderers of one backend share one context.
     """
 
     def __init__(self, backend: str | None = "egl") -> None:
-        import moderngl
-
-        _preload_triton()
-        try:
-            self.ctx = moderngl.create_standalone_context(backend=backend) if backend else moderngl.create_standalone_context()
-        except Exception as exc:
-            raise RenderError(
-                f"cannot create a headless OpenGL context ({exc}); install EGL and Mesa: "
-                "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
-            ) from exc
+        self._backend = backend
+        self.ctx = _acquire_context(backend)
         self.program = self.ctx.program(vertex_shader=MESH_VERTEX, fragment_shader=MESH_FRAGMENT)
         self.point_program = self.ctx.program(vertex_shader=POINT_VERTEX, fragment_shader=POINT_FRAGMENT)
         self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
@@ -212,13 +234,18 @@ class Renderer:
 
     def release(self) -> None:
         """Free the framebuffers, the uploaded model and the context."""
+        if self.ctx is None:
+            return
         self._free_model()
         for target in self._targets.values():
             for obj in target:
                 if obj is not None:
                     obj.release()
         self._targets.clear()
-        self.ctx.release()
+        self.program.release()
+        self.point_program.release()
+        _release_context(self._backend)
+        self.ctx = None
 
     @property
     def info(self) -> dict[str, str]:

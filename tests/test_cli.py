@@ -129,3 +129,15 @@ def test_networks_list_shows_weight_status():
     assert lines["efficientnet_lite0"].rstrip().endswith("present")
     assert "keras_nasnetlarge" in lines and "maskrcnn_resnet50_fpn" in lines and "clip_vit_b32" in lines
     assert "resnetv2_50x1_bit.goog_in21k" in lines and " 21843 " in lines["resnetv2_50x1_bit.goog_in21k"]
+
+
+def test_simulate_scans_then_reconstruct(mug_path, tmp_path):
+    scans = tmp_path / "scans"
+    out = run("simulate-scans", str(mug_path), "-o", str(scans), "--size", "128", "--n-scans", "12").stdout
+    assert "wrote 12 scans" in out and len(list(scans.glob("*.ply"))) == 12
+    report = run("reconstruct", str(scans), "-o", str(tmp_path / "mug.ply"), "--turntable-step", "30",
+                 "--report", str(tmp_path / "report.json")).stdout
+    assert "mesh (poisson)" in report and (tmp_path / "mug.ply").stat().st_size > 10_000
+    assert json.loads((tmp_path / "report.json").read_text())["scans"]
+    bad = run("reconstruct", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.ply"), check=False)
+    assert bad.returncode == 2 and bad.stderr.startswith("viewvote: error:") and not (tmp_path / "x.ply").exists()

@@ -257,6 +257,34 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_simulate_scans(args: argparse.Namespace) -> int:
+    from .reconstruct.pipeline import simulate_scans_to_dir
+    from .reconstruct.simulate import ScanSettings
+
+    offset = tuple(float(v) for v in args.table_offset.split(","))
+    if len(offset) != 2:
+        raise ViewvoteError(f"--table-offset {args.table_offset!r}: expected X,Y in metres")
+    settings = ScanSettings(n_scans=args.n_scans, size=args.size, fov=args.fov, elevation=args.elevation, noise=args.noise,
+                            outliers=args.outliers, angle_jitter=args.angle_jitter, table_offset=offset,
+                            table_cut=args.table_cut, unit=args.unit, up=args.up, seed=args.seed)
+    print(simulate_scans_to_dir(args.mesh, args.out, settings))
+    return 0
+
+
+def cmd_reconstruct(args: argparse.Namespace) -> int:
+    from .reconstruct.pipeline import reconstruct_files
+
+    options: dict[str, Any] = {"method": args.method, "poisson_depth": args.depth, "min_fitness": args.min_fitness,
+                               "orient": args.orient, "turntable": not args.no_turntable}
+    for name in ("voxel_size", "min_support", "max_points_per_scan"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    report = reconstruct_files(args.scans, args.out, turntable_step_deg=args.turntable_step, calibration=args.calibration,
+                               report_path=args.report, **options)
+    print(report.text())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -318,6 +346,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--html", required=True, metavar="OUT.html")
     p.add_argument("--store", default="viewvote.db", metavar="PATH")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("simulate-scans", help="synthesise turntable depth scans of a mesh (one PLY per scan + poses.json)")
+    p.add_argument("mesh", nargs="+", metavar="MESH")
+    p.add_argument("-o", "--out", required=True, metavar="DIR")
+    p.add_argument("--up", default="z", choices=["x", "y", "z", "-x", "-y", "-z"])
+    p.add_argument("--n-scans", type=int, default=15)
+    p.add_argument("--size", type=int, default=256, metavar="PX", help="depth image side (default 256)")
+    p.add_argument("--fov", type=float, default=30.0, metavar="DEG")
+    p.add_argument("--elevation", type=float, default=30.0, metavar="DEG", help="camera above the table plane (default 30)")
+    p.add_argument("--noise", type=float, default=0.0005, metavar="M", help="depth noise sigma, metres (default 0.0005)")
+    p.add_argument("--outliers", type=float, default=0.0, help="share of outlier points (default 0)")
+    p.add_argument("--angle-jitter", type=float, default=0.0, metavar="DEG", help="table angle error (unknown angles)")
+    p.add_argument("--table-offset", default="0,0", metavar="X,Y", help="object offset from the table axis, metres")
+    p.add_argument("--table-cut", type=float, default=0.003, metavar="M", help="points this close to the table are cut")
+    p.add_argument("--unit", type=float, default=1.0, help="metres per file unit (default 1: the file is in metres)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_simulate_scans)
+
+    p = sub.add_parser("reconstruct", help="register, filter and mesh turntable scans (Open3D, extra [reconstruct])")
+    p.add_argument("scans", nargs="+", metavar="SCAN", help="scan point clouds in table order, or one simulate-scans folder")
+    p.add_argument("-o", "--out", required=True, metavar="MESH.ply", help="the mesh (.ply or .obj), written only on success")
+    p.add_argument("--turntable-step", type=float, default=None, metavar="DEG", help="known table step; omit when unknown")
+    p.add_argument("--calibration", default=None, metavar="DIR", help="scan folder whose poses.json gives the table axis")
+    p.add_argument("--report", default=None, metavar="FILE.json")
+    p.add_argument("--voxel-size", type=float, default=None, metavar="M")
+    p.add_argument("--method", choices=["poisson", "ball-pivoting"], default="poisson")
+    p.add_argument("--depth", type=int, default=8, help="Poisson octree depth (default 8)")
+    p.add_argument("--min-fitness", type=float, default=0.3, help="registration fitness below this is a failure")
+    p.add_argument("--min-support", type=int, default=None, metavar="K", help="keep points confirmed by K other scans")
+    p.add_argument("--orient", choices=["cameras", "tangent-plane"], default="cameras")
+    p.add_argument("--max-points-per-scan", type=int, default=None)
+    p.add_argument("--no-turntable", action="store_true", help="hand-held scans: global registration only (experimental)")
+    p.set_defaults(func=cmd_reconstruct)
 
     p = sub.add_parser("networks", help="list the registered networks, or download their weights")
     nets = p.add_subparsers(dest="networks_command", metavar="ACTION")

@@ -141,3 +141,18 @@ def test_simulate_scans_then_reconstruct(mug_path, tmp_path):
     assert json.loads((tmp_path / "report.json").read_text())["scans"]
     bad = run("reconstruct", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.ply"), check=False)
     assert bad.returncode == 2 and bad.stderr.startswith("viewvote: error:") and not (tmp_path / "x.ply").exists()
+
+
+def test_classify_with_the_onnx_runtime_agrees_with_torch(frypan_path, tmp_path, monkeypatch):
+    monkeypatch.setenv("VIEWVOTE_CACHE", str(tmp_path / "cache"))
+    results = {}
+    for runtime in ("torch", "onnx"):
+        out = tmp_path / runtime
+        run("classify", str(frypan_path), "--runtime", runtime, "--azimuth-step", "60", "--out", str(out), "-q")
+        results[runtime] = json.loads((out / "result.json").read_text())
+        with np.load(out / "predictions.npz") as z:
+            results[runtime]["p"] = z["probabilities"]
+    assert results["onnx"]["labels"] == results["torch"]["labels"]
+    np.testing.assert_allclose(results["onnx"]["p"], results["torch"]["p"], atol=1e-4)
+    proc = run("classify", str(frypan_path), "--runtime", "tensorrt", check=False)
+    assert proc.returncode == 2 and "unknown runtime 'tensorrt'" in proc.stderr

@@ -116,10 +116,13 @@ def cmd_classify(args: argparse.Namespace) -> int:
     from .pipeline import classify_model
 
     progress = _Progress(args.quiet)
+    from .networks import get_network
+
+    network = get_network(args.network, weights=args.weights, runtime=args.runtime)
     try:
-        result = classify_model(_load(args), network=args.network, views=sphere_from_args(args),
+        result = classify_model(_load(args), network=network, views=sphere_from_args(args),
                                 render=render_settings_from_args(args), target=args.target, up=args.up,
-                                weights=args.weights, batch_size=args.batch_size, out_dir=args.out,
+                                batch_size=args.batch_size, out_dir=args.out,
                                 save_views=args.save_views, progress=progress)
     finally:
         progress.close()
@@ -206,7 +209,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             args.model, args.target, negatives=args.negatives, negative_models=args.negative_model,
             networks=args.network or ["efficientnet_lite0"], views=sphere_from_args(args),
             render=render_settings_from_args(args), up=args.up, store=args.store, grid_step=args.grid_step,
-            n_boot=args.bootstrap, progress=progress)
+            n_boot=args.bootstrap, runtime=args.runtime, progress=progress)
     finally:
         progress.close()
     for path, reason in evaluation.failed_negatives:
@@ -294,6 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_options(p)
     p.add_argument("--network", default="efficientnet_lite0", help="network name (see 'viewvote networks')")
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
+    p.add_argument("--runtime", default="torch", metavar="RUNTIME",
+                   help="torch (default), onnx, openvino, openvino-bf16, or auto (the fastest here, measured once)")
     p.add_argument("--target", default=None, help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
                    "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)")
     p.add_argument("--batch-size", type=int, default=32)
@@ -324,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)")
     p.add_argument("--network", action="append", default=[], help="network to evaluate (repeatable; default efficientnet_lite0)")
     p.add_argument("--store", default="viewvote.db", metavar="PATH", help="result store (default ./viewvote.db)")
+    p.add_argument("--runtime", default="torch", metavar="RUNTIME", help="inference runtime, as for classify")
     p.add_argument("--grid-step", type=float, default=0.04, help="threshold grid of the plots (default 0.04, the paper's)")
     p.add_argument("--bootstrap", type=int, default=1000, metavar="N", help="bootstrap replicates (default 1000, 0 = none)")
     p.add_argument("--out", default=None, metavar="DIR", help="write evaluation.json, the table and the figures here")

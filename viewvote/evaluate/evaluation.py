@@ -235,7 +235,8 @@ class PredictionCache:
     """
 
     def __init__(self, store: ResultStore, renderer: Renderer | None = None, progress: ProgressCallback | None = None,
-                 weights: dict[str, str] | None = None) -> None:
+                 weights: dict[str, str] | None = None, runtime: str = "torch") -> None:
+        self.runtime = runtime
         self.store = store
         self._renderer = renderer
         self._own_renderer = False
@@ -251,7 +252,7 @@ class PredictionCache:
 
     def network(self, name: str) -> Network:
         if name not in self._networks:
-            self._networks[name] = get_network(name, weights=self.weights.get(name))
+            self._networks[name] = get_network(name, weights=self.weights.get(name), runtime=self.runtime)
         return self._networks[name]
 
     def renderer(self) -> Renderer:
@@ -261,7 +262,8 @@ class PredictionCache:
 
     def _weights_id(self, name: str) -> str:
         weights = self.weights.get(name)
-        return explicit_weights_id(weights) if weights else get_network_spec(name).weights_id
+        weights_id = explicit_weights_id(weights) if weights else get_network_spec(name).weights_id
+        return weights_id + "@bf16" if "bf16" in self.runtime else weights_id
 
     def thumbnails_path(self, key: str) -> Path:
         return self.store.predictions_dir / f"thumbnails-{key[:32]}.npz"
@@ -382,6 +384,7 @@ def evaluate_model(
     n_boot: int = 1000,
     seed: int = 0,
     weights: dict[str, str] | None = None,
+    runtime: str = "torch",
     renderer: Renderer | None = None,
     progress: ProgressCallback | None = None,
 ) -> Evaluation:
@@ -408,6 +411,9 @@ def evaluate_model(
         Bootstrap replicates (0 = none).
     weights : dict, optional
         Network name -> weights file.
+    runtime : str
+        Inference runtime on a cache miss (see :mod:`viewvote.networks.runtimes`); fp32 runtimes
+        agree within 1e-4 and share cached predictions, bf16 ones are kept apart.
 
     Returns
     -------
@@ -431,7 +437,7 @@ def evaluate_model(
 
     own_store = not isinstance(store, ResultStore)
     db = ResultStore(store) if own_store else store
-    cache = PredictionCache(db, renderer, progress, weights)
+    cache = PredictionCache(db, renderer, progress, weights, runtime)
     try:
         results = []
         for name in networks:

@@ -241,7 +241,11 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
             prompts = json.dumps([list(labels), list(getattr(built, "templates", []))])
             weights_id += ":labels-" + hashlib.sha256(prompts.encode()).hexdigest()[:16]
         return Network(spec, built, labels, getattr(built, "runtime", "torch"), weights_id)
-    return Network(spec, make_runner(built, spec, runtime, device), runtime=runtime, weights_id=weights_id)
+    runner = make_runner(built, spec, runtime, device)
+    chosen = getattr(runner, "runtime", runtime)
+    if "bf16" in chosen:  # reduced precision changes some labels: keep its results apart in caches
+        weights_id += f"@{chosen}"
+    return Network(spec, runner, runtime=chosen, weights_id=weights_id)
 
 
 def explicit_weights_id(path: str | os.PathLike[str]) -> str:

@@ -288,6 +288,14 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_app(args: argparse.Namespace) -> int:
+    from .app import serve
+
+    serve(args.host, args.port, args.store, upload_dir=args.upload_dir, max_upload_mb=args.max_upload_mb,
+          open_browser=args.open)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -385,6 +393,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-points-per-scan", type=int, default=None)
     p.add_argument("--no-turntable", action="store_true", help="hand-held scans: global registration only (experimental)")
     p.set_defaults(func=cmd_reconstruct)
+
+    p = sub.add_parser("app", help="the local web app: create views, classify, evaluate and compare networks")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else warns)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--store", default="viewvote.db", metavar="PATH", help="result store shared with the CLI")
+    p.add_argument("--upload-dir", default=None, metavar="DIR", help="where uploads go (default <store>.uploads/)")
+    p.add_argument("--max-upload-mb", type=float, default=512)
+    p.add_argument("--open", action="store_true", help="open the page in a browser")
+    p.set_defaults(func=cmd_app)
 
     p = sub.add_parser("networks", help="list the registered networks, or download their weights")
     nets = p.add_subparsers(dest="networks_command", metavar="ACTION")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import threading
 import weakref
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -178,9 +179,15 @@ def _preload_triton() -> None:
 # One OpenGL context per backend and process, shared by every Renderer: releasing a standalone
 # EGL context terminates the EGL display, which broke the other renderers' contexts.
 _CONTEXTS: dict[str | None, list] = {}  # backend -> [context, number of renderers using it]
+_CONTEXTS_LOCK = threading.Lock()
 
 
 def _acquire_context(backend: str | None) -> object:
+    with _CONTEXTS_LOCK:
+        return _acquire_context_locked(backend)
+
+
+def _acquire_context_locked(backend: str | None) -> object:
     if backend not in _CONTEXTS:
         import moderngl
 
@@ -198,11 +205,12 @@ def _acquire_context(backend: str | None) -> object:
 
 
 def _release_context(backend: str | None) -> None:
-    entry = _CONTEXTS[backend]
-    entry[1] -= 1
-    if entry[1] == 0:
-        del _CONTEXTS[backend]
-        entry[0].release()
+    with _CONTEXTS_LOCK:
+        entry = _CONTEXTS[backend]
+        entry[1] -= 1
+        if entry[1] == 0:
+            del _CONTEXTS[backend]
+            entry[0].release()
 
 
 class Renderer:
@@ -212,7 +220,8 @@ class Renderer:
     ----------
     backend : str or None
         moderngl standalone backend; ``'egl'`` (default) runs without a display, on Mesa's
-        llvmpipe or on a GPU driver's EGL. Renderers of one backend share one context.
+        llvmpipe or on a GPU driver's EGL. Renderers of one backend share one context, so
+        render from one thread at a time (the web app renders in a worker process).
     """
 
     def __init__(self, backend: str | None = "egl") -> None:

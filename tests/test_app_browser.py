@@ -1,0 +1,272 @@
+"""End-to-end: the page in Debian's chromium, driven by Playwright, against a real server.
+
+Uploads the real scanned mug (a zip of OBJ + MTL + PNG), runs EfficientNet-Lite0 on 42 views
+against the bundled photos, checks the paper's table and the labels, moves the threshold slider
+and checks that the counts stay consistent (TP + FN = the views, TN + FP = the negatives, both
+falling as the threshold rises, and equal to the server's at the best threshold), opens the view
+grid and the sphere, and checks keyboard use, the empty and error states, a phone-sized layout
+and that the page logs no console errors. Screenshots go to ``test-artifacts/app/``.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import shutil
+import threading
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+if not Path(CHROMIUM).exists():
+    pytest.skip("Debian chromium is not installed (apt-get install chromium); the browser tests need it",
+                allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="the Python package playwright is not installed")
+pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
+
+from viewvote.app.server import _bind, create_app  # noqa: E402
+
+ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts" / "app"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 # WebGL on the CPU (SwiftShader), for the three.js views
+                 "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+N_VIEWS = 42
+
+
+def mug_zip(mug_path: Path) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+        for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl", "red_coffee_mug_texture.png"):
+            z.write(mug_path.parent / name, f"red_coffee_mug/{name}")
+    return buffer.getvalue()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory):
+    import uvicorn
+
+    root = tmp_path_factory.mktemp("browser")
+    sock = _bind("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    app = create_app(root / "viewvote.db")
+    instance = uvicorn.Server(uvicorn.Config(app, log_level="warning"))
+    thread = threading.Thread(target=instance.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    for _ in range(200):
+        if instance.started:
+            break
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    instance.should_exit = True
+    thread.join(10)
+    sock.close()
+
+
+@pytest.fixture(scope="module")
+def context(tmp_path_factory: pytest.TempPathFactory):
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    with sync_api.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM, headless=True,
+                                                   args=CHROMIUM_ARGS, viewport={"width": 1400, "height": 1000})
+        yield ctx
+        ctx.close()
+
+
+class Console:
+    """Collects console errors and uncaught exceptions of a page."""
+
+    def __init__(self, page) -> None:  # noqa: ANN001
+        self.errors: list[str] = []
+        page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: self.errors.append(f"uncaught: {e}"))
+
+
+def open_page(context, server: str):  # noqa: ANN001, ANN201
+    page = context.new_page()
+    console = Console(page)
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-ready=true]", timeout=120_000)
+    return page, console
+
+
+def wait_until(page, script: str, timeout: float = 30.0) -> None:  # noqa: ANN001
+    """Poll ``script`` with page.evaluate (the page's CSP forbids the eval that wait_for_function uses)."""
+    deadline = time.monotonic() + timeout
+    while not page.evaluate(script):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {script}")
+        time.sleep(0.1)
+
+
+def count(page, key: str) -> int:  # noqa: ANN001
+    return int(page.locator(f"#count-{key} .v").inner_text())
+
+
+def test_empty_states_and_keyboard(context, server: str) -> None:  # noqa: ANN001
+    page, console = open_page(context, server)
+    assert "No result shown yet" in page.locator("#results-empty").inner_text()
+    assert "No runs in the store yet" in page.locator("#runs").inner_text()
+    assert "No jobs yet" in page.locator("#jobs").inner_text()
+    assert page.locator("#model-select").input_value() == "sample-frying_pan"
+    assert page.locator("#target").input_value() == "frying pan"  # the sample's class, suggested
+    # every form control has a label people and screen readers can read
+    unlabeled = page.evaluate("""() => [...document.querySelectorAll('input, select, textarea')]
+        .filter(e => e.type !== 'hidden' && !(e.labels && e.labels.length) && !e.getAttribute('aria-label'))
+        .map(e => e.id || e.name || e.outerHTML.slice(0, 60))""")
+    assert unlabeled == []
+    # keyboard: the first Tab reaches the skip link, shown on focus; focused controls get a visible ring
+    page.keyboard.press("Tab")
+    assert page.evaluate("document.activeElement.className") == "skip-link"
+    assert page.locator(".skip-link").bounding_box()["x"] >= 0
+    page.keyboard.press("Tab")
+    ring = page.evaluate("getComputedStyle(document.activeElement).boxShadow")
+    assert ring and ring != "none"
+    page.locator("#preview-strip figure").first.wait_for(timeout=60_000)
+    assert page.locator("#preview-strip figure").count() == 6
+    page.screenshot(path=str(ARTIFACTS / "01-start.png"), full_page=True)
+    assert console.errors == []
+    page.close()
+
+
+def test_upload_classify_threshold_and_views(context, server: str, mug_path: Path) -> None:  # noqa: ANN001
+    page, console = open_page(context, server)
+    page.set_input_files("#model-file", files=[{"name": "red_coffee_mug.zip", "mimeType": "application/zip",
+                                                "buffer": mug_zip(mug_path)}])
+    page.wait_for_selector("#upload-status.ok", timeout=60_000)
+    assert "Uploaded red_coffee_mug" in page.locator("#upload-status").inner_text()
+    sync_api.expect(page.locator("#model-select option:checked")).to_have_text("red_coffee_mug")
+    sync_api.expect(page.locator("#model-info")).to_contain_text("textured")
+
+    page.fill("#azimuth-step", "60")
+    sync_api.expect(page.locator("#views-count")).to_have_text(re.compile(r"^42 views"))
+    assert page.locator("#target").input_value() == ""  # the sample's class is not kept for another model
+    page.fill("#target", "coffee mug, cup")
+    sync_api.expect(page.locator("#target-status")).to_have_text(re.compile(r"2 classes: coffee mug, cup"))
+    assert page.locator("#neg-bundled").is_checked()
+    assert page.locator("#run-button").inner_text() == "Run evaluation"
+    page.click("#run-button")
+    page.wait_for_selector(".job[data-status=running], .job[data-status=done]", timeout=60_000)
+    page.wait_for_selector("#result-table", timeout=300_000)
+    meta = page.locator("#results-meta").inner_text()
+    run_id = re.search(r"Evaluation (\w+)", meta).group(1)
+    result = page.request.get(f"{server}/api/runs/{run_id}").json()
+    block, row = result["networks"][0], result["table"][0]
+    n_neg = block["evaluation"]["n_negatives"]
+    assert n_neg == 14 and "42 views, 14 negatives" in meta
+
+    # the paper's table and the labels by aggregation
+    cells = page.locator("#result-table tbody tr").first.locator("td").all_inner_texts()
+    assert cells[0] == "efficientnet_lite0" and cells[4] == row["labeling"]
+    assert cells[1].startswith(f"{row['overall_success_pct']:.1f} %")
+    majority = page.locator(".agg[data-aggregation=majority] .value").inner_text()
+    assert majority == block["labels"]["majority"]["label"] == row["labeling"]
+    assert page.locator(".agg[data-aggregation=soft] .value").inner_text() == block["labels"]["soft"]["label"]
+    page.locator("#results-section").screenshot(path=str(ARTIFACTS / "02-summary.png"))
+
+    # the threshold slider: counts from the per-image scores, consistent everywhere
+    page.click("#tab-threshold")
+    best = block["evaluation"]["summary"]["best"]["counts"]
+    assert {k: count(page, k) for k in ("tp", "fn", "tn", "fp")} == best
+    previous = None
+    for position in (0, 200, 400, 600, 800, 1000):
+        page.locator("#threshold-slider").fill(str(position))
+        tp, fn, tn, fp = (count(page, k) for k in ("tp", "fn", "tn", "fp"))
+        assert tp + fn == N_VIEWS and tn + fp == n_neg
+        if previous is not None:
+            assert tp <= previous[0] and fp <= previous[1]  # a higher threshold accepts less
+        previous = (tp, fp)
+        accuracy = page.locator("#count-accuracy .v").inner_text()
+        assert accuracy == f"{100 * (tp + tn) / (N_VIEWS + n_neg):.1f} %"
+    assert count(page, "fp") == 0  # at threshold 1 nothing is accepted but certainty
+    page.locator("#threshold-slider").fill("0")
+    assert count(page, "tp") == N_VIEWS and count(page, "fn") == 0
+    page.locator("#threshold-slider").focus()
+    page.keyboard.press("End")
+    page.keyboard.press("ArrowLeft")
+    assert count(page, "tp") + count(page, "fn") == N_VIEWS
+    page.click("#threshold-best")
+    assert {k: count(page, k) for k in ("tp", "fn", "tn", "fp")} == best
+    assert page.locator("#chart-accuracy svg path").count() == 1 and page.locator("#chart-rates svg path").count() == 4
+    page.locator("#results-section").screenshot(path=str(ARTIFACTS / "03-threshold.png"))
+
+    # the grid of views, and its filter to failures
+    page.click("#tab-views")
+    assert page.locator("#view-grid figure").count() == N_VIEWS
+    page.locator("#view-grid figure img").first.wait_for()
+    labels = page.locator("#view-grid figure .label").all_inner_texts()
+    assert labels == block["views"]["top1"]
+    page.select_option("#view-filter", "fail")
+    failures = sum(not hit for hit in block["views"]["hit"])
+    assert page.locator("#view-grid figure").count() == failures
+    assert page.locator("#view-count").inner_text() == f"Showing {failures} of {N_VIEWS} views"
+    page.select_option("#view-filter", "all")
+    wait_until(page, "() => [...document.querySelectorAll('#view-grid img')].slice(0, 12).every(i => i.complete && i.naturalWidth > 0)")
+    page.locator("#results-section").screenshot(path=str(ARTIFACTS / "04-views.png"))
+
+    # the view sphere, and the past run listed from the store
+    page.click("#tab-sphere")
+    page.wait_for_selector("#sphere-viewer canvas, #sphere-viewer .viewer-message")
+    page.wait_for_timeout(1500)  # the model's GLB
+    page.locator("#results-section").screenshot(path=str(ARTIFACTS / "05-sphere.png"))
+    page.wait_for_selector(f"#runs-table tr[data-run='{run_id}']")
+    page.screenshot(path=str(ARTIFACTS / "06-page.png"), full_page=True)
+    assert console.errors == []
+    page.close()
+
+
+def test_past_run_opens_and_tabs_work_by_keyboard(context, server: str) -> None:  # noqa: ANN001
+    page, console = open_page(context, server)
+    page.locator("#runs-table button").first.click()
+    page.wait_for_selector("#result-table")
+    page.focus("#tab-summary")
+    page.keyboard.press("ArrowRight")
+    assert page.locator("#tab-threshold").get_attribute("aria-selected") == "true"
+    assert page.locator("#panel-threshold").is_visible() and not page.locator("#panel-summary").is_visible()
+    page.keyboard.press("End")
+    assert page.locator("#tab-sphere").get_attribute("aria-selected") == "true"
+    page.keyboard.press("Home")
+    assert page.locator("#tab-summary").get_attribute("aria-selected") == "true"
+    assert console.errors == []
+    page.close()
+
+
+def test_phone_layout(context, server: str) -> None:  # noqa: ANN001
+    page = context.new_page()
+    console = Console(page)
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto(server + "/")
+    page.wait_for_selector("body[data-ready=true]", timeout=120_000)
+    overflow = page.evaluate("document.documentElement.scrollWidth - window.innerWidth")
+    assert overflow <= 0
+    page.screenshot(path=str(ARTIFACTS / "07-phone.png"), full_page=True)
+    assert console.errors == []
+    page.close()
+
+
+def test_error_states(context, server: str) -> None:  # noqa: ANN001
+    page, console = open_page(context, server)
+    png = b"\x89PNG\r\n\x1a\n" + b"\0" * 64
+    page.set_input_files("#model-file", files=[{"name": "model.obj", "mimeType": "text/plain", "buffer": png}])
+    page.wait_for_selector("#upload-status.error")
+    assert "unsupported file type" in page.locator("#upload-status").inner_text()
+    page.fill("#target", "coffe mugg")
+    sync_api.expect(page.locator("#target-status")).to_have_text(re.compile("did you mean"))
+    assert page.locator("#target").get_attribute("aria-invalid") == "true"
+    page.fill("#azimuth-step", "-3")
+    page.wait_for_selector("#views-count.error")
+    assert page.locator("#azimuth-step").get_attribute("aria-invalid") == "true"
+    page.fill("#azimuth-step", "60")
+    page.click("#run-button")
+    page.wait_for_selector(".alert")
+    assert "coffe mugg" in page.locator(".alert").first.inner_text()
+    assert page.locator(".alert").first.is_visible()  # a toast, in view wherever the page is scrolled
+    assert "Not started" in page.locator("#run-status").inner_text()
+    page.screenshot(path=str(ARTIFACTS / "08-errors.png"), full_page=False)
+    # the refused upload and job answer 4xx, which the browser itself logs; nothing else may be logged
+    assert all("status of 4" in e for e in console.errors), console.errors
+    page.close()

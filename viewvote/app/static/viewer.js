@@ -1,0 +1,186 @@
+// The 3D views of the page: the normalised model (Z up, inside the unit sphere, as viewvote
+// renders it) with the camera positions of the view sphere drawn around it.
+import * as THREE from './vendor/three/three.module.js';
+import { OrbitControls } from './vendor/three/addons/controls/OrbitControls.js';
+import { GLTFLoader } from './vendor/three/addons/loaders/GLTFLoader.js';
+
+const CAMERA_RADIUS = 1.75;
+
+/** Whether this browser can make a WebGL context (checked without three.js, so nothing is logged). */
+export function webglAvailable() {
+  try {
+    const canvas = document.createElement('canvas');
+    return Boolean(canvas.getContext('webgl2') || canvas.getContext('webgl'));
+  } catch {
+    return false;
+  }
+}
+
+function message(container, text) {
+  const note = document.createElement('div');
+  note.className = 'viewer-message';
+  note.textContent = text;
+  container.replaceChildren(note);
+}
+
+function disposeTree(root) {
+  root.traverse((node) => {
+    node.geometry?.dispose();
+    const materials = Array.isArray(node.material) ? node.material : node.material ? [node.material] : [];
+    for (const m of materials) { m.map?.dispose(); m.dispose(); }
+  });
+}
+
+export class Viewer {
+  /** @param {HTMLElement} container */
+  constructor(container) {
+    this.container = container;
+    this.ok = webglAvailable();
+    if (!this.ok) {
+      message(container, 'The 3D preview needs WebGL, which this browser does not offer. Everything else works.');
+      return;
+    }
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, alpha: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.outputColorSpace = THREE.SRGBColorSpace;
+    container.replaceChildren(this.renderer.domElement);
+    this.renderer.domElement.setAttribute('aria-hidden', 'true');
+
+    this.scene = new THREE.Scene();
+    this.camera = new THREE.PerspectiveCamera(35, 16 / 9, 0.05, 50);
+    this.camera.up.set(0, 0, 1);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.enableDamping = false;
+    this.controls.addEventListener('change', () => this.render());
+
+    this.scene.add(new THREE.AmbientLight(0xffffff, 1.1));
+    this.headlight = new THREE.DirectionalLight(0xffffff, 2.0);
+    this.camera.add(this.headlight);
+    this.headlight.position.set(0.3, 0.5, 1);
+    this.scene.add(this.camera);
+
+    this.guide = this._guide();
+    this.scene.add(this.guide);
+    this.model = null;
+    this.points = null;
+    this.resetView();
+    this._resize = new ResizeObserver(() => this.resize());
+    this._resize.observe(container);
+    this.resize();
+  }
+
+  _guide() {
+    const group = new THREE.Group();
+    const ring = (rotate) => {
+      const curve = new THREE.EllipseCurve(0, 0, CAMERA_RADIUS, CAMERA_RADIUS, 0, 2 * Math.PI);
+      const geometry = new THREE.BufferGeometry().setFromPoints(curve.getPoints(96));
+      const line = new THREE.LineLoop(geometry, new THREE.LineBasicMaterial({ color: 0xb8c2d3 }));
+      rotate(line);
+      group.add(line);
+    };
+    ring(() => {});
+    ring((l) => { l.rotation.x = Math.PI / 2; });
+    ring((l) => { l.rotation.y = Math.PI / 2; });
+    const axis = new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(0, 0, -1.2), new THREE.Vector3(0, 0, 1.2)]);
+    group.add(new THREE.Line(axis, new THREE.LineBasicMaterial({ color: 0x98a2b3 })));
+    return group;
+  }
+
+  resetView() {
+    if (!this.ok) return;
+    this.camera.position.set(3.6, -4.2, 2.6);
+    this.controls.target.set(0, 0, 0);
+    this.controls.update();
+    this.render();
+  }
+
+  resize() {
+    if (!this.ok) return;
+    const { clientWidth: w, clientHeight: h } = this.container;
+    if (!w || !h) return;
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+    this.render();
+  }
+
+  render() {
+    if (this.ok) this.renderer.render(this.scene, this.camera);
+  }
+
+  /**
+   * Load a GLB (the server's normalised preview of the model); resolves when shown.
+   * @param {string} url
+   * @param {() => boolean} [current] false when a newer model was asked for meanwhile: this one is dropped
+   */
+  async setModel(url, current = () => true) {
+    if (!this.ok) return;
+    const gltf = await new GLTFLoader().loadAsync(url);
+    if (!current()) {
+      disposeTree(gltf.scene);
+      return;
+    }
+    this.clearModel();
+    this.model = gltf.scene;
+    this.model.traverse((node) => {
+      if (node.isMesh && node.material) node.material.side = THREE.DoubleSide;
+      if (node.isPoints && node.material) node.material.size = 0.012;
+    });
+    this.scene.add(this.model);
+    this.render();
+  }
+
+  clearModel() {
+    if (!this.model) return;
+    this.scene.remove(this.model);
+    disposeTree(this.model);
+    this.model = null;
+    this.render();
+  }
+
+  /**
+   * Draw one dot per camera.
+   * @param {number[][]} directions unit vectors [x, y, z]
+   * @param {(i: number) => number[]} colorOf RGB in 0..1 of dot i
+   * @param {Set<number>} [highlight] indices drawn larger
+   */
+  setCameras(directions, colorOf, highlight = new Set()) {
+    if (!this.ok) return;
+    this.clearCameras();
+    const n = directions.length;
+    const size = n > 1500 ? 0.018 : n > 400 ? 0.028 : n > 120 ? 0.04 : 0.055;
+    const geometry = new THREE.SphereGeometry(1, 10, 8);
+    const material = new THREE.MeshBasicMaterial({ color: 0xffffff });
+    const mesh = new THREE.InstancedMesh(geometry, material, n);
+    const matrix = new THREE.Matrix4();
+    const color = new THREE.Color();
+    directions.forEach((d, i) => {
+      const s = highlight.has(i) ? size * 1.9 : size;
+      matrix.makeScale(s, s, s).setPosition(d[0] * CAMERA_RADIUS, d[1] * CAMERA_RADIUS, d[2] * CAMERA_RADIUS);
+      mesh.setMatrixAt(i, matrix);
+      const [r, g, b] = colorOf(i);
+      mesh.setColorAt(i, color.setRGB(r, g, b, THREE.SRGBColorSpace));
+    });
+    mesh.instanceMatrix.needsUpdate = true;
+    if (mesh.instanceColor) mesh.instanceColor.needsUpdate = true;
+    this.points = mesh;
+    this.scene.add(mesh);
+    this.render();
+  }
+
+  showCameras(visible) {
+    if (!this.ok) return;
+    if (this.points) this.points.visible = visible;
+    this.guide.visible = visible;
+    this.render();
+  }
+
+  clearCameras() {
+    if (!this.points) return;
+    this.scene.remove(this.points);
+    this.points.geometry.dispose();
+    this.points.material.dispose();
+    this.points.dispose();
+    this.points = null;
+  }
+}

@@ -19,7 +19,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 
 from viewvote import RenderSettings, Renderer, ViewSphere, classify_model, get_network, load_model  # noqa: E402
-from viewvote.examples import get_example  # noqa: E402
+from viewvote.model.examples import get_example  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -27,10 +27,10 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
 from viewvote import Renderer, RenderSettings, ViewSphere, get_network  # noqa: E402
-from viewvote.io import write_json_atomic  # noqa: E402
-from viewvote.metrics import relative_pose_errors, surface_metrics  # noqa: E402
-from viewvote.model3d import Model3D, normalise  # noqa: E402
-from viewvote.pointcloud import PointCloud  # noqa: E402
+from viewvote._files import write_json_atomic  # noqa: E402
+from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics  # noqa: E402
+from viewvote.model.model3d import Model3D, normalise  # noqa: E402
+from viewvote.model.pointcloud import PointCloud  # noqa: E402
 from viewvote.reconstruct import ScanSettings, format_incomplete, incomplete_scan_experiment, reconstruct_scans, simulate_scans  # noqa: E402
 from viewvote.reconstruct.simulate import transform_points  # noqa: E402
 

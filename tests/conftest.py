@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import viewvote  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
-from viewvote.examples import get_example
+from viewvote.model.examples import get_example
 
 
 def _assets() -> Path:

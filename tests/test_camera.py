@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from viewvote.camera import crop_to_box, distance_for_fill, frustum, look_at, orthographic, perspective
+from viewvote.render.camera import crop_to_box, distance_for_fill, frustum, look_at, orthographic, perspective
 
 
 def test_frustum_matches_hand_derived_glfrustum():

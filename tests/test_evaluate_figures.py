@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from viewvote import Predictions, ViewSphere
-from viewvote.evaluate.figures import (AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap,
+from viewvote.report.figures import (AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap,
                                        fooling_negatives_sheet, worst_views_sheet)
 from viewvote.evaluate.metrics import ThresholdSweep, best_threshold, sweep_exact, sweep_grid
 

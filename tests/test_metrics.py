@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from viewvote.errors import SettingsError
-from viewvote.metrics import (
+from viewvote.reconstruct.quality import (
     chamfer_distance,
     fscore,
     nearest_distances,

@@ -9,7 +9,7 @@ import trimesh
 
 from viewvote import MissingTextureWarning, ModelLoadError, load_model
 from viewvote.errors import SettingsError
-from viewvote.model3d import UP_AXES, missing_textures, rotation_to_z
+from viewvote.model.model3d import UP_AXES, missing_textures, rotation_to_z
 
 
 def _assert_normalised(model):
@@ -116,7 +116,7 @@ def test_missing_file(tmp_path):
 
 
 def test_model_hash_covers_mtl_and_textures_without_loading(mug_path, tmp_path):
-    from viewvote.model3d import model_sha256, source_files
+    from viewvote.model.model3d import model_sha256, source_files
 
     for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl", "red_coffee_mug_texture.png"):
         shutil.copy(mug_path.parent / name, tmp_path / name)

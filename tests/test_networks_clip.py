@@ -13,8 +13,8 @@ from PIL import Image
 
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
 from viewvote.networks import get_network_spec, imagenet_1k_labels
-from viewvote.networks import clip_zoo
-from viewvote.networks.clip_zoo import CLIP_MODELS, DEFAULT_TEMPLATES, check_templates, normalise_labels, prompts_for
+from viewvote.networks.zoo import clip as clip_zoo
+from viewvote.networks.zoo.clip import CLIP_MODELS, DEFAULT_TEMPLATES, check_templates, normalise_labels, prompts_for
 
 if not clip_zoo.open_clip_available():
     pytest.skip("the clip extra is not installed: pip install 'viewvote[clip]'", allow_module_level=True)

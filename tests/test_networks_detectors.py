@@ -14,10 +14,10 @@ import torch
 
 import viewvote
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
-from viewvote.examples import get_example
+from viewvote.model.examples import get_example
 from viewvote.networks import get_labels, get_network_spec
-from viewvote.networks import detectors
-from viewvote.networks.detectors import Detections, coco91_to_80, coco_labels, detections_to_class_scores
+from viewvote.networks.zoo import detectors
+from viewvote.networks.zoo.detectors import Detections, coco91_to_80, coco_labels, detections_to_class_scores
 
 RCNN_FILES = {"maskrcnn_resnet50_fpn": "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth",
               "fasterrcnn_resnet50_fpn": "fasterrcnn_resnet50_fpn_coco-258fb6c6.pth"}

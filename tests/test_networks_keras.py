@@ -15,8 +15,8 @@ import pytest
 
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
 from viewvote.networks import get_network_spec, imagenet_1k_labels
-from viewvote.networks import keras_zoo
-from viewvote.networks.keras_zoo import KERAS_NETWORKS, keras_preprocess
+from viewvote.networks.zoo import keras as keras_zoo
+from viewvote.networks.zoo.keras import KERAS_NETWORKS, keras_preprocess
 
 if not keras_zoo.keras_available():
     pytest.skip("the keras extra is not installed: pip install 'viewvote[keras]'", allow_module_level=True)

@@ -15,8 +15,8 @@ from timm.data import create_transform, resolve_data_config
 
 from viewvote import WeightsUnavailableError, get_network
 from viewvote.networks import Network, get_labels, get_network_spec, list_networks, resolve_target
-from viewvote.networks.imagenet21k import synsets
-from viewvote.networks.timm_zoo import TIMM_MODELS
+from viewvote.networks.zoo.imagenet21k import synsets
+from viewvote.networks.zoo.timm import TIMM_MODELS
 
 NAMES = list(TIMM_MODELS)
 IN21K = "resnetv2_50x1_bit.goog_in21k"

@@ -13,7 +13,7 @@ from torchvision.models import get_model, get_model_weights
 
 from viewvote import get_network
 from viewvote.networks import get_network_spec, imagenet_1k_labels, list_networks
-from viewvote.networks.torchvision_zoo import TORCHVISION_MODELS
+from viewvote.networks.zoo.torchvision import TORCHVISION_MODELS
 
 NAMES = list(TORCHVISION_MODELS)
 REQUIRED = {"resnet50", "resnet101", "resnet152", "vgg16", "vgg19", "mobilenet_v2", "mobilenet_v3_large", "densenet121",

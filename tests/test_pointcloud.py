@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from viewvote import ModelLoadError, RenderSettings, ViewSphere, classify_model, load_model, render_views
-from viewvote.pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, read_point_cloud, voxel_downsample
+from viewvote.model.pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, read_point_cloud, voxel_downsample
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_splats_are_depth_correct_and_on_white(renderer):
     for order in ([0, 1], [1, 0]):
         pts = np.array([[0, 0, 0.5], [0, 0, -0.5], [1, 0, 0], [-1, 0, 0]], np.float32)[order + [2, 3]]
         cols = np.array([[255, 0, 0, 255], [0, 0, 255, 255], [0, 255, 0, 255], [0, 255, 0, 255]], np.uint8)[order + [2, 3]]
-        from viewvote.model3d import Model3D
+        from viewvote.model.model3d import Model3D
 
         model = Model3D([], [PointCloud(pts, cols)], source=("synthetic",))
         top = ViewSphere().views()[:1]

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from viewvote import ViewSphere, classify_model, load_model
-from viewvote.metrics import relative_pose_errors, surface_metrics
+from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
 from viewvote.reconstruct import (
     ReconstructionError,
     ReconstructionNoteWarning,

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from viewvote.camera import perspective
+from viewvote.render.camera import perspective
 from viewvote.errors import ModelLoadError, SettingsError
-from viewvote.metrics import sample_surface
+from viewvote.reconstruct.quality import sample_surface
 from viewvote.reconstruct.simulate import (
     GL_TO_CV,
     Intrinsics,

@@ -6,7 +6,7 @@ import trimesh
 from scipy import ndimage
 
 from viewvote import Model3D, RenderSettings, ViewSphere, load_model, render_views
-from viewvote.model3d import MeshPart, normalise
+from viewvote.model.model3d import MeshPart, normalise
 from viewvote.render import camera_distance
 
 SPHERE_SMALL = ViewSphere(azimuth_step=45)  # 8 azimuths x 7 rings = 56 views

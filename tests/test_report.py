@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import viewvote.report as report
+import viewvote.report.html as report
 from viewvote.errors import ImageDecodeError
-from viewvote.report import ReportSection, build_html_report, image_data_uri, table_html
+from viewvote.report.html import ReportSection, build_html_report, image_data_uri, table_html
 
 DATA_URI = re.compile(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"')
 

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 import viewvote
-import viewvote.examples
+import viewvote.model.examples
 from viewvote import SettingsError, get_network
 from viewvote.networks import NetworkSpec, Preprocessing, runtimes
 from viewvote.networks.runtimes import (
@@ -42,7 +42,7 @@ def lite0_cache(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="module")
 def views() -> np.ndarray:
     """The 420 default views of the bundled frying pan, rendered at 224 px."""
-    model = viewvote.load_model(viewvote.examples.get_example().path)
+    model = viewvote.load_model(viewvote.model.examples.get_example().path)
     batch = viewvote.render_views(model, viewvote.ViewSphere().views(), viewvote.RenderSettings(size=224))
     assert batch.images.shape == (420, 224, 224, 3)
     return batch.images

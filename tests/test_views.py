@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from viewvote.camera import look_at
+from viewvote.render.camera import look_at
 from viewvote.errors import SettingsError
 from viewvote.views import ViewSphere
 

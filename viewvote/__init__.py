@@ -25,7 +25,7 @@ from .classify import Predictions, classify_batches, classify_images  # noqa: E4
 from .evaluate import Evaluation, evaluate_model  # noqa: E402
 from .errors import (ImageDecodeError, ModelLoadError, RenderError, SettingsError, UnknownNameError,  # noqa: E402
                      ViewvoteError, WeightsUnavailableError)
-from .model3d import MeshPart, MissingTextureWarning, Model3D, load_model  # noqa: E402
+from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model  # noqa: E402
 from .networks import get_network, list_networks  # noqa: E402
 from .pipeline import ClassificationResult, TargetSummary, classify_model, render_model  # noqa: E402
 from .render import Renderer, RenderSettings, render_views  # noqa: E402

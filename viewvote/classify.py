@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .io import write_npz_atomic
+from ._files import write_npz_atomic
 from .networks import Network
 from .render import RenderBatch
 

@@ -58,7 +58,7 @@ def _background(text: str) -> tuple[int, int, int]:
 
 
 def _load(args: argparse.Namespace) -> Any:
-    from .model3d import load_model
+    from .model.model3d import load_model
 
     return load_model(args.model, up=args.up, max_points=args.max_points)
 
@@ -97,21 +97,6 @@ class _Progress:
             bar.close()
 
 
-def _print_summary(result: Any) -> None:
-    n = result.n_views
-    votes = result.votes
-    print(f"label: {result.majority.label}  (most common labeling: {votes.get(result.majority.label, 0)}/{n} views)")
-    print(f"soft vote: {result.soft.label} (mean p={result.soft.score:.3f})   log vote: {result.log.label}")
-    print("top-5 of the vote histogram:")
-    for label, count in list(votes.items())[:5]:
-        print(f"  {count:5d}  {100 * count / n:5.1f}%  {label}")
-    if result.target is not None:
-        t = result.target
-        print(f"target {t.name!r} ({', '.join(t.classes)}): top-1 in {100 * t.top1_share:.1f}% of views, mean score {t.mean_score:.3f}")
-        rings = "  ".join(f"{polar}:{100 * share:.0f}%" for polar, share in t.top1_share_by_polar.items())
-        print(f"  top-1 share by polar angle: {rings}")
-
-
 def cmd_classify(args: argparse.Namespace) -> int:
     from .pipeline import classify_model
 
@@ -126,7 +111,7 @@ def cmd_classify(args: argparse.Namespace) -> int:
                                 save_views=args.save_views, progress=progress)
     finally:
         progress.close()
-    _print_summary(result)
+    print(result.summary())
     if args.out:
         print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")
     if args.json:
@@ -135,11 +120,9 @@ def cmd_classify(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from PIL import Image
-
-    from .io import write_atomic, write_json_atomic
+    from ._files import write_json_atomic
     from .pipeline import render_model
-    from .render import contact_sheet
+    from .render import contact_sheet, save_views, write_png
 
     progress = _Progress(args.quiet)
     settings = render_settings_from_args(args)
@@ -151,17 +134,15 @@ def cmd_render(args: argparse.Namespace) -> int:
         progress.close()
     out = Path(args.out)
     (out / "views").mkdir(parents=True, exist_ok=True)
-    for view, image in zip(batch.views, batch.images):
-        Image.fromarray(image).save(out / "views" / f"{view.index:04d}_az{view.azimuth:06.2f}_po{view.polar:06.2f}.png")
-    sheet = contact_sheet(batch.images, columns=args.sheet_columns, tile=min(settings.size, 128))
-    write_atomic(out / "contact_sheet.png", lambda f: Image.fromarray(sheet).save(f, format="PNG"))
+    save_views(batch.views, batch.images, out / "views")
+    write_png(out / "contact_sheet.png", contact_sheet(batch.images, columns=args.sheet_columns, tile=min(settings.size, 128)))
     write_json_atomic(out / "views.json", [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar} for v in batch.views])
     print(f"wrote {len(batch)} views to {out / 'views'} and {out / 'contact_sheet.png'}")
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .examples import get_example
+    from .model.examples import get_example
     from .pipeline import classify_model
 
     example = get_example()
@@ -172,7 +153,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                 out_dir=args.out, progress=progress)
     finally:
         progress.close()
-    _print_summary(result)
+    print(result.summary())
     ok = result.soft.label == example.imagenet_class
     print(f"demo {'OK' if ok else 'MISMATCH'}: the soft vote {'is' if ok else 'is not'} {example.imagenet_class!r}")
     if args.out:
@@ -247,8 +228,8 @@ def cmd_runs(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from .evaluate.evaluation import evaluation_from_store
-    from .evaluate.report_figures import report_sections
-    from .report import build_html_report
+    from .report.sections import report_sections
+    from .report.html import build_html_report
     from .store import ResultStore
 
     with ResultStore(args.store) as store:

@@ -19,10 +19,11 @@ import numpy as np
 
 from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
 from .classify import Predictions, classify_batches
-from .io import write_json_atomic, write_npz_atomic
-from .model3d import Model3D, load_model
+from ._files import write_json_atomic, write_npz_atomic
+from .model.model3d import Model3D, load_model
 from .networks import Network, get_network, resolve_target
 from .render import RenderBatch, Renderer, RenderSettings
+from .render import save_views as write_views
 from .views import ViewSphere
 
 ProgressCallback = Callable[[str, int, int], None]
@@ -82,6 +83,21 @@ class ClassificationResult:
     def label(self) -> str:
         """The paper's answer: the most common per-view label."""
         return self.majority.label
+
+    def summary(self) -> str:
+        """The few lines ``viewvote classify`` prints: the labels, the vote histogram's top 5, the target."""
+        n, votes = self.n_views, self.votes
+        lines = [f"label: {self.majority.label}  (most common labeling: {votes.get(self.majority.label, 0)}/{n} views)",
+                 f"soft vote: {self.soft.label} (mean p={self.soft.score:.3f})   log vote: {self.log.label}",
+                 "top-5 of the vote histogram:"]
+        lines += [f"  {count:5d}  {100 * count / n:5.1f}%  {label}" for label, count in list(votes.items())[:5]]
+        if self.target is not None:
+            t = self.target
+            lines.append(f"target {t.name!r} ({', '.join(t.classes)}): top-1 in {100 * t.top1_share:.1f}% of views, "
+                         f"mean score {t.mean_score:.3f}")
+            rings = "  ".join(f"{polar}:{100 * share:.0f}%" for polar, share in t.top1_share_by_polar.items())
+            lines.append(f"  top-1 share by polar angle: {rings}")
+        return "\n".join(lines)
 
     def to_dict(self) -> dict[str, object]:
         """The content of ``result.json`` (plain JSON types)."""
@@ -169,7 +185,7 @@ def classify_model(
         Expected class name(s); adds :class:`TargetSummary` to the result. Checked before any
         rendering, so a typo fails fast.
     up : str
-        The file's up axis (see :func:`viewvote.model3d.load_model`).
+        The file's up axis (see :func:`viewvote.model.model3d.load_model`).
     weights : path, optional
         Weights file for the network.
     batch_size : int
@@ -222,7 +238,7 @@ def classify_model(
     try:
         for batch in gl.iter_batches(mesh, view_list[finished:], settings, batch_size=batch_size):
             if save_views and out is not None:
-                _save_views(batch, out / "views")
+                write_views(batch.views, batch.images, out / "views")
             if on_render is not None:
                 on_render(batch)
             part = classify_batches(net, [batch], batch_size)
@@ -253,15 +269,6 @@ def classify_model(
         if checkpoint is not None and checkpoint.exists():
             checkpoint.unlink()
     return result
-
-
-def _save_views(batch: RenderBatch, folder: Path) -> None:
-    from PIL import Image
-
-    folder.mkdir(parents=True, exist_ok=True)
-    for view, image in zip(batch.views, batch.images):
-        name = folder / f"{view.index:04d}_az{view.azimuth:06.2f}_po{view.polar:06.2f}.png"
-        Image.fromarray(image).save(name)
 
 
 def render_model(model: ModelInput, views: ViewSphere | None = None, render: RenderSettings | None = None, *,

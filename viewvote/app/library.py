@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import ViewvoteError
-from ..examples import EXAMPLES
-from ..io import write_atomic, write_json_atomic
-from ..model3d import UP_AXES, Model3D, load_model, missing_textures
+from ..model.examples import EXAMPLES
+from .._files import write_atomic, write_json_atomic
+from ..model.model3d import UP_AXES, Model3D, load_model, missing_textures
 from .uploads import (UploadError, UploadLimits, display_name, is_zip, model_files_in, place_image, place_single_model,
                       safe_extract, sniff_image)
 

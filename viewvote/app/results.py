@@ -291,9 +291,9 @@ class Results:
         raise NoSuchDownloadError(f"unknown download {what[:40]!r}; use result.json, table.csv, views.csv or report.html")
 
     def report_html(self, ref: dict[str, Any]) -> str:
-        """The self-contained HTML report (:mod:`viewvote.report`)."""
-        from ..evaluate.report_figures import report_sections
-        from ..report import render_html
+        """The self-contained HTML report (:mod:`viewvote.report.html`)."""
+        from ..report.sections import report_sections
+        from ..report.html import render_html
 
         with self._store() as store:
             if ref["kind"] == "evaluation":
@@ -366,7 +366,7 @@ def views_csv(result: dict[str, Any]) -> str:
 def classification_sections(sets: Sequence[ImageSet], target: str | None, names: Names) -> list[Any]:
     """Report sections of a classification: labels, vote counts and the labelled views."""
     from ..render import contact_sheet
-    from ..report import ReportSection
+    from ..report.html import ReportSection
 
     sections = []
     for image_set in sets:

@@ -45,7 +45,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from .. import __version__
 from ..errors import UnknownNameError, ViewvoteError
-from ..model3d import UP_AXES
+from ..model.model3d import UP_AXES
 from ..networks import get_network_spec, resolve_target
 from ..render import LIGHTS, PROJECTIONS, RenderSettings
 from ..store import ResultStore, UnknownRunError

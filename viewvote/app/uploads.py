@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from ..errors import ViewvoteError
-from ..model3d import SUFFIXES as MODEL_SUFFIXES
+from ..model.model3d import SUFFIXES as MODEL_SUFFIXES
 
 MiB = 1 << 20
 

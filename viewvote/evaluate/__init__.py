@@ -3,7 +3,7 @@
 :func:`evaluate_model` runs the paper's evaluation of networks on one object through the result
 store (:mod:`viewvote.evaluate.evaluation`); negative images come from
 :mod:`viewvote.evaluate.negatives`, figures (Figs. 10-11, view-sphere heatmaps, contact sheets)
-from :mod:`viewvote.evaluate.figures`. See :mod:`viewvote.evaluate.metrics` (paper section 5, Eqs. 3-7),
+from :mod:`viewvote.report.figures`. See :mod:`viewvote.evaluate.metrics` (paper section 5, Eqs. 3-7),
 :mod:`viewvote.evaluate.bootstrap` (azimuth-block bootstrap intervals) and
 :mod:`viewvote.evaluate.table` (the paper's Tables 3-9).
 """

@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 from ..aggregate import majority_vote, vote_counts
 from ..classify import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
-from ..io import write_atomic, write_json_atomic, write_npz_atomic
-from ..model3d import UP_AXES, Model3D, load_model, model_sha256
+from .._files import write_atomic, write_json_atomic, write_npz_atomic
+from ..model.model3d import UP_AXES, Model3D, load_model, model_sha256
 from ..networks import Network, get_network, get_network_spec, resolve_target
 from ..networks.registry import explicit_weights_id
 from ..render import RenderBatch, Renderer, RenderSettings
@@ -210,7 +210,7 @@ class Evaluation:
             write_atomic(out / name, lambda f, t=text: f.write(t.encode("utf-8")))
             written.append(out / name)
         if figures:
-            from .report_figures import write_figures
+            from ..report.sections import write_figures
 
             for e in self.networks:
                 written += write_figures(e, out / "figures" / e.network)

@@ -113,7 +113,7 @@ def get_network_spec(name: str) -> NetworkSpec:
 
 
 # Modules that register networks on import; a family is one module here.
-ZOO_MODULES = ("efficientnet_lite", "torchvision_zoo", "timm_zoo", "keras_zoo", "detectors", "clip_zoo")
+ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors", "clip")
 
 
 def load_zoo() -> None:
@@ -122,8 +122,8 @@ def load_zoo() -> None:
     import importlib.util
 
     for module in ZOO_MODULES:
-        if importlib.util.find_spec(f"{__package__}.{module}") is not None:
-            importlib.import_module(f"{__package__}.{module}")
+        if importlib.util.find_spec(f"{__package__}.zoo.{module}") is not None:
+            importlib.import_module(f"{__package__}.zoo.{module}")
 
 
 def default_device() -> str:

@@ -34,8 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SettingsError
-from ..io import write_json_atomic
-from ..pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, voxel_downsample
+from .._files import write_json_atomic
+from ..model.pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, voxel_downsample
 from .filter import consistent_masks, radius_inliers, statistical_inliers, voxel_fuse
 from .register import ProgressCallback, ReconstructionError, Registration, ScanError, open3d, register_scans, table_frame
 from .simulate import Scan, ScanSettings, read_calibration, read_scans, simulate_scans, transform_points, write_scans
@@ -540,7 +540,7 @@ def incomplete_scan_experiment(model_path: str | os.PathLike[str], target: str |
     """
     from dataclasses import replace
 
-    from ..model3d import load_model
+    from ..model.model3d import load_model
     from ..networks import Network, get_network
     from ..pipeline import classify_model
     from ..render import Renderer

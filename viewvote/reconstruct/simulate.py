@@ -3,7 +3,7 @@
 The paper scanned each object 15 times on a turntable. :func:`simulate_scans` reproduces that set-up
 from a real textured mesh, so that the reconstruction can be tested against the true geometry:
 
-* **Frames.** The *object frame* is the loaded model's frame (:func:`viewvote.model3d.load_model`:
+* **Frames.** The *object frame* is the loaded model's frame (:func:`viewvote.model.model3d.load_model`:
   up axis turned onto +Z, origin at the bounding-box centre) in **metres** (file units times
   ``ScanSettings.unit``; GSO and TurboSquid files are metres). The table turns about a vertical
   axis (+Z) that passes ``table_offset`` away from the object's centre; its plane touches the
@@ -44,11 +44,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import distance_for_fill, perspective
+from ..render.camera import distance_for_fill, perspective
 from ..errors import ModelLoadError, SettingsError
-from ..io import write_atomic, write_json_atomic
-from ..model3d import MeshPart, Model3D, load_model
-from ..pointcloud import PointCloud, read_point_cloud
+from .._files import write_atomic, write_json_atomic
+from ..model.model3d import MeshPart, Model3D, load_model
+from ..model.pointcloud import PointCloud, read_point_cloud
 from ..render import Renderer, RenderSettings
 from ..views import View
 
@@ -154,7 +154,7 @@ class Scan:
         return len(self.points)
 
     def to_point_cloud(self) -> PointCloud:
-        """A :class:`~viewvote.pointcloud.PointCloud` (float32 points, RGBA colours), camera frame."""
+        """A :class:`~viewvote.model.pointcloud.PointCloud` (float32 points, RGBA colours), camera frame."""
         rgba = np.hstack([self.colors[:, :3], np.full((len(self), 1), 255, np.uint8)])
         return PointCloud(self.points.astype(np.float32), rgba, self.normals)
 
@@ -212,7 +212,7 @@ class ScanSettings:
     unit : float
         Metres per file unit of the mesh.
     up : str
-        The mesh file's up axis (see :func:`viewvote.model3d.load_model`).
+        The mesh file's up axis (see :func:`viewvote.model.model3d.load_model`).
     seed : int
         Seed of the noise, outliers and jitter.
     """

@@ -12,7 +12,7 @@
   interpolates the points (no smoothing, no hole filling).
 * :func:`transfer_colors`: vertex colours as inverse-distance-weighted means of the ``k`` nearest points.
 * :func:`write_mesh`: PLY (binary, vertex colours) or OBJ (``v x y z r g b``) written atomically.
-* :func:`mesh_to_model`, :func:`cloud_to_model`: a normalised :class:`~viewvote.model3d.Model3D`
+* :func:`mesh_to_model`, :func:`cloud_to_model`: a normalised :class:`~viewvote.model.model3d.Model3D`
   to classify.
 """
 
@@ -26,9 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SettingsError
-from ..io import write_atomic
-from ..model3d import MeshPart, Model3D, normalise
-from ..pointcloud import PointCloud
+from .._files import write_atomic
+from ..model.model3d import MeshPart, Model3D, normalise
+from ..model.pointcloud import PointCloud
 from .register import ReconstructionError, open3d, to_o3d
 
 MESH_FORMATS = (".ply", ".obj", ".glb", ".stl", ".off")
@@ -202,7 +202,7 @@ def _hash(*arrays: NDArray) -> str:
 
 
 def mesh_to_model(mesh: object, name: str = "reconstruction") -> Model3D:
-    """A normalised :class:`~viewvote.model3d.Model3D` (one part, vertex colours, +Z up) of a trimesh mesh."""
+    """A normalised :class:`~viewvote.model.model3d.Model3D` (one part, vertex colours, +Z up) of a trimesh mesh."""
     vertices = np.asarray(mesh.vertices, np.float32)
     faces = np.asarray(mesh.faces, np.uint32)
     if len(faces) == 0:
@@ -216,7 +216,7 @@ def mesh_to_model(mesh: object, name: str = "reconstruction") -> Model3D:
 
 def cloud_to_model(points: NDArray[np.floating], colors: NDArray[np.uint8], normals: NDArray[np.floating] | None = None,
                    name: str = "fused cloud") -> Model3D:
-    """A normalised :class:`~viewvote.model3d.Model3D` holding one point cloud (rendered as splats)."""
+    """A normalised :class:`~viewvote.model.model3d.Model3D` holding one point cloud (rendered as splats)."""
     pts = np.asarray(points, np.float32)
     if len(pts) == 0:
         raise ReconstructionError(f"{name}: the point cloud is empty")

@@ -1,4 +1,4 @@
-"""Offscreen rendering of a :class:`~viewvote.model3d.Model3D` from many views (moderngl).
+"""Offscreen rendering of a :class:`~viewvote.model.model3d.Model3D` from many views (moderngl).
 
 One OpenGL context (EGL, headless) is created per :class:`Renderer` and reused for every view
 and model. The model is uploaded once; views are drawn one at a time into an RGBA framebuffer
@@ -18,9 +18,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import crop_to_box, distance_for_fill, orthographic, perspective
+from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from ..errors import RenderError, SettingsError
-from ..model3d import Model3D
+from ..model.model3d import Model3D
 from ..views import View
 from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
 
@@ -298,7 +298,7 @@ class Renderer:
 
     def _upload_clouds(self, model: Model3D) -> list[tuple[object, object, bool, float]]:
         """One VAO per point cloud: (vao, vbo, has normals, median point spacing)."""
-        from ..pointcloud import point_spacing
+        from ..model.pointcloud import point_spacing
 
         uploaded = []
         for cloud in model.clouds:
@@ -455,43 +455,3 @@ def render_views(model: Model3D, views: Sequence[View], settings: RenderSettings
         return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))
     (batch,) = batches
     return batch
-
-
-def contact_sheet(images: NDArray[np.uint8], columns: int | None = None, labels: Sequence[str] | None = None,
-                  tile: int | None = None) -> NDArray[np.uint8]:
-    """Tile images (N, H, W, 3) uint8 into one (rows*h, columns*w, 3) uint8 sheet.
-
-    Parameters
-    ----------
-    images : (N, H, W, 3) uint8
-    columns : int, optional
-        Tiles per row (default: about sqrt(N)).
-    labels : sequence of str, optional
-        A caption drawn on each tile.
-    tile : int, optional
-        Downscale every tile to this side, pixels.
-    """
-    from PIL import Image, ImageDraw
-
-    n = len(images)
-    if n == 0:
-        raise SettingsError("contact sheet needs at least one image")
-    columns = columns or math.ceil(math.sqrt(n))
-    rows = math.ceil(n / columns)
-    h, w = images.shape[1:3]
-    if tile:
-        h, w = tile, round(tile * images.shape[2] / images.shape[1])
-    sheet = Image.new("RGB", (columns * w, rows * h), (255, 255, 255))
-    draw = ImageDraw.Draw(sheet)
-    for i, image in enumerate(images):
-        im = Image.fromarray(image)
-        if im.size != (w, h):
-            im = im.resize((w, h), Image.LANCZOS)
-        x, y = (i % columns) * w, (i // columns) * h
-        sheet.paste(im, (x, y))
-        if labels is not None:  # black on a white box: readable on dark tiles too
-            text = str(labels[i])[:40]
-            box = draw.textbbox((x + 3, y + 2), text)
-            draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(255, 255, 255))
-            draw.text((x + 3, y + 2), text, fill=(0, 0, 0))
-    return np.asarray(sheet)

@@ -10,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import unknown_name
+from ..errors import unknown_name
 
-DATA = Path(__file__).parent / "data" / "examples"
+DATA = Path(__file__).parent.parent / "data" / "examples"
 
 
 @dataclass(frozen=True)

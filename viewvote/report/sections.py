@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..io import write_atomic
+from .._files import write_atomic
 from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
 
 if TYPE_CHECKING:
-    from ..report import ReportSection
-    from .evaluation import Evaluation, NetworkEvaluation
+    from .html import ReportSection
+    from ..evaluate.evaluation import Evaluation, NetworkEvaluation
 
 Figure = tuple[str, str, Any]
 """(file stem, caption, a display object with ``save``/``figure_`` or an (H, W, 3) uint8 sheet)."""
@@ -34,7 +34,7 @@ def _sphere_maps(e: NetworkEvaluation, name: str) -> list[Figure]:
 
 
 def _fooling_negatives(e: NetworkEvaluation) -> tuple[list[np.ndarray], list[float], list[str]]:
-    from .evaluation import negative_images_of
+    from ..evaluate.evaluation import negative_images_of
 
     images: list[np.ndarray] = []
     scores: list[float] = []
@@ -94,7 +94,7 @@ def write_figures(evaluation: NetworkEvaluation, folder: Path) -> list[Path]:
 
 def report_sections(evaluation: Evaluation) -> list[ReportSection]:
     """Sections of the HTML report of one evaluation: the table, then each network's figures."""
-    from ..report import ReportSection
+    from .html import ReportSection
 
     e = evaluation
     text = (f"Model: {e.model}\nTarget: {e.target}\nMost successful network: {e.best_network}\n\n"

@@ -21,10 +21,10 @@ import re
 from functools import partial
 from typing import Any
 
-from .labels import imagenet_1k_labels, unique_labels
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, register_network
-from .weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ..labels import imagenet_1k_labels, unique_labels
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, register_network
+from ..weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
 
 TORCHVISION_MODELS: dict[str, str] = {  # torchvision model name: display name (the paper's Table 1 spelling where it has one)
     "resnet50": "ResNet50",

@@ -59,10 +59,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ViewvoteError, WeightsUnavailableError
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, register_network
-from .weights import WeightsSource, availability, check_weights_options, register_weights, resolve_weights
+from ...errors import ViewvoteError, WeightsUnavailableError
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, register_network
+from ..weights import WeightsSource, availability, check_weights_options, register_weights, resolve_weights
 
 EXTRA_HINT = "needs extra: pip install 'viewvote[keras]'"
 

@@ -22,7 +22,7 @@ import importlib.util
 from functools import lru_cache
 from pathlib import Path
 
-from .labels import LABEL_SETS, unique_labels
+from ..labels import LABEL_SETS, unique_labels
 
 SYNSET_FILES = {  # label set: synset list in timm/data/_info
     "imagenet-21k": "imagenet21k_goog_synsets.txt",

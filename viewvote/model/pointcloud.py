@@ -1,7 +1,7 @@
 """Point clouds: read PLY, PCD, XYZ/TXT and NPY files, and voxel-downsample huge ones.
 
 A scanner's cloud is kept as points (no meshing): :class:`PointCloud` travels inside a
-:class:`~viewvote.model3d.Model3D` and the renderer draws it as splats.
+:class:`~viewvote.model.model3d.Model3D` and the renderer draws it as splats.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ModelLoadError
+from ..errors import ModelLoadError
 
 POINT_SUFFIXES = (".pcd", ".xyz", ".txt", ".npy", ".pts")
 DEFAULT_MAX_POINTS = 2_000_000

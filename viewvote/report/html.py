@@ -24,8 +24,8 @@ from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-from .errors import ImageDecodeError
-from .io import write_atomic
+from ..errors import ImageDecodeError
+from .._files import write_atomic
 
 _MAGIC = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "image/jpeg"), (b"GIF87a", "image/gif"),
           (b"GIF89a", "image/gif"))

@@ -3,7 +3,7 @@
 The app must work offline and without a CDN, so the few three.js modules the page imports are
 copied into the package::
 
-    python -m viewvote.app.vendor            # npm pack three@THREE_VERSION, copy, rewrite imports
+    python tools/vendor_three.py           # npm pack three@THREE_VERSION, copy, rewrite imports
 
 The addons import the bare specifier ``'three'``; an import map would need an inline script,
 which the app's Content-Security-Policy forbids, so those imports are rewritten to relative
@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 THREE_VERSION = "0.187.0"
-DEST = Path(__file__).parent / "static" / "vendor" / "three"
+DEST = Path(__file__).resolve().parent.parent / "viewvote" / "app" / "static" / "vendor" / "three"
 
 # (file inside the npm package, destination relative to DEST)
 FILES = (

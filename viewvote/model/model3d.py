@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ModelLoadError, SettingsError
+from ..errors import ModelLoadError, SettingsError
 from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
@@ -320,7 +320,7 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
         object's top. GSO scans are ``'z'``, many OBJ exports (and glTF) ``'y'``.
     max_points : int
         Point clouds larger than this are voxel-downsampled to at most this many points (with
-        a :class:`~viewvote.pointcloud.PointCloudNoteWarning`).
+        a :class:`~viewvote.model.pointcloud.PointCloudNoteWarning`).
 
     Returns
     -------

@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ViewvoteError, WeightsUnavailableError
-from .labels import LABEL_SETS
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, default_device, register_network
-from .weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ...errors import ViewvoteError, WeightsUnavailableError
+from ..labels import LABEL_SETS
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, default_device, register_network
+from ..weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
 
 COCO_LABEL_SET = "coco"
 YOLO_EXTRA_HINT = "needs extra: pip install 'viewvote[yolo]' (Ultralytics, AGPL-3.0)"

@@ -11,9 +11,9 @@ import importlib
 import importlib.util
 from typing import Any
 
-from ..errors import WeightsUnavailableError
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, register_network
+from ...errors import WeightsUnavailableError
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, register_network
 
 _VARIANTS = {  # name: (input size, parameters, weights file)
     "efficientnet_lite0": (224, 4_652_008, "efficientnet-lite0-57934424.pth"),

@@ -67,10 +67,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SettingsError, ViewvoteError
-from ..io import atomic_path, write_json_atomic
-from .preprocess import Preprocessing
-from .runners import Runner, TorchRunner
+from ...errors import SettingsError, ViewvoteError
+from ..._files import atomic_path, write_json_atomic
+from ..preprocess import Preprocessing
+from ..runners import Runner, TorchRunner
 
 logger = logging.getLogger(__name__)
 

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import SettingsError
+from ..errors import SettingsError
 
 DEFAULT_SAMPLES = 100_000
 

@@ -32,9 +32,9 @@ from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageOps
 
 from ..classify import Predictions
-from ..io import write_atomic
+from .._files import write_atomic
 from ..render import contact_sheet
-from .metrics import BestThreshold, ThresholdSweep, best_threshold
+from ..evaluate.metrics import BestThreshold, ThresholdSweep, best_threshold
 
 _DPI = 150
 _MAX_AZIMUTH_TICKS = 12

@@ -21,10 +21,10 @@ from functools import partial
 from typing import Any
 
 from . import imagenet21k  # noqa: F401  (registers the 'imagenet-21k' and 'imagenet-22k' label sets)
-from .labels import get_labels
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, register_network
-from .weights import HfHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ..labels import get_labels
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, register_network
+from ..weights import HfHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
 
 
 @dataclass(frozen=True)

@@ -38,11 +38,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SettingsError, ViewvoteError, WeightsUnavailableError
-from .labels import imagenet_1k_labels
-from .preprocess import Preprocessing
-from .registry import NetworkSpec, default_device, register_network
-from .weights import HfHubWeights, availability, check_weights_options, register_weights, resolve_weights
+from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
+from ..labels import imagenet_1k_labels
+from ..preprocess import Preprocessing
+from ..registry import NetworkSpec, default_device, register_network
+from ..weights import HfHubWeights, availability, check_weights_options, register_weights, resolve_weights
 
 EXTRA_HINT = "needs extra: pip install 'viewvote[clip]'"
 

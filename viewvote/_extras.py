@@ -1,0 +1,69 @@
+"""Optional dependencies ("extras"): whether one is installed, and a clear error when it is not.
+
+Every optional feature checks its packages here, so the message a user sees is always the same
+shape: what needs it, which package is missing, and the ``pip install 'viewvote[EXTRA]'`` line.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from types import ModuleType
+
+from .errors import ViewvoteError
+
+EXTRAS: dict[str, tuple[str, ...]] = {
+    "app": ("fastapi", "uvicorn"),
+    "keras": ("keras",),
+    "clip": ("open_clip",),
+    "yolo": ("ultralytics",),
+    "onnx": ("onnxruntime", "onnx", "onnxscript"),
+    "openvino": ("openvino",),
+    "reconstruct": ("open3d",),
+}
+"""Extra name (``pyproject.toml``) -> the modules it provides."""
+
+
+class MissingExtraError(ViewvoteError):
+    """An optional dependency that is not installed (or does not import)."""
+
+
+def available(module: str) -> bool:
+    """Whether ``module`` is installed, without importing it (a missing parent package counts as absent)."""
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def missing_modules(extra: str) -> list[str]:
+    """The modules of ``extra`` (a key of :data:`EXTRAS`) that are not installed."""
+    return [m for m in EXTRAS[extra] if not available(m)]
+
+
+def hint(extra: str) -> str:
+    """The install line for ``extra``: ``pip install 'viewvote[EXTRA]'``."""
+    return f"pip install 'viewvote[{extra}]'"
+
+
+def require(module: str, extra: str, feature: str) -> ModuleType:
+    """Import ``module`` or raise :class:`MissingExtraError` naming ``feature`` and the install line.
+
+    Parameters
+    ----------
+    module : str
+        Module to import, e.g. ``'open3d'``.
+    extra : str
+        The extra that installs it (a key of :data:`EXTRAS`).
+    feature : str
+        What needs it, for the message, e.g. ``'reconstruction'``.
+
+    Returns
+    -------
+    module
+    """
+    try:
+        return importlib.import_module(module)
+    except (ImportError, OSError) as exc:  # OSError: a missing system library (e.g. libusb for open3d)
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MissingExtraError(f"{feature} needs {module}, which cannot be imported ({detail}); install it with {hint(extra)}") from exc

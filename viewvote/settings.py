@@ -1,0 +1,115 @@
+"""The one place for viewvote's defaults, choice lists and the small types every stage shares.
+
+Settings dataclasses (:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
+...) declare each field with :func:`setting`, which keeps the field's help text, units, choices and
+bounds beside its default. The CLI (:mod:`viewvote.cli`) builds its options from those fields and
+the app (:mod:`viewvote.app.schemas`) its request models, so adding a setting is one change here
+or in its dataclass, never a copy in a third place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import SettingsError
+
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+"""The axes a model file may call 'up' (turned onto +Z when loading)."""
+
+LAYOUTS = ("grid", "fibonacci")
+"""View-sphere layouts: the paper's azimuth x polar grid, or an even Fibonacci lattice."""
+
+PROJECTIONS = ("perspective", "orthographic")
+"""Camera projections (``glFrustum`` and ``glOrtho``)."""
+
+LIGHTS = ("headlight", "above")
+"""A light following the camera (the paper's recommendation) or one from above (+Z)."""
+
+RUNTIMES = ("auto", "torch", "onnx", "openvino", "openvino-bf16")
+"""Inference runtimes; ``auto`` measures the installed ones once and keeps the fastest."""
+
+DEFAULT_RUNTIME = "torch"
+"""The runtime used when none is named."""
+
+DEFAULT_NETWORK = "efficientnet_lite0"
+"""The network used when none is named (real weights that install offline)."""
+
+DEFAULT_STORE = "viewvote.db"
+"""The result store's file name (SQLite), in the current folder unless a path is given."""
+
+DEFAULT_IMAGE_SIZE = 224
+"""Image side (pixels) when no network sets one, e.g. when rendering alone."""
+
+DEFAULT_BATCH_SIZE = 32
+"""Views per render batch and forward pass."""
+
+ProgressCallback = Callable[[str, int, int], None]
+"""``progress(stage, done, total)``: called as work advances; ``stage`` names it ('render', ...)."""
+
+
+@dataclass(frozen=True)
+class Option:
+    """How a settings field is presented to users (CLI option, app request field).
+
+    Attributes
+    ----------
+    help : str
+        One line for ``--help`` and the app's schema; the default is appended by the CLI.
+    metavar : str or None
+        Placeholder in ``--help`` (e.g. ``'DEG'``, ``'PX'``).
+    choices : tuple of str or None
+        Allowed values.
+    ge, gt, le, lt : float or None
+        Bounds (inclusive ``ge``/``le``, exclusive ``gt``/``lt``) for the app's validation.
+    flag : str or None
+        CLI option name when it differs from ``--field-name``.
+    cli, app : bool
+        Whether the CLI / the app expose the field.
+    """
+
+    help: str = ""
+    metavar: str | None = None
+    choices: tuple[str, ...] | None = None
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    flag: str | None = None
+    cli: bool = True
+    app: bool = True
+
+
+def setting(default: Any, help: str = "", **option: Any) -> Any:  # noqa: A002 (argparse's word)
+    """A dataclass field with a default and its :class:`Option` (``dataclasses.field`` metadata).
+
+    Parameters
+    ----------
+    default : object
+        The field's default (immutable values only; tuples for sequences).
+    help : str
+        One line describing the field, with its unit.
+    **option
+        Further :class:`Option` attributes (``metavar``, ``choices``, ``ge``, ``gt``, ``le``,
+        ``lt``, ``flag``, ``cli``, ``app``).
+
+    Returns
+    -------
+    dataclasses.Field
+    """
+    return dataclasses.field(default=default, metadata={"option": Option(help=help, **option)})
+
+
+def option_of(f: dataclasses.Field[Any]) -> Option:
+    """The :class:`Option` of a dataclass field (an empty one where the field has none)."""
+    opt = f.metadata.get("option")
+    return opt if isinstance(opt, Option) else Option()
+
+
+def settings_fields(cls: type, *, surface: str) -> list[dataclasses.Field[Any]]:
+    """The fields of settings dataclass ``cls`` that ``surface`` (``'cli'`` or ``'app'``) exposes."""
+    if surface not in ("cli", "app"):
+        raise SettingsError(f"surface must be 'cli' or 'app', got {surface!r}")
+    return [f for f in dataclasses.fields(cls) if getattr(option_of(f), surface)]

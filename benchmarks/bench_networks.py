@@ -45,8 +45,10 @@ import numpy as np
 import torch
 
 from viewvote.networks import (
+    IMAGENET_1K,
     NetworkSpec,
     Preprocessing,
+    Weights,
     get_network_spec,
     runtimes,
 )
@@ -80,8 +82,8 @@ def torchvision_spec(name: str, size: int, crop_pct: float = 0.875) -> NetworkSp
 
     return NetworkSpec(name=f"bench_{name}", display_name=name, source="torchvision (random weights)",
                        preprocessing=Preprocessing(size, crop_pct, "bilinear", IMAGENET_MEAN, IMAGENET_STD),
-                       label_set="imagenet-1k", num_classes=1000, num_params=0, dataset="none",
-                       weights_id="random-seed0", build=build)
+                       classes=IMAGENET_1K, num_classes=1000, num_params=0, dataset="none",
+                       weights=Weights("random-seed0"), build=build)
 
 
 def benchmark_specs(names: list[str]) -> dict[str, NetworkSpec]:

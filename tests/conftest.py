@@ -3,13 +3,45 @@
 from __future__ import annotations
 
 import importlib.util
+import os
+from collections.abc import Generator
 from pathlib import Path
 
-import numpy as np
-import pytest
+# torch's OpenMP threads spin-wait by default, which made inference up to 20x slower on a busy
+# machine; the CLI sets this for its own process, a library user (here: pytest) sets it itself.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import viewvote  # noqa: F401  (sets OMP_WAIT_POLICY before torch is imported)
-from viewvote.model.examples import get_example
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from viewvote.model.examples import get_example  # noqa: E402
+
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+"""Under CI=true every optional extra is installed (the [test] extra), so a skip is a broken install."""
+
+
+def _broken_install(reason: object) -> str:
+    return f"skipped under CI=true, where every extra is installed: a broken install ({reason})"
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Generator[None, pytest.CollectReport, pytest.CollectReport]:
+    """Under CI, a test module that skips itself (``importorskip``, ``allow_module_level``) fails."""
+    report = yield
+    if IN_CI and report.skipped:
+        report.outcome = "failed"
+        report.longrepr = _broken_install(report.longrepr)
+    return report
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+    """Under CI, a skipped test fails, except those marked ``hardware`` (they need a CPU feature or a GPU)."""
+    report = yield
+    if IN_CI and report.skipped and not hasattr(report, "wasxfail") and item.get_closest_marker("hardware") is None:
+        report.outcome = "failed"
+        report.longrepr = _broken_install(report.longrepr)
+    return report
 
 
 def _assets() -> Path:

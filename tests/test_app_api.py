@@ -23,7 +23,8 @@ fastapi = pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn
 from fastapi.testclient import TestClient  # noqa: E402
 
 from viewvote.app.jobs import CANCELLED, DONE, FAILED, JobCancelled, JobQueue, QueueFullError  # noqa: E402
-from viewvote.app.server import AppLimits, create_app  # noqa: E402
+from viewvote.app.schemas import AppLimits  # noqa: E402
+from viewvote.app.server import create_app  # noqa: E402
 
 SMALL = {"azimuth_step": 60}  # 6 azimuths x 7 polar rings = 42 views
 N_VIEWS = 42
@@ -340,7 +341,7 @@ def test_queue_is_bounded(tmp_path: Path) -> None:
 # -- the job queue on its own ------------------------------------------------------------------------
 
 
-def _queue(runner, isolate: bool = False) -> JobQueue:  # noqa: ANN001
+def _queue(runner, isolate: bool = False) -> JobQueue:
     q = JobQueue(runner, isolate=isolate)
     q.start()
     return q
@@ -358,7 +359,7 @@ def _wait(q: JobQueue, job_id: str, timeout: float = 120.0) -> str:
 def test_queue_isolates_failures_and_cancels_running_jobs() -> None:
     release = threading.Event()
 
-    def runner(payload, progress):  # noqa: ANN001, ANN202
+    def runner(payload, progress):
         if payload == "boom":
             raise RuntimeError("a bug in one job")
         if payload == "slow":
@@ -410,7 +411,7 @@ def test_evaluation_of_two_networks_is_ranked(client: TestClient) -> None:
     assert blocks["efficientnet_lite0"]["views_run"] != blocks["efficientnet_lite1"]["views_run"]
 
 
-def crash_or_double(payload, progress):  # noqa: ANN001, ANN201 (module level: the worker process imports it)
+def crash_or_double(payload, progress):
     """A job runner for the worker process: ``'crash'`` kills the process, anything else is doubled."""
     import os
 
@@ -444,3 +445,24 @@ def test_running_job_can_be_cancelled(client: TestClient) -> None:
     assert stopped["status"] == CANCELLED and stopped["done"] < 630
     nxt = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": {"azimuth_step": 120, "max_polar": 60}}).json()
     assert wait_done(client, nxt["id"])["status"] == DONE
+
+
+def test_request_models_are_derived_from_the_settings_dataclasses() -> None:
+    import pydantic
+
+    from viewvote.app.schemas import RenderParams, ViewParams
+    from viewvote.render import RenderSettings
+    from viewvote.settings import settings_fields
+    from viewvote.views import ViewSphere
+
+    assert list(ViewParams.model_fields) == [f.name for f in settings_fields(ViewSphere, surface="app")]
+    assert list(RenderParams.model_fields) == [f.name for f in settings_fields(RenderSettings, surface="app")]
+    assert ViewParams().sphere(max_views=10_000) == ViewSphere() and RenderParams().settings(max_size=4096) == RenderSettings()
+    views = ViewParams.model_validate({"layout": "fibonacci", "n_views": 30})
+    assert views.sphere(100) == ViewSphere(layout="fibonacci", n_views=30)
+    render = RenderParams.model_validate({"size": 64, "light": "above", "crop": True})
+    assert render.settings(1024) == RenderSettings(size=64, light="above", crop=True)
+    for model, values in ((ViewParams, {"azimuth_step": 0}), (ViewParams, {"layout": "cube"}), (ViewParams, {"radius": 3}),
+                          (RenderParams, {"msaa": 17}), (RenderParams, {"fov": 180}), (RenderParams, {"background": [0, 0, 0]})):
+        with pytest.raises(pydantic.ValidationError):
+            model.model_validate(values)

@@ -80,13 +80,13 @@ def context(tmp_path_factory: pytest.TempPathFactory):
 class Console:
     """Collects console errors and uncaught exceptions of a page."""
 
-    def __init__(self, page) -> None:  # noqa: ANN001
+    def __init__(self, page) -> None:
         self.errors: list[str] = []
         page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda e: self.errors.append(f"uncaught: {e}"))
 
 
-def open_page(context, server: str):  # noqa: ANN001, ANN201
+def open_page(context, server: str):
     page = context.new_page()
     console = Console(page)
     page.goto(server + "/")
@@ -94,7 +94,7 @@ def open_page(context, server: str):  # noqa: ANN001, ANN201
     return page, console
 
 
-def wait_until(page, script: str, timeout: float = 30.0) -> None:  # noqa: ANN001
+def wait_until(page, script: str, timeout: float = 30.0) -> None:
     """Poll ``script`` with page.evaluate (the page's CSP forbids the eval that wait_for_function uses)."""
     deadline = time.monotonic() + timeout
     while not page.evaluate(script):
@@ -103,11 +103,11 @@ def wait_until(page, script: str, timeout: float = 30.0) -> None:  # noqa: ANN00
         time.sleep(0.1)
 
 
-def count(page, key: str) -> int:  # noqa: ANN001
+def count(page, key: str) -> int:
     return int(page.locator(f"#count-{key} .v").inner_text())
 
 
-def test_empty_states_and_keyboard(context, server: str) -> None:  # noqa: ANN001
+def test_empty_states_and_keyboard(context, server: str) -> None:
     page, console = open_page(context, server)
     assert "No result shown yet" in page.locator("#results-empty").inner_text()
     assert "No runs in the store yet" in page.locator("#runs").inner_text()
@@ -133,7 +133,7 @@ def test_empty_states_and_keyboard(context, server: str) -> None:  # noqa: ANN00
     page.close()
 
 
-def test_upload_classify_threshold_and_views(context, server: str, mug_path: Path) -> None:  # noqa: ANN001
+def test_upload_classify_threshold_and_views(context, server: str, mug_path: Path) -> None:
     page, console = open_page(context, server)
     page.set_input_files("#model-file", files=[{"name": "red_coffee_mug.zip", "mimeType": "application/zip",
                                                 "buffer": mug_zip(mug_path)}])
@@ -205,7 +205,8 @@ def test_upload_classify_threshold_and_views(context, server: str, mug_path: Pat
     assert page.locator("#view-grid figure").count() == failures
     assert page.locator("#view-count").inner_text() == f"Showing {failures} of {N_VIEWS} views"
     page.select_option("#view-filter", "all")
-    wait_until(page, "() => [...document.querySelectorAll('#view-grid img')].slice(0, 12).every(i => i.complete && i.naturalWidth > 0)")
+    wait_until(page, "() => [...document.querySelectorAll('#view-grid img')].slice(0, 12)"
+                     ".every(i => i.complete && i.naturalWidth > 0)")
     page.locator("#results-section").screenshot(path=str(ARTIFACTS / "04-views.png"))
 
     # the view sphere, and the past run listed from the store
@@ -219,7 +220,7 @@ def test_upload_classify_threshold_and_views(context, server: str, mug_path: Pat
     page.close()
 
 
-def test_past_run_opens_and_tabs_work_by_keyboard(context, server: str) -> None:  # noqa: ANN001
+def test_past_run_opens_and_tabs_work_by_keyboard(context, server: str) -> None:
     page, console = open_page(context, server)
     page.locator("#runs-table button").first.click()
     page.wait_for_selector("#result-table")
@@ -235,7 +236,7 @@ def test_past_run_opens_and_tabs_work_by_keyboard(context, server: str) -> None:
     page.close()
 
 
-def test_phone_layout(context, server: str) -> None:  # noqa: ANN001
+def test_phone_layout(context, server: str) -> None:
     page = context.new_page()
     console = Console(page)
     page.set_viewport_size({"width": 390, "height": 844})
@@ -248,7 +249,7 @@ def test_phone_layout(context, server: str) -> None:  # noqa: ANN001
     page.close()
 
 
-def test_error_states(context, server: str) -> None:  # noqa: ANN001
+def test_error_states(context, server: str) -> None:
     page, console = open_page(context, server)
     png = b"\x89PNG\r\n\x1a\n" + b"\0" * 64
     page.set_input_files("#model-file", files=[{"name": "model.obj", "mimeType": "text/plain", "buffer": png}])

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
-from fastapi.testclient import TestClient  # noqa: E402
+from fastapi.testclient import TestClient
 
-from viewvote.app.server import AppLimits, create_app  # noqa: E402
-from viewvote.app.uploads import MiB, UploadError, UploadLimits, safe_extract, sniff_image, sniff_model  # noqa: E402
+from viewvote.app.schemas import AppLimits
+from viewvote.app.server import create_app
+from viewvote.app.uploads import MiB, UploadError, UploadLimits, safe_extract, sniff_image, sniff_model
 
 pytestmark = pytest.mark.filterwarnings("ignore::viewvote.MissingTextureWarning")  # bare OBJ uploads: reported in info
 
@@ -60,7 +61,7 @@ def png_bytes(size: int = 32) -> bytes:
     return buffer.getvalue()
 
 
-def assert_json_error(response, status: int, *words: str) -> None:  # noqa: ANN001
+def assert_json_error(response, status: int, *words: str) -> None:
     assert response.status_code == status, response.text
     assert response.headers["content-type"] == "application/json"
     message = response.json()["error"]
@@ -144,7 +145,7 @@ def test_oversize_upload_is_refused_with_and_without_a_length(client: TestClient
     body = b"ply\n" + b"\0" * (5 * MiB)
     assert_json_error(client.post("/api/models", content=body), 413, "too large")
 
-    def chunks():  # noqa: ANN202  (no Content-Length: counted while streaming)
+    def chunks():
         for _ in range(6):
             yield b"\0" * MiB
 
@@ -185,7 +186,8 @@ def test_zip_members_must_match_their_suffix(client: TestClient) -> None:
 
 def test_negatives_must_be_images(client: TestClient, obj_text: bytes) -> None:
     assert_json_error(client.post("/api/negatives?name=photo.png", content=obj_text), 415, "not an image")
-    assert_json_error(client.post("/api/negatives?name=photo.png", content=b"\x89PNG\r\n\x1a\n" + b"\0" * 64), 422, "does not decode")
+    truncated_png = b"\x89PNG\r\n\x1a\n" + b"\0" * 64
+    assert_json_error(client.post("/api/negatives?name=photo.png", content=truncated_png), 422, "does not decode")
     only_text = make_zip([("a.txt", b"hello")])
     assert_json_error(client.post("/api/negatives?name=set.zip", content=only_text), 415, "no png")
     mixed = client.post("/api/negatives?name=set.zip", content=make_zip([("a.png", png_bytes()), ("notes.txt", b"x")]))
@@ -311,7 +313,8 @@ def test_loopback_by_default_and_a_warning_elsewhere(tmp_path: Path, monkeypatch
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     import uvicorn
 
-    from viewvote.app.server import is_loopback, serve
+    from viewvote.app.security import is_loopback
+    from viewvote.app.server import serve
 
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost") and is_loopback("127.0.0.2")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.10") and not is_loopback("example.org")

@@ -1,15 +1,23 @@
 """The ``viewvote`` command end to end, in a subprocess as a user runs it."""
 
 import json
+import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
+from viewvote import cli
+from viewvote.reconstruct.simulate import ScanSettings
+from viewvote.render import RenderSettings
+from viewvote.settings import DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_STORE, RUNTIMES, UP_AXES
+from viewvote.store import ResultStore
+from viewvote.views import ViewSphere
 
-def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, "-m", "viewvote", *args], capture_output=True, text=True, timeout=600)
+
+def run(*args: str, check: bool = True, cwd: str | os.PathLike[str] | None = None) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "viewvote", *args], capture_output=True, text=True, timeout=600, cwd=cwd)
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -46,6 +54,8 @@ def test_render_writes_views_and_contact_sheet(frypan_path, tmp_path):
     (["classify", "{mug}", "--network", "resnet5O"], "unknown network"),
     (["classify", "{mug}", "--target", "coffe mug"], "did you mean 'coffee mug'"),
     (["classify", "{mug}", "--max-polar", "270"], "polar range"),
+    (["classify", "{mug}", "--background", "1,2"], "--background '1,2': expected three integers 0..255 such as 255,255,255"),
+    (["simulate-scans", "{mug}", "-o", "{bad}.d", "--table-offset", "x,1"], "--table-offset 'x,1': expected two numbers"),
 ])
 def test_bad_input_gives_one_line_error_and_non_zero_exit(tmp_path, mug_path, args, message):
     bad = tmp_path / "broken.glb"
@@ -120,7 +130,7 @@ def test_offline_missing_weights_is_one_clear_line(mug_path, tmp_path, monkeypat
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     (line,) = [x for x in proc.stderr.splitlines() if x.strip()]
     assert line.startswith("viewvote: error: resnet50: weights file resnet50-11ad3fa6.pth is not in ")
-    assert str(tmp_path / "torch") in line and "--weights PATH" in line
+    assert str(tmp_path / "torch") in line and "give a weights file of your own" in line
 
 
 def test_networks_list_shows_weight_status():
@@ -155,4 +165,60 @@ def test_classify_with_the_onnx_runtime_agrees_with_torch(frypan_path, tmp_path,
     assert results["onnx"]["labels"] == results["torch"]["labels"]
     np.testing.assert_allclose(results["onnx"]["p"], results["torch"]["p"], atol=1e-4)
     proc = run("classify", str(frypan_path), "--runtime", "tensorrt", check=False)
-    assert proc.returncode == 2 and "unknown runtime 'tensorrt'" in proc.stderr
+    assert proc.returncode == 2 and "--runtime: invalid choice: 'tensorrt'" in proc.stderr
+
+
+def test_classify_store_caches_the_predictions(frypan_path, tmp_path):
+    store, sphere = tmp_path / "runs.db", ["--azimuth-step", "90", "--polar-step", "90"]
+    run("classify", str(frypan_path), *sphere, "--out", str(tmp_path / "none"), "-q", cwd=tmp_path)
+    assert not list(tmp_path.glob("*.db"))  # without --store nothing is stored
+    results, counters = [], []
+    for i in range(2):
+        run("classify", str(frypan_path), *sphere, "--store", str(store), "--out", str(tmp_path / str(i)), "-q")
+        results.append(json.loads((tmp_path / str(i) / "result.json").read_text()))
+        with ResultStore(store) as s:
+            counters.append(s.counters())
+    assert results[0]["labels"] == results[1]["labels"] and results[0]["n_views"] == 4 * 3
+    assert counters[0]["cache_hits"] == 0 and counters[0]["classifications"] == 1
+    assert counters[1]["cache_hits"] == 1 and counters[1]["classifications"] == 1 and counters[1]["renders"] == 1
+
+
+def test_options_are_derived_from_the_settings_dataclasses(capsys):
+    parser = cli.build_parser()
+    args = parser.parse_args(["classify", "m.obj"])
+    assert cli.sphere_from_args(args) == ViewSphere() and cli.render_settings_from_args(args) == RenderSettings()
+    assert (args.network, args.runtime, args.store, args.up) == (DEFAULT_NETWORK, DEFAULT_RUNTIME, None, "z")
+    args = parser.parse_args(["classify", "m.obj", "--layout", "fibonacci", "--n-views", "50", "--size", "64", "--crop",
+                              "--background", "0,128,255", "--point-size", "3"])
+    assert cli.sphere_from_args(args) == ViewSphere(layout="fibonacci", n_views=50)
+    assert cli.render_settings_from_args(args) == RenderSettings(size=64, crop=True, background=(0, 128, 255), point_size=3.0)
+    assert parser.parse_args(["evaluate", "m.obj", "--target", "cup"]).store == DEFAULT_STORE
+    assert cli.settings_from_args(ScanSettings, parser.parse_args(["simulate-scans", "m.obj", "-o", "d"])) == ScanSettings()
+    bad = (["classify", "m", "--runtime", "tpu"], ["render", "m", "--out", "d", "--up", "w"], ["classify", "m", "--layout", "x"])
+    for argv in bad:
+        with pytest.raises(SystemExit):
+            parser.parse_args(argv)
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["classify", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "(default 6)" in help_text and "(default 0.9)" in help_text and "(default 255,255,255)" in help_text
+    assert "{" + ",".join(RUNTIMES) + "}" in help_text and "{" + ",".join(UP_AXES) + "}" in help_text
+
+
+def _python(code: str, **env: str) -> str:
+    environ = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"} | env
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=environ,
+                          check=True).stdout.strip()
+
+
+def test_importing_viewvote_leaves_omp_wait_policy_alone():
+    code = "import os, sys, viewvote, viewvote.cli; print(os.environ.get('OMP_WAIT_POLICY'), 'torch' in sys.modules)"
+    assert _python(code) == "None False"  # the CLI module sets it only when it runs, before torch is imported
+
+
+def test_the_cli_entry_point_sets_a_passive_omp_wait_policy():
+    code = "import os\nfrom viewvote import cli\ntry:\n    cli.main(['--version'])\nexcept SystemExit:\n    pass\n" \
+           "print(os.environ.get('OMP_WAIT_POLICY'))"
+    assert _python(code).splitlines()[-1] == "PASSIVE"
+    assert _python(code, OMP_WAIT_POLICY="ACTIVE").splitlines()[-1] == "ACTIVE"  # the user's own setting wins

@@ -7,16 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from viewvote.evaluate.bootstrap import (
-    block_resample_indices,
-    bootstrap_interval,
-    bootstrap_replicates,
-    default_block_size,
-    draw_block_columns,
-    draw_resamples,
-    gather_column_views,
-)
-from viewvote.evaluate.metrics import best_threshold, sweep_exact
+from viewvote.errors import SettingsError
+from viewvote.evaluate import bootstrap
+from viewvote.evaluate.bootstrap import BootstrapInterval, Interval, bootstrap_interval
+from viewvote.evaluate.sweep import best_threshold, sweep_exact
 
 N_AZ, N_POLAR = 60, 7
 
@@ -55,16 +49,16 @@ def _correlated_vs_iid() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
 
 
 def test_default_block_size_is_30_degrees() -> None:
-    assert default_block_size(60) == 5
-    assert default_block_size(36) == 3
-    assert default_block_size(4) == 1
-    assert default_block_size(1) == 1
+    assert bootstrap.default_block_size(60) == 5
+    assert bootstrap.default_block_size(36) == 3
+    assert bootstrap.default_block_size(4) == 1
+    assert bootstrap.default_block_size(1) == 1
 
 
 @pytest.mark.parametrize("block_size", [1, 5, 7, 60])
 def test_draw_block_columns_are_contiguous_circular_blocks(block_size: int) -> None:
     rng = np.random.default_rng(1)
-    cols = draw_block_columns(N_AZ, block_size, 50, rng)
+    cols = bootstrap.draw_block_columns(N_AZ, block_size, 50, rng)
     assert cols.shape == (50, N_AZ)
     assert cols.min() >= 0 and cols.max() < N_AZ
     n_blocks = -(-N_AZ // block_size)
@@ -81,7 +75,7 @@ def test_draw_block_columns_are_contiguous_circular_blocks(block_size: int) -> N
 
 def test_block_resample_keeps_whole_azimuth_columns() -> None:
     az = _grid_azimuth()
-    columns, indices = block_resample_indices(az, block_size=5, seed=3)
+    columns, indices = bootstrap.block_resample_indices(az, block_size=5, seed=3)
     assert columns.shape == (N_AZ,)
     assert indices.size == N_POLAR * N_AZ  # every column holds 7 views
     # the drawn views' columns are exactly the drawn columns, with multiplicity x7
@@ -97,7 +91,7 @@ def test_block_resample_keeps_whole_azimuth_columns() -> None:
 def test_block_resample_with_uneven_columns() -> None:
     az = np.array([0, 0, 0, 1, 2, 2, 4, 4, 4, 4])  # column 3 is empty, n_azimuth=6
     for seed in range(10):
-        columns, indices = block_resample_indices(az, block_size=2, n_azimuth=6, seed=seed)
+        columns, indices = bootstrap.block_resample_indices(az, block_size=2, n_azimuth=6, seed=seed)
         assert columns.shape == (6,)
         for c in range(6):
             members = np.flatnonzero(az == c)
@@ -108,9 +102,9 @@ def test_block_resample_with_uneven_columns() -> None:
 
 def test_block_resample_is_deterministic() -> None:
     az = _grid_azimuth()
-    a = block_resample_indices(az, seed=11)
-    b = block_resample_indices(az, seed=11)
-    c = block_resample_indices(az, seed=12)
+    a = bootstrap.block_resample_indices(az, seed=11)
+    b = bootstrap.block_resample_indices(az, seed=11)
+    c = bootstrap.block_resample_indices(az, seed=12)
     np.testing.assert_array_equal(a[1], b[1])
     assert not np.array_equal(a[0], c[0])
 
@@ -118,8 +112,8 @@ def test_block_resample_is_deterministic() -> None:
 def test_vectorised_replicates_match_a_plain_loop() -> None:
     pos, neg, az = _realistic(1)
     n_boot, block = 40, 5
-    success, tpr = bootstrap_replicates(pos, neg, az, n_boot=n_boot, block_size=block, seed=9)
-    columns, neg_draws = draw_resamples(N_AZ, neg.size, n_boot, block, seed=9)
+    success, tpr = bootstrap.bootstrap_replicates(pos, neg, az, n_boot=n_boot, block_size=block, seed=9)
+    columns, neg_draws = bootstrap.draw_resamples(N_AZ, neg.size, n_boot, block, seed=9)
     for b in range(n_boot):
         views = np.concatenate([np.flatnonzero(az == c) for c in columns[b]])
         best = best_threshold(sweep_exact(pos[views], neg[neg_draws[b]]))
@@ -130,7 +124,7 @@ def test_vectorised_replicates_match_a_plain_loop() -> None:
 def test_gather_column_views_groups_by_replicate() -> None:
     az = _grid_azimuth()
     cols = np.array([[0, 1, 1], [59, 0, 2]])
-    rep, view = gather_column_views(az, cols, N_AZ)
+    rep, view = bootstrap.gather_column_views(az, cols, N_AZ)
     assert rep.tolist() == [0] * 21 + [1] * 21
     assert np.array_equal(az[view[:7]], [0] * 7)
     assert np.array_equal(az[view[21:28]], [59] * 7)
@@ -147,23 +141,35 @@ def test_interval_is_deterministic_for_a_seed() -> None:
     b = bootstrap_interval(pos, neg, az, n_boot=300, seed=4)
     c = bootstrap_interval(pos, neg, az, n_boot=300, seed=5)
     assert a == b
-    assert a["success_rate"] != c["success_rate"] or a["tpr_at_best"] != c["tpr_at_best"]
+    assert a.success_rate != c.success_rate or a.tpr_at_best != c.tpr_at_best
 
 
 def test_interval_contains_point_estimate() -> None:
     pos, neg, az = _realistic()
     result = bootstrap_interval(pos, neg, az, n_boot=1000, seed=0)
     best = best_threshold(sweep_exact(pos, neg))
-    for key, estimate in (("success_rate", best.accuracy), ("tpr_at_best", best.tpr)):
-        part = result[key]
-        assert part["estimate"] == estimate
-        assert part["low"] <= estimate <= part["high"]
-        assert part["low"] < part["high"]
-        assert 0.0 <= part["low"] and part["high"] <= 1.0
-    assert result["threshold"] == best.threshold
-    assert result["block_size"] == 5 and result["n_azimuth"] == 60
-    assert result["n_valid"] == 1000
-    json.dumps(result)  # plain python types
+    assert isinstance(result, BootstrapInterval)
+    for part, estimate in ((result.success_rate, best.accuracy), (result.tpr_at_best, best.tpr)):
+        assert part.estimate == estimate
+        assert part.low <= estimate <= part.high
+        assert part.low < part.high
+        assert 0.0 <= part.low and part.high <= 1.0
+    assert result.threshold == best.threshold
+    assert result.block_size == 5 and result.n_azimuth == 60
+    assert result.n_valid == 1000 == result.n_boot
+
+
+def test_interval_to_dict_is_the_stored_json() -> None:
+    pos, neg, az = _realistic()
+    result = bootstrap_interval(pos, neg, az, n_boot=200, seed=3)
+    d = json.loads(json.dumps(result.to_dict()))  # plain python types
+    assert list(d) == ["success_rate", "tpr_at_best", "threshold", "confidence", "n_boot", "n_valid", "block_size",
+                       "n_azimuth", "seed", "method"]
+    assert d["success_rate"] == {"estimate": result.success_rate.estimate, "low": result.success_rate.low,
+                                 "high": result.success_rate.high}
+    assert Interval(**d["tpr_at_best"]) == result.tpr_at_best
+    assert (d["confidence"], d["n_boot"], d["seed"], d["block_size"]) == (0.95, 200, 3, 5)
+    assert d["method"].startswith("percentile; circular block bootstrap")
 
 
 def test_wider_interval_for_correlated_columns() -> None:
@@ -174,19 +180,19 @@ def test_wider_interval_for_correlated_columns() -> None:
     r_corr = bootstrap_interval(correlated, neg, az, n_boot=1000, seed=0)
     r_iid = bootstrap_interval(iid, neg, az, n_boot=1000, seed=0)
 
-    def width(r: dict, key: str) -> float:
-        return r[key]["high"] - r[key]["low"]
+    def width(part: Interval) -> float:
+        return part.high - part.low
 
-    assert width(r_corr, "tpr_at_best") > 2.0 * width(r_iid, "tpr_at_best")
-    assert width(r_corr, "success_rate") > 1.5 * width(r_iid, "success_rate")
+    assert width(r_corr.tpr_at_best) > 2.0 * width(r_iid.tpr_at_best)
+    assert width(r_corr.success_rate) > 1.5 * width(r_iid.success_rate)
 
 
 def test_blocks_widen_interval_over_single_columns_for_correlated_views() -> None:
     correlated, _, neg, az = _correlated_vs_iid()
     blocks = bootstrap_interval(correlated, neg, az, n_boot=1000, block_size=5, seed=0)
     single = bootstrap_interval(correlated, neg, az, n_boot=1000, block_size=1, seed=0)
-    w_blocks = blocks["tpr_at_best"]["high"] - blocks["tpr_at_best"]["low"]
-    w_single = single["tpr_at_best"]["high"] - single["tpr_at_best"]["low"]
+    w_blocks = blocks.tpr_at_best.high - blocks.tpr_at_best.low
+    w_single = single.tpr_at_best.high - single.tpr_at_best.low
     assert w_blocks > 1.2 * w_single
 
 
@@ -194,8 +200,8 @@ def test_confidence_level_orders_widths() -> None:
     pos, neg, az = _realistic()
     r90 = bootstrap_interval(pos, neg, az, n_boot=500, confidence=0.90, seed=1)
     r99 = bootstrap_interval(pos, neg, az, n_boot=500, confidence=0.99, seed=1)
-    assert r99["success_rate"]["low"] <= r90["success_rate"]["low"]
-    assert r99["success_rate"]["high"] >= r90["success_rate"]["high"]
+    assert r99.success_rate.low <= r90.success_rate.low
+    assert r99.success_rate.high >= r90.success_rate.high
 
 
 # ---------------------------------------------------------------------------
@@ -205,19 +211,19 @@ def test_confidence_level_orders_widths() -> None:
 
 def test_bootstrap_errors() -> None:
     pos, neg, az = _realistic()
-    with pytest.raises(ValueError, match="scores_pos is empty"):
+    with pytest.raises(SettingsError, match="scores_pos is empty"):
         bootstrap_interval([], neg, [])
-    with pytest.raises(ValueError, match="scores_neg is empty"):
+    with pytest.raises(SettingsError, match="scores_neg is empty"):
         bootstrap_interval(pos, [], az)
-    with pytest.raises(ValueError, match="entries"):
+    with pytest.raises(SettingsError, match="entries"):
         bootstrap_interval(pos, neg, az[:-1])
-    with pytest.raises(ValueError, match="block_size"):
+    with pytest.raises(SettingsError, match="block_size"):
         bootstrap_interval(pos, neg, az, block_size=0)
-    with pytest.raises(ValueError, match="block_size"):
+    with pytest.raises(SettingsError, match="block_size"):
         bootstrap_interval(pos, neg, az, block_size=61)
-    with pytest.raises(ValueError, match="confidence"):
+    with pytest.raises(SettingsError, match="confidence"):
         bootstrap_interval(pos, neg, az, confidence=1.0)
-    with pytest.raises(ValueError, match="integers"):
+    with pytest.raises(SettingsError, match="integers"):
         bootstrap_interval(pos, neg, az + 0.5)
-    with pytest.raises(ValueError, match="n_azimuth"):
+    with pytest.raises(SettingsError, match="n_azimuth"):
         bootstrap_interval(pos, neg, az, n_azimuth=30)

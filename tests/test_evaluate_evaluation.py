@@ -5,10 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from viewvote import RenderSettings, UnknownNameError, ViewSphere, ViewvoteError
+from viewvote import RenderSettings, UnknownNameError, ViewSphere, ViewvoteError, classify_model
 from viewvote.errors import ImageDecodeError
 from viewvote.evaluate.evaluation import NegativeModel, evaluate_model, evaluation_from_store
 from viewvote.evaluate.negatives import write_negative_folder
+from viewvote.report import write_evaluation
 from viewvote.store import ResultStore, UnknownRunError
 
 SPHERE = ViewSphere(azimuth_step=24)  # 15 x 7 = 105 views per model
@@ -48,7 +49,7 @@ def test_table_row_is_complete_and_plausible(evaluated):
     assert row.network == evaluation.best_network == "efficientnet_lite0"
     assert row.labeling in {"coffee mug", "cup"}
     # the mug is recognised from most views and the duck, the bottle and the photos are not
-    assert 85 <= row.overall_success <= 100 and row.view_success >= 70
+    assert 0.85 <= row.overall_success <= 1 and row.view_success >= 0.7  # fractions
     lo, hi = row.overall_success_ci
     assert lo <= row.overall_success <= hi
     best = e.best
@@ -60,7 +61,7 @@ def test_table_row_is_complete_and_plausible(evaluated):
 
 def test_files_and_figures_are_written(evaluated, tmp_path):
     _, evaluation = evaluated
-    written = evaluation.save(tmp_path)
+    written = write_evaluation(evaluation, tmp_path)
     names = {p.name for p in written}
     assert {"table.md", "table.csv", "table.json", "evaluation.json", "accuracy.png", "accuracy.svg", "rates.png",
             "rates.svg", "sphere_score.png", "sphere_correct.png", "worst_views.png", "fooling_negatives.png"} <= names
@@ -85,7 +86,8 @@ def test_second_evaluation_is_served_from_the_store(evaluated, mug_path, bottle_
     e = again.get("efficientnet_lite0")
     assert len(e.grid.thresholds) == 11
     assert not e.views.computed and all(not s.computed for s in e.negatives)
-    np.testing.assert_array_equal(e.views.predictions.probabilities, first.get("efficientnet_lite0").views.predictions.probabilities)
+    first_views = first.get("efficientnet_lite0").views
+    np.testing.assert_array_equal(e.views.predictions.probabilities, first_views.predictions.probabilities)
     rebuilt = evaluation_from_store(store, first.id, n_boot=200)
     assert rebuilt.table[0].overall_success == pytest.approx(first.table[0].overall_success)
     assert store.counters()["renders"] == before["renders"]
@@ -98,7 +100,7 @@ def test_bad_inputs(evaluated, mug_path, tmp_path, photo_folder):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "a.jpg").write_bytes(b"not a jpeg")
-    with pytest.raises(ImageDecodeError, match="a.jpg"):
+    with pytest.raises(ImageDecodeError, match=r"a\.jpg"):
         evaluate_model(mug_path, "coffee mug", negatives=bad, views=SPHERE, store=store)
     with pytest.raises(UnknownNameError, match="coffee mug"):
         evaluate_model(mug_path, "coffe mugg", negatives=photo_folder, views=SPHERE, store=store)
@@ -106,3 +108,25 @@ def test_bad_inputs(evaluated, mug_path, tmp_path, photo_folder):
         evaluate_model(mug_path, "coffee mug", views=SPHERE, store=store)
     with pytest.raises(UnknownRunError, match="unknown run id"):
         evaluation_from_store(store, "0000deadbeef")
+
+
+def test_classify_and_evaluate_share_the_stored_views(mug_path, lite0, photo_folder, renderer, tmp_path):
+    sphere = ViewSphere(azimuth_step=90)  # 4 x 7 = 28 views
+    with ResultStore(tmp_path / "viewvote.db") as store:
+        classified = classify_model(mug_path, lite0, sphere, target="coffee mug", store=store, renderer=renderer)
+        before = store.counters()
+        evaluation = evaluate_model(mug_path, "coffee mug", negatives=photo_folder, views=sphere, store=store, n_boot=0)
+        after = store.counters()
+        assert after["renders"] == before["renders"]  # the views classify stored, read back
+        assert after["cache_hits"] == before["cache_hits"] + 1 and after["classifications"] == before["classifications"] + 1
+        e = evaluation.get("efficientnet_lite0")
+        assert not e.views.computed and e.views.run.id == classified.run.id
+        assert e.views.thumbnails is not None and len(e.views.thumbnails) == 28
+        np.testing.assert_array_equal(e.views.predictions.probabilities, classified.predictions.probabilities)
+
+        other = ViewSphere(azimuth_step=120)  # and the other way round: evaluate first, then classify
+        first = evaluate_model(mug_path, "coffee mug", negatives=photo_folder, views=other, store=store, n_boot=0,
+                               renderer=renderer)
+        renders = store.counters()["renders"]
+        again = classify_model(mug_path, "efficientnet_lite0", other, store=store)
+        assert store.counters()["renders"] == renders and again.run.id == first.get("efficientnet_lite0").views.run.id

@@ -1,4 +1,4 @@
-"""Tests of viewvote.evaluate.metrics: sklearn cross-checks, invariants, the paper's arithmetic."""
+"""Tests of viewvote.evaluate.metrics: ROC and PR AUC against sklearn, the summary of one object."""
 
 from __future__ import annotations
 
@@ -6,63 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from sklearn.metrics import (
-    average_precision_score,
-    balanced_accuracy_score,
-    confusion_matrix,
-    roc_auc_score,
-    roc_curve,
-)
+from score_data import DATASETS, paper_scores
+from sklearn.metrics import average_precision_score, roc_auc_score, roc_curve
 
-from viewvote.evaluate.metrics import (
-    Counts,
-    ThresholdSweep,
-    balanced_accuracy,
-    best_threshold,
-    confusion_at,
-    grid_thresholds,
-    pr_auc,
-    roc_auc,
-    summarize,
-    sweep_at,
-    sweep_exact,
-    sweep_grid,
-    youden_threshold,
-)
-
-# ---------------------------------------------------------------------------
-# data
-# ---------------------------------------------------------------------------
-
-
-def _continuous(seed: int, n_pos: int = 420, n_neg: int = 350) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return rng.beta(4, 2, n_pos), rng.beta(2, 4, n_neg)
-
-
-def _discrete(seed: int, n_pos: int = 200, n_neg: int = 150) -> tuple[np.ndarray, np.ndarray]:
-    """Heavily tied scores on a 0.1 grid, including exact 0.0 and 1.0."""
-    rng = np.random.default_rng(seed)
-    pos = np.round(rng.choice(np.linspace(0, 1, 11), n_pos, p=np.linspace(1, 3, 11) / 22), 1)
-    neg = np.round(rng.choice(np.linspace(0, 1, 11), n_neg, p=np.linspace(3, 1, 11) / 22), 1)
-    return pos, neg
-
-
-def _tiny_probabilities(seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """1000-class probabilities are spread thin: best thresholds are tiny."""
-    rng = np.random.default_rng(seed)
-    return rng.beta(0.5, 20, 420), rng.beta(0.3, 60, 350)
-
-
-DATASETS = {
-    "continuous0": lambda: _continuous(0),
-    "continuous1": lambda: _continuous(1, 60, 500),
-    "discrete0": lambda: _discrete(0),
-    "discrete1": lambda: _discrete(1, 30, 300),
-    "tiny": lambda: _tiny_probabilities(2),
-    "separable": lambda: (np.linspace(0.6, 1.0, 40), np.linspace(0.0, 0.4, 30)),
-    "one_each": lambda: (np.array([0.3]), np.array([0.7])),
-}
+from viewvote.evaluate.metrics import pr_auc, roc_auc, summarize
+from viewvote.evaluate.sweep import ThresholdSweep
 
 
 @pytest.fixture(params=sorted(DATASETS))
@@ -70,42 +18,9 @@ def scores(request: pytest.FixtureRequest) -> tuple[np.ndarray, np.ndarray]:
     return DATASETS[request.param]()
 
 
-def _sk_counts(pos: np.ndarray, neg: np.ndarray, t: float) -> Counts:
-    y_true = np.r_[np.ones(pos.size, int), np.zeros(neg.size, int)]
-    y_pred = (np.r_[pos, neg] >= t).astype(int)
-    (tn, fp), (fn, tp) = confusion_matrix(y_true, y_pred, labels=[0, 1])
-    return Counts(tp=int(tp), fn=int(fn), tn=int(tn), fp=int(fp))
-
-
 # ---------------------------------------------------------------------------
 # cross-checks against scikit-learn
 # ---------------------------------------------------------------------------
-
-
-def test_confusion_at_matches_sklearn(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    values = np.unique(np.r_[pos, neg])
-    thresholds = np.r_[0.0, 0.04, 0.28, 0.5, 1.0, values[:: max(1, values.size // 15)], values[-1]]
-    for t in thresholds:
-        assert confusion_at(pos, neg, t) == _sk_counts(pos, neg, t), t
-
-
-def test_sweep_exact_matches_sklearn_at_every_threshold(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    sweep = sweep_exact(pos, neg)
-    # brute force at every threshold, sklearn at every 5th (sklearn is slow per call)
-    t = sweep.thresholds
-    np.testing.assert_array_equal(sweep.tp, (pos[None, :] >= t[:, None]).sum(axis=1))
-    np.testing.assert_array_equal(sweep.fp, (neg[None, :] >= t[:, None]).sum(axis=1))
-    for i in sorted({*range(0, len(sweep), 5), 1, len(sweep) - 2, len(sweep) - 1}):
-        assert sweep.counts(i) == _sk_counts(pos, neg, t[i])
-
-
-def test_sweep_grid_matches_sklearn(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    sweep = sweep_grid(pos, neg)
-    for i, t in enumerate(sweep.thresholds):
-        assert sweep.counts(i) == _sk_counts(pos, neg, t)
 
 
 def test_roc_auc_matches_sklearn(scores: tuple[np.ndarray, np.ndarray]) -> None:
@@ -120,30 +35,6 @@ def test_pr_auc_matches_sklearn_average_precision(scores: tuple[np.ndarray, np.n
     assert pr_auc(pos, neg) == pytest.approx(average_precision_score(y, np.r_[pos, neg]), abs=1e-12)
 
 
-def test_balanced_accuracy_matches_sklearn(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    y = np.r_[np.ones(pos.size, int), np.zeros(neg.size, int)]
-    s = np.r_[pos, neg]
-    for t in np.r_[np.unique(s)[::25], 0.0, 0.5]:
-        expected = balanced_accuracy_score(y, (s >= t).astype(int))
-        assert balanced_accuracy(pos, neg, t) == pytest.approx(expected, abs=1e-12)
-
-
-def test_rates_match_sklearn_roc_curve(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    y = np.r_[np.ones(pos.size), np.zeros(neg.size)]
-    fpr, tpr, thr = roc_curve(y, np.r_[pos, neg], drop_intermediate=False)
-    sweep = sweep_exact(pos, neg)
-    for f, p, t in zip(fpr, tpr, thr):
-        if np.isinf(t):  # sklearn's "accept nothing" point = our last threshold
-            i = len(sweep) - 1
-        else:
-            i = int(np.searchsorted(sweep.thresholds, t))
-            assert sweep.thresholds[i] == t
-        assert sweep.tpr[i] == pytest.approx(p, abs=1e-12)
-        assert sweep.fpr[i] == pytest.approx(f, abs=1e-12)
-
-
 def test_youden_matches_max_of_roc_curve(scores: tuple[np.ndarray, np.ndarray]) -> None:
     pos, neg = scores
     y = np.r_[np.ones(pos.size), np.zeros(neg.size)]
@@ -155,237 +46,12 @@ def test_youden_matches_max_of_roc_curve(scores: tuple[np.ndarray, np.ndarray]) 
 
 
 # ---------------------------------------------------------------------------
-# sweep structure and invariants
+# summary
 # ---------------------------------------------------------------------------
-
-
-def test_exact_thresholds_structure(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    sweep = sweep_exact(pos, neg)
-    t = sweep.thresholds
-    assert t.shape == (len(sweep),)
-    assert np.all(np.diff(t) > 0)
-    assert t[0] == 0.0
-    top = max(pos.max(), neg.max())
-    assert t[-1] == np.nextafter(top, np.inf)
-    assert set(np.unique(np.r_[pos, neg])) <= set(t)
-    assert len(sweep) == np.unique(np.r_[pos, neg, 0.0]).size + 1
-    # the first threshold accepts everything, the last nothing
-    assert (sweep.tp[0], sweep.fp[0]) == (pos.size, neg.size)
-    assert (sweep.tp[-1], sweep.fp[-1]) == (0, 0)
-    for name in ("thresholds", "tp", "fn", "tn", "fp", "accuracy", "tpr", "fnr", "tnr", "fpr"):
-        arr = getattr(sweep, name)
-        assert arr.shape == t.shape
-        assert not arr.flags.writeable
-
-
-def test_exact_sweep_holds_every_confusion_matrix(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    """Any threshold gives the counts of the smallest sweep threshold >= it
-    (or of the last one, which accepts nothing, when it lies above all)."""
-    pos, neg = scores
-    sweep = sweep_exact(pos, neg)
-    rng = np.random.default_rng(7)
-    for t in np.r_[rng.random(40), 1.0, 2.0]:
-        i = min(int(np.searchsorted(sweep.thresholds, t, side="left")), len(sweep) - 1)
-        assert confusion_at(pos, neg, t) == sweep.counts(i)
-
-
-def test_rate_invariants(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    for sweep in (sweep_exact(pos, neg), sweep_grid(pos, neg)):
-        assert np.all(np.diff(sweep.tpr) <= 0)
-        assert np.all(np.diff(sweep.fpr) <= 0)
-        np.testing.assert_allclose(sweep.tpr + sweep.fnr, 1.0, atol=1e-12)
-        np.testing.assert_allclose(sweep.tnr + sweep.fpr, 1.0, atol=1e-12)
-        assert np.all(sweep.tp + sweep.fn == pos.size)
-        assert np.all(sweep.tn + sweep.fp == neg.size)
-        np.testing.assert_allclose(
-            sweep.accuracy, (sweep.tp + sweep.tn) / (pos.size + neg.size), atol=1e-15
-        )
-
-
-def test_best_accuracy_at_least_majority_rate(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    best = best_threshold(sweep_exact(pos, neg))
-    assert best.accuracy >= max(pos.size, neg.size) / (pos.size + neg.size)
-    assert best.accuracy == pytest.approx(np.max(sweep_exact(pos, neg).accuracy))
-
-
-def test_exact_best_dominates_grid_best(scores: tuple[np.ndarray, np.ndarray]) -> None:
-    pos, neg = scores
-    exact = best_threshold(sweep_exact(pos, neg))
-    grid = best_threshold(sweep_grid(pos, neg))
-    assert exact.counts.correct >= grid.counts.correct
-
-
-def test_exact_best_strictly_beats_grid_for_tiny_probabilities() -> None:
-    pos, neg = _tiny_probabilities(2)
-    exact = best_threshold(sweep_exact(pos, neg))
-    grid = best_threshold(sweep_grid(pos, neg))
-    assert exact.threshold < 0.04
-    assert exact.accuracy > grid.accuracy
-
-
-def test_grid_is_the_papers_grid() -> None:
-    g = grid_thresholds()
-    assert g.size == 26
-    assert g[0] == 0.0 and g[-1] == 1.0
-    assert g[7] == 0.28 and g[25] == 1.0 and g[3] == 0.12
-    np.testing.assert_array_equal(g, np.array([round(0.04 * k, 10) for k in range(26)]))
-    assert sweep_grid([0.5], [0.1]).thresholds.size == 26
-    assert grid_thresholds(0.25).tolist() == [0.0, 0.25, 0.5, 0.75, 1.0]
-    assert grid_thresholds(0.3).tolist() == [0.0, 0.3, 0.6, 0.9, 1.0]
-    with pytest.raises(ValueError):
-        grid_thresholds(0.0)
-
-
-def test_score_exactly_on_grid_point_is_accepted() -> None:
-    sweep = sweep_grid([0.28, 0.28], [0.24])
-    i = int(np.flatnonzero(sweep.thresholds == 0.28)[0])
-    assert sweep.tp[i] == 2 and sweep.fp[i] == 0
-
-
-def test_sweep_at_sorts_and_deduplicates() -> None:
-    pos, neg = _continuous(3, 50, 40)
-    sweep = sweep_at(pos, neg, [0.5, 0.1, 0.5, 0.9])
-    assert sweep.thresholds.tolist() == [0.1, 0.5, 0.9]
-    assert sweep.counts(1) == confusion_at(pos, neg, 0.5)
-
-
-# ---------------------------------------------------------------------------
-# the paper's arithmetic (Table 3, YOLO: 420 views, 350 negatives, TPR 99.0 %, accuracy 90.0 %)
-# ---------------------------------------------------------------------------
-
-
-def _paper_scores() -> tuple[np.ndarray, np.ndarray, float]:
-    rng = np.random.default_rng(42)
-    fn_pos = rng.uniform(0.0, 0.04, 4)  # rejected views, below every negative
-    tn_neg = rng.uniform(0.05, 0.48, 277)  # rejected negatives
-    tp_pos = rng.uniform(0.52, 0.85, 416)  # accepted views
-    fp_neg = rng.uniform(0.86, 1.0, 73)  # accepted negatives, above every view
-    pos = rng.permutation(np.r_[fn_pos, tp_pos])
-    neg = rng.permutation(np.r_[tn_neg, fp_neg])
-    return pos, neg, float(tp_pos.min())
-
-
-def test_paper_counts_are_reproduced() -> None:
-    assert round(0.99 * 420) == 416
-    assert round(0.9 * 770) == 693
-    pos, neg, built_threshold = _paper_scores()
-    assert (pos.size, neg.size) == (420, 350)
-
-    sweep = sweep_exact(pos, neg)
-    best = best_threshold(sweep)
-    assert best.counts == Counts(tp=416, fn=4, tn=277, fp=73)
-    assert best.threshold == built_threshold
-    # the built threshold is the unique maximum
-    assert np.count_nonzero(sweep.correct == sweep.correct.max()) == 1
-    assert sweep.thresholds[best.index] == best.threshold
-    assert round(100 * best.tpr, 1) == 99.0
-    assert round(100 * best.accuracy, 1) == 90.0
-    assert best.accuracy == pytest.approx(0.9, abs=1e-15)
-    assert best.fnr == pytest.approx(4 / 420)
-    assert best.tnr == pytest.approx(277 / 350)
-    assert best.fpr == pytest.approx(73 / 350)
-
-    # on the paper's grid the whole gap (0.48, 0.52] ties; the lowest wins
-    grid_best = best_threshold(sweep_grid(pos, neg))
-    assert grid_best.counts == best.counts
-    assert grid_best.threshold == 0.48
-
-
-# ---------------------------------------------------------------------------
-# tie rule
-# ---------------------------------------------------------------------------
-
-
-def test_tie_rule_prefers_highest_tpr_then_lowest_threshold() -> None:
-    # thresholds 0, 0.3, 0.5, 0.7, next(0.7): correct = 2, 2, 1, 2, 1
-    sweep = sweep_exact([0.3, 0.7], [0.5])
-    assert sweep.correct.tolist() == [2, 2, 1, 2, 1]
-    best = best_threshold(sweep)
-    assert best.threshold == 0.0
-    assert best.index == 0
-    assert best.tpr == 1.0
-    assert best.accuracy == pytest.approx(2 / 3)
-
-
-def test_tie_rule_among_equal_counts_takes_lowest_threshold() -> None:
-    # grid thresholds 0.24 .. 0.72 all give the same counts
-    best = best_threshold(sweep_grid([0.8, 0.75], [0.2, 0.1]))
-    assert best.counts == Counts(tp=2, fn=0, tn=2, fp=0)
-    assert best.threshold == 0.24
-
-
-def test_tie_rule_compares_counts_not_floats() -> None:
-    # four thresholds share the maximal TP+TN with TPR 1, 1, 2/3, 1/3
-    pos = np.array([0.1, 0.2, 0.6])
-    neg = np.array([0.15, 0.3])
-    sweep = sweep_exact(pos, neg)
-    best = best_threshold(sweep)
-    ties = np.flatnonzero(sweep.correct == sweep.correct.max())
-    assert best.index == ties[np.argmax(sweep.tp[ties])]
-    assert best.index == ties.min()
-
-
-def test_youden_tie_rule() -> None:
-    # J = TPR - FPR is 0.5 at t=0.2 (TPR 1, FPR 0.5) and at t=0.6 (TPR 0.5, FPR 0)
-    pos = np.array([0.2, 0.6])
-    neg = np.array([0.1, 0.4])
-    sweep = sweep_exact(pos, neg)
-    j = sweep.tp * sweep.n_neg - sweep.fp * sweep.n_pos
-    ties = np.flatnonzero(j == j.max())
-    assert ties.size >= 2  # the case really has a tie
-    assert youden_threshold(sweep) == sweep.thresholds[ties].min()
-    assert youden_threshold(sweep) == 0.2
-
-
-# ---------------------------------------------------------------------------
-# errors and summary
-# ---------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    "func",
-    [
-        lambda p, n: confusion_at(p, n, 0.5),
-        sweep_exact,
-        sweep_grid,
-        roc_auc,
-        pr_auc,
-        summarize,
-        lambda p, n: balanced_accuracy(p, n, 0.5),
-    ],
-)
-def test_empty_positives_or_negatives_raise(func) -> None:
-    with pytest.raises(ValueError, match="scores_pos is empty"):
-        func([], [0.1, 0.2])
-    with pytest.raises(ValueError, match="scores_neg is empty"):
-        func([0.1, 0.2], np.array([]))
-
-
-def test_invalid_scores_raise() -> None:
-    with pytest.raises(ValueError, match=r"\[0, 1\]"):
-        sweep_exact([0.5, 1.5], [0.1])
-    with pytest.raises(ValueError, match="NaN"):
-        sweep_exact([0.5, np.nan], [0.1])
-    with pytest.raises(ValueError, match="1-D"):
-        sweep_exact(np.ones((2, 2)), [0.1])
-    with pytest.raises(ValueError, match="NaN"):
-        confusion_at([0.5], [0.1], float("nan"))
-
-
-def test_counts_rates() -> None:
-    c = Counts(tp=416, fn=4, tn=277, fp=73)
-    assert (c.n_pos, c.n_neg, c.total, c.correct) == (420, 350, 770, 693)
-    assert c.accuracy == pytest.approx(0.9)
-    assert c.tpr + c.fnr == pytest.approx(1.0)
-    assert c.tnr + c.fpr == pytest.approx(1.0)
-    assert c.balanced_accuracy == pytest.approx((416 / 420 + 277 / 350) / 2)
 
 
 def test_summary_to_dict_is_json_serialisable() -> None:
-    pos, neg, _ = _paper_scores()
+    pos, neg, _ = paper_scores()
     summary = summarize(pos, neg)
     d = json.loads(json.dumps(summary.to_dict()))
     assert d["best"]["counts"] == {"tp": 416, "fn": 4, "tn": 277, "fp": 73}

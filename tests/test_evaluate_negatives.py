@@ -10,8 +10,13 @@ import skimage.data
 from PIL import Image
 
 from viewvote import ImageDecodeError, classify_images
-from viewvote.evaluate.negatives import (NegativeImages, bundled_photo_negatives, load_negative_images, read_rgb,
-                                         write_negative_folder)
+from viewvote.evaluate.negatives import (
+    NegativeImages,
+    bundled_photo_negatives,
+    load_negative_images,
+    read_rgb,
+    write_negative_folder,
+)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +68,7 @@ def test_negative_folder_round_trip_is_lossless(tmp_path, bundled):
     assert isinstance(loaded, NegativeImages) and loaded.failed == []
     assert len(loaded) == len(bundled)
     assert _names(loaded.paths, folder) == [f"{name}.png" for name, _ in bundled]
-    for image, (_, original) in zip(loaded.images, bundled):
+    for image, (_, original) in zip(loaded.images, bundled, strict=True):
         np.testing.assert_array_equal(image, original)
 
 
@@ -229,6 +234,6 @@ def test_missing_listed_file_is_an_error(mixed_folder):
 def test_lite0_does_not_see_a_frying_pan_in_the_photos(lite0, bundled):
     preds = classify_images(lite0, [image for _, image in bundled])
     pan = preds.probabilities[:, preds.labels.index("frying pan")]
-    assert (pan < 0.2).all(), dict(zip([n for n, _ in bundled], pan))
-    top1 = dict(zip([n for n, _ in bundled], preds.top1_labels()))
+    assert (pan < 0.2).all(), dict(zip([n for n, _ in bundled], pan, strict=True))
+    top1 = dict(zip([n for n, _ in bundled], preds.top1_labels(), strict=True))
     assert top1["coffee"] in ("espresso", "cup")

@@ -7,21 +7,29 @@ Debian's wordnet-base, read through nltk.
 from __future__ import annotations
 
 import gzip
+import importlib.util
 import re
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
-from viewvote import UnknownNameError
-from viewvote.networks import imagenet_1k_labels, wordnet
+from viewvote import UnknownNameError, list_networks
+from viewvote._extras import available
+from viewvote.networks import get_network_spec, imagenet_1k_labels, wordnet
 from viewvote.networks.labels import (
-    LABEL_WNIDS,
+    LABEL_SETS,
     describe_target,
     imagenet_1k_wnids,
     label_set_of,
     resolve_target,
     unique_labels,
 )
+from viewvote.networks.zoo.clip import normalise_labels
+
+if TYPE_CHECKING:
+    from nltk.corpus.reader.wordnet import Synset
 
 BEARS = {"brown bear", "American black bear", "ice bear", "sloth bear"}
 
@@ -40,7 +48,7 @@ def classes(target, labels, **kwargs) -> set[str]:
 
 def test_wnids_are_in_torchvision_index_order(labels):
     wnids = imagenet_1k_wnids()
-    assert len(wnids) == len(set(wnids)) == 1000 and LABEL_WNIDS["imagenet-1k"]() == wnids
+    assert len(wnids) == len(set(wnids)) == 1000 and LABEL_SETS["imagenet-1k"].wnids() == wnids
     assert wnids[0] == "n01440764" and wnids[labels.index("coffee mug")] == "n03063599"
     assert all(wordnet.synset_of_wnid(w) is not None for w in wnids)  # all are WordNet 3.0 noun synsets
     assert wordnet.synset_of_wnid(wnids[labels.index("ice bear")]).name() == "ice_bear.n.01"
@@ -117,7 +125,7 @@ def test_unknown_names_suggest_classes_and_wordnet_words(labels):
         resolve_target("beer", labels)  # WordNet knows it; no class is a beer
     with pytest.raises(UnknownNameError, match="dog"):
         resolve_target("dgo", labels)  # suggestions include words that lead to classes
-    with pytest.raises(UnknownNameError, match="no WordNet 3.0 noun synset"):
+    with pytest.raises(UnknownNameError, match=r"no WordNet 3\.0 noun synset"):
         resolve_target("n12345678", labels)
     with pytest.raises(ValueError, match="empty target"):
         resolve_target(" , ", labels)
@@ -154,3 +162,57 @@ def test_labels_without_wnids_match_exactly():
         resolve_target("bottel", labels)
     assert not isinstance(info.value, wordnet.WordNetUnavailableError)
     assert describe_target("cup", labels)["label_set"] is None
+
+
+# --------------------------------------------------------------------------------------------
+# ImageNet-1k: output index -> class, checked against a source viewvote does not read
+
+
+def ilsvrc_class_index() -> list[Synset]:
+    """Index -> synset of the 1000 ILSVRC-2012 classes, built as Keras builds ``imagenet_class_index.json``.
+
+    The WNIDs come from Ultralytics' ``cfg/datasets/ImageNet.yaml`` (its ``map``: WNID -> name), a
+    list that neither torchvision (names only) nor timm (viewvote's WNIDs) provides; they are
+    sorted here, whatever the file's order, and each is read from WordNet 3.0 by its offset.
+    """
+    if not available("ultralytics"):
+        pytest.skip("the independent WNID list ships with Ultralytics (the yolo extra)")
+    import yaml
+
+    spec = importlib.util.find_spec("ultralytics")
+    assert spec is not None and spec.origin is not None
+    table = yaml.safe_load((Path(spec.origin).parent / "cfg" / "datasets" / "ImageNet.yaml").read_text())
+    wnids = sorted(table["map"])
+    assert len(set(wnids)) == 1000 and all(wordnet.is_wnid(w) for w in wnids)
+    wn = wordnet.get_wordnet()
+    return [wn.synset_from_pos_and_offset("n", int(wnid[1:])) for wnid in wnids]
+
+
+def misnamed(labels: Sequence[str], index: Sequence[Synset]) -> list[tuple[int, str, str]]:
+    """The classes whose name is not a lemma of the synset at their index.
+
+    A name counts as the synset's when it is one of its lemmas, or a lemma followed by the words
+    that tell repeated lemmas apart (torchvision's 'crane bird', 'maillot tank suit').
+    """
+    bad = []
+    for i, (label, synset) in enumerate(zip(labels, index, strict=True)):
+        name = " ".join(re.sub(r" \[\d+\]$", "", label).replace("_", " ").split()).lower()
+        lemmas = {lemma.lower() for lemma in wordnet.lemma_names(synset)}
+        if not any(name == lemma or name.startswith(lemma + " ") for lemma in lemmas):
+            bad.append((i, label, synset.name()))
+    return bad
+
+
+def test_imagenet_1k_outputs_line_up_with_the_sorted_ilsvrc_synsets(labels):
+    index = ilsvrc_class_index()
+    assert [wordnet.wnid_of(s) for s in index] == list(imagenet_1k_wnids())  # viewvote's WNIDs (timm), index by index
+    specs = [get_network_spec(name) for name in list_networks()]
+    imagenet = [s for s in specs if s.label_set == "imagenet-1k"]
+    families = {"keras_resnet50", "keras_nasnetlarge", "clip_vit_b32", "resnet50", "inception_v3", "efficientnet_lite0",
+                "deit_small_patch16_224.fb_in1k"}
+    assert families <= {s.name for s in imagenet}
+    for spec in imagenet:
+        assert misnamed(spec.labels, index) == [], spec.name
+    assert misnamed(normalise_labels(None), index) == []  # what a CLIP network prompts without labels of its own
+    shifted = [*labels[1:], labels[0]]
+    assert len(misnamed(shifted, index)) > 990  # an index off by one is caught

@@ -78,7 +78,7 @@ def test_explicit_weights_file(tmp_path, lite0, photos):
     np.testing.assert_allclose(copy.predict_proba([photos["coffee"]]), lite0.predict_proba([photos["coffee"]]), atol=1e-6)
     bad = tmp_path / "bad.pth"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(WeightsUnavailableError, match="bad.pth"):
+    with pytest.raises(WeightsUnavailableError, match=r"bad\.pth"):
         get_network("efficientnet_lite0", weights=bad)
     with pytest.raises(WeightsUnavailableError, match="does not match"):
         get_network("efficientnet_lite1", weights=path)

@@ -12,14 +12,15 @@ import torch
 from PIL import Image
 
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
+from viewvote._extras import available
 from viewvote.networks import get_network_spec, imagenet_1k_labels
 from viewvote.networks.zoo import clip as clip_zoo
 from viewvote.networks.zoo.clip import CLIP_MODELS, DEFAULT_TEMPLATES, check_templates, normalise_labels, prompts_for
 
-if not clip_zoo.open_clip_available():
+if not available("open_clip"):
     pytest.skip("the clip extra is not installed: pip install 'viewvote[clip]'", allow_module_level=True)
 
-import open_clip  # noqa: E402
+import open_clip
 
 LABELS = ["apple", "artichoke", "teddy bear"]
 
@@ -155,7 +156,7 @@ def test_explicit_weights_file_loads_into_the_model(clip, photos, tmp_path):
     np.testing.assert_allclose(copy.predict_proba([photos["coffee"]]), clip.predict_proba([photos["coffee"]]), atol=1e-5)
     bad = tmp_path / "bad.pt"
     torch.save({"x": torch.zeros(1)}, bad)
-    with pytest.raises(WeightsUnavailableError, match="bad.pt") as info:
+    with pytest.raises(WeightsUnavailableError, match=r"bad\.pt") as info:
         get_network("clip_vit_b32", weights=bad, labels=LABELS)
     assert "\n" not in str(info.value)
 

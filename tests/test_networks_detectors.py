@@ -14,6 +14,7 @@ import torch
 
 import viewvote
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
+from viewvote._extras import available
 from viewvote.model.examples import get_example
 from viewvote.networks import get_labels, get_network_spec
 from viewvote.networks.zoo import detectors
@@ -21,7 +22,7 @@ from viewvote.networks.zoo.detectors import Detections, coco91_to_80, coco_label
 
 RCNN_FILES = {"maskrcnn_resnet50_fpn": "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth",
               "fasterrcnn_resnet50_fpn": "fasterrcnn_resnet50_fpn_coco-258fb6c6.pth"}
-needs_yolo = pytest.mark.skipif(not detectors.ultralytics_available(), reason="the yolo extra is not installed")
+needs_yolo = pytest.mark.skipif(not available("ultralytics"), reason="the yolo extra is not installed")
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_registry_entries():
         assert spec.weights_id == file and spec.input_size == 800 and spec.preprocessing.crop_pct == 1.0
     yolo = get_network_spec("yolov8n")
     assert yolo.extra == "yolo" and yolo.kind == "detector" and yolo.input_size == 640 and yolo.weights_id == "yolov8n.pt"
-    assert "AGPL-3.0" in yolo.source and "AGPL-3.0" in detectors.__doc__ and "AGPL-3.0" in detectors.YOLO_EXTRA_HINT
+    assert "AGPL-3.0" in yolo.source and "AGPL-3.0" in detectors.__doc__ and "AGPL-3.0" in yolo.weights_hint
 
 
 # ---------------------------------------------------------------- the reduction
@@ -157,7 +158,8 @@ def test_rcnn_architecture_is_torchvisions_for_its_coco_weights():
     from torchvision.models.detection import FasterRCNN_ResNet50_FPN_Weights, MaskRCNN_ResNet50_FPN_Weights
     from torchvision.ops.misc import FrozenBatchNorm2d
 
-    for entry, weights in zip(detectors.RCNN_DETECTORS, (MaskRCNN_ResNet50_FPN_Weights, FasterRCNN_ResNet50_FPN_Weights)):
+    enums = (MaskRCNN_ResNet50_FPN_Weights, FasterRCNN_ResNet50_FPN_Weights)
+    for entry, weights in zip(detectors.RCNN_DETECTORS, enums, strict=True):
         model = detectors.build_rcnn_architecture(entry)
         assert sum(p.numel() for p in model.parameters()) == weights.COCO_V1.meta["num_params"]
         assert any(isinstance(m, FrozenBatchNorm2d) for m in model.modules())
@@ -245,8 +247,8 @@ def test_yolo_weights_from_the_cache_and_an_explicit_file(yolo, view, tmp_path, 
 
 def test_missing_yolo_extra_is_named_with_its_licence(monkeypatch):
     monkeypatch.setitem(sys.modules, "ultralytics", None)
-    assert get_network_spec("yolov8n").availability() == detectors.YOLO_EXTRA_HINT
-    with pytest.raises(ViewvoteError, match=r"pip install 'viewvote\[yolo\]' \(Ultralytics, AGPL-3.0\)"):
+    assert get_network_spec("yolov8n").availability() == "needs extra: pip install 'viewvote[yolo]' (Ultralytics, AGPL-3.0)"
+    with pytest.raises(ViewvoteError, match=r"Ultralytics, AGPL-3.0.*pip install 'viewvote\[yolo\]'"):
         get_network("yolov8n", random_weights=True)
 
 

@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from viewvote import SettingsError, ViewvoteError, WeightsUnavailableError, get_network, list_networks
+from viewvote._extras import available
 from viewvote.networks import get_network_spec, imagenet_1k_labels
 from viewvote.networks.zoo import keras as keras_zoo
 from viewvote.networks.zoo.keras import KERAS_NETWORKS, keras_preprocess
 
-if not keras_zoo.keras_available():
+if not available("keras"):
     pytest.skip("the keras extra is not installed: pip install 'viewvote[keras]'", allow_module_level=True)
 
 # keras's torch backend converts tensors with np.array(x) (numpy 2 copy-keyword notice)
@@ -56,7 +57,7 @@ def test_registry_lists_every_paper_network_with_keras_metadata():
         assert spec.extra == "keras" and spec.kind == "classifier" and spec.label_set == "imagenet-1k"
         assert spec.input_size == (299 if entry.application in {"Xception", "InceptionV3", "InceptionResNetV2"}
                                    else 331 if entry.application == "NASNetLarge" else 224)
-        assert spec.weights_id == entry.weights_file and entry.weights_file.endswith(".h5")
+        assert spec.weights_id == entry.weights.weights_file and entry.weights.weights_file.endswith(".h5")
         assert spec.preprocessing.crop_pct == 1.0 and spec.preprocessing.interpolation == "nearest"
         assert spec.num_classes == len(spec.labels) == 1000
     assert get_network_spec("keras_resnet50").weights_id == "resnet50_weights_tf_dim_ordering_tf_kernels.h5"
@@ -73,10 +74,10 @@ def _string_constants(module: str) -> set[str]:
 def test_weights_table_matches_keras_sources(keras):
     for entry in KERAS_NETWORKS:
         strings = _string_constants(entry.module) | (_string_constants("resnet") if entry.module == "resnet_v2" else set())
-        folder = entry.url.rsplit("/", 1)[0] + "/"
-        assert entry.url in strings or folder in strings, entry.url
-        assert entry.file_hash is None or entry.file_hash in strings, entry.application
-    assert {e.application for e in KERAS_NETWORKS if e.file_hash is None} == {"MobileNet", "MobileNetV2"}
+        folder = entry.weights.url.rsplit("/", 1)[0] + "/"
+        assert entry.weights.url in strings or folder in strings, entry.weights.url
+        assert entry.weights.file_hash is None or entry.weights.file_hash in strings, entry.application
+    assert {e.application for e in KERAS_NETWORKS if e.weights.file_hash is None} == {"MobileNet", "MobileNetV2"}
 
 
 @pytest.mark.parametrize("application", ["MobileNet", "ResNet50V2", "NASNetMobile"])
@@ -94,7 +95,8 @@ def test_keras_itself_fetches_the_file_the_table_names(keras, monkeypatch, appli
     entry = ENTRIES[application]
     with pytest.raises(InterruptedError):
         getattr(keras.applications, application)(weights="imagenet", classifier_activation=None)
-    assert asked == {"fname": entry.weights_file, "origin": entry.url, "file_hash": entry.file_hash, "subdir": "models"}
+    weights = entry.weights
+    assert asked == {"fname": weights.weights_file, "origin": weights.url, "file_hash": weights.file_hash, "subdir": "models"}
 
 
 def test_keras_labels_are_torchvisions_imagenet_order():
@@ -213,7 +215,7 @@ def test_explicit_weights_file(mobilenet, photos, tmp_path):
 def test_foreign_and_missing_weight_files_fail_in_one_line(keras, tmp_path):
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"not hdf5")
-    with pytest.raises(WeightsUnavailableError, match="bad.h5: not Keras weights of MobileNet") as info:
+    with pytest.raises(WeightsUnavailableError, match=r"bad\.h5: not Keras weights of MobileNet") as info:
         get_network("keras_mobilenet", weights=bad)
     assert "\n" not in str(info.value)
     with pytest.raises(WeightsUnavailableError, match="weights file not found"):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from viewvote import ClassificationResult, RenderSettings, UnknownNameError, ViewSphere, classify_model
+from viewvote.store import ResultStore
 
 
 @pytest.mark.slow
@@ -64,3 +65,34 @@ def test_mug_from_the_side_is_a_cup_or_mug(mug_path, lite0, renderer):
     assert result.n_views == 24
     assert result.soft.label in {"coffee mug", "cup"}
     assert result.target.top1_share > 0.6
+
+
+def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_path, monkeypatch):
+    sphere, settings = ViewSphere(azimuth_step=90), RenderSettings(size=224)  # 4 x 7 = 28 views
+    with ResultStore(tmp_path / "store" / "viewvote.db") as store:
+        first = classify_model(mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, renderer=renderer)
+        assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 0}
+        assert first.run is not None and first.run.kind == "views" and first.run.n_images == 28
+        thumbs = store.get_thumbnails(first.run.cache_key)
+        assert thumbs is not None and thumbs.shape == (28, 112, 112, 3)
+
+        rendered = []
+        second = classify_model(mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store,
+                                on_render=rendered.append)
+        assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 1}
+        assert rendered == [] and second.run == first.run  # read back: no GL context, no rendering
+        np.testing.assert_array_equal(second.predictions.probabilities, first.predictions.probabilities)
+        np.testing.assert_array_equal(second.predictions.polar, first.predictions.polar)
+        assert second.to_dict()["model"] == first.to_dict()["model"]
+        assert (second.majority, second.soft, second.votes, second.target) == (first.majority, first.soft, first.votes,
+                                                                                first.target)
+        by_name = classify_model(mug_path, "efficientnet_lite0", sphere, settings, store=store)  # same key as the network
+        assert by_name.run == first.run and store.counters()["cache_hits"] == 2
+        other = classify_model(mug_path, lite0, ViewSphere(azimuth_step=120), settings, store=store, renderer=renderer)
+        assert other.run.id != first.run.id and store.counters()["renders"] == 2  # other views: a miss
+
+    (tmp_path / "empty").mkdir()
+    monkeypatch.chdir(tmp_path / "empty")
+    plain = classify_model(mug_path, lite0, sphere, settings, renderer=renderer)  # no store: nothing written
+    assert plain.run is None and list((tmp_path / "empty").iterdir()) == []
+    np.testing.assert_allclose(plain.predictions.probabilities, first.predictions.probabilities, atol=1e-6)

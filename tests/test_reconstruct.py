@@ -16,16 +16,20 @@ import json
 import math
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from viewvote import ViewSphere, classify_model, load_model
-from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
+from viewvote._extras import MissingExtraError
+from viewvote.errors import SettingsError
 from viewvote.reconstruct import (
     ReconstructionError,
     ReconstructionNoteWarning,
+    ReconstructSettings,
     RegistrationError,
+    RegistrationSettings,
     Scan,
     ScanError,
     ScanSettings,
@@ -36,8 +40,6 @@ from viewvote.reconstruct import (
     cross_scan_support,
     estimate_table_axis,
     fit_table_axis,
-    format_incomplete,
-    incomplete_scan_experiment,
     mesh_to_model,
     radius_inliers,
     reconstruct,
@@ -51,8 +53,12 @@ from viewvote.reconstruct import (
     turntable_poses,
     voxel_fuse,
 )
-from viewvote.reconstruct.register import rotation_about_axis
-from viewvote.reconstruct.simulate import transform_points
+from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
+from viewvote.reconstruct.scans import transform_points
+from viewvote.reconstruct.turntable import rotation_about_axis
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from incomplete_scans import format_incomplete, incomplete_scan_experiment  # the benchmark's experiment, beside it
 
 try:
     import open3d  # noqa: F401
@@ -69,34 +75,40 @@ def _settings(**changes):
     return ScanSettings(**{**base, **changes})
 
 
+def _scan(model, renderer, **changes):
+    return simulate_scans(model, _settings(**changes), renderer=renderer)
+
+
 @pytest.fixture(scope="module")
 def mug_set(mug, renderer):
-    return simulate_scans(mug, _settings(), renderer=renderer)
+    return _scan(mug, renderer)
 
 
 @pytest.fixture(scope="module")
 def mug_known(mug_set):
     """The known 24 deg steps; the table axis estimated from the scans."""
-    return reconstruct_scans(list(mug_set), 24.0)
+    return reconstruct_scans(list(mug_set), ReconstructSettings(turntable_step_deg=24.0))
 
 
 @pytest.fixture(scope="module")
 def mug_jittered(mug, renderer):
-    return simulate_scans(mug, _settings(angle_jitter=2.0, seed=2), renderer=renderer)
-
-
-@pytest.fixture(scope="module")
-def mug_unknown(mug_jittered):
-    return reconstruct_scans(list(mug_jittered))
+    return _scan(mug, renderer, angle_jitter=2.0, seed=2)
 
 
 @pytest.fixture(scope="module")
 def pan_set(frypan, renderer):
-    return simulate_scans(frypan, _settings(angle_jitter=1.0, seed=3), renderer=renderer)
+    return _scan(frypan, renderer, angle_jitter=1.0, seed=3)
+
+
+@pytest.fixture(scope="module")
+def mug_unknown(mug_jittered):
+    """Unknown table angles (the true ones jittered by 2 deg): global registration."""
+    return reconstruct_scans(list(mug_jittered))
 
 
 @pytest.fixture(scope="module")
 def pan_unknown(pan_set):
+    """Unknown table angles (jittered by 1 deg)."""
     return reconstruct_scans(list(pan_set))
 
 
@@ -172,7 +184,8 @@ def test_unknown_angles_register_the_frying_pan(pan_unknown, pan_set):
 
 
 def test_given_calibration_axis_registers_the_frying_pan(pan_set):
-    result = reconstruct_scans(list(pan_set), 24.0, table_axis=pan_set.table_axis, table_point=pan_set.table_point)
+    settings = ReconstructSettings(turntable_step_deg=24.0, table_axis=pan_set.table_axis, table_point=pan_set.table_point)
+    result = reconstruct_scans(list(pan_set), settings)
     assert result.report.mode == "turntable (given axis)"
     _check_poses(result, pan_set, 1.5, 0.003)  # 1 deg jitter that the known steps do not know
     _check_surface(result, pan_set, min_precision=0.8)
@@ -211,21 +224,22 @@ def test_files_in_files_out_and_both_surface_methods(pan_small, frypan_path, tmp
     summary = simulate_scans_to_dir(frypan_path, scans_dir, ScanSettings(size=160, n_scans=8, noise=0.0005, seed=4))
     assert summary.startswith("wrote 8 scans") and (scans_dir / "poses.json").is_file()
     out = tmp_path / "pan.ply"
-    report = reconstruct_files([scans_dir], out, turntable_step_deg=45.0, calibration=scans_dir,
+    report = reconstruct_files([scans_dir], out, ReconstructSettings(turntable_step_deg=45.0), calibration=scans_dir,
                                report_path=tmp_path / "report.json")
     assert report.output == str(out) and report.mode == "turntable (given axis)"
     assert json.loads((tmp_path / "report.json").read_text())["mesh"]["vertices"] == report.mesh["vertices"]
     model = load_model(out)
     assert model.n_faces == report.mesh["faces"] and model.parts[0].vertex_colors is not None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pan.ply", "report.json", "scans"]  # no temporary files left
-    mesh, bp_report = reconstruct(list(pan_small), 45.0, method="ball-pivoting", output=tmp_path / "pan_bp.obj")
+    mesh, bp_report = reconstruct(list(pan_small), turntable_step_deg=45.0, method="ball-pivoting",
+                                  output=tmp_path / "pan_bp.obj")
     assert bp_report.mesh["method"] == "ball-pivoting" and len(mesh.faces) > 1000
     obj = load_model(tmp_path / "pan_bp.obj")
     assert obj.n_faces == len(mesh.faces) and obj.parts[0].vertex_colors is not None  # OBJ: v x y z r g b
 
 
 def test_tangent_plane_normal_orientation_also_closes_the_surface(pan_small):
-    result = reconstruct_scans(list(pan_small), 45.0, orient="tangent-plane")
+    result = reconstruct_scans(list(pan_small), ReconstructSettings(turntable_step_deg=45.0, orient="tangent-plane"))
     _check_poses(result, pan_small, 1.5, 0.003)
     _check_surface(result, pan_small, max_chamfer=0.003, min_precision=0.8, min_f=0.6)
     cloud = result.cloud
@@ -248,7 +262,7 @@ def test_scans_that_do_not_overlap_fail_and_write_nothing(mug_set, pan_set, tmp_
     for options in ({"turntable_step_deg": 24.0, "table_axis": mug_set.table_axis, "table_point": mug_set.table_point},
                     {"turntable_step_deg": 24.0}, {}):
         with pytest.raises(RegistrationError) as info:
-            reconstruct_scans(scans, output=out, **options)
+            reconstruct_scans(scans, ReconstructSettings(**options), output=out)
         assert info.value.fitness < 0.3 and {info.value.scan, info.value.target} == {"scan_000", "pan_000"}
         assert "pan_000" in str(info.value) and f"fitness {info.value.fitness:.3f}" in str(info.value)
         assert "\n" not in str(info.value)
@@ -261,7 +275,8 @@ def test_empty_planar_collinear_and_tiny_scans_are_refused(mug_set):
     def grey(n):
         return np.full((n, 3), 128, np.uint8)
 
-    plane = np.c_[rng.uniform(size=(2000, 2)), np.full(2000, 0.5)] @ rotation_about_axis(np.array([1.0, 1, 0]), np.zeros(3), 30)[:3, :3].T
+    tilt = rotation_about_axis(np.array([1.0, 1, 0]), np.zeros(3), 30)[:3, :3]
+    plane = np.c_[rng.uniform(size=(2000, 2)), np.full(2000, 0.5)] @ tilt.T
     line = np.outer(rng.uniform(size=2000), [0.1, 0.2, 0.3]) + 1e-6 * rng.normal(size=(2000, 3))
     cases = {"empty": (np.zeros((0, 3)), "is empty"), "plane": (plane, "planar"), "line": (line, "collinear"),
              "tiny": (rng.normal(size=(20, 3)), "only 20 points")}
@@ -270,7 +285,7 @@ def test_empty_planar_collinear_and_tiny_scans_are_refused(mug_set):
         with pytest.raises(ScanError, match=message):
             check_scan(bad)
         with pytest.raises(ScanError, match=f"scan '{name}'"):
-            reconstruct_scans([mug_set[0], bad, mug_set[2]], 24.0)
+            reconstruct_scans([mug_set[0], bad, mug_set[2]], ReconstructSettings(turntable_step_deg=24.0))
     with pytest.raises(ScanError, match="no scans"):
         reconstruct_scans([])
 
@@ -282,7 +297,7 @@ def test_huge_scans_are_voxel_downsampled_with_a_note(pan_small):
     dense = np.repeat(big.points, 12, axis=0) + rng.normal(0, 0.0002, (len(big) * 12, 3))
     scans[2] = Scan(dense, np.repeat(big.colors, 12, axis=0), big.name)
     with pytest.warns(ReconstructionNoteWarning, match="voxel-downsampled"):
-        result = reconstruct_scans(scans, 45.0, max_points_per_scan=20_000)
+        result = reconstruct_scans(scans, ReconstructSettings(turntable_step_deg=45.0, max_points_per_scan=20_000))
     row = result.report.scans[2]
     assert row["points"] == len(dense) and row["used"] <= 20_000
     assert any("max_points_per_scan=20000" in n for n in result.report.notes)
@@ -291,9 +306,39 @@ def test_huge_scans_are_voxel_downsampled_with_a_note(pan_small):
 
 def test_missing_open3d_gives_one_line_error(monkeypatch, mug_set, tmp_path):
     monkeypatch.setitem(sys.modules, "open3d", None)
-    with pytest.raises(ReconstructionError, match=r"needs Open3D.*pip install 'viewvote\[reconstruct\]'") as info:
-        reconstruct_scans(list(mug_set)[:3], 24.0, output=tmp_path / "x.ply")
+    with pytest.raises(ReconstructionError, match=r"needs open3d.*pip install 'viewvote\[reconstruct\]'.*libusb-1.0-0") as info:
+        reconstruct_scans(list(mug_set)[:3], ReconstructSettings(turntable_step_deg=24.0), output=tmp_path / "x.ply")
+    assert isinstance(info.value, MissingExtraError)
     assert "\n" not in str(info.value) and not (tmp_path / "x.ply").exists()
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"method": "marching-cubes"}, "unknown surface method"),
+    ({"orient": "north"}, "unknown normal orientation"),
+    ({"max_points_per_scan": 10}, "at least 100"),
+    ({"turntable_step_deg": 24.0, "table_angles_deg": [0, 24]}, "not both"),
+    ({"turntable_step_deg": 360.0}, "within \\(0, 360\\)"),
+    ({"table_axis": (0, 0, 1)}, "both table_axis and table_point"),
+    ({"table_axis": (0, 0), "table_point": (0, 0, 0)}, "3 finite numbers"),
+    ({"voxel_size": -0.001}, "positive"),
+])
+def test_settings_refuse_bad_values(options, message):
+    with pytest.raises(SettingsError, match=message):
+        ReconstructSettings(**options)
+
+
+def test_settings_turn_sequences_into_tuples_and_know_the_angles():
+    settings = ReconstructSettings(table_axis=np.array([0, 0, 1]), table_point=[0.0, 0.1, 0.4], table_angles_deg=[0, 90, 180])
+    assert settings.table_axis == (0.0, 0.0, 1.0) and settings.table_point == (0.0, 0.1, 0.4)
+    assert settings.table_angles(3) == [0.0, 90.0, 180.0] and isinstance(settings, RegistrationSettings)
+    with pytest.raises(SettingsError, match="3 table angles for 4 scans"):
+        settings.table_angles(4)
+    assert ReconstructSettings(turntable_step_deg=-30.0).table_angles(3) == [0.0, -30.0, -60.0]
+    assert ReconstructSettings().table_angles(3) is None
+    assert settings.with_changes(method="ball-pivoting").method == "ball-pivoting"
+    with pytest.raises(SettingsError, match="unknown ReconstructSettings field"):
+        settings.with_changes(depth=9)
+    json.dumps(settings.to_dict())
 
 
 # ----------------------------------------------------------------------------- pure geometry and filters
@@ -331,7 +376,8 @@ def test_table_frame_puts_the_axis_on_z_and_the_cameras_above():
 def test_filters_match_brute_force():
     rng = np.random.default_rng(0)
     specks = rng.normal(size=(10, 3))
-    points = np.vstack([rng.normal(0, 0.01, (400, 3)), specks / np.linalg.norm(specks, axis=1, keepdims=True)])  # blob + far specks
+    blob = rng.normal(0, 0.01, (400, 3))
+    points = np.vstack([blob, specks / np.linalg.norm(specks, axis=1, keepdims=True)])  # blob + far specks
     d = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
     mean_k = np.sort(d, axis=1)[:, 1:9].mean(axis=1)
     expected = mean_k <= mean_k.mean() + 2.0 * mean_k.std()
@@ -345,7 +391,7 @@ def test_filters_match_brute_force():
                     for j, other in enumerate(clouds) if j != i)
         assert np.array_equal(support[i], brute)
     masks = consistent_masks(clouds, 0.002, 2)
-    assert all(np.array_equal(m, s >= 2) for m, s in zip(masks, support))
+    assert all(np.array_equal(m, s >= 2) for m, s in zip(masks, support, strict=True))
     assert masks[0][100:].all() and not masks[2][300:].any()  # seen by both others / the specks by none
 
 

@@ -1,4 +1,4 @@
-"""The turntable scanner simulator (numpy + renderer, no Open3D) on real textured meshes."""
+"""The turntable scanner simulator (numpy + renderer, no Open3D) on real textured meshes, and scan files."""
 
 import json
 import math
@@ -7,20 +7,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from viewvote.render.camera import perspective
 from viewvote.errors import ModelLoadError, SettingsError
 from viewvote.reconstruct.quality import sample_surface
-from viewvote.reconstruct.simulate import (
-    GL_TO_CV,
-    Intrinsics,
-    Scan,
-    ScanSettings,
-    back_project,
-    read_calibration,
-    read_scans,
-    simulate_scans,
-    write_scans,
-)
+from viewvote.reconstruct.scan_io import read_calibration, read_scans, write_scans
+from viewvote.reconstruct.scans import Intrinsics, Scan, back_project
+from viewvote.reconstruct.simulate import GL_TO_CV, ScanSettings, simulate_scans
+from viewvote.render.camera import perspective
 
 SIZE = 160
 
@@ -142,7 +134,8 @@ def test_frying_pan_scans_cover_its_top(frypan, renderer):
 def test_write_and_read_scans_round_trip(mug_scans, tmp_path):
     paths = write_scans(mug_scans, tmp_path / "scans")
     assert [p.name for p in paths] == [f"scan_{i:03d}.ply" for i in range(15)]
-    assert sorted(f.name for f in (tmp_path / "scans").iterdir()) == sorted([p.name for p in paths] + ["poses.json"])  # no temp files
+    written = sorted(f.name for f in (tmp_path / "scans").iterdir())
+    assert written == sorted([*(p.name for p in paths), "poses.json"])  # no temporary files
     meta = json.loads((tmp_path / "scans" / "poses.json").read_text())
     assert meta["format"] == "viewvote-scans/1" and meta["units"] == "metres"
     assert meta["intrinsics"]["fx"] == pytest.approx(mug_scans.intrinsics.fx)
@@ -150,7 +143,7 @@ def test_write_and_read_scans_round_trip(mug_scans, tmp_path):
     assert np.allclose(meta["scans"][4]["pose"], mug_scans[4].pose)
     back = read_scans(tmp_path / "scans")
     assert [s.name for s in back] == [s.name for s in mug_scans]
-    for a, b in zip(back, mug_scans):
+    for a, b in zip(back, mug_scans, strict=True):
         assert np.allclose(a.points, b.points, atol=1e-6)  # float32 on disk
         assert np.array_equal(a.colors, b.colors)
         assert np.allclose(a.pose, b.pose) and a.table_angle == b.table_angle

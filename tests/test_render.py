@@ -22,7 +22,7 @@ def test_background_is_exactly_white_and_mask_matches_it(renderer, frypan):
     batch = render_views(frypan, SPHERE_SMALL.views(), RenderSettings(size=224), mask=True, renderer=renderer)
     assert batch.images.shape == (56, 224, 224, 3) and batch.images.dtype == np.uint8
     assert batch.masks.shape == (56, 224, 224)
-    for image, mask in zip(batch.images, batch.masks):
+    for image, mask in zip(batch.images, batch.masks, strict=True):
         assert mask.any()
         far = ~ndimage.binary_dilation(mask, iterations=2)  # beyond anti-aliased edges
         assert (image[far] == 255).all()
@@ -114,7 +114,7 @@ def test_depth_is_within_the_unit_sphere_and_background_is_inf(renderer, mug):
     batch = render_views(mug, SPHERE_SMALL.views()[:16], settings, depth=True, mask=True, renderer=renderer)
     d = camera_distance(settings)
     assert batch.depths.dtype == np.float32
-    for depth, mask in zip(batch.depths, batch.masks):
+    for depth, mask in zip(batch.depths, batch.masks, strict=True):
         inside = depth[mask & np.isfinite(depth)]
         assert inside.size > 0.9 * mask.sum()
         assert inside.min() >= d - 1 - 1e-3 and inside.max() <= d + 1 + 1e-3

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ import torch
 import viewvote
 import viewvote.model.examples
 from viewvote import SettingsError, get_network
-from viewvote.networks import NetworkSpec, Preprocessing, runtimes
+from viewvote.networks import IMAGENET_1K, NetworkSpec, Preprocessing, Weights, runtimes
 from viewvote.networks.runtimes import (
     ArtifactKey,
     ArtifactValidationError,
@@ -80,7 +81,7 @@ class Tiny(torch.nn.Module):
 
 
 def tiny_spec(weights_id: str = "tiny-v1") -> NetworkSpec:
-    return NetworkSpec("tiny_test_net", "Tiny", "tests", Preprocessing(32), "imagenet-1k", 10, 0, "none", weights_id,
+    return NetworkSpec("tiny_test_net", "Tiny", "tests", Preprocessing(32), IMAGENET_1K, 10, 0, "none", Weights(weights_id),
                        build=lambda *a, **k: None)
 
 
@@ -179,8 +180,9 @@ def test_artifact_is_keyed_by_the_weights_state_and_id(tmp_path, runtime):
     folders = {r.path.parent for r in runners}
     assert len(folders) == 3 and all((f / "meta.json").is_file() for f in folders)
     images = tiny_images()
-    for runner, module in zip(runners, (first, changed, first)):
-        np.testing.assert_allclose(runner.predict(images), runtimes.torch_reference(module, spec.preprocessing, images), atol=1e-5)
+    for runner, module in zip(runners, (first, changed, first), strict=True):
+        reference = runtimes.torch_reference(module, spec.preprocessing, images)
+        np.testing.assert_allclose(runner.predict(images), reference, atol=1e-5)
 
 
 @pytest.mark.parametrize("runtime", ["onnx", "openvino"])
@@ -234,8 +236,8 @@ def test_unknown_runtime_lists_the_choices():
 
 
 def test_a_missing_package_says_what_to_install(tmp_path, monkeypatch):
-    monkeypatch.setitem(runtimes._REQUIREMENTS, "onnx", (("no_such_module_xyz",), "onnxruntime onnx onnxscript"))
-    with pytest.raises(RuntimeUnavailableError, match="pip install onnxruntime onnx onnxscript"):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # importlib.util.find_spec -> None: not installed
+    with pytest.raises(RuntimeUnavailableError, match=r"runtime 'onnx' needs onnxruntime, .*pip install 'viewvote\[onnx\]'"):
         make_runner(tiny(), tiny_spec(), "onnx", cache_dir=tmp_path)
     assert "onnx" not in runtimes.available_runtimes()
 

@@ -15,8 +15,7 @@ import pytest
 from viewvote.classify import Predictions
 from viewvote.errors import ViewvoteError
 from viewvote.networks import imagenet_1k_labels
-from viewvote.store import (ResultStore, RunRecord, StoreError, UnknownRunError, cache_key, files_sha256,
-                            package_versions)
+from viewvote.store import ResultStore, RunRecord, StoreError, UnknownRunError, cache_key, files_sha256, package_versions
 
 SETTINGS = {"views": {"n_azimuth": 60, "polar": [0, 30, 60, 90, 120, 150, 180]}, "render": {"size": 224, "fov": 30.0}}
 SHA = "ab" * 32
@@ -358,3 +357,17 @@ def test_concurrent_writers_same_key(tmp_path: Path) -> None:
         assert len(runs) == 1 and ids == {runs[0].id}
         assert npz_files(s) == [path.parent / runs[0].predictions_path]
         assert s.counters()["classifications"] == 15
+
+
+def test_thumbnails_belong_to_the_run_of_their_key(store: ResultStore) -> None:
+    key = views_key()
+    thumbs = np.random.default_rng(1).integers(0, 256, (420, 8, 8, 3), dtype=np.uint8)
+    assert store.get_thumbnails(key) is None
+    path = store.put_thumbnails(key, thumbs)
+    assert path == store.thumbnails_path(key) and path.parent == store.predictions_dir
+    np.testing.assert_array_equal(store.get_thumbnails(key), thumbs)
+    assert store.orphan_files(min_age_s=0) == [path]  # no run holds the key yet
+    put(store, key)
+    assert store.orphan_files(min_age_s=0) == []  # kept with its run, not removed as an orphan
+    path.write_bytes(b"damaged")
+    assert store.get_thumbnails(key) is None

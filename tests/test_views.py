@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from viewvote.render.camera import look_at
 from viewvote.errors import SettingsError
+from viewvote.render.camera import look_at
 from viewvote.views import ViewSphere
 
 

@@ -16,9 +16,16 @@ import torch
 
 from viewvote import UnknownNameError, WeightsUnavailableError, get_network
 from viewvote.errors import SettingsError
-from viewvote.networks import get_network_spec
-from viewvote.networks.weights import (HfHubWeights, TorchHubWeights, availability, fetch, hf_hub_cache_dir, read_state_dict,
-                                       resolve_weights, torch_hub_checkpoints_dir)
+from viewvote.networks import fetch, get_network_spec
+from viewvote.networks.weights import (
+    HfHubWeights,
+    TorchHubWeights,
+    availability,
+    hf_hub_cache_dir,
+    read_state_dict,
+    resolve_weights,
+    torch_hub_checkpoints_dir,
+)
 
 NAME = "mobilenet_v2"  # the smallest torchvision entry
 FILE = "mobilenet_v2-7ebf99e0.pth"
@@ -82,11 +89,11 @@ def test_explicit_file_wins_over_the_cache(tmp_path, random_model, inputs):
 
 
 def test_bad_explicit_files_raise_one_line_errors(tmp_path, random_model):
-    with pytest.raises(WeightsUnavailableError, match="nothere.pth: weights file not found"):
+    with pytest.raises(WeightsUnavailableError, match=r"nothere\.pth: weights file not found"):
         get_network(NAME, weights=tmp_path / "nothere.pth")
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"not a checkpoint")
-    with pytest.raises(WeightsUnavailableError, match="garbage.pth: not a readable weights file") as info:
+    with pytest.raises(WeightsUnavailableError, match=r"garbage\.pth: not a readable weights file") as info:
         get_network(NAME, weights=garbage)
     assert "\n" not in str(info.value)
     resnet_head = {"fc.weight": torch.zeros(1000, 2048), "fc.bias": torch.zeros(1000)}
@@ -119,7 +126,7 @@ def test_offline_with_an_empty_cache_says_which_file_goes_where(tmp_path):
     assert "\n" not in message
     assert message.startswith(f"{NAME}: weights file {FILE} is not in {folder} ")
     assert f"https://download.pytorch.org/models/{FILE}" in message
-    assert f"viewvote networks fetch {NAME}" in message and "--weights PATH" in message
+    assert f"viewvote networks fetch {NAME}" in message and "a weights file of your own" in message
     with pytest.raises(WeightsUnavailableError, match=FILE):
         fetch(NAME)
 
@@ -156,7 +163,7 @@ def weights_server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
-    def log_message(self, format: str, *args: object) -> None:  # noqa: A002
+    def log_message(self, format: str, *args: object) -> None:
         pass
 
 

@@ -10,26 +10,33 @@ The public API follows the data flow::
     majority_vote(preds.probabilities, preds.labels)       # the paper's label
 
 or all of it at once: ``classify_model("mug.obj", target="coffee mug")``.
+
+Threads: importing viewvote changes nothing in the caller's environment. torch's OpenMP threads
+spin-wait by default, which made inference up to 20x slower on a busy machine; the ``viewvote``
+command and the app's job worker therefore set ``OMP_WAIT_POLICY=PASSIVE`` for their own
+processes. A program that uses the library can do the same: set ``OMP_WAIT_POLICY=PASSIVE`` in
+its environment, or call :func:`viewvote.settings.use_passive_openmp` before torch is imported.
 """
 
 from __future__ import annotations
 
-import os
-
-# torch's OpenMP threads spin-wait by default; on a busy machine that made inference up to
-# 20x slower. It must be set before torch is imported.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts  # noqa: E402
-from .classify import Predictions, classify_batches, classify_images  # noqa: E402
-from .evaluate import Evaluation, evaluate_model  # noqa: E402
-from .errors import (ImageDecodeError, ModelLoadError, RenderError, SettingsError, UnknownNameError,  # noqa: E402
-                     ViewvoteError, WeightsUnavailableError)
-from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model  # noqa: E402
-from .networks import get_network, list_networks  # noqa: E402
-from .pipeline import ClassificationResult, TargetSummary, classify_model, render_model  # noqa: E402
-from .render import Renderer, RenderSettings, render_views  # noqa: E402
-from .views import View, ViewSphere  # noqa: E402
+from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
+from .classify import Predictions, classify_batches, classify_images
+from .errors import (
+                     ImageDecodeError,
+                     ModelLoadError,
+                     RenderError,
+                     SettingsError,
+                     UnknownNameError,
+                     ViewvoteError,
+                     WeightsUnavailableError,
+)
+from .evaluate import Evaluation, evaluate_model
+from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
+from .networks import get_network, list_networks
+from .pipeline import ClassificationResult, TargetSummary, classify_model, render_model
+from .render import Renderer, RenderSettings, render_views
+from .views import View, ViewSphere
 
 __version__ = "0.1.0"
 

@@ -7,14 +7,22 @@
 - :func:`log_vote`: the argmax of the summed log-probabilities (product rule, as if the views
   were independent experts): one confident veto counts.
 - :func:`top_k`: classes ranked by mean probability with their margins.
+- :func:`summarize_target`: how the views score on the expected class(es).
+- :func:`aggregate_all`: all of the above for one :class:`~viewvote.classify.Predictions`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .classify import Predictions
+from .errors import SettingsError
+from .networks import resolve_target
 
 
 @dataclass(frozen=True)
@@ -91,7 +99,8 @@ def log_vote(probabilities: NDArray[np.floating], labels: tuple[str, ...] | list
     mean_log = np.log(np.clip(probabilities, eps, 1.0)).mean(axis=0, dtype=np.float64)
     order = _ranked(mean_log, probabilities.mean(axis=0))
     first, second = order[0], order[1]
-    return Vote(int(first), labels[first], float(np.exp(mean_log[first])), float(np.exp(mean_log[first]) - np.exp(mean_log[second])))
+    winner, runner_up = float(np.exp(mean_log[first])), float(np.exp(mean_log[second]))
+    return Vote(int(first), labels[first], winner, winner - runner_up)
 
 
 def _argmax_vote(score: NDArray[np.float64], labels: tuple[str, ...] | list[str], probabilities: NDArray[np.floating]) -> Vote:
@@ -124,6 +133,86 @@ def top_k(probabilities: NDArray[np.floating], labels: tuple[str, ...] | list[st
 
 def _check(probabilities: NDArray[np.floating]) -> None:
     if probabilities.ndim != 2 or len(probabilities) == 0:
-        raise ValueError(f"need (N, C) probabilities with N >= 1, got shape {probabilities.shape}")
+        raise SettingsError(f"need (N, C) probabilities with N >= 1, got shape {probabilities.shape}")
     if probabilities.shape[1] < 2:
-        raise ValueError("need at least two classes to vote")
+        raise SettingsError("need at least two classes to vote")
+
+
+@dataclass(frozen=True)
+class TargetSummary:
+    """How the views score on the expected class(es).
+
+    Attributes
+    ----------
+    name : str
+        The target as given.
+    classes : list of str
+        The network's classes it resolved to.
+    top1_share : float
+        Share of views whose top-1 label is one of ``classes``, in [0, 1].
+    mean_score : float
+        Mean over views of the target classes' probability mass, in [0, 1].
+    top1_share_by_polar : dict
+        Polar angle (degrees, as a string) -> top-1 share on that ring.
+    """
+
+    name: str
+    classes: list[str]
+    top1_share: float
+    mean_score: float
+    top1_share_by_polar: dict[str, float]
+
+    def text(self) -> str:
+        """One line: the target, its classes, the top-1 share (percent) and the mean score."""
+        return (f"target {self.name!r} ({', '.join(self.classes)}): top-1 in {100 * self.top1_share:.1f}% of views, "
+                f"mean score {self.mean_score:.3f}")
+
+
+def summarize_target(predictions: Predictions, target: str | Sequence[str]) -> TargetSummary:
+    """Top-1 share and mean score of ``target`` over the views, overall and per polar ring.
+
+    Parameters
+    ----------
+    predictions : Predictions
+        (N, C) probabilities of N views.
+    target : str or sequence of str
+        Class names (see :func:`viewvote.networks.resolve_target`).
+    """
+    classes = resolve_target(target, predictions.labels)
+    hit = np.isin(predictions.top1, classes)
+    by_polar = {}
+    for polar in np.unique(predictions.polar[np.isfinite(predictions.polar)]):
+        ring = predictions.polar == polar
+        by_polar[f"{polar:g}"] = float(hit[ring].mean())
+    name = target if isinstance(target, str) else ", ".join(target)
+    return TargetSummary(name, [predictions.labels[i] for i in classes], float(hit.mean()),
+                         float(predictions.target_score(classes).mean()), by_polar)
+
+
+class Aggregation(TypedDict):
+    """What :func:`aggregate_all` returns (the keyword arguments of a ``ClassificationResult``)."""
+
+    majority: Vote
+    soft: Vote
+    log: Vote
+    votes: dict[str, int]
+    top_k: list[dict[str, object]]
+    target: TargetSummary | None
+
+
+def aggregate_all(predictions: Predictions, target: str | Sequence[str] | None = None, k: int = 5) -> Aggregation:
+    """Every aggregation of ``predictions``: majority, soft and log votes, vote counts, top-``k``, target.
+
+    Parameters
+    ----------
+    predictions : Predictions
+        (N, C) probabilities of N >= 1 views.
+    target : str or sequence of str, optional
+        Expected class name(s); ``'target'`` is None without one.
+    k : int
+        Length of the ``'top_k'`` ranking.
+    """
+    p, labels = predictions.probabilities, predictions.labels
+    return {"majority": majority_vote(p, labels), "soft": soft_vote(p, labels), "log": log_vote(p, labels),
+            "votes": vote_counts(p, labels), "top_k": top_k(p, labels, k),
+            "target": summarize_target(predictions, target) if target else None}

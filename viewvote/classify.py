@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,6 +12,8 @@ from numpy.typing import NDArray
 from ._files import write_npz_atomic
 from .networks import Network
 from .render import RenderBatch
+from .settings import DEFAULT_BATCH_SIZE
+from .views import View
 
 
 @dataclass
@@ -67,6 +69,23 @@ class Predictions:
                          polar_index=self.polar_index)
 
     @classmethod
+    def from_views(cls, probabilities: NDArray[np.float32], network: Network, views: Sequence[View]) -> Predictions:
+        """The predictions of ``network`` on rendered ``views``.
+
+        Parameters
+        ----------
+        probabilities : (N, C) float32
+            One row per view, in the order of ``views``.
+        network : Network
+            Gives the class names, the network's name and its weights id.
+        views : sequence of View
+            The N views (their angles and grid coordinates are kept).
+        """
+        return cls(probabilities, network.labels, network.name, network.weights_id,
+                   np.array([v.azimuth for v in views], np.float64), np.array([v.polar for v in views], np.float64),
+                   np.array([v.azimuth_index for v in views], np.int64), np.array([v.polar_index for v in views], np.int64))
+
+    @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Predictions:
         """Read an ``.npz`` written by :meth:`save`."""
         with np.load(path, allow_pickle=False) as z:
@@ -74,7 +93,7 @@ class Predictions:
                        z["azimuth"], z["polar"], z["azimuth_index"], z["polar_index"])
 
 
-def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_size: int = 32,
+def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_size: int = DEFAULT_BATCH_SIZE,
                      on_batch: Callable[[int], None] | None = None) -> Predictions:
     """Run ``network`` over rendered view batches.
 
@@ -93,22 +112,20 @@ def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_siz
     -------
     Predictions
     """
-    probs, az, po, ai, pi = [], [], [], [], []
+    probs: list[NDArray[np.float32]] = []
+    views: list[View] = []
     for batch in batches:
         for p in network.iter_proba(batch.images, batch_size):
             probs.append(p)
             if on_batch is not None:
                 on_batch(len(p))
-        az += [v.azimuth for v in batch.views]
-        po += [v.polar for v in batch.views]
-        ai += [v.azimuth_index for v in batch.views]
-        pi += [v.polar_index for v in batch.views]
+        views += batch.views
     probabilities = np.concatenate(probs) if probs else np.zeros((0, len(network.labels)), np.float32)
-    return Predictions(probabilities, network.labels, network.name, network.weights_id,
-                       np.asarray(az, float), np.asarray(po, float), np.asarray(ai, np.int64), np.asarray(pi, np.int64))
+    return Predictions.from_views(probabilities, network, views)
 
 
-def classify_images(network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = 32) -> Predictions:
+def classify_images(network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
+                    batch_size: int = DEFAULT_BATCH_SIZE) -> Predictions:
     """Classify plain images (photos, negatives): (N, H, W, 3) uint8 or a list of RGB arrays."""
     n = len(images)
     return Predictions(network.predict_proba(images, batch_size), network.labels, network.name, network.weights_id,

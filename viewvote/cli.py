@@ -1,78 +1,180 @@
-"""The ``viewvote`` command line: a thin layer over the Python API."""
+"""The ``viewvote`` command line: a thin layer over the Python API.
+
+The options of the view sphere, the rendering and the scan simulation are derived from the
+settings dataclasses (:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
+:class:`~viewvote.reconstruct.simulate.ScanSettings`): one option per field that the field's
+:func:`viewvote.settings.setting` exposes to the CLI, with its default, help, choices and metavar.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import types
+import typing
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from . import __version__
+from ._files import write_json_atomic
+from .app import serve
+from .app.uploads import MiB, UploadLimits
 from .errors import ViewvoteError
-from .render import LIGHTS, PROJECTIONS, RenderSettings
+from .evaluate.evaluation import evaluate_model, evaluation_from_store
+from .model.examples import get_example
+from .model.model3d import load_model
+from .model.pointcloud import DEFAULT_MAX_POINTS
+from .networks import describe, fetch, get_network
+from .pipeline import classify_model, render_model
+from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
+from .reconstruct.settings import ReconstructSettings
+from .reconstruct.simulate import ScanSettings
+from .render import RenderSettings, contact_sheet, save_views, write_png
+from .settings import (
+    DEFAULT_BATCH_SIZE,
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_GRID_STEP,
+    DEFAULT_HOST,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_NETWORK,
+    DEFAULT_PORT,
+    DEFAULT_RUNTIME,
+    DEFAULT_STORE,
+    DEFAULT_UP,
+    NETWORK_KINDS,
+    RUNTIMES,
+    UP_AXES,
+    option_of,
+    settings_fields,
+    use_passive_openmp,
+)
+from .store import RUN_KINDS, ResultStore
 from .views import ViewSphere
 
 PROG = "viewvote"
+S = TypeVar("S")
+_COUNTS = {2: "two", 3: "three", 4: "four"}
+
+
+# -- options derived from the settings dataclasses ---------------------------------------------------
+
+
+def _value_type(hint: Any) -> Any:
+    """``int | None`` -> int, ``tuple[int, int]`` -> tuple, ``str`` -> str."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    return typing.get_origin(hint) or hint
+
+
+def _text(value: object) -> str:
+    """A default as ``--help`` and the options write it: 6.0 -> '6', (255, 255, 255) -> '255,255,255'."""
+    if isinstance(value, tuple):
+        return ",".join(_text(v) for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _help(text: str, default: object) -> str:
+    """The help line with the default appended (None and flags have no default to show)."""
+    if default is None or isinstance(default, bool):
+        return text
+    return f"{text} (default {_text(default)})" if text else f"default {_text(default)}"
+
+
+def _flag(f: Any) -> str:
+    """``--field-name``, ``--no-field-name`` for a switch that is on by default, or the field's ``flag``."""
+    name = f.name.replace("_", "-")
+    return option_of(f).flag or (f"--no-{name}" if f.default is True else f"--{name}")
+
+
+def add_settings_options(p: argparse.ArgumentParser, cls: type, title: str) -> None:
+    """An option group with one option per field of settings dataclass ``cls`` that the CLI exposes.
+
+    The option is ``--field-name`` (or the field's ``flag``); bool fields are switches (a True
+    default gives a ``--no-...`` flag that turns it off); ``X | None`` fields take an X with
+    default None; tuple fields take comma-separated text such as ``255,255,255``.
+    """
+    group = p.add_argument_group(title)
+    hints = typing.get_type_hints(cls)
+    for f in settings_fields(cls, surface="cli"):
+        opt, kind = option_of(f), _value_type(hints[f.name])
+        if kind is bool:
+            group.add_argument(_flag(f), dest=f.name, action="store_false" if f.default else "store_true", help=opt.help)
+        elif kind is tuple:
+            group.add_argument(_flag(f), dest=f.name, default=_text(f.default), metavar=opt.metavar,
+                               help=_help(opt.help, f.default))
+        else:
+            metavar = opt.metavar or (None if opt.choices else _flag(f).lstrip("-").replace("-", "_").upper())
+            group.add_argument(_flag(f), dest=f.name, type=kind, default=f.default, choices=opt.choices, metavar=metavar,
+                               help=_help(opt.help, f.default))
+
+
+def _parse_tuple(f: Any, hint: Any, text: str) -> tuple[Any, ...]:
+    """``'255,255,255'`` -> (255, 255, 255) for a tuple field, or a one-line error naming the option."""
+    item = typing.get_args(hint)[0]
+    n, opt = len(f.default), option_of(f)
+    try:
+        values = tuple(item(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    bounds = (opt.ge, opt.le)
+    if len(values) != n or (None not in bounds and not all(bounds[0] <= v <= bounds[1] for v in values)):
+        span = f" {_text(opt.ge)}..{_text(opt.le)}" if None not in bounds else ""
+        what = "integers" if item is int else "numbers"
+        raise ViewvoteError(f"{_flag(f)} {text!r}: expected {_COUNTS.get(n, n)} {what}{span} such as {_text(f.default)}")
+    return values
+
+
+def settings_from_args(cls: type[S], args: argparse.Namespace) -> S:
+    """An instance of settings dataclass ``cls`` from the options :func:`add_settings_options` added."""
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in settings_fields(cls, surface="cli"):
+        value = getattr(args, f.name)
+        values[f.name] = _parse_tuple(f, hints[f.name], value) if _value_type(hints[f.name]) is tuple else value
+    return cls(**values)
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that loads, views and renders a model."""
     p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
-    g = p.add_argument_group("model")
-    g.add_argument("--up", default="z", choices=["x", "y", "z", "-x", "-y", "-z"], help="the file's up axis (default z)")
-    g.add_argument("--max-points", type=int, default=2_000_000, help="voxel-downsample larger point clouds (default 2000000)")
-    g = p.add_argument_group("view sphere")
-    g.add_argument("--azimuth-step", type=float, default=6.0, metavar="DEG", help="degrees between azimuths (default 6)")
-    g.add_argument("--polar-step", type=float, default=30.0, metavar="DEG", help="degrees between polar rings (default 30)")
-    g.add_argument("--max-polar", type=float, default=180.0, metavar="DEG", help="largest polar angle (default 180)")
-    g.add_argument("--min-polar", type=float, default=0.0, metavar="DEG", help="smallest polar angle (default 0)")
-    g.add_argument("--layout", choices=["grid", "fibonacci"], default="grid", help="azimuth x polar grid or an even Fibonacci sphere")
-    g.add_argument("--n-views", type=int, default=420, help="views of the Fibonacci layout (default 420)")
-    g.add_argument("--radius", type=float, default=None, help="camera distance in model radii (default: set by --fill)")
-    g = p.add_argument_group("rendering")
-    g.add_argument("--size", type=int, default=None, metavar="PX", help="image side (default: the network's input size)")
-    g.add_argument("--projection", choices=PROJECTIONS, default="perspective")
-    g.add_argument("--fov", type=float, default=30.0, metavar="DEG", help="vertical field of view (default 30)")
-    g.add_argument("--fill", type=float, default=0.9, help="share of the frame the bounding sphere spans (default 0.9)")
-    g.add_argument("--crop", action="store_true", help="frame each view on the object's silhouette box")
-    g.add_argument("--crop-margin", type=float, default=0.05, help="border around the silhouette box (default 0.05)")
-    g.add_argument("--light", choices=LIGHTS, default="headlight", help="light following the camera, or from above")
-    g.add_argument("--ambient", type=float, default=0.35, help="ambient share of the light (default 0.35)")
-    g.add_argument("--background", default="255,255,255", metavar="R,G,B", help="background colour (default white)")
-    g.add_argument("--msaa", type=int, default=4, help="multisample anti-aliasing samples, 0 = off (default 4)")
-    g.add_argument("--point-radius", type=float, default=None, help="point-cloud splat radius in model radii (default: from the spacing)")
-    g.add_argument("--point-size", type=float, default=None, metavar="PX", help="fixed point-cloud splat diameter in pixels")
+    group = p.add_argument_group("model")
+    add_up_option(group)
+    group.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
+                       help=_help("voxel-downsample larger point clouds", DEFAULT_MAX_POINTS))
+    add_settings_options(p, ViewSphere, "view sphere")
+    add_settings_options(p, RenderSettings, "rendering")
 
 
-def _background(text: str) -> tuple[int, int, int]:
-    try:
-        values = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
-        raise ViewvoteError(f"--background {text!r}: expected three integers 0..255 such as 255,255,255")
-    return values  # type: ignore[return-value]
+def add_up_option(p: Any, help: str = "the file's up axis") -> None:
+    p.add_argument("--up", default=DEFAULT_UP, choices=UP_AXES, help=_help(help, DEFAULT_UP))
+
+
+def add_store_option(p: argparse.ArgumentParser, help: str = "result store", default: str | None = DEFAULT_STORE) -> None:
+    p.add_argument("--store", default=default, metavar="PATH", help=_help(help, default))
+
+
+def add_runtime_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--runtime", default=DEFAULT_RUNTIME, choices=RUNTIMES,
+                   help=_help("inference runtime; auto: the fastest one here, measured once", DEFAULT_RUNTIME))
+
+
+def add_quiet_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 
 def _load(args: argparse.Namespace) -> Any:
-    from .model.model3d import load_model
-
     return load_model(args.model, up=args.up, max_points=args.max_points)
 
 
 def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
-    return ViewSphere(azimuth_step=args.azimuth_step, polar_step=args.polar_step, max_polar=args.max_polar,
-                      min_polar=args.min_polar, radius=args.radius, layout=args.layout, n_views=args.n_views)
+    return settings_from_args(ViewSphere, args)
 
 
 def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
-    return RenderSettings(size=args.size, projection=args.projection, fov=args.fov, fill=args.fill, crop=args.crop,
-                          crop_margin=args.crop_margin, light=args.light, ambient=args.ambient,
-                          background=_background(args.background), msaa=args.msaa, point_radius=args.point_radius,
-                          point_size=args.point_size)
+    return settings_from_args(RenderSettings, args)
 
 
 class _Progress:
@@ -98,17 +200,13 @@ class _Progress:
 
 
 def cmd_classify(args: argparse.Namespace) -> int:
-    from .pipeline import classify_model
-
     progress = _Progress(args.quiet)
-    from .networks import get_network
-
     network = get_network(args.network, weights=args.weights, runtime=args.runtime)
     try:
         result = classify_model(_load(args), network=network, views=sphere_from_args(args),
                                 render=render_settings_from_args(args), target=args.target, up=args.up,
                                 batch_size=args.batch_size, out_dir=args.out,
-                                save_views=args.save_views, progress=progress)
+                                save_views=args.save_views, progress=progress, store=args.store)
     finally:
         progress.close()
     print(result.summary())
@@ -120,14 +218,10 @@ def cmd_classify(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from ._files import write_json_atomic
-    from .pipeline import render_model
-    from .render import contact_sheet, save_views, write_png
-
     progress = _Progress(args.quiet)
     settings = render_settings_from_args(args)
-    if settings.size is None:
-        settings = settings.with_size(224)
+    size = settings.size or DEFAULT_IMAGE_SIZE
+    settings = settings.with_size(size)
     try:
         batch = render_model(_load(args), sphere_from_args(args), settings, progress=progress)
     finally:
@@ -135,16 +229,13 @@ def cmd_render(args: argparse.Namespace) -> int:
     out = Path(args.out)
     (out / "views").mkdir(parents=True, exist_ok=True)
     save_views(batch.views, batch.images, out / "views")
-    write_png(out / "contact_sheet.png", contact_sheet(batch.images, columns=args.sheet_columns, tile=min(settings.size, 128)))
+    write_png(out / "contact_sheet.png", contact_sheet(batch.images, columns=args.sheet_columns, tile=min(size, 128)))
     write_json_atomic(out / "views.json", [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar} for v in batch.views])
     print(f"wrote {len(batch)} views to {out / 'views'} and {out / 'contact_sheet.png'}")
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .model.examples import get_example
-    from .pipeline import classify_model
-
     example = get_example()
     print(f"demo: {example.credit}\n  {example.path}\n  expected ImageNet class: {example.imagenet_class!r}")
     progress = _Progress(args.quiet)
@@ -162,11 +253,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_networks(args: argparse.Namespace) -> int:
-    from .networks import describe
-
     if args.networks_command == "fetch":
-        from .networks.weights import fetch
-
         for name in args.names:
             print(f"{name}: {fetch(name)}")
         return 0
@@ -175,20 +262,21 @@ def cmd_networks(args: argparse.Namespace) -> int:
         rows = [r for r in rows if r["kind"] == args.kind]
     print(f"{'name':34s} {'display name':30s} {'kind':10s} {'input':>5s} {'classes':>7s} {'params':>8s}  weights")
     for r in rows:
+        millions = typing.cast(int, r["num_params"]) / 1e6
         print(f"{r['name']:34s} {r['display_name']:30s} {r['kind']:10s} {r['input_size']:5d} {r['num_classes']:7d} "
-              f"{r['num_params'] / 1e6:7.1f}M  {r['availability']}")
+              f"{millions:7.1f}M  {r['availability']}")
     print(f"{len(rows)} networks; weights: 'present' = on disk, 'would download' = fetched on first use when online")
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .evaluate.evaluation import evaluate_model
+    from .report import write_evaluation  # matplotlib
 
     progress = _Progress(args.quiet)
     try:
         evaluation = evaluate_model(
             args.model, args.target, negatives=args.negatives, negative_models=args.negative_model,
-            networks=args.network or ["efficientnet_lite0"], views=sphere_from_args(args),
+            networks=args.network or [DEFAULT_NETWORK], views=sphere_from_args(args),
             render=render_settings_from_args(args), up=args.up, store=args.store, grid_step=args.grid_step,
             n_boot=args.bootstrap, runtime=args.runtime, progress=progress)
     finally:
@@ -199,18 +287,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"{PROG}: warning: {len(evaluation.failed_negatives)} negative file(s) skipped", file=sys.stderr)
     print(evaluation.markdown())
     best = evaluation.networks[[e.network for e in evaluation.networks].index(evaluation.best_network)]
-    print(f"most successful network: {evaluation.best_network} (overall success {best.row.overall_success:.1f}% "
+    print(f"most successful network: {evaluation.best_network} (overall success {100 * best.row.overall_success:.1f}% "
           f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)")
     print(f"stored as evaluation {evaluation.id} in {args.store}")
     if args.out:
-        evaluation.save(args.out, figures=not args.no_figures)
+        write_evaluation(evaluation, args.out, figures=not args.no_figures)
         print(f"wrote {Path(args.out) / 'evaluation.json'}, table.md/csv/json" + ("" if args.no_figures else " and figures/"))
     return 0
 
 
 def cmd_runs(args: argparse.Namespace) -> int:
-    from .store import ResultStore
-
     with ResultStore(args.store) as store:
         if args.runs_command == "show":
             print(json.dumps(store.get_run(args.id).to_dict(), indent=2))
@@ -227,10 +313,8 @@ def cmd_runs(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .evaluate.evaluation import evaluation_from_store
+    from .report.html import build_html_report  # matplotlib
     from .report.sections import report_sections
-    from .report.html import build_html_report
-    from .store import ResultStore
 
     with ResultStore(args.store) as store:
         sections = []
@@ -242,156 +326,150 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate_scans(args: argparse.Namespace) -> int:
-    from .reconstruct.pipeline import simulate_scans_to_dir
-    from .reconstruct.simulate import ScanSettings
-
-    offset = tuple(float(v) for v in args.table_offset.split(","))
-    if len(offset) != 2:
-        raise ViewvoteError(f"--table-offset {args.table_offset!r}: expected X,Y in metres")
-    settings = ScanSettings(n_scans=args.n_scans, size=args.size, fov=args.fov, elevation=args.elevation, noise=args.noise,
-                            outliers=args.outliers, angle_jitter=args.angle_jitter, table_offset=offset,
-                            table_cut=args.table_cut, unit=args.unit, up=args.up, seed=args.seed)
-    print(simulate_scans_to_dir(args.mesh, args.out, settings))
+    print(simulate_scans_to_dir(args.mesh, args.out, settings_from_args(ScanSettings, args)))
     return 0
 
 
 def cmd_reconstruct(args: argparse.Namespace) -> int:
-    from .reconstruct.pipeline import reconstruct_files
-
-    options: dict[str, Any] = {"method": args.method, "poisson_depth": args.depth, "min_fitness": args.min_fitness,
-                               "orient": args.orient, "turntable": not args.no_turntable}
-    for name in ("voxel_size", "min_support", "max_points_per_scan"):
-        if getattr(args, name) is not None:
-            options[name] = getattr(args, name)
-    report = reconstruct_files(args.scans, args.out, turntable_step_deg=args.turntable_step, calibration=args.calibration,
-                               report_path=args.report, **options)
+    settings = settings_from_args(ReconstructSettings, args)
+    report = reconstruct_files(args.scans, args.out, settings, calibration=args.calibration, report_path=args.report)
     print(report.text())
     return 0
 
 
 def cmd_app(args: argparse.Namespace) -> int:
-    from .app import serve
-
     serve(args.host, args.port, args.store, upload_dir=args.upload_dir, max_upload_mb=args.max_upload_mb,
           open_browser=args.open)
     return 0
 
 
+Subparsers = argparse._SubParsersAction  # the object add_subparsers returns (argparse has no public name for it)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
+    """The ``viewvote`` parser: one sub-command per ``_add_*`` function below."""
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_classify, _add_render, _add_demo, _add_evaluate, _add_runs, _add_report, _add_simulate_scans,
+                _add_reconstruct, _add_app, _add_networks):
+        add(sub)
+    return parser
 
+
+def _add_classify(sub: Subparsers) -> None:
     p = sub.add_parser("classify", help="render a model from the view sphere, classify every view and vote")
     add_model_options(p)
-    p.add_argument("--network", default="efficientnet_lite0", help="network name (see 'viewvote networks')")
+    p.add_argument("--network", default=DEFAULT_NETWORK, help=_help("network name, see 'viewvote networks'", DEFAULT_NETWORK))
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
-    p.add_argument("--runtime", default="torch", metavar="RUNTIME",
-                   help="torch (default), onnx, openvino, openvino-bf16, or auto (the fastest here, measured once)")
+    add_runtime_option(p)
     p.add_argument("--target", default=None, help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
                    "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)")
-    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, help=_help("views per batch", DEFAULT_BATCH_SIZE))
+    add_store_option(p, "keep the renders and predictions in this result store and reuse them (default: none)", default=None)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
     p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")
     p.add_argument("--json", action="store_true", help="print result.json to stdout")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    add_quiet_option(p)
     p.set_defaults(func=cmd_classify)
 
+
+def _add_render(sub: Subparsers) -> None:
     p = sub.add_parser("render", help="render the views of a model and a contact sheet")
     add_model_options(p)
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--sheet-columns", type=int, default=None, help="tiles per contact-sheet row (default: azimuth steps)")
-    p.add_argument("-q", "--quiet", action="store_true")
+    add_quiet_option(p)
     p.set_defaults(func=cmd_render)
 
+
+def _add_demo(sub: Subparsers) -> None:
     p = sub.add_parser("demo", help="classify the bundled real example (a scanned frying pan)")
-    p.add_argument("--network", default="efficientnet_lite0")
+    p.add_argument("--network", default=DEFAULT_NETWORK, help=_help("network name", DEFAULT_NETWORK))
     p.add_argument("--out", default=None, metavar="DIR")
-    p.add_argument("-q", "--quiet", action="store_true")
+    add_quiet_option(p)
     p.set_defaults(func=cmd_demo)
 
+
+def _add_evaluate(sub: Subparsers) -> None:
     p = sub.add_parser("evaluate", help="score views against negatives at every threshold and compare networks")
     add_model_options(p)
     p.add_argument("--target", required=True, help="the object's class name(s), comma separated")
     p.add_argument("--negatives", default=None, metavar="DIR", help="folder of negative images (jpg/png/webp/bmp)")
     p.add_argument("--negative-model", action="append", default=[], metavar="MODEL[@UP]",
                    help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)")
-    p.add_argument("--network", action="append", default=[], help="network to evaluate (repeatable; default efficientnet_lite0)")
-    p.add_argument("--store", default="viewvote.db", metavar="PATH", help="result store (default ./viewvote.db)")
-    p.add_argument("--runtime", default="torch", metavar="RUNTIME", help="inference runtime, as for classify")
-    p.add_argument("--grid-step", type=float, default=0.04, help="threshold grid of the plots (default 0.04, the paper's)")
-    p.add_argument("--bootstrap", type=int, default=1000, metavar="N", help="bootstrap replicates (default 1000, 0 = none)")
+    p.add_argument("--network", action="append", default=[], help=f"network to evaluate (repeatable; default {DEFAULT_NETWORK})")
+    add_store_option(p)
+    add_runtime_option(p)
+    p.add_argument("--grid-step", type=float, default=DEFAULT_GRID_STEP,
+                   help=_help("threshold grid of the plots", DEFAULT_GRID_STEP))
+    p.add_argument("--bootstrap", type=int, default=DEFAULT_BOOTSTRAP, metavar="N",
+                   help=_help("bootstrap replicates, 0 = none", DEFAULT_BOOTSTRAP))
     p.add_argument("--out", default=None, metavar="DIR", help="write evaluation.json, the table and the figures here")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("-q", "--quiet", action="store_true")
+    add_quiet_option(p)
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_runs(sub: Subparsers) -> None:
     p = sub.add_parser("runs", help="list or show the runs of the result store")
     runs = p.add_subparsers(dest="runs_command", required=True, metavar="ACTION")
     q = runs.add_parser("list", help="all runs, newest first")
-    q.add_argument("--kind", choices=["views", "negatives", "evaluation"], default=None)
-    q.add_argument("--store", default="viewvote.db", metavar="PATH")
+    q.add_argument("--kind", choices=RUN_KINDS, default=None)
+    add_store_option(q)
     q = runs.add_parser("show", help="one run as JSON")
     q.add_argument("id")
-    q.add_argument("--store", default="viewvote.db", metavar="PATH")
+    add_store_option(q)
     p.set_defaults(func=cmd_runs)
 
+
+def _add_report(sub: Subparsers) -> None:
     p = sub.add_parser("report", help="a self-contained HTML report of stored evaluations")
     p.add_argument("runs", nargs="+", metavar="RUN", help="evaluation run ids (see 'viewvote runs list')")
     p.add_argument("--html", required=True, metavar="OUT.html")
-    p.add_argument("--store", default="viewvote.db", metavar="PATH")
+    add_store_option(p)
     p.set_defaults(func=cmd_report)
 
+
+def _add_simulate_scans(sub: Subparsers) -> None:
     p = sub.add_parser("simulate-scans", help="synthesise turntable depth scans of a mesh (one PLY per scan + poses.json)")
     p.add_argument("mesh", nargs="+", metavar="MESH")
     p.add_argument("-o", "--out", required=True, metavar="DIR")
-    p.add_argument("--up", default="z", choices=["x", "y", "z", "-x", "-y", "-z"])
-    p.add_argument("--n-scans", type=int, default=15)
-    p.add_argument("--size", type=int, default=256, metavar="PX", help="depth image side (default 256)")
-    p.add_argument("--fov", type=float, default=30.0, metavar="DEG")
-    p.add_argument("--elevation", type=float, default=30.0, metavar="DEG", help="camera above the table plane (default 30)")
-    p.add_argument("--noise", type=float, default=0.0005, metavar="M", help="depth noise sigma, metres (default 0.0005)")
-    p.add_argument("--outliers", type=float, default=0.0, help="share of outlier points (default 0)")
-    p.add_argument("--angle-jitter", type=float, default=0.0, metavar="DEG", help="table angle error (unknown angles)")
-    p.add_argument("--table-offset", default="0,0", metavar="X,Y", help="object offset from the table axis, metres")
-    p.add_argument("--table-cut", type=float, default=0.003, metavar="M", help="points this close to the table are cut")
-    p.add_argument("--unit", type=float, default=1.0, help="metres per file unit (default 1: the file is in metres)")
-    p.add_argument("--seed", type=int, default=0)
+    add_settings_options(p, ScanSettings, "scanner")
     p.set_defaults(func=cmd_simulate_scans)
 
+
+def _add_reconstruct(sub: Subparsers) -> None:
     p = sub.add_parser("reconstruct", help="register, filter and mesh turntable scans (Open3D, extra [reconstruct])")
     p.add_argument("scans", nargs="+", metavar="SCAN", help="scan point clouds in table order, or one simulate-scans folder")
     p.add_argument("-o", "--out", required=True, metavar="MESH.ply", help="the mesh (.ply or .obj), written only on success")
-    p.add_argument("--turntable-step", type=float, default=None, metavar="DEG", help="known table step; omit when unknown")
     p.add_argument("--calibration", default=None, metavar="DIR", help="scan folder whose poses.json gives the table axis")
     p.add_argument("--report", default=None, metavar="FILE.json")
-    p.add_argument("--voxel-size", type=float, default=None, metavar="M")
-    p.add_argument("--method", choices=["poisson", "ball-pivoting"], default="poisson")
-    p.add_argument("--depth", type=int, default=8, help="Poisson octree depth (default 8)")
-    p.add_argument("--min-fitness", type=float, default=0.3, help="registration fitness below this is a failure")
-    p.add_argument("--min-support", type=int, default=None, metavar="K", help="keep points confirmed by K other scans")
-    p.add_argument("--orient", choices=["cameras", "tangent-plane"], default="cameras")
-    p.add_argument("--max-points-per-scan", type=int, default=None)
-    p.add_argument("--no-turntable", action="store_true", help="hand-held scans: global registration only (experimental)")
+    add_settings_options(p, ReconstructSettings, "reconstruction")
     p.set_defaults(func=cmd_reconstruct)
 
+
+def _add_app(sub: Subparsers) -> None:
     p = sub.add_parser("app", help="the local web app: create views, classify, evaluate and compare networks")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; anything else warns)")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--store", default="viewvote.db", metavar="PATH", help="result store shared with the CLI")
+    p.add_argument("--host", default=DEFAULT_HOST, help=f"bind address (default {DEFAULT_HOST}; anything else warns)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=_help("TCP port, 0 = any free one", DEFAULT_PORT))
+    add_store_option(p, "result store shared with the CLI")
     p.add_argument("--upload-dir", default=None, metavar="DIR", help="where uploads go (default <store>.uploads/)")
-    p.add_argument("--max-upload-mb", type=float, default=512)
+    max_mb = UploadLimits().max_upload_bytes / MiB
+    p.add_argument("--max-upload-mb", type=float, default=max_mb, help=_help("largest upload, MiB", max_mb))
     p.add_argument("--open", action="store_true", help="open the page in a browser")
     p.set_defaults(func=cmd_app)
 
+
+def _add_networks(sub: Subparsers) -> None:
     p = sub.add_parser("networks", help="list the registered networks, or download their weights")
     nets = p.add_subparsers(dest="networks_command", metavar="ACTION")
     q = nets.add_parser("list", help="every network with its input, classes and whether its weights are here")
-    q.add_argument("--kind", choices=["classifier", "detector", "zero-shot"], default=None)
+    q.add_argument("--kind", choices=NETWORK_KINDS, default=None)
     q = nets.add_parser("fetch", help="download weights into the library's cache (on a connected machine)")
     q.add_argument("names", nargs="+", metavar="NAME")
     p.set_defaults(func=cmd_networks, networks_command="list", kind=None)
-    return parser
 
 
 def _show_warning(message: Warning | str, category: type[Warning], *args: object, **kwargs: object) -> None:
@@ -399,12 +477,14 @@ def _show_warning(message: Warning | str, category: type[Warning], *args: object
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``viewvote`` with ``argv`` (default: the command line); returns the exit status."""
+    use_passive_openmp()  # this process's own setting, before anything imports torch
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "sheet_columns", 0) is None and args.command == "render":
-        args.sheet_columns = len(sphere_from_args(args).azimuths) if args.layout == "grid" else None
     warnings.showwarning = _show_warning  # one line per warning, no source echo
     try:
+        if getattr(args, "sheet_columns", 0) is None and args.command == "render":
+            args.sheet_columns = len(sphere_from_args(args).azimuths) if args.layout == "grid" else None
         return args.func(args)
     except ViewvoteError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)

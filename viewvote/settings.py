@@ -10,6 +10,7 @@ or in its dataclass, never a copy in a third place.
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,9 @@ from .errors import SettingsError
 
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 """The axes a model file may call 'up' (turned onto +Z when loading)."""
+
+DEFAULT_UP = "z"
+"""The up axis of a model file when none is named."""
 
 LAYOUTS = ("grid", "fibonacci")
 """View-sphere layouts: the paper's azimuth x polar grid, or an even Fibonacci lattice."""
@@ -30,6 +34,9 @@ LIGHTS = ("headlight", "above")
 
 RUNTIMES = ("auto", "torch", "onnx", "openvino", "openvino-bf16")
 """Inference runtimes; ``auto`` measures the installed ones once and keeps the fastest."""
+
+NETWORK_KINDS = ("classifier", "detector", "zero-shot")
+"""What a network does: label an image, find objects in it, or match it to text prompts."""
 
 DEFAULT_RUNTIME = "torch"
 """The runtime used when none is named."""
@@ -45,6 +52,21 @@ DEFAULT_IMAGE_SIZE = 224
 
 DEFAULT_BATCH_SIZE = 32
 """Views per render batch and forward pass."""
+
+DEFAULT_GRID_STEP = 0.04
+"""Threshold step of the evaluation's plots (the paper's grid 0, 0.04, ..., 1)."""
+
+DEFAULT_BOOTSTRAP = 1000
+"""Bootstrap replicates of an evaluation's confidence intervals."""
+
+DEFAULT_HOST = "127.0.0.1"
+"""The app's bind address: loopback, so that only this machine reaches it."""
+
+DEFAULT_PORT = 8000
+"""The app's TCP port."""
+
+OMP_WAIT_POLICY = "PASSIVE"
+"""The OpenMP wait policy of viewvote's own processes (see :func:`use_passive_openmp`)."""
 
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(stage, done, total)``: called as work advances; ``stage`` names it ('render', ...)."""
@@ -82,7 +104,7 @@ class Option:
     app: bool = True
 
 
-def setting(default: Any, help: str = "", **option: Any) -> Any:  # noqa: A002 (argparse's word)
+def setting(default: Any, help: str = "", **option: Any) -> Any:
     """A dataclass field with a default and its :class:`Option` (``dataclasses.field`` metadata).
 
     Parameters
@@ -113,3 +135,15 @@ def settings_fields(cls: type, *, surface: str) -> list[dataclasses.Field[Any]]:
     if surface not in ("cli", "app"):
         raise SettingsError(f"surface must be 'cli' or 'app', got {surface!r}")
     return [f for f in dataclasses.fields(cls) if getattr(option_of(f), surface)]
+
+
+def use_passive_openmp() -> None:
+    """Let OpenMP threads sleep rather than spin while they wait (unless ``OMP_WAIT_POLICY`` is set).
+
+    torch's OpenMP threads spin-wait by default; on a busy machine that made inference up to 20x
+    slower. The policy is read when torch is first imported, so this must run before that. The
+    ``viewvote`` command and the app's job worker call it for their own processes; importing
+    :mod:`viewvote` does not, so a library user decides for their process (set
+    ``OMP_WAIT_POLICY=PASSIVE`` in the environment, or call this before importing torch).
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)

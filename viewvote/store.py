@@ -2,7 +2,9 @@
 
 A :class:`ResultStore` is one SQLite file (``viewvote.db`` by default) plus a folder of ``.npz``
 predictions beside it (``viewvote.predictions/``); each row of ``runs`` points to its file by a
-path relative to the database's folder, so the pair can be moved or copied together::
+path relative to the database's folder, so the pair can be moved or copied together. Small copies
+of a views run's images (thumbnails) lie in the same folder, named after the run's cache key
+(:meth:`ResultStore.thumbnails_path`)::
 
     with ResultStore("results/viewvote.db") as store:
         key = cache_key("views", model.sha256, settings, "efficientnet_lite0", weights_id)
@@ -31,16 +33,19 @@ import zipfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
+from numpy.typing import NDArray
 
+from ._files import write_npz_atomic
 from .classify import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
+from .settings import DEFAULT_STORE
 
 SCHEMA_VERSION = 1
 """``PRAGMA user_version`` of the stores this module writes."""
@@ -53,6 +58,8 @@ RUN_KINDS = (*PREDICTION_KINDS, "evaluation")
 COUNTERS = ("renders", "classifications", "cache_hits")
 """``renders``: views runs computed; ``classifications``: views or negatives predictions
 computed; ``cache_hits``: predictions served from the store."""
+
+_THUMBNAILS_PREFIX = "thumbnails-"
 
 _VERSIONED_PACKAGES = ("numpy", "torch", "torchvision", "moderngl", "trimesh", "viewvote")
 
@@ -244,7 +251,7 @@ def package_versions() -> dict[str, str | None]:
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+    return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
 def _new_id() -> str:
@@ -270,7 +277,7 @@ class ResultStore:
     serialised by SQLite (WAL mode), and the same cache key written twice keeps one row.
     """
 
-    def __init__(self, path: str | os.PathLike[str] = "viewvote.db", *, timeout_s: float = 30.0) -> None:
+    def __init__(self, path: str | os.PathLike[str] = DEFAULT_STORE, *, timeout_s: float = 30.0) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.root = self.path.parent
@@ -292,7 +299,7 @@ class ResultStore:
             self._conn.close()
             self._conn = None
 
-    def __enter__(self) -> ResultStore:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -468,6 +475,22 @@ class ResultStore:
             conn.execute("DELETE FROM runs WHERE id = ? AND predictions_path IS ?", (record.id, record.predictions_path))
         self._npz_path(record).unlink(missing_ok=True)
 
+    # -- thumbnails ----------------------------------------------------------------------------
+
+    def thumbnails_path(self, key: str) -> Path:
+        """Where the thumbnails of the views run stored under cache ``key`` are kept (``.npz``)."""
+        return self.predictions_dir / f"{_THUMBNAILS_PREFIX}{key[:32]}.npz"
+
+    def put_thumbnails(self, key: str, thumbnails: NDArray[np.uint8]) -> Path:
+        """Keep (N, t, t, 3) uint8 small copies of the N views of the run under ``key``; atomic."""
+        path = self.thumbnails_path(key)
+        write_npz_atomic(path, thumbnails=thumbnails)
+        return path
+
+    def get_thumbnails(self, key: str) -> NDArray[np.uint8] | None:
+        """The thumbnails kept for cache ``key``, or ``None`` when there are none."""
+        return read_thumbnails(self.thumbnails_path(key))
+
     # -- evaluations ---------------------------------------------------------------------------
 
     def add_evaluation(self, summary: Mapping[str, Any], inputs: Iterable[str | RunRecord], duration_s: float | None = None,
@@ -556,12 +579,15 @@ class ResultStore:
     def orphan_files(self, min_age_s: float = 3600.0) -> list[Path]:
         """``.npz`` files in the predictions folder that no run points to.
 
+        Thumbnails belong to the run of their cache key; they are orphans once that run is gone.
         Only files older than ``min_age_s`` are listed, so a file that another process has
         written but not yet committed is not mistaken for an orphan.
         """
         if not self.predictions_dir.is_dir():
             return []
         referenced = {r[0] for r in self._db.execute("SELECT predictions_path FROM runs WHERE predictions_path IS NOT NULL")}
+        referenced |= {f"{self.predictions_dir.name}/{self.thumbnails_path(r[0]).name}"
+                       for r in self._db.execute("SELECT cache_key FROM runs WHERE cache_key IS NOT NULL")}
         cutoff = time.time() - min_age_s
         return sorted(p for p in self.predictions_dir.glob("*.npz")
                       if f"{self.predictions_dir.name}/{p.name}" not in referenced and p.stat().st_mtime <= cutoff)
@@ -572,6 +598,17 @@ class ResultStore:
         for path in orphans:
             path.unlink(missing_ok=True)
         return orphans
+
+
+def read_thumbnails(path: str | os.PathLike[str] | None) -> NDArray[np.uint8] | None:
+    """The (N, t, t, 3) uint8 thumbnails in ``path`` (see :meth:`ResultStore.put_thumbnails`), or ``None``."""
+    if path is None or not Path(path).is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return z["thumbnails"]
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # damaged: as if there were none
+        return None
 
 
 def _increment(conn: sqlite3.Connection, name: str, by: int = 1) -> None:

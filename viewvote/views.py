@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SettingsError
+from .settings import LAYOUTS, setting
 
 GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
 
@@ -135,20 +136,20 @@ class ViewSphere:
         Number of views of the Fibonacci layout.
     """
 
-    azimuth_step: float = 6.0
-    polar_step: float = 30.0
-    max_polar: float = 180.0
-    min_polar: float = 0.0
-    radius: float | None = None
-    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    layout: str = "grid"
-    n_views: int = 420
+    azimuth_step: float = setting(6.0, "degrees between azimuths", metavar="DEG", gt=0, le=360)
+    polar_step: float = setting(30.0, "degrees between polar rings", metavar="DEG", gt=0, le=180)
+    max_polar: float = setting(180.0, "largest polar angle, degrees", metavar="DEG", ge=0, le=180)
+    min_polar: float = setting(0.0, "smallest polar angle, degrees", metavar="DEG", ge=0, le=180)
+    radius: float | None = setting(None, "camera distance in model radii (default: set by the fill fraction)", app=False)
+    center: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "the point the cameras look at", cli=False, app=False)
+    layout: str = setting("grid", "azimuth x polar grid or an even Fibonacci sphere", choices=LAYOUTS)
+    n_views: int = setting(420, "views of the Fibonacci layout", ge=1, le=100_000)
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_polar <= self.max_polar <= 180:
             raise SettingsError(f"polar range must satisfy 0 <= min <= max <= 180, got {self.min_polar}..{self.max_polar}")
-        if self.layout not in ("grid", "fibonacci"):
-            raise SettingsError(f"unknown view layout {self.layout!r}; use 'grid' or 'fibonacci'")
+        if self.layout not in LAYOUTS:
+            raise SettingsError(f"unknown view layout {self.layout!r}; use one of {', '.join(map(repr, LAYOUTS))}")
         if self.radius is not None and self.radius <= 1.0:
             raise SettingsError(f"camera radius {self.radius} is inside the object's unit sphere")
 

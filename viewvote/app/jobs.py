@@ -25,14 +25,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ViewvoteError
+from ..settings import ProgressCallback, use_passive_openmp
 
 log = logging.getLogger("viewvote.app")
 
 QUEUED, RUNNING, DONE, FAILED, CANCELLED = "queued", "running", "done", "failed", "cancelled"
 FINISHED = (DONE, FAILED, CANCELLED)
 
-Progress = Callable[[str, int, int], None]
-Runner = Callable[[Any, Progress], Any]
+Runner = Callable[[Any, ProgressCallback], Any]
+"""``runner(payload, progress) -> result``: what a job calls."""
 
 
 class JobCancelled(Exception):
@@ -231,7 +232,7 @@ class JobQueue:
 
         try:
             return DONE, None, self.runner(job.payload, progress)
-        except BaseException as exc:  # noqa: BLE001 (recorded on this job only)
+        except BaseException as exc:  # recorded on this job only
             return _outcome_of(exc, job.id)
 
     def _worker_process(self) -> _WorkerProcess:
@@ -244,7 +245,8 @@ class JobQueue:
         try:
             worker.send(("run", job.id, job.payload))
         except Exception as exc:  # the payload does not pickle, or the pipe broke
-            return FAILED, f"the job could not be handed to the worker process ({type(exc).__name__}: {_one_line(str(exc))})", None
+            reason = f"{type(exc).__name__}: {_one_line(str(exc))}"
+            return FAILED, f"the job could not be handed to the worker process ({reason})", None
         cancel_sent: float | None = None
         while True:
             if job.cancel_requested.is_set() and cancel_sent is None:
@@ -259,7 +261,8 @@ class JobQueue:
             if message[0] == "progress":
                 self._record(job, *message[1:])
             elif message[0] == "died":
-                return FAILED, f"the worker process stopped unexpectedly (exit code {message[1]}); it is restarted for the next job", None
+                return (FAILED, f"the worker process stopped unexpectedly (exit code {message[1]}); "
+                        "it is restarted for the next job", None)
             else:
                 return message[0], message[1], message[2]
 
@@ -324,6 +327,7 @@ class _WorkerProcess:
 
 def _worker_main(conn: Any, runner: Runner) -> None:
     """The worker process: run each ``('run', id, payload)`` and answer with progress and the outcome."""
+    use_passive_openmp()  # this process's own setting, before a job imports torch
     while True:
         try:
             message = conn.recv()
@@ -341,9 +345,10 @@ def _worker_main(conn: Any, runner: Runner) -> None:
                     raise JobCancelled()
             conn.send(("progress", stage, int(done), int(total)))
 
+        outcome: tuple[str, str | None, Any]
         try:
             outcome = (DONE, None, runner(payload, progress))
-        except BaseException as exc:  # noqa: BLE001
+        except BaseException as exc:  # recorded in the outcome
             if isinstance(exc, KeyboardInterrupt):
                 return
             outcome = _outcome_of(exc, job_id)

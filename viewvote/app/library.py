@@ -24,18 +24,28 @@ import shutil
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._files import write_atomic, write_json_atomic
 from ..errors import ViewvoteError
 from ..model.examples import EXAMPLES
-from .._files import write_atomic, write_json_atomic
-from ..model.model3d import UP_AXES, Model3D, load_model, missing_textures
-from .uploads import (UploadError, UploadLimits, display_name, is_zip, model_files_in, place_image, place_single_model,
-                      safe_extract, sniff_image)
+from ..model.model3d import Model3D, load_model, missing_textures
+from ..settings import UP_AXES
+from .uploads import (
+    UploadError,
+    UploadLimits,
+    display_name,
+    is_zip,
+    model_files_in,
+    place_image,
+    place_single_model,
+    safe_extract,
+    sniff_image,
+)
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 SAMPLE_PREFIX = "sample-"
@@ -60,7 +70,7 @@ def new_id() -> str:
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 def default_up(paths: list[Path]) -> str:

@@ -2,10 +2,10 @@
 
 A job is one call of the viewvote API: :func:`viewvote.evaluate.evaluate_model` when it has
 negatives (the paper's evaluation: table, curves, thresholds), else the store-backed
-classification of the views of each network (:class:`~viewvote.evaluate.evaluation.PredictionCache`,
-which calls :func:`viewvote.classify_model`). Either way every prediction lands in the result
-store, so a finished job is just a reference to store runs, and a past run reads back the same
-way. Results are built from those runs: the aggregations (:func:`viewvote.pipeline.aggregate`),
+classification of the views of each network (:class:`~viewvote.pipeline.ViewClassifier`, the path
+that :func:`viewvote.classify_model` and the evaluation take too). Either way every prediction lands
+in the result store, so a finished job is just a reference to store runs, and a past run reads back
+the same way. Results are built from those runs: the aggregations (:func:`viewvote.aggregate.aggregate_all`),
 the per-view labels and target scores, the per-image scores of the negatives (for the
 client-side threshold slider), and the evaluation's own dictionaries.
 """
@@ -24,17 +24,17 @@ from typing import Any
 
 import numpy as np
 
+from ..aggregate import aggregate_all
 from ..errors import ViewvoteError
-from ..evaluate.evaluation import (Evaluation, ImageSet, ModelSource, NegativeModel, NetworkEvaluation, PredictionCache,
-                                   evaluate_model, evaluation_from_store)
+from ..evaluate.evaluation import Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluation_from_store
 from ..evaluate.negatives import list_negative_files, read_rgb
 from ..evaluate.table import to_csv
 from ..networks import get_network_spec, resolve_target
-from ..pipeline import aggregate
-from ..render import RenderSettings
-from ..store import ResultStore
+from ..pipeline import ModelSource, ViewClassifier, job_stage
+from ..render import RenderSettings, encode_png
+from ..settings import DEFAULT_STORE, ProgressCallback
+from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
-from .jobs import Progress
 
 THUMBNAIL = 160
 Names = Callable[[str], str]
@@ -60,14 +60,14 @@ class JobPayload:
     negative_folders: tuple[str, ...] = ()
     negative_models: tuple[tuple[str, str], ...] = ()
     n_boot: int = 200
-    store_path: str = "viewvote.db"
+    store_path: str = DEFAULT_STORE
 
     @property
     def is_evaluation(self) -> bool:
         return bool(self.negative_folders or self.negative_models)
 
 
-def run_job(payload: JobPayload, progress: Progress) -> dict[str, Any]:
+def run_job(payload: JobPayload, progress: ProgressCallback) -> dict[str, Any]:
     """Run one job through the viewvote API; returns a reference to its runs in the store."""
     if payload.is_evaluation:
         evaluation = evaluate_model(
@@ -76,13 +76,10 @@ def run_job(payload: JobPayload, progress: Progress) -> dict[str, Any]:
             networks=list(payload.networks), views=payload.sphere, render=payload.render, up=payload.up,
             store=payload.store_path, n_boot=payload.n_boot, progress=progress)
         return {"kind": "evaluation", "id": evaluation.id, "n_boot": payload.n_boot}
-    with ResultStore(payload.store_path) as store:
-        cache = PredictionCache(store, progress=progress)
-        try:
-            source = ModelSource(list(payload.model_paths), payload.up)
-            ids = [cache.views(source, payload.sphere, payload.render, name).run.id for name in payload.networks]
-        finally:
-            cache.close()
+    source = ModelSource(list(payload.model_paths), payload.up)
+    with ViewClassifier(payload.store_path, progress=progress) as classifier:
+        ids = [classifier.classify(source, name, payload.sphere, payload.render, stage=job_stage(name, source)).stored_run.id
+               for name in payload.networks]
     return {"kind": "classification", "ids": ids, "target": payload.target}
 
 
@@ -118,7 +115,7 @@ def clean(value: Any) -> Any:
 def _views_block(image_set: ImageSet, classes: list[int]) -> dict[str, Any]:
     p = image_set.predictions
     top1 = p.top1
-    directions = [spherical_direction(a, b).round(5).tolist() for a, b in zip(p.azimuth, p.polar)]
+    directions = [spherical_direction(a, b).round(5).tolist() for a, b in zip(p.azimuth, p.polar, strict=True)]
     return {
         "azimuth": p.azimuth.tolist(), "polar": p.polar.tolist(),
         "azimuth_index": p.azimuth_index.tolist(), "polar_index": p.polar_index.tolist(),
@@ -134,7 +131,7 @@ def network_block(image_set: ImageSet, target: str | None, names: Names,
     """One network's part of a result: votes, labels, per-view data and the evaluation."""
     p = image_set.predictions
     network = image_set.run.network or p.network
-    agg = aggregate(p, target or None)
+    agg = aggregate_all(p, target or None)
     classes = resolve_target(target, p.labels) if target else []
     block: dict[str, Any] = {
         "network": network, "display_name": _display_name(network), "weights": p.weights_id,
@@ -177,7 +174,8 @@ def evaluation_result(evaluation: Evaluation, names: Names, model_ids: ModelIds 
     """The result of an evaluation job (or a stored evaluation)."""
     e = evaluation
     return clean({
-        "kind": "evaluation", "id": e.id, "model": names(e.model), "model_id": model_ids(e.model), "target": e.target, "best_network": e.best_network,
+        "kind": "evaluation", "id": e.id, "model": names(e.model), "model_id": model_ids(e.model), "target": e.target,
+        "best_network": e.best_network,
         "table": [r.to_dict() for r in e.table], "table_markdown": e.markdown(),
         "failed_negatives": [{"name": names(p), "reason": r} for p, r in e.failed_negatives],
         "duration_s": e.duration_s,
@@ -212,14 +210,12 @@ def load_evaluation(store: ResultStore, evaluation_id: str, n_boot: int | None =
 
 def load_view_sets(store: ResultStore, run_ids: Sequence[str]) -> list[ImageSet]:
     """The stored views runs ``run_ids`` with their thumbnails."""
-    cache = PredictionCache(store)
     sets = []
     for run_id in run_ids:
         record = store.get_run(run_id)
         if record.kind != "views":
             raise NoSuchDownloadError(f"run {run_id} is a {record.kind} run, not a views run")
-        sets.append(ImageSet(record.model_path or "", store.load_predictions(record), record, False,
-                             cache.thumbnails_path(record.cache_key or "")))
+        sets.append(ImageSet.from_record(store, record))
     return sets
 
 
@@ -285,15 +281,16 @@ class Results:
             if ref["kind"] != "evaluation":
                 raise NoSuchDownloadError("a classification without negatives has no evaluation table; download views.csv")
             with self._store() as store:
-                return to_csv(load_evaluation(store, ref["id"], ref.get("n_boot")).table).encode("utf-8"), "text/csv; charset=utf-8"
+                table = load_evaluation(store, ref["id"], ref.get("n_boot")).table
+            return to_csv(table).encode("utf-8"), "text/csv; charset=utf-8"
         if what == "report.html":
             return self.report_html(ref).encode("utf-8"), "text/html; charset=utf-8"
         raise NoSuchDownloadError(f"unknown download {what[:40]!r}; use result.json, table.csv, views.csv or report.html")
 
     def report_html(self, ref: dict[str, Any]) -> str:
         """The self-contained HTML report (:mod:`viewvote.report.html`)."""
-        from ..report.sections import report_sections
         from ..report.html import render_html
+        from ..report.sections import classification_sections, report_sections
 
         with self._store() as store:
             if ref["kind"] == "evaluation":
@@ -305,8 +302,6 @@ class Results:
 
     def image_png(self, run_id: str, index: int) -> bytes:
         """A small PNG of image ``index`` of a run: a rendered view's thumbnail or a negative photo."""
-        from PIL import Image
-
         with self._store() as store:
             record = store.get_run(run_id)
             if record.kind == "views":
@@ -316,9 +311,7 @@ class Results:
                 image = _fit(read_rgb(paths[self._index(index, len(paths))]), THUMBNAIL)
             else:
                 raise NoSuchDownloadError(f"run {run_id} is an evaluation; it has no images of its own")
-        buffer = io.BytesIO()
-        Image.fromarray(image).save(buffer, format="PNG")
-        return buffer.getvalue()
+        return encode_png(image)
 
     @staticmethod
     def _index(index: int, n: int | None) -> int:
@@ -326,15 +319,13 @@ class Results:
             raise NoSuchDownloadError(f"image index {index} is out of range (the run has {n or 0} images)")
         return index
 
-    def _thumbnails(self, store: ResultStore, record: Any) -> np.ndarray:
+    def _thumbnails(self, store: ResultStore, record: RunRecord) -> np.ndarray:
         with self._lock:
             if record.id in self._thumbs:
                 return self._thumbs[record.id]
-        path = PredictionCache(store).thumbnails_path(record.cache_key or "")
-        if not path.is_file():
+        thumbs = store.get_thumbnails(record.cache_key) if record.cache_key else None
+        if thumbs is None:
             raise NoSuchDownloadError(f"run {record.id} kept no thumbnails of its views")
-        with np.load(path) as z:
-            thumbs = z["thumbnails"]
         with self._lock:
             self._thumbs[record.id] = thumbs
             while len(self._thumbs) > 6:
@@ -346,7 +337,7 @@ def _fit(image: np.ndarray, side: int) -> np.ndarray:
     from PIL import Image
 
     im = Image.fromarray(image)
-    im.thumbnail((side, side), Image.LANCZOS)
+    im.thumbnail((side, side), Image.Resampling.LANCZOS)
     return np.asarray(im.convert("RGB"))
 
 
@@ -361,36 +352,3 @@ def views_csv(result: dict[str, Any]) -> str:
             writer.writerow([block["network"], i, v["azimuth"][i], v["polar"][i], v["top1"][i], v["top1_p"][i],
                              "" if v["score"] is None else v["score"][i], "" if v["hit"] is None else int(v["hit"][i])])
     return out.getvalue()
-
-
-def classification_sections(sets: Sequence[ImageSet], target: str | None, names: Names) -> list[Any]:
-    """Report sections of a classification: labels, vote counts and the labelled views."""
-    from ..render import contact_sheet
-    from ..report.html import ReportSection
-
-    sections = []
-    for image_set in sets:
-        block = network_block(image_set, target, names)
-        labels = block["labels"]
-        text = (f"Model: {names(image_set.name)}\n{block['n_views']} views\n"
-                f"Most common labeling: {labels['majority']['label']}; soft vote: {labels['soft']['label']}; "
-                f"log vote: {labels['log']['label']}")
-        if block["target"]:
-            t = block["target"]
-            text += f"\nTarget {t['name']!r}: top-1 in {100 * t['top1_share']:.1f}% of views, mean score {t['mean_score']:.3f}"
-        rows = [{"label": label, "views": count} for label, count in block["votes"]]
-        images = []
-        thumbs = image_set.thumbnails
-        if thumbs is not None and len(thumbs):
-            sheet = contact_sheet(thumbs, labels=block["views"]["top1"])
-            images.append(("Every view with its top-1 label", _png(sheet)))
-        sections.append(ReportSection(f"{block['display_name']} ({block['network']})", text=text, rows=rows, images=images))
-    return sections
-
-
-def _png(image: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
-    return buffer.getvalue()

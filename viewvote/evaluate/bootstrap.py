@@ -35,7 +35,7 @@ with replacement).
 In every replicate the threshold is **re-optimised**: the statistic is the
 maximal accuracy over thresholds (the overall success rate) and the TPR at
 that threshold (the classification success of generated views), chosen with
-the tie rule of :func:`viewvote.evaluate.metrics.best_threshold`.  The
+the tie rule of :func:`viewvote.evaluate.sweep.best_threshold`.  The
 interval is the percentile interval ``[q(alpha/2), q(1-alpha/2)]`` of the
 replicates, ``alpha = 1 - confidence``.
 
@@ -51,24 +51,31 @@ resample can reach); replicates are processed in chunks to bound memory.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .metrics import _validate_pair, best_threshold, exact_thresholds, sweep_exact
+from ..errors import SettingsError
+from .counts import score_pair
+from .sweep import best_threshold, exact_thresholds, sweep_exact
 
 __all__ = [
+    "BootstrapInterval",
+    "Interval",
+    "block_resample_indices",
+    "bootstrap_interval",
+    "bootstrap_replicates",
     "default_block_size",
     "draw_block_columns",
-    "gather_column_views",
-    "block_resample_indices",
     "draw_resamples",
-    "bootstrap_replicates",
-    "bootstrap_interval",
+    "gather_column_views",
 ]
 
 _CHUNK = 256  # replicates processed at once
+METHOD = ("percentile; circular block bootstrap of views over azimuth columns, "
+          "iid bootstrap of negatives; threshold re-optimised per replicate")
 
 
 # ---------------------------------------------------------------------------
@@ -95,20 +102,20 @@ def _as_azimuth_index(
     """
     raw = np.asarray(view_azimuth_index)
     if raw.ndim != 1:
-        raise ValueError(f"view_azimuth_index must be 1-D, got shape {raw.shape}")
+        raise SettingsError(f"view_azimuth_index must be 1-D, got shape {raw.shape}")
     if raw.size == 0:
-        raise ValueError("view_azimuth_index is empty")
-    if not np.issubdtype(raw.dtype, np.integer):
-        if not (np.issubdtype(raw.dtype, np.floating) and np.all(raw == np.round(raw))):
-            raise ValueError("view_azimuth_index must hold integers")
+        raise SettingsError("view_azimuth_index is empty")
+    whole_floats = np.issubdtype(raw.dtype, np.floating) and np.all(raw == np.round(raw))
+    if not (np.issubdtype(raw.dtype, np.integer) or whole_floats):
+        raise SettingsError("view_azimuth_index must hold integers")
     idx = raw.astype(np.int64)
     if idx.min() < 0:
-        raise ValueError("view_azimuth_index must be non-negative")
+        raise SettingsError("view_azimuth_index must be non-negative")
     a = int(idx.max()) + 1 if n_azimuth is None else int(n_azimuth)
     if a < 1:
-        raise ValueError(f"n_azimuth must be >= 1, got {n_azimuth!r}")
+        raise SettingsError(f"n_azimuth must be >= 1, got {n_azimuth!r}")
     if idx.max() >= a:
-        raise ValueError(f"view_azimuth_index has values >= n_azimuth ({a})")
+        raise SettingsError(f"view_azimuth_index has values >= n_azimuth ({a})")
     return idx, a
 
 
@@ -132,8 +139,13 @@ def default_block_size(n_azimuth: int, degrees: float = 30.0) -> int:
 def _check_block_size(block_size: int, n_azimuth: int) -> int:
     b = int(block_size)
     if b != block_size or not 1 <= b <= n_azimuth:
-        raise ValueError(f"block_size must be an integer in [1, {n_azimuth}], got {block_size!r}")
+        raise SettingsError(f"block_size must be an integer in [1, {n_azimuth}], got {block_size!r}")
     return b
+
+
+def _block_size(block_size: int | None, n_azimuth: int) -> int:
+    """``block_size`` validated, or :func:`default_block_size` for ``None``."""
+    return default_block_size(n_azimuth) if block_size is None else _check_block_size(block_size, n_azimuth)
 
 
 # ---------------------------------------------------------------------------
@@ -231,7 +243,7 @@ def block_resample_indices(
         (repeated as often as the column was drawn).
     """
     idx, a = _as_azimuth_index(view_azimuth_index, n_azimuth)
-    size = default_block_size(a) if block_size is None else block_size
+    size = _block_size(block_size, a)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     cols = draw_block_columns(a, size, 1, rng)
     _, view = gather_column_views(idx, cols, a)
@@ -364,16 +376,16 @@ def bootstrap_replicates(
         ``B' <= B``: replicates that drew no view (possible only when many
         columns are empty) are dropped.
     """
-    pos, neg = _validate_pair(scores_pos, scores_neg)
+    pos, neg = score_pair(scores_pos, scores_neg)
     idx, a = _as_azimuth_index(view_azimuth_index, n_azimuth)
     if idx.size != pos.size:
-        raise ValueError(
+        raise SettingsError(
             f"view_azimuth_index has {idx.size} entries but scores_pos has {pos.size}"
         )
     n_boot = int(n_boot)
     if n_boot < 1:
-        raise ValueError("n_boot must be >= 1")
-    size = default_block_size(a) if block_size is None else _check_block_size(block_size, a)
+        raise SettingsError("n_boot must be >= 1")
+    size = _block_size(block_size, a)
 
     thresholds = exact_thresholds(pos, neg)
     n_thr = thresholds.size
@@ -397,14 +409,76 @@ def bootstrap_replicates(
     success_all = np.concatenate(success_parts)
     tpr_all = np.concatenate(tpr_parts)
     if success_all.size == 0:
-        raise ValueError("no bootstrap replicate drew any generated view")
+        raise SettingsError("no bootstrap replicate drew any generated view")
     return success_all, tpr_all
 
 
-def _interval(values: NDArray[np.float64], estimate: float, confidence: float) -> dict[str, float]:
-    alpha = 1.0 - confidence
-    low, high = np.quantile(values, [alpha / 2.0, 1.0 - alpha / 2.0])
-    return {"estimate": float(estimate), "low": float(low), "high": float(high)}
+@dataclass(frozen=True)
+class Interval:
+    """A percentile interval around a value on the full data.
+
+    Attributes
+    ----------
+    estimate : float
+        The value on the full data (a fraction, not percent).
+    low, high : float
+        The ``alpha / 2`` and ``1 - alpha / 2`` quantiles of the replicates.
+    """
+
+    estimate: float
+    low: float
+    high: float
+
+    @classmethod
+    def of(cls, replicates: NDArray[np.float64], estimate: float, confidence: float) -> Interval:
+        """The percentile interval of ``replicates`` (B,) at ``confidence`` around ``estimate``."""
+        alpha = 1.0 - confidence
+        low, high = np.quantile(replicates, [alpha / 2.0, 1.0 - alpha / 2.0])
+        return cls(float(estimate), float(low), float(high))
+
+    def to_dict(self) -> dict[str, float]:
+        """``{"estimate", "low", "high"}``."""
+        return {"estimate": self.estimate, "low": self.low, "high": self.high}
+
+
+@dataclass(frozen=True)
+class BootstrapInterval:
+    """Bootstrap intervals of the overall success rate and of the TPR at the best threshold.
+
+    Attributes
+    ----------
+    success_rate : Interval
+        Of the maximal accuracy over thresholds (fractions).
+    tpr_at_best : Interval
+        Of the TPR at each replicate's best threshold (fractions).
+    threshold : float
+        The best threshold on the full data.
+    confidence : float
+        In ``(0, 1)``.
+    n_boot, n_valid : int
+        Replicates drawn, and those that drew at least one view.
+    block_size, n_azimuth : int
+        Azimuth columns per block, and columns in all.
+    seed : int
+    method : str
+        How the intervals were made, in words.
+    """
+
+    success_rate: Interval
+    tpr_at_best: Interval
+    threshold: float
+    confidence: float
+    n_boot: int
+    n_valid: int
+    block_size: int
+    n_azimuth: int
+    seed: int
+    method: str = METHOD
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain python types, the intervals as ``{"estimate", "low", "high"}`` dicts."""
+        return {"success_rate": self.success_rate.to_dict(), "tpr_at_best": self.tpr_at_best.to_dict(),
+                **{f.name: getattr(self, f.name) for f in fields(self)[2:]}}
 
 
 def bootstrap_interval(
@@ -416,65 +490,33 @@ def bootstrap_interval(
     confidence: float = 0.95,
     seed: int = 0,
     n_azimuth: int | None = None,
-) -> dict[str, Any]:
+) -> BootstrapInterval:
     """Percentile intervals for the overall success rate and the TPR at the best threshold.
 
     See the module docstring for the method (circular block bootstrap of the
     views over azimuth columns, i.i.d. bootstrap of the negatives, threshold
-    re-optimised per replicate).
+    re-optimised per replicate) and :func:`bootstrap_replicates` for every
+    parameter but ``confidence``.
 
     Parameters
     ----------
-    scores_pos : array_like, shape (N,)
-        Scores of the generated views.
-    scores_neg : array_like, shape (M,)
-        Scores of the negatives.
-    view_azimuth_index : array_like of int, shape (N,)
-        Azimuth column (``0 .. A-1``) of every view.
-    n_boot : int
-        Number of replicates.
-    block_size : int or None
-        Azimuth columns per block; ``None`` -> about 30 degrees
-        (5 columns for ``A == 60``).
     confidence : float
         In ``(0, 1)``.
-    seed : int
-    n_azimuth : int or None
-        Number of columns ``A``; ``None`` -> ``max(index) + 1``.
 
     Returns
     -------
-    dict
-        Plain python types::
-
-            {"success_rate": {"estimate", "low", "high"},
-             "tpr_at_best":  {"estimate", "low", "high"},
-             "threshold": float,          # best threshold on the full data
-             "confidence", "n_boot", "n_valid", "block_size", "n_azimuth",
-             "seed", "method"}
-
+    BootstrapInterval
         Estimates are the values on the full data (fractions, not percent).
     """
     conf = float(confidence)
     if not 0.0 < conf < 1.0:
-        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
-    pos, neg = _validate_pair(scores_pos, scores_neg)
+        raise SettingsError(f"confidence must lie in (0, 1), got {confidence!r}")
+    pos, neg = score_pair(scores_pos, scores_neg)
     idx, a = _as_azimuth_index(view_azimuth_index, n_azimuth)
-    size = default_block_size(a) if block_size is None else _check_block_size(block_size, a)
-    success, tpr = bootstrap_replicates(
-        pos, neg, idx, n_boot=n_boot, block_size=size, seed=seed, n_azimuth=a
-    )
+    size = _block_size(block_size, a)
+    success, tpr = bootstrap_replicates(pos, neg, idx, n_boot=n_boot, block_size=size, seed=seed, n_azimuth=a)
     best = best_threshold(sweep_exact(pos, neg))
-    return {
-        "success_rate": _interval(success, best.accuracy, conf),
-        "tpr_at_best": _interval(tpr, best.tpr, conf),
-        "threshold": float(best.threshold),
-        "confidence": conf,
-        "n_boot": int(n_boot),
-        "n_valid": int(success.size),
-        "block_size": int(size),
-        "n_azimuth": int(a),
-        "seed": int(seed),
-        "method": "percentile; circular block bootstrap of views over azimuth columns, "
-        "iid bootstrap of negatives; threshold re-optimised per replicate",
-    }
+    return BootstrapInterval(
+        success_rate=Interval.of(success, best.accuracy, conf), tpr_at_best=Interval.of(tpr, best.tpr, conf),
+        threshold=float(best.threshold), confidence=conf, n_boot=int(n_boot), n_valid=int(success.size),
+        block_size=int(size), n_azimuth=int(a), seed=int(seed))

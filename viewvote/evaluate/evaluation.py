@@ -10,7 +10,9 @@ azimuth blocks gives 95 % intervals.
 All predictions go through a :class:`~viewvote.store.ResultStore`: a view set or negative set
 already classified by a network (same model bytes, view and render settings, weights) is read
 back, never rendered or classified again, so re-evaluating with another target, threshold grid
-or set of negatives costs only the arithmetic.
+or set of negatives costs only the arithmetic. Views take the one classification path,
+:class:`viewvote.pipeline.ViewClassifier`, as :func:`viewvote.classify_model` with a store does,
+so either finds the views the other classified.
 """
 
 from __future__ import annotations
@@ -18,32 +20,30 @@ from __future__ import annotations
 import os
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._files import write_atomic, write_json_atomic
 from ..aggregate import majority_vote, vote_counts
 from ..classify import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
-from .._files import write_atomic, write_json_atomic, write_npz_atomic
-from ..model.model3d import UP_AXES, Model3D, load_model, model_sha256
-from ..networks import Network, get_network, get_network_spec, resolve_target
-from ..networks.registry import explicit_weights_id
-from ..render import RenderBatch, Renderer, RenderSettings
-from ..store import ResultStore, RunRecord, cache_key
+from ..networks import get_network_spec, resolve_target
+from ..pipeline import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
+from ..render import Renderer, RenderSettings
+from ..settings import DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_STORE, UP_AXES, ProgressCallback
+from ..store import ResultStore, RunRecord, cache_key, files_sha256, read_thumbnails
 from ..views import ViewSphere
-from .bootstrap import bootstrap_interval
-from .metrics import ScoreSummary, ThresholdSweep, summarize, sweep_grid
+from .bootstrap import BootstrapInterval, bootstrap_interval
+from .metrics import ScoreSummary, summarize
 from .negatives import NegativeImages, list_negative_files, load_negative_images, read_rgb
+from .sweep import BestThreshold, ThresholdSweep, sweep_grid
 from .table import Row, comparison_table, row_from_best, to_csv, to_json, to_markdown
-
-THUMBNAIL = 112
-ProgressCallback = Callable[[str, int, int], None]
 
 
 @dataclass(frozen=True)
@@ -64,28 +64,6 @@ class NegativeModel:
     def __post_init__(self) -> None:
         if self.up not in UP_AXES:
             raise SettingsError(f"negative model {self.path}: unknown up axis {self.up!r}")
-
-
-class ModelSource:
-    """A 3D model identified by its files' hash, loaded only when its views must be rendered."""
-
-    def __init__(self, model: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D, up: str = "z") -> None:
-        if isinstance(model, Model3D):
-            self._model: Model3D | None = model
-            self.paths, self.up, self.sha256 = model.source, model.up, model.sha256
-        else:
-            self._model = None
-            self.paths = (os.fspath(model),) if isinstance(model, (str, os.PathLike)) else tuple(map(os.fspath, model))
-            self.up, self.sha256 = up, model_sha256(self.paths)
-
-    @property
-    def name(self) -> str:
-        return ", ".join(self.paths)
-
-    def load(self) -> Model3D:
-        if self._model is None:
-            self._model = load_model(self.paths, up=self.up)
-        return self._model
 
 
 @dataclass
@@ -117,13 +95,22 @@ class ImageSet:
     paths: list[str] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
 
+    @classmethod
+    def of_views(cls, views: ClassifiedViews) -> ImageSet:
+        """The image set of a model's views classified through a store (:class:`~viewvote.pipeline.ViewClassifier`)."""
+        return cls(views.source.name, views.predictions, views.stored_run, views.computed, views.thumbnail_file)
+
+    @classmethod
+    def from_record(cls, store: ResultStore, record: RunRecord) -> ImageSet:
+        """A stored views or negatives run read back (thumbnails of views, image paths of photos)."""
+        thumbnails = store.thumbnails_path(record.cache_key) if record.kind == "views" and record.cache_key else None
+        return cls(record.model_path or "", store.load_predictions(record), record, False, thumbnails,
+                   list((record.settings or {}).get("paths", [])))
+
     @cached_property
     def thumbnails(self) -> NDArray[np.uint8] | None:
         """(N, t, t, 3) uint8 small copies of the rendered views, read on first use."""
-        if self.thumbnail_file is None or not self.thumbnail_file.is_file():
-            return None
-        with np.load(self.thumbnail_file) as z:
-            return z["thumbnails"]
+        return read_thumbnails(self.thumbnail_file)
 
 
 @dataclass
@@ -140,12 +127,13 @@ class NetworkEvaluation:
     negative_scores: NDArray[np.float64]
     summary: ScoreSummary
     grid: ThresholdSweep
-    interval: dict[str, Any] | None
+    interval: BootstrapInterval | None
     labeling: str
     row: Row
 
     @property
-    def best(self):  # noqa: ANN201 (BestThreshold)
+    def best(self) -> BestThreshold:
+        """The threshold of highest accuracy (see :class:`~viewvote.evaluate.metrics.ScoreSummary`)."""
         return self.summary.best
 
     def to_dict(self) -> dict[str, Any]:
@@ -161,7 +149,7 @@ class NetworkEvaluation:
             "negative_sources": [{"name": s.name, "n": len(s.predictions), "run": s.run.id} for s in self.negatives],
             "summary": self.summary.to_dict(include_sweep=False),
             "grid_sweep": self.grid.to_dict(),
-            "bootstrap": self.interval,
+            "bootstrap": None if self.interval is None else self.interval.to_dict(),
             "view_success_by_polar_at_best": by_polar,
             "runs": {"views": self.views.run.id, "negatives": [s.run.id for s in self.negatives]},
         }
@@ -199,143 +187,68 @@ class Evaluation:
     def markdown(self) -> str:
         return to_markdown(self.table)
 
-    def save(self, out_dir: str | os.PathLike[str], figures: bool = True) -> list[Path]:
-        """Write the table (Markdown, CSV, JSON), ``evaluation.json`` and the figures.
+    def save(self, out_dir: str | os.PathLike[str]) -> list[Path]:
+        """Write the table (Markdown, CSV, JSON) and ``evaluation.json``; returns the written paths.
 
-        Returns the written paths.
+        The figures are written by :func:`viewvote.report.write_evaluation`.
         """
         out = Path(out_dir)
         written = []
         for name, text in (("table.md", self.markdown()), ("table.csv", to_csv(self.table)), ("table.json", to_json(self.table))):
-            write_atomic(out / name, lambda f, t=text: f.write(t.encode("utf-8")))
+            write_atomic(out / name, partial(_write_bytes, data=text.encode("utf-8")))
             written.append(out / name)
-        if figures:
-            from ..report.sections import write_figures
-
-            for e in self.networks:
-                written += write_figures(e, out / "figures" / e.network)
         write_json_atomic(out / "evaluation.json", self.to_dict())
         written.append(out / "evaluation.json")
         return written
 
 
-# -- cached predictions ------------------------------------------------------------------------
+def _write_bytes(f: IO[bytes], data: bytes) -> None:
+    f.write(data)
 
 
-class PredictionCache:
-    """Classify image sets through a result store; networks and GL are created only on a miss.
+# -- stored predictions of negative photos ------------------------------------------------------
+
+
+def classify_photos(classifier: ViewClassifier, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+                    network: str, decoded: dict[str, NegativeImages] | None = None) -> ImageSet:
+    """The predictions of a set of negative images, through the classifier's store (decoded and classified on a miss).
+
+    The set is identified by the bytes of its files; files that do not decode are kept in the
+    run's settings (``failed``) and reported again on a hit.
 
     Parameters
     ----------
-    store : ResultStore
-    renderer : Renderer, optional
-        Reused for every rendered set (created on the first miss otherwise).
-    progress : callable, optional
-        ``progress(stage, done, total)``.
+    classifier : ViewClassifier
+        Gives the store, the network and the progress callback.
+    source : folder or list of image files
+    network : str
+    decoded : dict, optional
+        Decoded sets by name, filled here: several networks decode a folder once.
     """
-
-    def __init__(self, store: ResultStore, renderer: Renderer | None = None, progress: ProgressCallback | None = None,
-                 weights: dict[str, str] | None = None, runtime: str = "torch") -> None:
-        self.runtime = runtime
-        self.store = store
-        self._renderer = renderer
-        self._own_renderer = False
-        self._networks: dict[str, Network] = {}
-        self.progress = progress
-        self.weights = weights or {}
-        self._decoded: dict[str, NegativeImages] = {}
-
-    def close(self) -> None:
-        if self._own_renderer and self._renderer is not None:
-            self._renderer.release()
-        self._renderer = None
-
-    def network(self, name: str) -> Network:
-        if name not in self._networks:
-            self._networks[name] = get_network(name, weights=self.weights.get(name), runtime=self.runtime)
-        return self._networks[name]
-
-    def renderer(self) -> Renderer:
-        if self._renderer is None:
-            self._renderer, self._own_renderer = Renderer(), True
-        return self._renderer
-
-    def _weights_id(self, name: str) -> str:
-        weights = self.weights.get(name)
-        weights_id = explicit_weights_id(weights) if weights else get_network_spec(name).weights_id
-        return weights_id + "@bf16" if "bf16" in self.runtime else weights_id
-
-    def thumbnails_path(self, key: str) -> Path:
-        return self.store.predictions_dir / f"thumbnails-{key[:32]}.npz"
-
-    def views(self, model: ModelSource, sphere: ViewSphere, render: RenderSettings, network: str) -> ImageSet:
-        """The predictions of every view of ``model`` (rendered and classified on a miss)."""
-        from ..pipeline import classify_model
-
-        spec = get_network_spec(network)
-        settings = render if render.size is not None else render.with_size(spec.input_size)
-        config = {"views": sphere.to_dict(), "render": settings.to_dict(), "up": model.up}
-        key = cache_key("views", model.sha256, config, network, self._weights_id(network))
-        hit = self.store.get_predictions(key)
-        if hit is not None:
-            record, predictions = hit
-            return ImageSet(model.name, predictions, record, False, self.thumbnails_path(key))
-        thumbs: list[NDArray[np.uint8]] = []
-        start = time.perf_counter()
-        result = classify_model(model.load(), self.network(network), sphere, settings, renderer=self.renderer(),
-                                progress=self._stage(f"{network}: {Path(model.paths[0]).name}"),
-                                on_render=lambda batch: thumbs.append(_thumbnails(batch)))
-        if thumbs:
-            write_npz_atomic(self.thumbnails_path(key), thumbnails=np.concatenate(thumbs))
-        record = self.store.put_predictions(
-            key, result.predictions, kind="views", model_path=model.name, model_sha256=model.sha256, settings=config,
-            network=network, weights_id=self._weights_id(network), duration_s=time.perf_counter() - start,
-            result={"majority": result.majority.label, "soft": result.soft.label})
-        return ImageSet(model.name, result.predictions, record, True, self.thumbnails_path(key))
-
-    def photos(self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: str) -> ImageSet:
-        """The predictions of a set of negative images (decoded and classified on a miss).
-
-        The set is identified by the bytes of its files; files that do not decode are kept in
-        the run's settings (``failed``) and reported again on a hit.
-        """
-        from ..store import files_sha256
-
-        files = list_negative_files(source)
-        name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
-        spec = get_network_spec(network)
-        config = {"files": [f.name for f in files], "preprocessing": spec.preprocessing.to_dict()}
-        key = cache_key("negatives", files_sha256(files), config, network, self._weights_id(network))
-        hit = self.store.get_predictions(key)
-        if hit is not None:
-            record, predictions = hit
-            stored = record.settings or {}
-            return ImageSet(name, predictions, record, False, paths=list(stored.get("paths", [])),
-                            failed=[tuple(f) for f in stored.get("failed", [])])
-        negatives = self._decoded.get(name) or load_negative_images(source)
-        self._decoded[name] = negatives
-        start = time.perf_counter()
-        stage = self._stage(f"{network}: negatives")
-        predictions = classify_images(self.network(network), negatives.images)
-        if stage:
-            stage("", len(negatives), len(negatives))
-        record = self.store.put_predictions(
-            key, predictions, kind="negatives", model_path=name, model_sha256=files_sha256(files),
-            settings={**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
-            network=network, weights_id=self._weights_id(network), duration_s=time.perf_counter() - start)
-        return ImageSet(name, predictions, record, True, paths=list(negatives.paths), failed=list(negatives.failed))
-
-    def _stage(self, label: str) -> ProgressCallback | None:
-        if self.progress is None:
-            return None
-        progress = self.progress
-        return lambda _stage, done, total: progress(label, done, total)
-
-
-def _thumbnails(batch: RenderBatch) -> NDArray[np.uint8]:
-    from PIL import Image
-
-    return np.stack([np.asarray(Image.fromarray(im).resize((THUMBNAIL, THUMBNAIL), Image.LANCZOS)) for im in batch.images])
+    store = classifier.result_store
+    files = list_negative_files(source)
+    name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
+    config = {"files": [f.name for f in files], "preprocessing": get_network_spec(network).preprocessing.to_dict()}
+    content, weights_id = files_sha256(files), classifier.weights_id(network)
+    key = cache_key("negatives", content, config, network, weights_id)
+    hit = store.get_predictions(key)
+    if hit is not None:
+        record, predictions = hit
+        stored = record.settings or {}
+        return ImageSet(name, predictions, record, False, paths=list(stored.get("paths", [])),
+                        failed=[(str(p), str(r)) for p, r in stored.get("failed", [])])
+    decoded = {} if decoded is None else decoded
+    negatives = decoded[name] = decoded.get(name) or load_negative_images(source)
+    start = time.perf_counter()
+    predictions = classify_images(classifier.network(network), negatives.images)
+    stage = classifier.stage_progress(f"{network}: negatives")
+    if stage:
+        stage("", len(negatives), len(negatives))
+    record = store.put_predictions(
+        key, predictions, kind="negatives", model_path=name, model_sha256=content,
+        settings={**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
+        network=network, weights_id=weights_id, duration_s=time.perf_counter() - start)
+    return ImageSet(name, predictions, record, True, paths=list(negatives.paths), failed=list(negatives.failed))
 
 
 # -- the evaluation ----------------------------------------------------------------------------
@@ -355,7 +268,7 @@ def evaluate_network(views: ImageSet, negatives: Sequence[ImageSet], network: st
     p = views.predictions
     classes = resolve_target(target, p.labels)
     if not negatives or sum(len(s.predictions) for s in negatives) == 0:
-        raise ViewvoteError("an evaluation needs negatives: give --negatives DIR and/or --negative-model MODEL")
+        raise ViewvoteError("an evaluation needs negatives: a folder of negative images and/or negative models")
     pos = p.target_score(classes)
     neg = np.concatenate([s.predictions.target_score(classes) for s in negatives])
     summary = summarize(pos, neg)
@@ -370,21 +283,21 @@ def evaluate_network(views: ImageSet, negatives: Sequence[ImageSet], network: st
 
 
 def evaluate_model(
-    model: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D,
+    model: ModelInput,
     target: str | Sequence[str],
     *,
     negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
     negative_models: Sequence[NegativeModel | str] = (),
-    networks: Sequence[str] = ("efficientnet_lite0",),
+    networks: Sequence[str] = (DEFAULT_NETWORK,),
     views: ViewSphere | None = None,
     render: RenderSettings | None = None,
     up: str = "z",
-    store: ResultStore | str | os.PathLike[str] = "viewvote.db",
+    store: StoreInput = DEFAULT_STORE,
     grid_step: float = 0.04,
     n_boot: int = 1000,
     seed: int = 0,
     weights: dict[str, str] | None = None,
-    runtime: str = "torch",
+    runtime: str = DEFAULT_RUNTIME,
     renderer: Renderer | None = None,
     progress: ProgressCallback | None = None,
 ) -> Evaluation:
@@ -404,7 +317,8 @@ def evaluate_model(
     views, render, up
         As for :func:`viewvote.classify_model`.
     store : ResultStore or path
-        Where predictions are cached (default ``./viewvote.db``).
+        Where predictions are cached (default ``./viewvote.db``); the views go through the same
+        path as :func:`viewvote.classify_model` with a store, so either reuses the other's.
     grid_step : float
         The plotting grid (the paper's 0.04).
     n_boot : int
@@ -421,43 +335,50 @@ def evaluate_model(
         Recorded in the store as an ``evaluation`` run (``Evaluation.id``).
     """
     start = time.perf_counter()
-    if not networks:
-        raise SettingsError("no network to evaluate")
-    for name in networks:  # fail fast on names and targets before any rendering
-        resolve_target(target, get_network_spec(name).labels)
-    sphere = views or ViewSphere()
-    settings = render or RenderSettings()
-    negative_models = [m if isinstance(m, NegativeModel) else NegativeModel.parse(m) for m in negative_models]
-    if negatives is None and not negative_models:
-        raise ViewvoteError("an evaluation needs negatives: give --negatives DIR and/or --negative-model MODEL")
-    if negatives is not None:
-        list_negative_files(negatives)  # a missing or empty folder fails before any work
+    others = _check_inputs(target, networks, negatives, negative_models)
     source = ModelSource(model, up)
-    others = [ModelSource(m.path, m.up) for m in negative_models]
+    sphere, settings = views or ViewSphere(), render or RenderSettings()
+    with ViewClassifier(store, renderer=renderer, weights=weights, runtime=runtime, progress=progress) as classifier:
+        decoded: dict[str, NegativeImages] = {}
 
-    own_store = not isinstance(store, ResultStore)
-    db = ResultStore(store) if own_store else store
-    cache = PredictionCache(db, renderer, progress, weights, runtime)
-    try:
+        def views_of(model_source: ModelSource, name: str) -> ImageSet:
+            stage = job_stage(name, model_source)
+            return ImageSet.of_views(classifier.classify(model_source, name, sphere, settings, stage=stage))
+
         results = []
         for name in networks:
-            object_views = cache.views(source, sphere, settings, name)
-            negative_sets = [cache.views(other, sphere, settings, name) for other in others]
+            object_views = views_of(source, name)
+            negative_sets = [views_of(other, name) for other in others]
             if negatives is not None:
-                negative_sets.append(cache.photos(negatives, name))
+                negative_sets.append(classify_photos(classifier, negatives, name, decoded))
             results.append(evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step,
                                             n_boot=n_boot, seed=seed))
-        failed = [f for s in results[0].negatives for f in s.failed]
-        evaluation = Evaluation(source.name, results[0].target, results, comparison_table(r.row for r in results),
-                                failed, time.perf_counter() - start)
-        inputs = [s.run.id for r in results for s in [r.views, *r.negatives]]
-        record = db.add_evaluation(evaluation.to_dict(), inputs, evaluation.duration_s)
-        evaluation.id = record.id
-        return evaluation
-    finally:
-        cache.close()
-        if own_store:
-            db.close()
+        return _recorded(classifier.result_store, source.name, results, time.perf_counter() - start)
+
+
+def _check_inputs(target: str | Sequence[str], networks: Sequence[str],
+                  negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None,
+                  negative_models: Sequence[NegativeModel | str]) -> list[ModelSource]:
+    """Fail on names, targets and negatives before any work; returns the negative models' sources."""
+    if not networks:
+        raise SettingsError("no network to evaluate")
+    for name in networks:
+        resolve_target(target, get_network_spec(name).labels)
+    parsed = [m if isinstance(m, NegativeModel) else NegativeModel.parse(m) for m in negative_models]
+    if negatives is None and not parsed:
+        raise ViewvoteError("an evaluation needs negatives: a folder of negative images and/or negative models")
+    if negatives is not None:
+        list_negative_files(negatives)  # a missing or empty folder fails here
+    return [ModelSource(m.path, m.up) for m in parsed]
+
+
+def _recorded(store: ResultStore, model: str, results: list[NetworkEvaluation], duration_s: float) -> Evaluation:
+    """The evaluation of ``results``, recorded in ``store`` as an ``evaluation`` run with its inputs."""
+    failed = [f for s in results[0].negatives for f in s.failed]
+    evaluation = Evaluation(model, results[0].target, results, comparison_table(r.row for r in results), failed, duration_s)
+    inputs = [s.run.id for r in results for s in [r.views, *r.negatives]]
+    evaluation.id = store.add_evaluation(evaluation.to_dict(), inputs, duration_s).id
+    return evaluation
 
 
 def evaluation_from_store(store: ResultStore, evaluation_id: str, *, grid_step: float = 0.04, n_boot: int = 1000,
@@ -467,18 +388,10 @@ def evaluation_from_store(store: ResultStore, evaluation_id: str, *, grid_step: 
     if record.kind != "evaluation":
         raise ViewvoteError(f"run {evaluation_id} is a {record.kind} run, not an evaluation")
     saved = record.result or {}
-    cache = PredictionCache(store)
     results = []
     for entry in saved.get("networks", []):
-        view_record = store.get_run(entry["runs"]["views"])
-        view_set = ImageSet(view_record.model_path or "", store.load_predictions(view_record), view_record, False,
-                            cache.thumbnails_path(view_record.cache_key or ""))
-        negative_sets = []
-        for run_id in entry["runs"]["negatives"]:
-            r = store.get_run(run_id)
-            thumbs = cache.thumbnails_path(r.cache_key or "") if r.kind == "views" else None
-            negative_sets.append(ImageSet(r.model_path or "", store.load_predictions(r), r, False, thumbs,
-                                          list((r.settings or {}).get("paths", []))))
+        view_set = ImageSet.from_record(store, store.get_run(entry["runs"]["views"]))
+        negative_sets = [ImageSet.from_record(store, store.get_run(run_id)) for run_id in entry["runs"]["negatives"]]
         results.append(evaluate_network(view_set, negative_sets, entry["network"], entry["target"], grid_step=grid_step,
                                         n_boot=n_boot, seed=seed))
     if not results:

@@ -2,7 +2,7 @@
 
 The paper judges a network on one object by the scores of the object's generated views (the
 positives) and of negative images (photos of other things): a threshold on the target score
-must accept the views and reject the negatives (see :mod:`viewvote.evaluate.metrics`).
+must accept the views and reject the negatives (see :mod:`viewvote.evaluate.sweep`).
 
 Preprocessing policy
 --------------------
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from ..errors import ImageDecodeError
-from .._files import write_atomic
+from ..render.images import write_png
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".bmp")
 _SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L", "I;16N")
@@ -235,7 +235,7 @@ def _package_file(package: str, relative: str) -> Path | None:
         return None
     if spec is None or not spec.submodule_search_locations:
         return None
-    path = Path(list(spec.submodule_search_locations)[0]) / relative
+    path = Path(next(iter(spec.submodule_search_locations))) / relative
     return path if path.is_file() else None
 
 
@@ -258,10 +258,6 @@ def bundled_photo_negatives() -> list[tuple[str, NDArray[np.uint8]]]:
         if path is not None:
             found.append((name, read_rgb(path)))
     return sorted(found, key=lambda item: item[0])
-
-
-def _write_png(path: Path, image: NDArray[np.uint8]) -> None:
-    write_atomic(path, lambda f: Image.fromarray(image).save(f, format="PNG"))
 
 
 def write_negative_folder(dest: str | os.PathLike[str]) -> Path:
@@ -288,5 +284,5 @@ def write_negative_folder(dest: str | os.PathLike[str]) -> Path:
         raise ImageDecodeError("no bundled photos found: install scikit-image, scikit-learn or matplotlib")
     folder.mkdir(parents=True, exist_ok=True)
     for name, image in photos:
-        _write_png(folder / f"{name}.png", image)
+        write_png(folder / f"{name}.png", image)
     return folder

@@ -3,15 +3,19 @@
 Columns:
 
 * network,
-* overall success rate (%) -- the maximal accuracy over thresholds x 100,
-* classification success of generated views (%) -- TPR at that threshold x 100,
+* overall success rate (%) -- the maximal accuracy over thresholds,
+* classification success of generated views (%) -- TPR at that threshold,
 * acceptance threshold at maximum success,
 * the most common labeling (a string supplied by the caller),
-* optionally the bootstrap confidence intervals of the two percentages
+* optionally the bootstrap confidence intervals of the two rates
   (see :mod:`viewvote.evaluate.bootstrap`).
 
 :func:`comparison_table` ranks rows; :func:`to_markdown`, :func:`to_csv` and
 :func:`to_json` write rows in the order given.
+
+Units: a :class:`Row` holds fractions in ``[0, 1]``, like every other result of
+:mod:`viewvote.evaluate`; the written tables (Markdown, CSV, JSON and
+:meth:`Row.to_dict`) show percent, in fields named ``..._pct``.
 """
 
 from __future__ import annotations
@@ -20,24 +24,26 @@ import csv
 import io
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from numpy.typing import ArrayLike
 
-from .metrics import BestThreshold, best_threshold, sweep_exact
+from ..errors import SettingsError
+from .bootstrap import BootstrapInterval
+from .sweep import BestThreshold, best_threshold, sweep_exact
 
 __all__ = [
+    "CSV_CI_FIELDS",
+    "CSV_FIELDS",
     "Row",
+    "comparison_table",
     "row_from_best",
     "row_from_scores",
-    "comparison_table",
-    "to_markdown",
     "to_csv",
     "to_json",
-    "CSV_FIELDS",
-    "CSV_CI_FIELDS",
+    "to_markdown",
 ]
 
 MARKDOWN_HEADERS: tuple[str, ...] = (
@@ -73,15 +79,15 @@ class Row:
     ----------
     network : str
     overall_success : float
-        Maximal accuracy in percent, ``[0, 100]``.
+        Maximal accuracy, a fraction in ``[0, 1]``.
     view_success : float
-        TPR at the best threshold in percent, ``[0, 100]``.
+        TPR at the best threshold, a fraction in ``[0, 1]``.
     threshold : float
         Acceptance threshold at maximal success.
     labeling : str
         The most common label the network gave the views.
     overall_success_ci, view_success_ci : tuple of float or None
-        ``(low, high)`` in percent.
+        ``(low, high)``, fractions.
     confidence : float or None
         Confidence level of the intervals, e.g. ``0.95``.
     """
@@ -97,29 +103,29 @@ class Row:
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, str) or not self.network:
-            raise ValueError("network must be a non-empty string")
+            raise SettingsError("network must be a non-empty string")
         if not isinstance(self.labeling, str):
-            raise ValueError("labeling must be a string")
+            raise SettingsError("labeling must be a string")
         for name in ("overall_success", "view_success"):
             value = float(getattr(self, name))
-            if not 0.0 <= value <= 100.0:
-                raise ValueError(f"{name} must be a percentage in [0, 100], got {value!r}")
+            if not 0.0 <= value <= 1.0:
+                raise SettingsError(f"{name} must be a fraction in [0, 1], got {value!r}")
             object.__setattr__(self, name, value)
         threshold = float(self.threshold)
         if not math.isfinite(threshold):
-            raise ValueError("threshold must be finite")
+            raise SettingsError("threshold must be finite")
         object.__setattr__(self, "threshold", threshold)
         for name in ("overall_success_ci", "view_success_ci"):
             ci = getattr(self, name)
             if ci is not None:
                 low, high = (float(x) for x in ci)
                 if not low <= high:
-                    raise ValueError(f"{name} must be (low, high) with low <= high, got {ci!r}")
+                    raise SettingsError(f"{name} must be (low, high) with low <= high, got {ci!r}")
                 object.__setattr__(self, name, (low, high))
         if self.confidence is not None:
             conf = float(self.confidence)
             if not 0.0 < conf < 1.0:
-                raise ValueError(f"confidence must lie in (0, 1), got {self.confidence!r}")
+                raise SettingsError(f"confidence must lie in (0, 1), got {self.confidence!r}")
             object.__setattr__(self, "confidence", conf)
 
     @property
@@ -128,15 +134,15 @@ class Row:
         return self.overall_success_ci is not None or self.view_success_ci is not None
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-python (JSON-serialisable) representation."""
+        """Plain-python (JSON-serialisable) representation; success rates and intervals in percent."""
 
         def pair(ci: tuple[float, float] | None) -> list[float] | None:
-            return None if ci is None else [float(ci[0]), float(ci[1])]
+            return None if ci is None else [_pct(ci[0]), _pct(ci[1])]
 
         return {
             "network": self.network,
-            "overall_success_pct": float(self.overall_success),
-            "view_success_pct": float(self.view_success),
+            "overall_success_pct": _pct(self.overall_success),
+            "view_success_pct": _pct(self.view_success),
             "threshold": float(self.threshold),
             "labeling": self.labeling,
             "overall_success_ci_pct": pair(self.overall_success_ci),
@@ -145,70 +151,41 @@ class Row:
         }
 
 
-def _ci_from_interval(interval: Mapping[str, Any], key: str) -> tuple[float, float]:
-    part = interval[key]
-    return (100.0 * float(part["low"]), 100.0 * float(part["high"]))
+def _pct(fraction: float) -> float:
+    """``fraction`` in percent (the written tables' unit)."""
+    return 100.0 * float(fraction)
 
 
-def row_from_best(
-    network: str,
-    best: BestThreshold,
-    labeling: str,
-    interval: Mapping[str, Any] | None = None,
-) -> Row:
+def row_from_best(network: str, best: BestThreshold, labeling: str, interval: BootstrapInterval | None = None) -> Row:
     """Build a row from a chosen operating point.
 
     Parameters
     ----------
     network : str
     best : BestThreshold
-        From :func:`viewvote.evaluate.metrics.best_threshold`.
+        From :func:`viewvote.evaluate.sweep.best_threshold`.
     labeling : str
         The most common labeling of the views.
-    interval : mapping or None
-        The dict returned by
-        :func:`viewvote.evaluate.bootstrap.bootstrap_interval` (fractions);
-        converted to percent.
+    interval : BootstrapInterval or None
+        From :func:`viewvote.evaluate.bootstrap.bootstrap_interval`.
 
     Returns
     -------
     Row
     """
     if interval is None:
-        return Row(network, 100.0 * best.accuracy, 100.0 * best.tpr, best.threshold, labeling)
-    return Row(
-        network=network,
-        overall_success=100.0 * best.accuracy,
-        view_success=100.0 * best.tpr,
-        threshold=best.threshold,
-        labeling=labeling,
-        overall_success_ci=_ci_from_interval(interval, "success_rate"),
-        view_success_ci=_ci_from_interval(interval, "tpr_at_best"),
-        confidence=float(interval["confidence"]),
-    )
+        return Row(network, best.accuracy, best.tpr, best.threshold, labeling)
+    success, tpr = interval.success_rate, interval.tpr_at_best
+    return Row(network, best.accuracy, best.tpr, best.threshold, labeling, overall_success_ci=(success.low, success.high),
+               view_success_ci=(tpr.low, tpr.high), confidence=interval.confidence)
 
 
-def row_from_scores(
-    network: str,
-    scores_pos: ArrayLike,
-    scores_neg: ArrayLike,
-    labeling: str,
-    interval: Mapping[str, Any] | None = None,
-) -> Row:
+def row_from_scores(network: str, scores_pos: ArrayLike, scores_neg: ArrayLike, labeling: str,
+                    interval: BootstrapInterval | None = None) -> Row:
     """Build a row from raw scores (exact sweep, then :func:`best_threshold`).
 
-    Parameters
-    ----------
-    network : str
-    scores_pos : array_like, shape (N,)
-    scores_neg : array_like, shape (M,)
-    labeling : str
-    interval : mapping or None
-        See :func:`row_from_best`.
-
-    Returns
-    -------
-    Row
+    ``scores_pos`` (N,) and ``scores_neg`` (M,) are the target scores of the views and of the
+    negatives; the other parameters are those of :func:`row_from_best`.
     """
     return row_from_best(network, best_threshold(sweep_exact(scores_pos, scores_neg)), labeling, interval)
 
@@ -236,10 +213,9 @@ def comparison_table(rows: Iterable[Row]) -> list[Row]:
 
 
 def _common_confidence(rows: Sequence[Row]) -> float | None:
-    levels = {r.confidence for r in rows if r.has_ci}
-    levels.discard(None)
+    levels = {r.confidence for r in rows if r.has_ci and r.confidence is not None}
     if len(levels) > 1:
-        raise ValueError(f"rows carry intervals at different confidence levels: {sorted(levels)}")
+        raise SettingsError(f"rows carry intervals at different confidence levels: {sorted(levels)}")
     return levels.pop() if levels else None
 
 
@@ -247,14 +223,14 @@ def _md_cell(text: str) -> str:
     return text.replace("\\", "\\\\").replace("|", "\\|").replace("\r", " ").replace("\n", " ")
 
 
-def _fmt_pct(value: float, decimals: int) -> str:
-    return f"{value:.{decimals}f}"
+def _fmt_pct(fraction: float, decimals: int) -> str:
+    return f"{_pct(fraction):.{decimals}f}"
 
 
 def _fmt_ci(ci: tuple[float, float] | None, decimals: int) -> str:
     if ci is None:
-        return "–"
-    return f"[{ci[0]:.{decimals}f}, {ci[1]:.{decimals}f}]"
+        return "\N{EN DASH}"
+    return f"[{_fmt_pct(ci[0], decimals)}, {_fmt_pct(ci[1], decimals)}]"
 
 
 def _fmt_threshold(value: float, digits: int) -> str:
@@ -326,11 +302,10 @@ def to_csv(rows: Sequence[Row], include_ci: bool | None = None) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(CSV_FIELDS + (CSV_CI_FIELDS if with_ci else ()))
     for r in rows:
-        record = [r.network, _num(r.overall_success), _num(r.view_success), _num(r.threshold), r.labeling]
+        record = [r.network, _num(_pct(r.overall_success)), _num(_pct(r.view_success)), _num(r.threshold), r.labeling]
         if with_ci:
-            o = r.overall_success_ci or (None, None)
-            v = r.view_success_ci or (None, None)
-            record += [_num(o[0]), _num(o[1]), _num(v[0]), _num(v[1]), _num(r.confidence)]
+            cis = [x for ci in (r.overall_success_ci, r.view_success_ci) for x in (ci or (None, None))]
+            record += [_num(None if x is None else _pct(x)) for x in cis] + [_num(r.confidence)]
         writer.writerow(record)
     return buf.getvalue()
 

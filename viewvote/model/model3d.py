@@ -16,16 +16,20 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+if TYPE_CHECKING:
+    import trimesh
+
 from ..errors import ModelLoadError, SettingsError
+from ..settings import UP_AXES
 from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
 SUFFIXES = MESH_SUFFIXES + POINT_SUFFIXES
-UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_TEXTURE_SIZE = 4096
 
 
@@ -209,7 +213,7 @@ def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
     return _file_hash(source_files(path_list))
 
 
-def _trimesh_meshes(path: Path) -> list[object]:
+def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
     import trimesh
 
     try:
@@ -245,7 +249,7 @@ def _image_array(image: object) -> NDArray[np.uint8] | None:
         image = image.convert("RGBA" if "A" in image.mode or image.mode == "P" else "RGB")
     if max(image.size) > MAX_TEXTURE_SIZE:
         factor = MAX_TEXTURE_SIZE / max(image.size)
-        image = image.resize((max(1, round(image.width * factor)), max(1, round(image.height * factor))), Image.LANCZOS)
+        image = image.resize((max(1, round(image.width * factor)), max(1, round(image.height * factor))), Image.Resampling.LANCZOS)
     return np.asarray(image, dtype=np.uint8)
 
 
@@ -273,13 +277,13 @@ def _material(visual: object) -> tuple[NDArray[np.float32], NDArray[np.uint8] | 
     return color, texture
 
 
-def _part_from_trimesh(mesh: object, rotation: NDArray[np.float64]) -> MeshPart | None:
+def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> MeshPart | None:
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0 or len(vertices) == 0:
         return None
     normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
-    visual = mesh.visual
+    visual: Any = mesh.visual  # ColorVisuals or TextureVisuals, told apart by .kind below
     uv = vertex_colors = texture = None
     base_color = np.ones(4, np.float32)
     if visual.kind == "texture" or getattr(visual, "uv", None) is not None:

@@ -105,8 +105,8 @@ def read_pcd(path: Path) -> PointCloud:
         text = line.decode("ascii", "replace").strip()
         if not text or text.startswith("#"):
             continue
-        key, *values = text.split()
-        header[key.upper()] = values
+        key, *words = text.split()
+        header[key.upper()] = words
         if key.upper() == "DATA":
             break
     try:

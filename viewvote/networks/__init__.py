@@ -1,9 +1,12 @@
-"""Pre-trained 2D networks: the registry, preprocessing and label sets."""
+"""Pre-trained 2D networks: the registry, preprocessing, weights and label sets."""
 
-from .labels import get_labels, imagenet_1k_labels, resolve_target
+from .labels import IMAGENET_1K, LabelSet, imagenet_1k_labels, resolve_target
 from .preprocess import Preprocessing
-from .registry import Network, NetworkSpec, describe, get_network, get_network_spec, list_networks, register_network
+from .registry import Network, describe, fetch, get_labels, get_network, get_network_spec, list_networks, register_network
 from .runners import Runner, TorchRunner
+from .spec import NetworkSpec
+from .weights import Weights
 
-__all__ = ["Network", "NetworkSpec", "Preprocessing", "Runner", "TorchRunner", "describe", "get_labels", "get_network", "get_network_spec",
-           "imagenet_1k_labels", "list_networks", "register_network", "resolve_target"]
+__all__ = ["IMAGENET_1K", "LabelSet", "Network", "NetworkSpec", "Preprocessing", "Runner", "TorchRunner", "Weights", "describe",
+           "fetch", "get_labels", "get_network", "get_network_spec", "imagenet_1k_labels", "list_networks", "register_network",
+           "resolve_target"]

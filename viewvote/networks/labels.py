@@ -19,7 +19,7 @@ Exact class names win over the hierarchy: ``'pot'`` is the class pot (flowerpot)
 ``all:`` to ask for the hierarchy as well: ``'all:pot'`` is pot plus caldron, coffeepot, teapot
 (everything below any sense of "pot" and below the matched classes).
 
-Rules 2-4 need the label set's WNIDs (:data:`LABEL_WNIDS`; ImageNet-1k's come from timm) and
+Rules 2-4 need the label set's WNIDs (:attr:`LabelSet.wnids`; ImageNet-1k's come from timm) and
 3-4 WordNet 3.0 (:mod:`.wordnet`, Debian ``wordnet-base``); exact names work without either.
 """
 
@@ -28,10 +28,11 @@ from __future__ import annotations
 import re
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
-from functools import lru_cache
+from dataclasses import asdict, dataclass, field
+from functools import cache
 from typing import TYPE_CHECKING
 
+from .._extras import available
 from ..errors import SettingsError, UnknownNameError, ViewvoteError, closest_names, unknown_name
 from . import wordnet
 
@@ -54,7 +55,7 @@ def unique_labels(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(f"{name} [{i}]" if counts[name] > 1 else name for i, name in enumerate(names))
 
 
-@lru_cache(maxsize=None)
+@cache
 def imagenet_1k_labels() -> tuple[str, ...]:
     """The 1000 ImageNet-1k class names in index order, as torchvision ships them."""
     from torchvision.models._meta import _IMAGENET_CATEGORIES
@@ -62,25 +63,7 @@ def imagenet_1k_labels() -> tuple[str, ...]:
     return unique_labels(_IMAGENET_CATEGORIES)
 
 
-LABEL_SETS: dict[str, Callable[[], tuple[str, ...]]] = {"imagenet-1k": imagenet_1k_labels}
-
-
-def get_labels(label_set: str) -> tuple[str, ...]:
-    """Class names of a named label set (e.g. ``'imagenet-1k'``)."""
-    if label_set not in LABEL_SETS:  # the zoo modules register their label sets on import
-        from .registry import load_zoo
-
-        load_zoo()
-    if label_set not in LABEL_SETS:
-        raise unknown_name("label set", label_set, LABEL_SETS)
-    return LABEL_SETS[label_set]()
-
-
-# --------------------------------------------------------------------------------------------
-# WNIDs of label sets
-
-
-@lru_cache(maxsize=None)
+@cache
 def timm_imagenet_wnids(subset: str = "imagenet-1k") -> tuple[str, ...]:
     """WNIDs of an ImageNet subset in class-index order, from the lists timm ships.
 
@@ -95,10 +78,10 @@ def timm_imagenet_wnids(subset: str = "imagenet-1k") -> tuple[str, ...]:
     ViewvoteError
         timm is not installed.
     """
-    try:
-        from timm.data import ImageNetInfo
-    except ImportError as error:
-        raise ViewvoteError(f"the WNIDs of {subset} come from timm, which is missing: pip install timm ({error})") from None
+    if not available("timm"):
+        raise ViewvoteError(f"the WNIDs of {subset} come from timm, which is missing: pip install timm")
+    from timm.data import ImageNetInfo
+
     return tuple(ImageNetInfo(subset).label_names())
 
 
@@ -107,13 +90,67 @@ def imagenet_1k_wnids() -> tuple[str, ...]:
     return timm_imagenet_wnids("imagenet-1k")
 
 
-LABEL_WNIDS: dict[str, Callable[[], Sequence[str]]] = {"imagenet-1k": imagenet_1k_wnids}
-"""Label set name -> function returning its classes' WNIDs in index order.
+@dataclass(frozen=True)
+class LabelSet:
+    """A named class list: what a network's output indices mean.
 
-A label set registered here (with its names in :data:`LABEL_SETS`) gets WNID, synonym and
-hierarchy matching. Register e.g. ``LABEL_WNIDS['imagenet-21k'] = partial(timm_imagenet_wnids,
-'imagenet-21k-goog')`` beside ``LABEL_SETS['imagenet-21k']``.
-"""
+    Networks share label sets by value (:data:`IMAGENET_1K`, ``zoo.detectors.COCO``...); a
+    :class:`~viewvote.networks.spec.NetworkSpec` carries its own, and registering the network
+    records it in :data:`LABEL_SETS`.
+
+    Attributes
+    ----------
+    name : str
+        Its key, e.g. ``'imagenet-1k'``.
+    load : callable
+        ``load() -> tuple of str``: the class names in index order, unique (see :func:`unique_labels`).
+    wnids : callable or None
+        ``wnids() -> sequence of str``: the classes' WordNet IDs in index order; a label set with
+        them gets WNID, synonym and hierarchy matching.
+    """
+
+    name: str
+    load: Callable[[], tuple[str, ...]] = field(repr=False, compare=False)
+    wnids: Callable[[], Sequence[str]] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The class names (loaded on first use by ``load``)."""
+        return self.load()
+
+
+IMAGENET_1K = LabelSet("imagenet-1k", imagenet_1k_labels, imagenet_1k_wnids)
+"""The 1000 ILSVRC-2012 classes: torchvision's names, timm's WNIDs (sorted-WNID order)."""
+
+LABEL_SETS: dict[str, LabelSet] = {IMAGENET_1K.name: IMAGENET_1K}
+"""The label sets known so far: ImageNet-1k, and those of every registered network."""
+
+
+def add_label_set(label_set: LabelSet) -> LabelSet:
+    """Record ``label_set`` in :data:`LABEL_SETS` (the registry does it for each network's).
+
+    Raises
+    ------
+    ViewvoteError
+        Another label set of the same name is recorded.
+    """
+    known = LABEL_SETS.setdefault(label_set.name, label_set)
+    if known.load is not label_set.load or known.wnids is not label_set.wnids:
+        raise ViewvoteError(f"another label set is already called {label_set.name!r}")
+    return known
+
+
+def has_wnids(label_set: str | None) -> bool:
+    """Whether the label set named ``label_set`` is known and has WNIDs (hierarchy matching)."""
+    known = LABEL_SETS.get(label_set or "")
+    return known is not None and known.wnids is not None
+
+
+def _wnids(label_set: str) -> Sequence[str]:
+    """The WNIDs of a label set that :func:`has_wnids`."""
+    wnids = LABEL_SETS[label_set].wnids
+    assert wnids is not None
+    return wnids()
 
 
 def label_set_of(labels: Sequence[str], label_set: str | None = None) -> str | None:
@@ -125,7 +162,7 @@ def label_set_of(labels: Sequence[str], label_set: str | None = None) -> str | N
         The network's class names.
     label_set : str, optional
         The label set the caller knows (``NetworkSpec.label_set``). Without it the labels are
-        compared with every label set in :data:`LABEL_WNIDS` whose names are registered.
+        compared with every label set in :data:`LABEL_SETS` that has WNIDs.
 
     Returns
     -------
@@ -133,22 +170,22 @@ def label_set_of(labels: Sequence[str], label_set: str | None = None) -> str | N
         ``None`` when the labels carry no WNIDs (COCO, zero-shot prompts, an unknown list).
     """
     if label_set is not None:
-        return label_set if label_set in LABEL_WNIDS else None
+        return label_set if has_wnids(label_set) else None
     labels = tuple(labels)
-    for name in LABEL_WNIDS:
-        if name in LABEL_SETS:
+    for name, known in LABEL_SETS.items():
+        if known.wnids is not None:
             try:
-                if get_labels(name) == labels:
+                if known.labels == labels:
                     return name
             except (ImportError, ViewvoteError):
                 continue
     return None
 
 
-@lru_cache(maxsize=None)
+@cache
 def _wnid_index(label_set: str) -> dict[str, int]:
-    """WNID -> class index of a label set in :data:`LABEL_WNIDS`."""
-    return {wnid: i for i, wnid in enumerate(LABEL_WNIDS[label_set]())}
+    """WNID -> class index of a label set with WNIDs."""
+    return {wnid: i for i, wnid in enumerate(_wnids(label_set))}
 
 
 @dataclass(frozen=True)
@@ -167,7 +204,7 @@ class _Hierarchy:
     words: tuple[str, ...]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _hierarchy(label_set: str) -> _Hierarchy:
     """Build (once) the inverted hypernym index of a label set; reads WordNet."""
     memo: dict[str, frozenset[str]] = {}
@@ -279,14 +316,14 @@ def _synsets_of(name: str) -> list[Synset]:
 
 def _synonyms(name: str, synsets: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
     """Rule 3: the classes that are one of ``synsets``."""
-    wnids, index_of = LABEL_WNIDS[label_set](), _wnid_index(label_set)
+    wnids, index_of = _wnids(label_set), _wnid_index(label_set)
     hits = [(index_of[wordnet.wnid_of(s)], s) for s in synsets if wordnet.wnid_of(s) in index_of]
     return [Match(name, i, labels[i], "synonym", wordnet.synset_text(s), wnids[i]) for i, s in hits]
 
 
 def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
     """Rule 4: the classes strictly below any of the synsets ``roots``."""
-    wnids, below = LABEL_WNIDS[label_set](), _hierarchy(label_set).below
+    wnids, below = _wnids(label_set), _hierarchy(label_set).below
     return [Match(name, i, labels[i], "hyponym", wordnet.synset_text(s), wnids[i])
             for s in roots for i in below.get(wordnet.wnid_of(s), ()) if wnids[i] != wordnet.wnid_of(s)]
 
@@ -294,7 +331,7 @@ def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: 
 def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label_set: str,
                      everything: bool) -> list[Match]:
     """Rules 2-4 for one name; with ``everything`` (``all:``) also the classes below ``exact`` ones."""
-    wnids, index_of = LABEL_WNIDS[label_set](), _wnid_index(label_set)
+    wnids, index_of = _wnids(label_set), _wnid_index(label_set)
     found = list(exact)
     if wordnet.is_wnid(name) and name.lower() in index_of:
         i = index_of[name.lower()]
@@ -361,13 +398,13 @@ def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -
         return exact
     label_set = label_set_of(labels, label_set)
     try:
-        wnids = LABEL_WNIDS[label_set]() if label_set else ()
+        wnids = _wnids(label_set) if label_set else ()
     except ViewvoteError as error:  # timm missing
         if exact:
             return exact
         raise wordnet.WordNetUnavailableError(f"unknown class {name!r}: it is not a class name, and {error}; "
                                               "exact class names work without it") from None
-    if len(wnids) != len(labels):  # no WNIDs, or labels that are not this set's
+    if label_set is None or len(wnids) != len(labels):  # no WNIDs, or labels that are not this set's
         if exact:
             return exact
         raise unknown_name("class", name, labels)
@@ -395,7 +432,7 @@ def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set
         The network's class names.
     label_set : str, optional
         The label set ``labels`` are (``NetworkSpec.label_set``); if not given, found by comparing
-        ``labels`` with the label sets in :data:`LABEL_WNIDS`.
+        ``labels`` with the label sets of :data:`LABEL_SETS` that have WNIDs.
 
     Returns
     -------

@@ -59,7 +59,7 @@ class Preprocessing:
         else:
             new_w, new_h = int(short * im.width / im.height), short
         im = im.resize((new_w, new_h), _RESAMPLE[self.interpolation])
-        left, top = int(round((new_w - size) / 2.0)), int(round((new_h - size) / 2.0))
+        left, top = round((new_w - size) / 2.0), round((new_h - size) / 2.0)
         return np.asarray(im.crop((left, top, left + size, top + size)))
 
     def normalise(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:

@@ -1,100 +1,55 @@
-"""The network registry: one :class:`NetworkSpec` per network, built on demand.
+"""The network registry: one :class:`~.spec.NetworkSpec` per network, built on demand.
 
-Adding a network is one call of :func:`register_network` with its spec (see
-``efficientnet_lite.py``); the CLI, the API and the app list and build networks only through
-:func:`list_networks` and :func:`get_network`.
+Adding a network is one call of :func:`register_network` with its spec, which carries its
+weights and its label set too (see ``zoo/efficientnet_lite.py``); the CLI, the API and the app
+list and build networks only through :func:`list_networks` and :func:`get_network`, and read
+label sets through :func:`get_labels`.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import inspect
 import json
 import os
-from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import unknown_name
-from .labels import get_labels
-from .preprocess import Preprocessing
+from .._extras import available
+from ..errors import ViewvoteError, WeightsUnavailableError, unknown_name
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME
+from .labels import LABEL_SETS, add_label_set
 from .runners import Runner
-
-
-@dataclass(frozen=True)
-class NetworkSpec:
-    """Everything viewvote knows about one network before building it.
-
-    Attributes
-    ----------
-    name : str
-        Registry key, e.g. ``'efficientnet_lite0'``.
-    display_name : str
-        Name as in the paper's Table 1 where it appears there.
-    source : str
-        Library the architecture comes from.
-    preprocessing : Preprocessing
-        The evaluation transform (input size, resize/crop, normalisation).
-    label_set : str
-        Name of its class list (``'imagenet-1k'``).
-    num_classes : int
-    num_params : int
-        Parameter count.
-    dataset : str
-        Training data of the weights.
-    weights_id : str
-        Identifies the weights (file name or hub tag): part of every cache key.
-    build : callable
-        ``build(weights_path or None, **options)`` -> a torch module returning logits (wrapped
-        by the chosen runtime), or a ready :class:`~viewvote.networks.runners.Runner`.
-    weights_hint : str
-        How to get the weights when they are missing.
-    kind : {'classifier', 'detector', 'zero-shot'}
-        Classifiers give softmax probabilities; detectors the best detection confidence per
-        class; zero-shot models probabilities over labels given at build time.
-    extra : str or None
-        The pip extra the network needs (``pip install 'viewvote[keras]'``), if any.
-    availability : callable
-        ``availability() -> str``: whether the weights are ``'present'``, ``'would download'``,
-        ``'missing'`` or need an extra, for ``viewvote networks``.
-    """
-
-    name: str
-    display_name: str
-    source: str
-    preprocessing: Preprocessing
-    label_set: str
-    num_classes: int
-    num_params: int
-    dataset: str
-    weights_id: str
-    build: Callable[..., Any] = field(repr=False, compare=False)
-    weights_hint: str = ""
-    kind: str = "classifier"
-    extra: str | None = None
-    availability: Callable[[], str] = field(default=lambda: "present", repr=False, compare=False)
-
-    @property
-    def input_size(self) -> int:
-        return self.preprocessing.input_size
-
-    @property
-    def labels(self) -> tuple[str, ...]:
-        return get_labels(self.label_set)
-
+from .runtimes import make_runner
+from .spec import NetworkSpec
+from .weights import resolve_weights
 
 _REGISTRY: dict[str, NetworkSpec] = {}
 
 
 def register_network(spec: NetworkSpec) -> NetworkSpec:
-    """Add ``spec`` to the registry (a repeated name is an error)."""
+    """Add ``spec`` to the registry, with its weights and its label set (the one registration call).
+
+    Raises
+    ------
+    ViewvoteError
+        The name is registered already, or another label set has the name of ``spec.classes``.
+    """
     if spec.name in _REGISTRY:
-        raise ValueError(f"network {spec.name!r} is already registered")
+        raise ViewvoteError(f"network {spec.name!r} is already registered")
+    add_label_set(spec.classes)
     _REGISTRY[spec.name] = spec
     return spec
+
+
+def register_networks(specs: Iterable[NetworkSpec]) -> list[NetworkSpec]:
+    """:func:`register_network` for each of ``specs`` (a zoo module's table of entries)."""
+    return [register_network(spec) for spec in specs]
 
 
 def list_networks() -> list[str]:
@@ -117,13 +72,52 @@ ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors",
 
 
 def load_zoo() -> None:
-    """Import every zoo module (each registers its networks and label sets)."""
-    import importlib
-    import importlib.util
-
+    """Import every zoo module (each registers its networks, with their weights and label sets)."""
     for module in ZOO_MODULES:
-        if importlib.util.find_spec(f"{__package__}.zoo.{module}") is not None:
+        if available(f"{__package__}.zoo.{module}"):
             importlib.import_module(f"{__package__}.zoo.{module}")
+
+
+def get_labels(label_set: str) -> tuple[str, ...]:
+    """Class names of a named label set (e.g. ``'imagenet-1k'``, ``'coco'``).
+
+    Raises
+    ------
+    UnknownNameError
+        No registered network has that label set (the message suggests close names).
+    """
+    if label_set not in LABEL_SETS:  # the networks of the zoo bring theirs
+        load_zoo()
+    if label_set not in LABEL_SETS:
+        raise unknown_name("label set", label_set, LABEL_SETS)
+    return LABEL_SETS[label_set].labels
+
+
+def fetch(name: str) -> Path:
+    """Put a network's weights into its library's cache (``viewvote networks fetch NAME``).
+
+    Parameters
+    ----------
+    name : str
+        A registered network name.
+
+    Returns
+    -------
+    Path
+        The cached file; already cached weights are not downloaded again.
+
+    Raises
+    ------
+    UnknownNameError
+        No such network.
+    WeightsUnavailableError
+        The network's weights do not come from a download, or the download is impossible here.
+    """
+    spec = get_network_spec(name)
+    if spec.weights.source is None:
+        how = f": {spec.weights_hint}" if spec.weights_hint else ""
+        raise WeightsUnavailableError(f"{spec.name}: viewvote does not download these weights{how}")
+    return resolve_weights(spec.weights.source)
 
 
 def default_device() -> str:
@@ -152,7 +146,7 @@ class Network:
     """
 
     def __init__(self, spec: NetworkSpec, runner: Runner, labels: tuple[str, ...] | None = None,
-                 runtime: str = "torch", weights_id: str | None = None) -> None:
+                 runtime: str = DEFAULT_RUNTIME, weights_id: str | None = None) -> None:
         self.spec = spec
         self.runner = runner
         self.runtime = runtime
@@ -176,7 +170,8 @@ class Network:
         """The torch module, for runners that have one (else None)."""
         return getattr(self.runner, "module", None)
 
-    def predict_proba(self, images: NDArray[np.uint8], batch_size: int = 32) -> NDArray[np.float32]:
+    def predict_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
+                      batch_size: int = DEFAULT_BATCH_SIZE) -> NDArray[np.float32]:
         """Class scores of a batch of images.
 
         Parameters
@@ -194,14 +189,15 @@ class Network:
             return np.zeros((0, len(self.labels)), np.float32)
         return np.concatenate(list(self.iter_proba(images, batch_size)))
 
-    def iter_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = 32) -> Iterator[NDArray[np.float32]]:
+    def iter_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
+                   batch_size: int = DEFAULT_BATCH_SIZE) -> Iterator[NDArray[np.float32]]:
         """Yield (b, C) float32 scores, ``batch_size`` images at a time."""
         for start in range(0, len(images), batch_size):
             yield self.runner.predict(self.spec.preprocessing.crop_batch(images[start:start + batch_size]))
 
 
 def get_network(name: str, weights: str | os.PathLike[str] | None = None, device: str | None = None,
-                runtime: str = "torch", **options: Any) -> Network:
+                runtime: str = DEFAULT_RUNTIME, **options: Any) -> Network:
     """Build a registered network with its pre-trained weights.
 
     Parameters
@@ -224,8 +220,6 @@ def get_network(name: str, weights: str | os.PathLike[str] | None = None, device
     WeightsUnavailableError
         The weights are not on disk and cannot be downloaded.
     """
-    from .runtimes import make_runner
-
     _configure_threads()
     spec = get_network_spec(name)
     device = device or default_device()

@@ -37,7 +37,16 @@ class TorchRunner:
         Torch device (``'cpu'``, ``'cuda'``).
     half : bool
         Run in float16 autocast (CUDA only).
+
+    Attributes
+    ----------
+    runtime : str
+        ``'torch'``, as every runner of :mod:`viewvote.networks.runtimes` names its runtime.
+    auto : dict or None
+        The measurements, when the ``auto`` runtime chose this runner.
     """
+
+    auto: dict[str, Any] | None = None
 
     def __init__(self, module: Any, preprocessing: Preprocessing, device: str = "cpu", half: bool = False) -> None:
         import torch
@@ -46,6 +55,7 @@ class TorchRunner:
         self.device = device
         self.half = half and device.startswith("cuda")
         self.module = module.eval().to(device, memory_format=torch.channels_last)
+        self.runtime = "torch"
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         import torch
@@ -55,3 +65,22 @@ class TorchRunner:
         with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16, enabled=self.half):
             logits = self.module(x)
         return torch.softmax(logits.float(), dim=1).cpu().numpy()
+
+
+def softmax(logits: NDArray[np.floating]) -> NDArray[np.float32]:
+    """Row-wise softmax in float32, stable for large logits.
+
+    Parameters
+    ----------
+    logits : (B, C) float
+
+    Returns
+    -------
+    (B, C) float32
+        Rows sum to 1.
+    """
+    z = np.asarray(logits, np.float32)
+    z = z - z.max(axis=1, keepdims=True)
+    np.exp(z, out=z)
+    z /= z.sum(axis=1, keepdims=True)
+    return z

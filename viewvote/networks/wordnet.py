@@ -21,6 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .._extras import available
 from ..errors import UnknownNameError
 
 if TYPE_CHECKING:
@@ -75,9 +76,7 @@ def wordnet_dir() -> Path | None:
 
 def missing_reason() -> str | None:
     """Why WordNet cannot be read (one line with the fix), or ``None`` when it can."""
-    try:
-        import nltk  # noqa: F401
-    except ImportError:
+    if not available("nltk"):
         return "WordNet needs the Python package nltk: pip install nltk"
     if wordnet_dir() is None:
         where = os.environ.get("WNSEARCHDIR") or ", ".join(WORDNET_DIRS)

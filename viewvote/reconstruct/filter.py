@@ -86,9 +86,10 @@ def cross_scan_support(clouds: Sequence[NDArray[np.floating]], radius: float) ->
         if not len(p):
             continue
         for j, tree in enumerate(trees):
-            if j == i or tree is None:
+            box = boxes[j]
+            if j == i or tree is None or box is None:
                 continue
-            lo, hi = boxes[j]
+            lo, hi = box
             inside = np.all((p >= lo) & (p <= hi), axis=1)  # skip the KD-tree for points far from scan j
             if not inside.any():
                 continue
@@ -104,8 +105,8 @@ def consistent_masks(clouds: Sequence[NDArray[np.floating]], radius: float, min_
     return [s >= min_scans for s in cross_scan_support(clouds, radius)]
 
 
-def voxel_fuse(points: NDArray[np.floating], colors: NDArray[np.uint8], voxel: float,
-               labels: NDArray[np.integer] | None = None) -> tuple[NDArray[np.float64], NDArray[np.uint8], NDArray[np.int64] | None]:
+def voxel_fuse(points: NDArray[np.floating], colors: NDArray[np.uint8], voxel: float, labels: NDArray[np.integer] | None = None
+               ) -> tuple[NDArray[np.float64], NDArray[np.uint8], NDArray[np.int64] | None]:
     """Average points and colours in cubic voxels of side ``voxel`` (metres).
 
     Parameters

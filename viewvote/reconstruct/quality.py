@@ -224,7 +224,7 @@ def relative_pose_errors(estimated: Sequence[NDArray[np.float64]], truth: Sequen
         raise SettingsError(f"need one point set per pose, got {len(points)} for {len(truth)} poses")
     e0, t0 = np.linalg.inv(estimated[0]), np.linalg.inv(truth[0])
     rot, trans, disp = [], [], []
-    for i, (e, t) in enumerate(zip(estimated, truth)):
+    for i, (e, t) in enumerate(zip(estimated, truth, strict=True)):
         residual = np.linalg.inv(e0 @ e) @ (t0 @ t)
         rot.append(rotation_angle_deg(residual[:3, :3]))
         trans.append(float(np.linalg.norm(residual[:3, 3])))

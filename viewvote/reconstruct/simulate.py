@@ -28,147 +28,32 @@ from a real textured mesh, so that the reconstruction can be tested against the 
   bottom. A large ``table_cut`` (e.g. half the object's height) gives the paper's incomplete,
   top-only scans.
 
-Each :class:`Scan` carries its true pose (camera -> object frame, 4x4). :func:`write_scans` writes
-one PLY per scan and ``poses.json`` (true poses, intrinsics, settings, the table calibration).
+Each :class:`~viewvote.reconstruct.scans.Scan` carries its true pose (camera -> object frame, 4x4).
+:func:`~viewvote.reconstruct.scan_io.write_scans` writes one PLY per scan and ``poses.json`` (true
+poses, intrinsics, settings, the table calibration).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..render.camera import distance_for_fill, perspective
 from ..errors import ModelLoadError, SettingsError
-from .._files import write_atomic, write_json_atomic
 from ..model.model3d import MeshPart, Model3D, load_model
-from ..model.pointcloud import PointCloud, read_point_cloud
 from ..render import Renderer, RenderSettings
+from ..render.camera import distance_for_fill, perspective
+from ..render.renderer import borrowed_renderer
+from ..settings import DEFAULT_UP, UP_AXES, setting
 from ..views import View
+from .scans import Intrinsics, Scan, back_project, transform_points
 
-SCAN_FORMAT = "viewvote-scans/1"
-POSES_FILE = "poses.json"
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 """Flips an OpenGL camera frame (y up, looking down -z) into OpenCV's (y down, looking down +z)."""
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics of a depth image.
-
-    Attributes
-    ----------
-    width, height : int
-        Image size, pixels.
-    fx, fy : float
-        Focal lengths, pixels.
-    cx, cy : float
-        Principal point, pixels (pixel ``(u, v)`` covers ``[u, u + 1) x [v, v + 1)``).
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_projection(cls, proj: NDArray[np.float64], width: int, height: int) -> Intrinsics:
-        """Intrinsics of a symmetric OpenGL projection (4, 4) drawn into ``width x height`` pixels."""
-        return cls(width, height, float(proj[0, 0] * width / 2), float(proj[1, 1] * height / 2), width / 2, height / 2)
-
-    def matrix(self) -> NDArray[np.float64]:
-        """The camera matrix K (3, 3)."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
-
-
-def back_project(depth: NDArray[np.floating], intrinsics: Intrinsics) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
-    """Turn a depth image into camera-frame points.
-
-    Parameters
-    ----------
-    depth : (H, W) float
-        Depth along the optical axis (z), metres; non-finite or <= 0 where nothing was seen.
-    intrinsics : Intrinsics
-
-    Returns
-    -------
-    points : (N, 3) float64
-        OpenCV camera frame (x right, y down, z forward), metres, in row-major pixel order.
-    pixels : (N, 2) int32
-        ``(u, v)`` = (column, row from the top) of each point.
-    """
-    depth = np.asarray(depth, np.float64)
-    valid = np.isfinite(depth) & (depth > 0)
-    v, u = np.nonzero(valid)
-    z = depth[v, u]
-    x = (u + 0.5 - intrinsics.cx) * z / intrinsics.fx
-    y = (v + 0.5 - intrinsics.cy) * z / intrinsics.fy
-    return np.stack([x, y, z], axis=1), np.stack([u, v], axis=1).astype(np.int32)
-
-
-@dataclass
-class Scan:
-    """One scan: coloured points in the scanner's camera frame.
-
-    Attributes
-    ----------
-    points : (N, 3) float64
-        Camera frame (OpenCV: x right, y down, z forward), metres.
-    colors : (N, 3) uint8
-        RGB.
-    name : str
-        Identifies the scan in messages (its file name when read from disk).
-    pose : (4, 4) float64 or None
-        True camera -> object-frame transform, when known (simulated scans).
-    table_angle : float or None
-        Nominal table angle, degrees (what the turntable reports; jitter not included).
-    true_table_angle : float or None
-        The angle the table really had, degrees (simulated scans).
-    pixels : (N, 2) int32 or None
-        ``(u, v)`` pixel of each point in the depth image.
-    normals : (N, 3) float32 or None
-        Unit normals, camera frame, if known.
-    """
-
-    points: NDArray[np.float64]
-    colors: NDArray[np.uint8]
-    name: str = "scan"
-    pose: NDArray[np.float64] | None = None
-    table_angle: float | None = None
-    true_table_angle: float | None = None
-    pixels: NDArray[np.int32] | None = None
-    normals: NDArray[np.float32] | None = None
-
-    def __len__(self) -> int:
-        return len(self.points)
-
-    def to_point_cloud(self) -> PointCloud:
-        """A :class:`~viewvote.model.pointcloud.PointCloud` (float32 points, RGBA colours), camera frame."""
-        rgba = np.hstack([self.colors[:, :3], np.full((len(self), 1), 255, np.uint8)])
-        return PointCloud(self.points.astype(np.float32), rgba, self.normals)
-
-    def in_object_frame(self) -> NDArray[np.float64]:
-        """Points (N, 3) moved into the object frame with the true pose, metres."""
-        if self.pose is None:
-            raise SettingsError(f"{self.name}: has no true pose")
-        return transform_points(self.points, self.pose)
-
-
-def transform_points(points: NDArray[np.floating], transform: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Apply a rigid transform (4, 4) to points (N, 3)."""
-    pts = np.asarray(points, np.float64)
-    return pts @ transform[:3, :3].T + transform[:3, 3]
 
 
 @dataclass(frozen=True)
@@ -217,23 +102,23 @@ class ScanSettings:
         Seed of the noise, outliers and jitter.
     """
 
-    n_scans: int = 15
-    size: int = 256
-    fov: float = 30.0
-    elevation: float = 30.0
-    distance: float | None = None
-    fill: float = 0.85
-    noise: float = 0.0005
-    outliers: float = 0.0
-    angle_jitter: float = 0.0
-    start_angle: float = 0.0
-    table_offset: tuple[float, float] = (0.0, 0.0)
-    table_cut: float = 0.003
-    table: bool = True
-    ambient: float = 1.0
-    unit: float = 1.0
-    up: str = "z"
-    seed: int = 0
+    n_scans: int = setting(15, "scans per turn of the table", ge=1, le=3600)
+    size: int = setting(256, "depth image side, pixels", metavar="PX", ge=16, le=4096)
+    fov: float = setting(30.0, "scanner field of view, degrees", metavar="DEG", ge=1, lt=170)
+    elevation: float = setting(30.0, "camera above the table plane, degrees", metavar="DEG", gt=-90, lt=90)
+    distance: float | None = setting(None, "camera distance from the table axis, metres (default: from fill)", cli=False, gt=0)
+    fill: float = setting(0.85, "share of the frame the object's bounding sphere spans", cli=False, gt=0, le=1)
+    noise: float = setting(0.0005, "depth noise sigma, metres", metavar="M", ge=0)
+    outliers: float = setting(0.0, "share of outlier points", ge=0, lt=1)
+    angle_jitter: float = setting(0.0, "table angle error, degrees (the nominal angles do not know it)", metavar="DEG", ge=0)
+    start_angle: float = setting(0.0, "table angle of the first scan, degrees", cli=False)
+    table_offset: tuple[float, float] = setting((0.0, 0.0), "object offset from the table axis, metres", metavar="X,Y")
+    table_cut: float = setting(0.003, "points this close to the table are cut, metres", metavar="M", ge=0)
+    table: bool = setting(True, "render the table disk (then cut away)", cli=False)
+    ambient: float = setting(1.0, "ambient share of the colour camera's lighting (1: albedo)", cli=False, ge=0, le=1)
+    unit: float = setting(1.0, "metres per file unit (1: the file is in metres)", gt=0)
+    up: str = setting(DEFAULT_UP, "the mesh file's up axis", choices=UP_AXES)
+    seed: int = setting(0, "seed of the noise, outliers and jitter")
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_scans <= 3600:
@@ -268,7 +153,7 @@ class ScanSettings:
 
     def nominal_angles(self) -> NDArray[np.float64]:
         """Nominal table angles (n_scans,), degrees."""
-        return self.start_angle + self.step * np.arange(self.n_scans)
+        return np.asarray(self.start_angle + self.step * np.arange(self.n_scans), np.float64)
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
@@ -312,13 +197,6 @@ class ScanSet:
 
     def __getitem__(self, index: int) -> Scan:
         return self.scans[index]
-
-    @property
-    def metres_per_unit(self) -> float:
-        """Metres per normalised model unit."""
-        if self.model is None:
-            raise SettingsError("scan set has no model")
-        return self.settings.unit / self.model.scale
 
     def ground_truth(self) -> object:
         """The scanned mesh in the object frame, metres, as a ``trimesh.Trimesh``."""
@@ -382,7 +260,7 @@ def camera_in_room(distance: float, elevation_deg: float) -> NDArray[np.float64]
     return m
 
 
-def object_to_room(table_angle_deg: float, table_offset: Sequence[float]) -> NDArray[np.float64]:
+def object_to_room(table_angle_deg: float, table_offset: Sequence[float] | NDArray[np.float64]) -> NDArray[np.float64]:
     """Object -> room transform (4, 4) with the table at ``table_angle_deg``."""
     return rotation_z(table_angle_deg) @ translation([table_offset[0], table_offset[1], 0.0])
 
@@ -418,7 +296,8 @@ def _table_part(model: Model3D, offset_normalised: NDArray[np.float64]) -> MeshP
     radius = 1.3 * horizontal
     n = 96
     angles = np.linspace(0, 2 * math.pi, n, endpoint=False)
-    ring = np.stack([offset_normalised[0] + radius * np.cos(angles), offset_normalised[1] + radius * np.sin(angles), np.full(n, z)], 1)
+    x, y = offset_normalised[0] + radius * np.cos(angles), offset_normalised[1] + radius * np.sin(angles)
+    ring = np.stack([x, y, np.full(n, z)], 1)
     verts = np.vstack([[offset_normalised[0], offset_normalised[1], z], ring]).astype(np.float32)
     faces = np.array([[0, 1 + i, 1 + (i + 1) % n] for i in range(n)], np.uint32)
     normals = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (n + 1, 1))
@@ -467,21 +346,18 @@ def simulate_scans(model: str | os.PathLike[str] | Sequence[str | os.PathLike[st
     poses = [np.linalg.inv(object_to_room(a, offset)) @ cam_room for a in true_angles]
     views = [view_for_pose(_normalised_gl_pose(pose, metres)) for pose in poses]
 
-    own = renderer is None
-    gl = renderer or Renderer()
     scans: list[Scan] = []
-    try:
+    with borrowed_renderer(renderer) as gl:
         for batch in gl.iter_batches(scene, views, render, batch_size=8, depth=True):
-            for image, depth_n in zip(batch.images, batch.depths):
+            assert batch.depths is not None  # depth=True
+            for image, depth_n in zip(batch.images, batch.depths, strict=True):
                 i = len(scans)
                 rng = np.random.default_rng([settings.seed, i])
                 scans.append(_scan_from_render(image, depth_n * metres, intrinsics, poses[i], table_z, settings, rng,
                                                f"scan_{i:03d}", float(nominal[i]), float(true_angles[i])))
-    finally:
-        if own:
-            gl.release()
     room_cam = np.linalg.inv(cam_room)
-    return ScanSet(scans, intrinsics, settings, room_cam[:3, :3] @ np.array([0.0, 0.0, 1.0]), room_cam[:3, 3].copy(),
+    return ScanSet(scans, intrinsics, settings, np.asarray(room_cam[:3, :3] @ [0.0, 0.0, 1.0], np.float64),
+                   np.asarray(room_cam[:3, 3], np.float64).copy(),
                    cam_room, mesh)
 
 
@@ -504,129 +380,3 @@ def _scan_from_render(image: NDArray[np.uint8], depth: NDArray[np.float32], intr
     keep = height >= settings.table_cut
     colors = image[pixels[keep, 1], pixels[keep, 0]]
     return Scan(points[keep], np.ascontiguousarray(colors), name, pose, nominal, true_angle, pixels[keep])
-
-
-# ---------------------------------------------------------------------------------------------- I/O
-
-
-def ply_bytes(points: NDArray[np.floating], colors: NDArray[np.uint8] | None = None,
-              normals: NDArray[np.floating] | None = None) -> bytes:
-    """A binary little-endian PLY point cloud: float32 x y z, optional nx ny nz, optional uchar rgb."""
-    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    if normals is not None:
-        fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
-    if colors is not None:
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    table = np.zeros(len(points), dtype=fields)
-    table["x"], table["y"], table["z"] = np.asarray(points, np.float64).T
-    if normals is not None:
-        table["nx"], table["ny"], table["nz"] = np.asarray(normals, np.float64).T
-    if colors is not None:
-        table["red"], table["green"], table["blue"] = np.asarray(colors)[:, :3].T
-    props = "".join(f"property {'float' if t == '<f4' else 'uchar'} {n}\n" for n, t in fields)
-    header = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(points)}\n{props}end_header\n"
-    return header.encode("ascii") + table.tobytes()
-
-
-def write_scans(scans: ScanSet | Sequence[Scan], directory: str | os.PathLike[str], *,
-                intrinsics: Intrinsics | None = None, settings: ScanSettings | None = None) -> list[Path]:
-    """Write one PLY per scan (``<name>.ply``, points in its camera frame, metres, RGB) and ``poses.json``.
-
-    Every file is written atomically; ``poses.json`` comes last, so a folder with it is complete.
-    It holds the format tag, the camera-frame convention, the intrinsics and settings (when known),
-    the table calibration of a :class:`ScanSet`, and per scan its file, nominal and true table
-    angles and true pose (camera -> object frame, 4x4 row-major, metres).
-
-    Returns
-    -------
-    list of Path
-        The PLY files, in scan order.
-    """
-    out = Path(directory)
-    scan_list = list(scans)
-    if not scan_list:
-        raise SettingsError("no scans to write")
-    names = [s.name for s in scan_list]
-    if len(set(names)) != len(names):
-        raise SettingsError(f"scan names must be unique, got {names}")
-    paths = []
-    for scan in scan_list:
-        path = out / f"{scan.name}.ply"
-        data = ply_bytes(scan.points, scan.colors, scan.normals)
-        write_atomic(path, lambda f, data=data: f.write(data))
-        paths.append(path)
-    meta: dict[str, object] = {"format": SCAN_FORMAT, "units": "metres",
-                               "camera_frame": "OpenCV: x right, y down, z forward (optical axis)",
-                               "pose": "camera -> object frame (4x4, row-major); object frame: model up on +Z, "
-                                       "bounding-box centre at the origin"}
-    if isinstance(scans, ScanSet):
-        intrinsics = intrinsics or scans.intrinsics
-        settings = settings or scans.settings
-        meta["calibration"] = scans.calibration()
-        meta["source"] = list(scans.model.source) if scans.model is not None else []
-    if intrinsics is not None:
-        meta["intrinsics"] = intrinsics.to_dict()
-    if settings is not None:
-        meta["settings"] = settings.to_dict()
-        meta["turntable_step_deg"] = settings.step
-    meta["scans"] = [{"file": p.name, "name": s.name, "n_points": len(s), "table_angle_deg": s.table_angle,
-                      "true_table_angle_deg": s.true_table_angle,
-                      "pose": None if s.pose is None else np.asarray(s.pose).tolist()} for p, s in zip(paths, scan_list)]
-    write_json_atomic(out / POSES_FILE, meta)
-    return paths
-
-
-def read_scans(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Scan]:
-    """Read scans from point-cloud files (PLY, PCD, XYZ, NPY), or from a folder written by :func:`write_scans`.
-
-    A folder is read in the order of its ``poses.json`` (or of its sorted ``*.ply`` files). When a
-    ``poses.json`` lies beside the files, the scans get its nominal table angles and true poses
-    (poses are only used to evaluate, never to reconstruct).
-    """
-    path_list = [Path(paths)] if isinstance(paths, (str, os.PathLike)) else [Path(p) for p in paths]
-    if len(path_list) == 1 and path_list[0].is_dir():
-        folder = path_list[0]
-        meta = _read_meta(folder)
-        if meta is not None:
-            path_list = [folder / e["file"] for e in meta.get("scans", [])]
-        else:
-            path_list = sorted(folder.glob("*.ply"))
-        if not path_list:
-            raise ModelLoadError(f"{folder}: holds no scans (no poses.json and no .ply files)")
-    scans = []
-    metas: dict[Path, dict[str, dict]] = {}
-    for path in path_list:
-        if not path.is_file():
-            raise ModelLoadError(f"{path}: no such file")
-        if path.stat().st_size == 0:
-            raise ModelLoadError(f"{path}: file is empty")
-        folder = path.parent
-        if folder not in metas:
-            meta = _read_meta(folder)
-            metas[folder] = {e["file"]: e for e in meta.get("scans", [])} if meta else {}
-        entry = metas[folder].get(path.name, {})
-        cloud = read_point_cloud(path)
-        pose = entry.get("pose")
-        scans.append(Scan(cloud.points.astype(np.float64), cloud.colors[:, :3].copy(), path.stem,
-                          None if pose is None else np.asarray(pose, np.float64), entry.get("table_angle_deg"),
-                          entry.get("true_table_angle_deg"), None, cloud.normals))
-    return scans
-
-
-def read_calibration(directory: str | os.PathLike[str]) -> dict[str, list[float]] | None:
-    """The table calibration (``table_axis``, ``table_point``, camera frame) of a scan folder, if any."""
-    meta = _read_meta(Path(directory))
-    return None if meta is None else meta.get("calibration")
-
-
-def _read_meta(folder: Path) -> dict | None:
-    path = folder / POSES_FILE
-    if not path.is_file():
-        return None
-    try:
-        meta = json.loads(path.read_text("utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ModelLoadError(f"{path}: cannot read ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != SCAN_FORMAT:
-        raise ModelLoadError(f"{path}: not a viewvote scan index (format {meta.get('format') if isinstance(meta, dict) else None!r})")
-    return meta

@@ -21,18 +21,18 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SettingsError
 from .._files import write_atomic
+from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, normalise
 from ..model.pointcloud import PointCloud
-from .register import ReconstructionError, open3d, to_o3d
-
-MESH_FORMATS = (".ply", ".obj", ".glb", ".stl", ".off")
-ORIENTATIONS = ("cameras", "tangent-plane")
+from ._open3d import open3d, to_o3d
+from .errors import ReconstructionError
+from .settings import MESH_FORMATS, ORIENTATIONS
 
 
 def estimate_normals(points: NDArray[np.floating], radius: float, *, cameras: NDArray[np.float64] | None = None,
@@ -74,12 +74,7 @@ def estimate_normals(points: NDArray[np.floating], radius: float, *, cameras: ND
     return normals
 
 
-def _triangle_mesh(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> object:
-    o3d = open3d()
-    return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces.astype(np.int32)))
-
-
-def clean_mesh(mesh: object, min_component: float = 0.02) -> object:
+def clean_mesh(mesh: Any, min_component: float = 0.02) -> Any:
     """Remove degenerate and duplicated triangles, non-manifold edges and components smaller than
     ``min_component`` times the largest one's triangle count (an Open3D ``TriangleMesh``, in place)."""
     mesh.remove_degenerate_triangles()
@@ -167,7 +162,7 @@ def transfer_colors(vertices: NDArray[np.floating], points: NDArray[np.floating]
     return np.clip(rgb.round(), 0, 255).astype(np.uint8)
 
 
-def to_trimesh(vertices: NDArray[np.floating], faces: NDArray[np.integer], colors: NDArray[np.uint8] | None = None) -> object:
+def to_trimesh(vertices: NDArray[np.floating], faces: NDArray[np.integer], colors: NDArray[np.uint8] | None = None) -> Any:
     """A ``trimesh.Trimesh`` with RGBA vertex colours (no processing: indices are kept)."""
     import trimesh
 
@@ -177,7 +172,7 @@ def to_trimesh(vertices: NDArray[np.floating], faces: NDArray[np.integer], color
     return trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), vertex_colors=rgba, process=False)
 
 
-def mesh_bytes(mesh: object, suffix: str) -> bytes:
+def mesh_bytes(mesh: Any, suffix: str) -> bytes:
     """The mesh encoded as a ``suffix`` file (PLY: binary with vertex colours; OBJ: ``v x y z r g b``)."""
     suffix = suffix.lower()
     if suffix not in MESH_FORMATS:
@@ -186,7 +181,7 @@ def mesh_bytes(mesh: object, suffix: str) -> bytes:
     return data.encode("utf-8") if isinstance(data, str) else bytes(data)
 
 
-def write_mesh(mesh: object, path: str | os.PathLike[str]) -> Path:
+def write_mesh(mesh: Any, path: str | os.PathLike[str]) -> Path:
     """Write a trimesh mesh atomically; the format follows the suffix (.ply, .obj, .glb, .stl, .off)."""
     target = Path(path)
     data = mesh_bytes(mesh, target.suffix)  # encode first: a bad format writes nothing
@@ -201,7 +196,7 @@ def _hash(*arrays: NDArray) -> str:
     return digest.hexdigest()
 
 
-def mesh_to_model(mesh: object, name: str = "reconstruction") -> Model3D:
+def mesh_to_model(mesh: Any, name: str = "reconstruction") -> Model3D:
     """A normalised :class:`~viewvote.model.model3d.Model3D` (one part, vertex colours, +Z up) of a trimesh mesh."""
     vertices = np.asarray(mesh.vertices, np.float32)
     faces = np.asarray(mesh.faces, np.uint32)

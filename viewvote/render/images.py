@@ -73,7 +73,7 @@ def contact_sheet(images: NDArray[np.uint8], columns: int | None = None, labels:
     for i, image in enumerate(images):
         im = Image.fromarray(image)
         if im.size != (w, h):
-            im = im.resize((w, h), Image.LANCZOS)
+            im = im.resize((w, h), Image.Resampling.LANCZOS)
         x, y = (i % columns) * w, (i // columns) * h
         sheet.paste(im, (x, y))
         if labels is not None:  # black on a white box: readable on dark tiles too

@@ -13,7 +13,9 @@ import math
 import threading
 import weakref
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,12 +23,11 @@ from numpy.typing import NDArray
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from ..errors import RenderError, SettingsError
 from ..model.model3d import Model3D
+from ..settings import DEFAULT_IMAGE_SIZE, LIGHTS, PROJECTIONS, setting
 from ..views import View
 from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
 
-PROJECTIONS = ("perspective", "orthographic")
 SPLAT_SPACING_FACTOR = 2.5  # default splat radius / median point spacing
-LIGHTS = ("headlight", "above")
 
 
 @dataclass(frozen=True)
@@ -66,18 +67,19 @@ class RenderSettings:
         Fixed splat diameter in pixels (screen-space splats) instead of ``point_radius``.
     """
 
-    size: int | None = None
-    projection: str = "perspective"
-    fov: float = 30.0
-    fill: float = 0.9
-    crop: bool = False
-    crop_margin: float = 0.05
-    light: str = "headlight"
-    ambient: float = 0.35
-    background: tuple[int, int, int] = (255, 255, 255)
-    msaa: int = 4
-    point_radius: float | None = None
-    point_size: float | None = None
+    size: int | None = setting(None, "image side, pixels (default: the network's input size)", metavar="PX", ge=8, le=4096)
+    projection: str = setting("perspective", "camera projection", choices=PROJECTIONS)
+    fov: float = setting(30.0, "vertical field of view, degrees", metavar="DEG", gt=0, lt=180)
+    fill: float = setting(0.9, "share of the frame the bounding sphere spans", gt=0, le=1)
+    crop: bool = setting(False, "frame each view on the object's silhouette box")
+    crop_margin: float = setting(0.05, "border around the silhouette box, share of its half-side", app=False)
+    light: str = setting("headlight", "light following the camera, or from above", choices=LIGHTS)
+    ambient: float = setting(0.35, "ambient share of the light", app=False)
+    background: tuple[int, int, int] = setting((255, 255, 255), "background colour, RGB 0..255", metavar="R,G,B", ge=0, le=255,
+                                               app=False)
+    msaa: int = setting(4, "multisample anti-aliasing samples, 0 = off", ge=0, le=16)
+    point_radius: float | None = setting(None, "point-cloud splat radius in model radii (default: from the spacing)", app=False)
+    point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", app=False)
 
     def __post_init__(self) -> None:
         if self.projection not in PROJECTIONS:
@@ -178,22 +180,23 @@ def _preload_triton() -> None:
 
 # One OpenGL context per backend and process, shared by every Renderer: releasing a standalone
 # EGL context terminates the EGL display, which broke the other renderers' contexts.
-_CONTEXTS: dict[str | None, list] = {}  # backend -> [context, number of renderers using it]
+_CONTEXTS: dict[str | None, list[Any]] = {}  # backend -> [context, number of renderers using it]
 _CONTEXTS_LOCK = threading.Lock()
 
 
-def _acquire_context(backend: str | None) -> object:
+def _acquire_context(backend: str | None) -> Any:
     with _CONTEXTS_LOCK:
         return _acquire_context_locked(backend)
 
 
-def _acquire_context_locked(backend: str | None) -> object:
+def _acquire_context_locked(backend: str | None) -> Any:
     if backend not in _CONTEXTS:
         import moderngl
 
         _preload_triton()
         try:
-            ctx = moderngl.create_standalone_context(backend=backend) if backend else moderngl.create_standalone_context()
+            options: dict[str, Any] = {"backend": backend} if backend else {}
+            ctx = moderngl.create_standalone_context(**options)
         except Exception as exc:
             raise RenderError(
                 f"cannot create a headless OpenGL context ({exc}); install EGL and Mesa: "
@@ -226,14 +229,16 @@ class Renderer:
 
     def __init__(self, backend: str | None = "egl") -> None:
         self._backend = backend
-        self.ctx = _acquire_context(backend)
-        self.program = self.ctx.program(vertex_shader=MESH_VERTEX, fragment_shader=MESH_FRAGMENT)
-        self.point_program = self.ctx.program(vertex_shader=POINT_VERTEX, fragment_shader=POINT_FRAGMENT)
+        # moderngl objects are typed Any: its stubs type ``program[name]`` as a union of uniform,
+        # attribute and varying, which every uniform write would have to narrow.
+        self.ctx: Any = _acquire_context(backend)
+        self.program: Any = self.ctx.program(vertex_shader=MESH_VERTEX, fragment_shader=MESH_FRAGMENT)
+        self.point_program: Any = self.ctx.program(vertex_shader=POINT_VERTEX, fragment_shader=POINT_FRAGMENT)
         self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
-        self._targets: dict[tuple[int, int], tuple[object, ...]] = {}
+        self._targets: dict[tuple[int, int], tuple[Any, ...]] = {}
         self._model_ref: weakref.ref[Model3D] | None = None  # the last model uploaded, kept on the GPU
-        self._parts: list[tuple[object, object, object, NDArray[np.float32], bool]] = []
-        self._clouds: list[tuple[object, object, bool, float]] = []
+        self._parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]] = []
+        self._clouds: list[tuple[Any, Any, bool, float]] = []
 
     def __enter__(self) -> Renderer:
         return self
@@ -261,7 +266,7 @@ class Renderer:
         """The OpenGL renderer, vendor and version strings."""
         return {k: str(self.ctx.info[k]) for k in ("GL_RENDERER", "GL_VENDOR", "GL_VERSION")}
 
-    def _target(self, size: int, msaa: int) -> tuple[object, ...]:
+    def _target(self, size: int, msaa: int) -> tuple[Any, ...]:
         key = (size, msaa)
         if key not in self._targets:
             ctx = self.ctx
@@ -287,7 +292,7 @@ class Renderer:
             vbo.release()
         self._parts, self._clouds, self._model_ref = [], [], None
 
-    def _model_on_gpu(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
+    def _model_on_gpu(self, model: Model3D) -> list[tuple[Any, Any, Any, NDArray[np.float32], bool]]:
         """Upload ``model`` unless it is the one uploaded last (rendering it again is common)."""
         if self._model_ref is None or self._model_ref() is not model:
             self._free_model()
@@ -296,7 +301,7 @@ class Renderer:
             self._model_ref = weakref.ref(model)
         return self._parts
 
-    def _upload_clouds(self, model: Model3D) -> list[tuple[object, object, bool, float]]:
+    def _upload_clouds(self, model: Model3D) -> list[tuple[Any, Any, bool, float]]:
         """One VAO per point cloud: (vao, vbo, has normals, median point spacing)."""
         from ..model.pointcloud import point_spacing
 
@@ -310,7 +315,7 @@ class Renderer:
             uploaded.append((vao, vbo, cloud.normals is not None, point_spacing(cloud.points)))
         return uploaded
 
-    def _upload(self, model: Model3D) -> list[tuple[object, object, object, NDArray[np.float32], bool]]:
+    def _upload(self, model: Model3D) -> list[tuple[Any, Any, Any, NDArray[np.float32], bool]]:
         ctx = self.ctx
         uploaded = []
         for part in model.parts:
@@ -354,7 +359,7 @@ class Renderer:
         RenderBatch
         """
         settings = settings or RenderSettings()
-        size = settings.size or 224
+        size = settings.size or DEFAULT_IMAGE_SIZE
         ctx = self.ctx
         resolve, draw = self._target(size, settings.msaa)
         depth_target = self._target(size, 0)[0] if depth and draw is not None else resolve
@@ -401,7 +406,7 @@ class Renderer:
                     depths[i] = linear_depth(z, proj)
             yield RenderBatch(chunk, images, masks, depths, distances)
 
-    def _draw(self, fbo: object, parts: list[tuple[object, object, object, NDArray[np.float32], bool]],
+    def _draw(self, fbo: Any, parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]],
               background: tuple[float, ...], settings: RenderSettings) -> None:
         fbo.use()
         fbo.clear(*background, 0.0, depth=1.0)
@@ -451,7 +456,30 @@ def render_views(model: Model3D, views: Sequence[View], settings: RenderSettings
         if own:
             renderer.release()
     if not batches:
-        size = (settings or RenderSettings()).size or 224
+        size = (settings or RenderSettings()).size or DEFAULT_IMAGE_SIZE
         return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))
     (batch,) = batches
     return batch
+
+
+@contextmanager
+def borrowed_renderer(renderer: Renderer | None = None) -> Iterator[Renderer]:
+    """Use ``renderer``, or a new :class:`Renderer` released on exit when none is given.
+
+    Parameters
+    ----------
+    renderer : Renderer, optional
+        The caller's renderer (kept open: its OpenGL context outlives the ``with`` block).
+
+    Yields
+    ------
+    Renderer
+    """
+    if renderer is not None:
+        yield renderer
+        return
+    own = Renderer()
+    try:
+        yield own
+    finally:
+        own.release()

@@ -21,6 +21,7 @@ import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TypedDict, Unpack
 
 import numpy as np
 from matplotlib import colormaps
@@ -31,10 +32,11 @@ from matplotlib.ticker import PercentFormatter
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageOps
 
-from ..classify import Predictions
 from .._files import write_atomic
+from ..classify import Predictions
+from ..errors import SettingsError
+from ..evaluate.sweep import BestThreshold, ThresholdSweep, best_threshold
 from ..render import contact_sheet
-from ..evaluate.metrics import BestThreshold, ThresholdSweep, best_threshold
 
 _DPI = 150
 _MAX_AZIMUTH_TICKS = 12
@@ -54,7 +56,9 @@ class _Display(ABC):
             figure = Figure(figsize=figsize, layout="constrained")
             FigureCanvasAgg(figure)
             ax = figure.add_subplot()
-        self.figure_, self.ax_ = ax.figure, ax
+        parent = ax.figure
+        self.figure_ = parent if isinstance(parent, Figure) else parent.figure  # a subfigure's root figure
+        self.ax_ = ax
         return ax
 
     @abstractmethod
@@ -96,7 +100,7 @@ class AccuracyCurveDisplay(_Display):
     """Accuracy (Eq. 3) against the threshold, the best threshold marked (the paper's Fig. 10).
 
     Curves are drawn as steps: at a threshold between two swept ones the counts are those of
-    the next swept threshold above, exactly so for :func:`~viewvote.evaluate.metrics.sweep_exact`.
+    the next swept threshold above, exactly so for :func:`~viewvote.evaluate.sweep.sweep_exact`.
 
     Parameters
     ----------
@@ -129,7 +133,7 @@ class AccuracyCurveDisplay(_Display):
         ----------
         sweep : ThresholdSweep
         best : BestThreshold, optional
-            The point to mark; default :func:`~viewvote.evaluate.metrics.best_threshold`.
+            The point to mark; default :func:`~viewvote.evaluate.sweep.best_threshold`.
         name : str
         ax : Axes, optional
             Draw here instead of into a new figure.
@@ -179,7 +183,7 @@ class RatesCurveDisplay(_Display):
     @classmethod
     def from_sweep(cls, sweep: ThresholdSweep, best: BestThreshold | None = None, name: str = "", *,
                    ax: Axes | None = None) -> RatesCurveDisplay:
-        """Plot the four rates of ``sweep``; ``best`` defaults to :func:`~viewvote.evaluate.metrics.best_threshold`."""
+        """Plot the four rates of ``sweep``; ``best`` defaults to :func:`~viewvote.evaluate.sweep.best_threshold`."""
         rates = {label: getattr(sweep, attr) for label, attr in RATES}
         return cls(sweep.thresholds, rates, best or best_threshold(sweep), name).plot(ax)
 
@@ -197,6 +201,15 @@ class RatesCurveDisplay(_Display):
 
 def _degree_labels(angles: NDArray[np.float64]) -> list[str]:
     return [f"{a:g}\N{DEGREE SIGN}" for a in angles]
+
+
+class HeatmapStyle(TypedDict, total=False):
+    """The display options of :class:`ViewSphereHeatmap` (see its parameters)."""
+
+    title: str
+    vmin: float
+    vmax: float
+    cmap: str
 
 
 class ViewSphereHeatmap(_Display):
@@ -253,7 +266,7 @@ class ViewSphereHeatmap(_Display):
 
         Raises
         ------
-        ValueError
+        SettingsError
             Arrays of different lengths, indices outside the grid, or two views in one cell.
         """
         az, po = np.asarray(azimuths, np.float64), np.asarray(polars, np.float64)
@@ -262,24 +275,24 @@ class ViewSphereHeatmap(_Display):
         return cls(grid, az, po, title, vmin, vmax, cmap).plot(ax)
 
     @classmethod
-    def from_scores(cls, predictions: Predictions, values: ArrayLike, title: str = "", vmin: float = 0.0,
-                    vmax: float = 1.0, cmap: str = "viridis", *, ax: Axes | None = None) -> ViewSphereHeatmap:
+    def from_scores(cls, predictions: Predictions, values: ArrayLike, *, ax: Axes | None = None,
+                    **style: Unpack[HeatmapStyle]) -> ViewSphereHeatmap:
         """Plot ``values`` (N,) of the views in ``predictions``, on the grid of their angles.
 
         The columns are the sorted distinct azimuths of ``predictions``, the rows its sorted
-        distinct polar angles.
+        distinct polar angles. ``style`` takes ``title``, ``vmin``, ``vmax`` and ``cmap``, as
+        :meth:`from_predictions` does.
 
         Raises
         ------
-        ValueError
+        SettingsError
             Some prediction is not of a view (NaN angles), or two views share both angles.
         """
         if np.isnan(predictions.azimuth).any() or np.isnan(predictions.polar).any():
-            raise ValueError("the predictions hold images that are not views (no view angles)")
+            raise SettingsError("the predictions hold images that are not views (no view angles)")
         azimuths, azimuth_index = np.unique(predictions.azimuth, return_inverse=True)
         polars, polar_index = np.unique(predictions.polar, return_inverse=True)
-        return cls.from_predictions(azimuth_index, polar_index, values, azimuths, polars, title, vmin, vmax, cmap,
-                                    ax=ax)
+        return cls.from_predictions(azimuth_index, polar_index, values, azimuths, polars, ax=ax, **style)
 
     def plot(self, ax: Axes | None = None) -> ViewSphereHeatmap:
         """Draw into ``ax`` (default: a new figure); returns self."""
@@ -303,13 +316,13 @@ def _grid_of(rows: NDArray[np.integer], columns: NDArray[np.integer], values: ND
              shape: tuple[int, int]) -> NDArray[np.float64]:
     """(P, A) float64 grid with ``values`` (N,) at ``(rows, columns)`` (N,); NaN elsewhere."""
     if not rows.shape == columns.shape == values.shape or rows.ndim != 1:
-        raise ValueError(f"indices and values must be 1-D of one length, got shapes {rows.shape}, "
+        raise SettingsError(f"indices and values must be 1-D of one length, got shapes {rows.shape}, "
                          f"{columns.shape}, {values.shape}")
     if rows.size and (rows.min() < 0 or rows.max() >= shape[0] or columns.min() < 0 or columns.max() >= shape[1]):
-        raise ValueError(f"view indices outside the {shape[0]} x {shape[1]} polar x azimuth grid")
+        raise SettingsError(f"view indices outside the {shape[0]} x {shape[1]} polar x azimuth grid")
     cells = rows.astype(np.int64) * shape[1] + columns
     if np.unique(cells).size != cells.size:
-        raise ValueError("two views fall into one cell of the polar x azimuth grid")
+        raise SettingsError("two views fall into one cell of the polar x azimuth grid")
     grid = np.full(shape, np.nan)
     grid[rows, columns] = values
     return grid
@@ -317,20 +330,25 @@ def _grid_of(rows: NDArray[np.integer], columns: NDArray[np.integer], values: ND
 
 def _square_tile(image: NDArray[np.uint8], side: int) -> NDArray[np.uint8]:
     """The central square of ``image`` (H, W, 3), resized to (side, side, 3) uint8."""
-    return np.asarray(ImageOps.fit(Image.fromarray(np.ascontiguousarray(image)), (side, side), Image.LANCZOS))
+    return np.asarray(ImageOps.fit(Image.fromarray(np.ascontiguousarray(image)), (side, side), Image.Resampling.LANCZOS))
 
 
-def _ranked(scores: ArrayLike, n_items: int, k: int, highest: bool) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Validated ``scores`` (N,) float64 and the indices of its ``k`` lowest (or highest), in that order.
+def _ranked(scores: ArrayLike, names: Sequence[str], n_items: int, k: int, highest: bool,
+            what: tuple[str, str]) -> tuple[NDArray[np.int64], list[str]]:
+    """Indices (k,) of the ``k`` lowest (or highest) ``scores`` (N,), in that order, and their captions.
 
-    Ties keep the input order.
+    Ties keep the input order; a caption is ``"<score> <name>"``. ``what`` names a name and an
+    item in errors, e.g. ``("label", "view")``.
     """
     s = np.asarray(scores, np.float64)
+    if len(names) != n_items:
+        raise SettingsError(f"need one {what[0]} per {what[1]}: {n_items} images, {len(names)} {what[0]}s")
     if s.shape != (n_items,):
-        raise ValueError(f"need one score per image: {n_items} images, scores of shape {s.shape}")
+        raise SettingsError(f"need one score per image: {n_items} images, scores of shape {s.shape}")
     if k < 1:
-        raise ValueError(f"k must be at least 1, got {k}")
-    return s, np.argsort(-s if highest else s, kind="stable")[:k]
+        raise SettingsError(f"k must be at least 1, got {k}")
+    order = np.argsort(-s if highest else s, kind="stable")[:k]
+    return order, [f"{s[i]:.3g} {names[i]}" for i in order]
 
 
 def worst_views_sheet(images: NDArray[np.uint8], scores: ArrayLike, labels: Sequence[str], k: int = 24,
@@ -355,10 +373,7 @@ def worst_views_sheet(images: NDArray[np.uint8], scores: ArrayLike, labels: Sequ
     (rows * h, columns * w, 3) uint8
         Tiles in row-major order, captioned ``"<score> <top-1 label>"``.
     """
-    if len(labels) != len(images):
-        raise ValueError(f"need one label per view: {len(images)} views, {len(labels)} labels")
-    s, order = _ranked(scores, len(images), k, highest=False)
-    captions = [f"{s[i]:.3g} {labels[i]}" for i in order]
+    order, captions = _ranked(scores, labels, len(images), k, highest=False, what=("label", "view"))
     return contact_sheet(np.asarray(images)[order], labels=captions, tile=tile)
 
 
@@ -371,22 +386,15 @@ def fooling_negatives_sheet(images: Sequence[NDArray[np.uint8]], scores: ArrayLi
     images : sequence of N (H_i, W_i, 3) uint8
         Negative images of any size; each tile shows the central square (about what the
         network's centre crop sees).
-    scores : (N,) float
-        Target score of each negative.
-    names : sequence of N str
-        E.g. file names.
-    k : int
-        Negatives shown (all when fewer).
-    tile : int
-        Side of the square tiles, pixels.
+    scores, names : (N,) float and sequence of N str
+        Target score and name (e.g. the file name) of each negative.
+    k, tile : int
+        Negatives shown (all when fewer), and the side of the square tiles in pixels.
 
     Returns
     -------
     (rows * tile, columns * tile, 3) uint8
         Tiles in row-major order, captioned ``"<score> <name>"``.
     """
-    if len(names) != len(images):
-        raise ValueError(f"need one name per negative: {len(images)} images, {len(names)} names")
-    s, order = _ranked(scores, len(images), k, highest=True)
-    tiles = np.stack([_square_tile(images[i], tile) for i in order])
-    return contact_sheet(tiles, labels=[f"{s[i]:.3g} {names[i]}" for i in order])
+    order, captions = _ranked(scores, names, len(images), k, highest=True, what=("name", "negative"))
+    return contact_sheet(np.stack([_square_tile(images[i], tile) for i in order]), labels=captions)

@@ -19,13 +19,14 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
 from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-from ..errors import ImageDecodeError
 from .._files import write_atomic
+from ..errors import ImageDecodeError
 
 _MAGIC = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "image/jpeg"), (b"GIF87a", "image/gif"),
           (b"GIF89a", "image/gif"))
@@ -197,10 +198,8 @@ def _toc_html(sections: Sequence[ReportSection]) -> str:
 
 def _generator() -> str:
     try:
-        from importlib.metadata import version
-
         return f"viewvote {version('viewvote')}"
-    except Exception:  # not installed: still write the report
+    except PackageNotFoundError:  # not installed: still write the report
         return "viewvote"
 
 
@@ -211,7 +210,7 @@ def _generator() -> str:
 def render_html(sections: Sequence[ReportSection], title: str = "viewvote report", *, float_format: str = "{:.4g}",
                 created: str | None = None) -> str:
     """The complete HTML document (see :func:`build_html_report`)."""
-    created = created or datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    created = created or datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     body = "\n".join(section_html(s, f"section-{i}", float_format) for i, s in enumerate(sections, 1))
     return f"""<!DOCTYPE html>
 <html lang="en">

@@ -1,19 +1,36 @@
-"""The figures of a network's evaluation: written to a folder, or embedded in an HTML report."""
+"""What the reports show: an evaluation's figures and sections, a classification's sections.
+
+The CLI (``viewvote evaluate --out``, ``viewvote report``) and the app build their reports from
+these functions, so both show the same thing:
+
+* :func:`figures_of` -- the figures of one network's evaluation (paper Figs. 10-11, view-sphere
+  heatmaps, worst views, fooling negatives); :func:`write_figures` writes them into a folder and
+  :func:`write_evaluation` writes a whole evaluation (tables, ``evaluation.json``, figures).
+* :func:`report_sections` -- the HTML report sections of an evaluation (see
+  :mod:`viewvote.report.html`).
+* :func:`classification_sections` -- the sections of a classification without negatives: labels,
+  vote counts and the labelled views of each network.
+"""
 
 from __future__ import annotations
 
-import io
+import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from .._files import write_atomic
+from ..aggregate import aggregate_all
+from ..errors import ViewvoteError
+from ..evaluate.evaluation import Evaluation, ImageSet, NetworkEvaluation, negative_images_of
+from ..networks import get_network_spec
+from ..render.images import contact_sheet, encode_png, write_png
 from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
+from .html import ReportSection
 
-if TYPE_CHECKING:
-    from .html import ReportSection
-    from ..evaluate.evaluation import Evaluation, NetworkEvaluation
+__all__ = ["Figure", "classification_sections", "figures_of", "report_sections", "write_evaluation", "write_figures"]
 
 Figure = tuple[str, str, Any]
 """(file stem, caption, a display object with ``save``/``figure_`` or an (H, W, 3) uint8 sheet)."""
@@ -33,10 +50,9 @@ def _sphere_maps(e: NetworkEvaluation, name: str) -> list[Figure]:
     ]
 
 
-def _fooling_negatives(e: NetworkEvaluation) -> tuple[list[np.ndarray], list[float], list[str]]:
-    from ..evaluate.evaluation import negative_images_of
-
-    images: list[np.ndarray] = []
+def _fooling_negatives(e: NetworkEvaluation) -> tuple[list[NDArray[np.uint8]], list[float], list[str]]:
+    """The pictures of the negatives that have any, with their target scores and names."""
+    images: list[NDArray[np.uint8]] = []
     scores: list[float] = []
     names: list[str] = []
     offset = 0
@@ -46,7 +62,8 @@ def _fooling_negatives(e: NetworkEvaluation) -> tuple[list[np.ndarray], list[flo
         if pictures is not None:
             images += pictures
             scores += [float(s) for s in e.negative_scores[offset:offset + n]]
-            names += [Path(x).name for x in source.paths] if source.paths else [f"{Path(source.name).stem} #{i}" for i in range(n)]
+            stem = Path(source.name).stem
+            names += [Path(x).name for x in source.paths] if source.paths else [f"{stem} #{i}" for i in range(n)]
         offset += n
     return images, scores, names
 
@@ -71,31 +88,50 @@ def figures_of(e: NetworkEvaluation) -> list[Figure]:
     return figures
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
-    return buffer.getvalue()
-
-
 def write_figures(evaluation: NetworkEvaluation, folder: Path) -> list[Path]:
     """Write :func:`figures_of` into ``folder``: plots as PNG and SVG, sheets as PNG."""
     written: list[Path] = []
     for stem, _, figure in figures_of(evaluation):
         if isinstance(figure, np.ndarray):
-            data = _png_bytes(figure)
-            write_atomic(folder / f"{stem}.png", lambda f, d=data: f.write(d))
+            write_png(folder / f"{stem}.png", figure)
             written.append(folder / f"{stem}.png")
         else:
             written += figure.save(folder / stem)
     return written
 
 
+def write_evaluation(evaluation: Evaluation, out_dir: str | os.PathLike[str], figures: bool = True) -> list[Path]:
+    """Write an evaluation into ``out_dir``: what :meth:`Evaluation.save` writes, and the figures.
+
+    Parameters
+    ----------
+    evaluation : Evaluation
+    out_dir : path
+        Gets ``table.md``, ``table.csv``, ``table.json``, ``evaluation.json`` and, with
+        ``figures``, ``figures/<network>/`` (:func:`write_figures`). Every file is written atomically.
+    figures : bool
+        Also write the figures.
+
+    Returns
+    -------
+    list of Path
+        The written files.
+    """
+    out = Path(out_dir)
+    written = evaluation.save(out)
+    if figures:
+        for e in evaluation.networks:
+            written += write_figures(e, out / "figures" / e.network)
+    return written
+
+
+def _image(figure: Any) -> Any:
+    """What :class:`~viewvote.report.html.ReportSection` embeds for a :data:`Figure`'s third item."""
+    return encode_png(figure) if isinstance(figure, np.ndarray) else figure.figure_
+
+
 def report_sections(evaluation: Evaluation) -> list[ReportSection]:
     """Sections of the HTML report of one evaluation: the table, then each network's figures."""
-    from .html import ReportSection
-
     e = evaluation
     text = (f"Model: {e.model}\nTarget: {e.target}\nMost successful network: {e.best_network}\n\n"
             f"Overall success = maximal accuracy over thresholds; view success = TPR at that threshold. "
@@ -104,8 +140,7 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
         text += f"\n\n{len(e.failed_negatives)} negative file(s) did not decode: " + ", ".join(p for p, _ in e.failed_negatives)
     sections = [ReportSection(f"Evaluation {e.id or ''}".strip(), text=text, rows=[r.to_dict() for r in e.table])]
     for n in e.networks:
-        images = [(caption, _png_bytes(figure) if isinstance(figure, np.ndarray) else figure.figure_)
-                  for _, caption, figure in figures_of(n)]
+        images = [(caption, _image(figure)) for _, caption, figure in figures_of(n)]
         summary = n.summary
         rows = [{"TP": summary.best.counts.tp, "FN": summary.best.counts.fn, "TN": summary.best.counts.tn,
                  "FP": summary.best.counts.fp, "ROC AUC": summary.roc_auc, "PR AUC": summary.pr_auc,
@@ -115,3 +150,44 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
                                            f"most common labeling: {n.labeling}", rows=rows, images=images))
     return sections
 
+
+def _display_name(network: str) -> str:
+    """The network's display name, or its name when it is not registered (any more)."""
+    try:
+        return get_network_spec(network).display_name
+    except ViewvoteError:
+        return network
+
+
+def classification_sections(sets: Sequence[ImageSet], target: str | None,
+                            names: Callable[[str], str] = str) -> list[ReportSection]:
+    """Report sections of a classification: labels, vote counts and the labelled views.
+
+    Parameters
+    ----------
+    sets : sequence of ImageSet
+        One network's classified views each.
+    target : str or None
+        The expected class name(s), for the share of views that find it.
+    names : callable
+        Maps the stored model path to the name shown (the app hides its server paths).
+    """
+    sections = []
+    for image_set in sets:
+        p = image_set.predictions
+        network = image_set.run.network or p.network
+        agg = aggregate_all(p, target or None)
+        text = (f"Model: {names(image_set.name)}\n{len(p)} views\n"
+                f"Most common labeling: {agg['majority'].label}; soft vote: {agg['soft'].label}; "
+                f"log vote: {agg['log'].label}")
+        if agg["target"]:
+            t = agg["target"]
+            text += f"\nTarget {t.name!r}: top-1 in {100 * t.top1_share:.1f}% of views, mean score {t.mean_score:.3f}"
+        rows = [{"label": label, "views": count} for label, count in list(agg["votes"].items())[:15]]
+        images: list[tuple[str, bytes]] = []
+        thumbs = image_set.thumbnails
+        if thumbs is not None and len(thumbs):
+            sheet = contact_sheet(thumbs, labels=p.top1_labels())
+            images.append(("Every view with its top-1 label", encode_png(sheet)))
+        sections.append(ReportSection(f"{_display_name(network)} ({network})", text=text, rows=rows, images=images))
+    return sections

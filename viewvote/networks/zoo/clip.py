@@ -28,7 +28,6 @@ BPE vocabulary ships inside the open_clip package (works offline). Extra ``'clip
 
 from __future__ import annotations
 
-import importlib.util
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -38,13 +37,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
-from ..labels import imagenet_1k_labels
+from ..._extras import require
+from ...errors import SettingsError, WeightsUnavailableError
+from ..labels import IMAGENET_1K
 from ..preprocess import Preprocessing
-from ..registry import NetworkSpec, default_device, register_network
-from ..weights import HfHubWeights, availability, check_weights_options, register_weights, resolve_weights
-
-EXTRA_HINT = "needs extra: pip install 'viewvote[clip]'"
+from ..registry import default_device, register_networks
+from ..spec import NetworkSpec
+from ..weights import HfHubWeights, Weights, check_weights_options, resolve_weights
 
 #: open_clip's ``OPENAI_DATASET_MEAN`` / ``OPENAI_DATASET_STD`` (checked against open_clip in the tests).
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)
@@ -133,7 +132,7 @@ def normalise_labels(labels: str | Sequence[str] | None) -> tuple[str, ...]:
         No labels, an empty label or a repeated label.
     """
     if labels is None:
-        return imagenet_1k_labels()
+        return IMAGENET_1K.labels
     names = labels.split(",") if isinstance(labels, str) else list(labels)
     names = [str(n).strip() for n in names]
     if not names or not all(names):
@@ -252,29 +251,15 @@ class ClipRunner:
 # ---------------------------------------------------------------- building
 
 
-def open_clip_available() -> bool:
-    """Whether the ``open_clip`` package (``open_clip_torch``) is installed, without importing it."""
-    return importlib.util.find_spec("open_clip") is not None
-
-
 def import_open_clip() -> Any:
-    """``open_clip``, or a :class:`~viewvote.errors.ViewvoteError` naming the extra."""
-    if not open_clip_available():
-        raise ViewvoteError(f"CLIP networks {EXTRA_HINT}")
-    import open_clip
-
-    return open_clip
+    """``open_clip``, or a :class:`~viewvote._extras.MissingExtraError` naming the extra ``'clip'``."""
+    return require("open_clip", "clip", "CLIP networks")
 
 
 def weights_source(entry: ClipEntry) -> HfHubWeights:
     """Where open_clip gets the weights of ``entry``: its hub repository (safetensors preferred)."""
     return HfHubWeights(network=entry.name, repo_id=entry.repo_id,
                         file_names=("open_clip_model.safetensors", "open_clip_pytorch_model.bin"), library="open_clip")
-
-
-def clip_availability(source: HfHubWeights) -> str:
-    """The missing extra, else :func:`viewvote.networks.weights.availability`."""
-    return EXTRA_HINT if not open_clip_available() else availability(source)
 
 
 def build_clip_model(entry: ClipEntry, weights_path: str | None = None, device: str = "cpu") -> Any:
@@ -311,25 +296,14 @@ def _build(entry: ClipEntry, source: HfHubWeights, weights_path: str | None, *,
                       device, batch_size)
 
 
-def _register(entry: ClipEntry) -> NetworkSpec:
-    source = register_weights(weights_source(entry))
-    return register_network(NetworkSpec(
-        name=entry.name,
-        display_name=entry.display_name,
-        source=f"open_clip {entry.architecture} ({entry.tag})",
-        preprocessing=entry.preprocessing(),
-        label_set="imagenet-1k",  # the default labels; get_network(..., labels=[...]) chooses others
-        num_classes=1000,
-        num_params=entry.num_params,
-        dataset=entry.dataset,
-        weights_id=f"{entry.repo_id}:{entry.architecture}:{entry.tag}",
-        build=partial(_build, entry, source),
-        weights_hint=f"{EXTRA_HINT.removeprefix('needs extra: ')}; then {source.hint}",
-        kind="zero-shot",
-        extra="clip",
-        availability=partial(clip_availability, source),
-    ))
+def spec_of(entry: ClipEntry) -> NetworkSpec:
+    """The registry entry of ``entry`` (extra ``'clip'``; ImageNet-1k names unless labels are given)."""
+    source = weights_source(entry)
+    return NetworkSpec(
+        name=entry.name, display_name=entry.display_name, source=f"open_clip {entry.architecture} ({entry.tag})",
+        preprocessing=entry.preprocessing(), classes=IMAGENET_1K, num_classes=1000, num_params=entry.num_params,
+        dataset=entry.dataset, weights=Weights(f"{entry.repo_id}:{entry.architecture}:{entry.tag}", source),
+        build=partial(_build, entry, source), kind="zero-shot", extra="clip")
 
 
-for _entry in CLIP_MODELS:
-    _register(_entry)
+register_networks(spec_of(entry) for entry in CLIP_MODELS)

@@ -3,7 +3,7 @@
 A detector votes like a classifier: an image's score for a class is the best confidence of the
 detections of that class, 0 when it has none (:func:`detections_to_class_scores`). Scores of
 different classes do not sum to 1 (``kind='detector'``). The classes are the 80 COCO categories,
-label set ``'coco'`` (registered here), named as torchvision's ``_COCO_CATEGORIES`` without its
+label set :data:`COCO` (``'coco'``), named as torchvision's ``_COCO_CATEGORIES`` without its
 ``__background__`` and ``N/A`` entries; torchvision's 91-index labels are mapped onto them
 (:func:`coco91_to_80`), and Ultralytics' 80 COCO classes are the same names in the same order.
 
@@ -37,23 +37,24 @@ Every builder takes ``random_weights=True`` (random weights: tests, timing), ``s
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache, partial
+from functools import cache, partial
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import ViewvoteError, WeightsUnavailableError
-from ..labels import LABEL_SETS
+from ..._extras import require
+from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
+from ..labels import LabelSet
 from ..preprocess import Preprocessing
-from ..registry import NetworkSpec, default_device, register_network
-from ..weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ..registry import default_device, register_networks
+from ..spec import NetworkSpec
+from ..weights import TorchHubWeights, Weights, check_weights_options, load_weights, resolve_weights
 
-COCO_LABEL_SET = "coco"
-YOLO_EXTRA_HINT = "needs extra: pip install 'viewvote[yolo]' (Ultralytics, AGPL-3.0)"
+YOLO_LICENCE = "Ultralytics, AGPL-3.0"
+"""The terms of the ``yolo`` extra (code and weights), named with its install line."""
 YOLO_ASSETS_URL = "https://github.com/ultralytics/assets/releases/download/v8.4.0/"
 DEFAULT_SCORE_THRESHOLD = 0.05
 
@@ -71,13 +72,13 @@ def _is_class(name: str) -> bool:
     return name not in ("__background__", "N/A")
 
 
-@lru_cache(maxsize=None)
+@cache
 def coco_labels() -> tuple[str, ...]:
     """The 80 COCO class names in torchvision's (= Ultralytics') order."""
     return tuple(name for name in coco_91_categories() if _is_class(name))
 
 
-@lru_cache(maxsize=None)
+@cache
 def coco91_to_80() -> NDArray[np.int64]:
     """(91,) int64: torchvision's COCO label -> index into :func:`coco_labels`, -1 for background / N/A."""
     table = np.full(len(coco_91_categories()), -1, np.int64)
@@ -89,8 +90,8 @@ def coco91_to_80() -> NDArray[np.int64]:
     return table
 
 
-if COCO_LABEL_SET not in LABEL_SETS:
-    LABEL_SETS[COCO_LABEL_SET] = coco_labels
+COCO = LabelSet("coco", coco_labels)
+"""The 80 COCO 2017 detection classes (no WNIDs)."""
 
 
 # ---------------------------------------------------------------- detections -> class scores
@@ -114,15 +115,15 @@ def detections_to_class_scores(labels: NDArray[np.integer], scores: NDArray[np.f
 
     Raises
     ------
-    ValueError
+    SettingsError
         Mismatched lengths or a label >= ``n_classes``.
     """
     labels = np.asarray(labels, np.int64).reshape(-1)
     scores = np.asarray(scores, np.float32).reshape(-1)
     if labels.shape != scores.shape:
-        raise ValueError(f"{labels.size} labels but {scores.size} scores")
+        raise SettingsError(f"{labels.size} labels but {scores.size} scores")
     if labels.size and labels.max() >= n_classes:
-        raise ValueError(f"label {labels.max()} out of range for {n_classes} classes")
+        raise SettingsError(f"label {labels.max()} out of range for {n_classes} classes")
     out = np.zeros(n_classes, np.float32)
     keep = labels >= 0
     np.maximum.at(out, labels[keep], scores[keep])
@@ -176,7 +177,7 @@ class RcnnEntry:
 
     def weights(self) -> Any:
         """Its torchvision weights (``COCO_V1``)."""
-        import torchvision.models.detection as detection
+        from torchvision.models import detection
 
         return getattr(detection, self.weights_enum).COCO_V1
 
@@ -206,7 +207,7 @@ def build_rcnn_architecture(entry: RcnnEntry, score_threshold: float = DEFAULT_S
         (K, 4), ``labels`` (K,) in torchvision's 91 slots, ``scores`` (K,) and, for Mask R-CNN,
         ``masks`` (K, 1, H, W).
     """
-    import torchvision.models.detection as detection
+    from torchvision.models import detection
     from torchvision.models.detection.backbone_utils import resnet_fpn_backbone
     from torchvision.ops.misc import FrozenBatchNorm2d
 
@@ -278,26 +279,17 @@ def _build_rcnn(entry: RcnnEntry, source: TorchHubWeights, weights_path: str | N
     return TorchvisionDetectorRunner(model, device or default_device(), keep_masks)
 
 
-def _register_rcnn(entry: RcnnEntry) -> NetworkSpec:
+def rcnn_spec(entry: RcnnEntry) -> NetworkSpec:
+    """The registry entry of a torchvision detector, from its ``COCO_V1`` weights' metadata."""
     weights = entry.weights()
     if tuple(weights.meta["categories"]) != coco_91_categories():
-        raise ValueError(f"{weights}: its categories are not torchvision's COCO list")
-    source = register_weights(TorchHubWeights(network=entry.name, url=weights.url))
-    return register_network(NetworkSpec(
-        name=entry.name,
-        display_name=entry.display_name,
-        source="torchvision",
-        preprocessing=Preprocessing(800, crop_pct=1.0, interpolation="bilinear"),
-        label_set=COCO_LABEL_SET,
-        num_classes=len(coco_labels()),
-        num_params=int(weights.meta["num_params"]),
-        dataset="COCO 2017",
-        weights_id=source.file_name,
-        build=partial(_build_rcnn, entry, source),
-        weights_hint=source.hint,
-        kind="detector",
-        availability=partial(availability, source),
-    ))
+        raise ViewvoteError(f"{weights}: its categories are not torchvision's COCO list")
+    source = TorchHubWeights(network=entry.name, url=weights.url)
+    return NetworkSpec(
+        name=entry.name, display_name=entry.display_name, source="torchvision",
+        preprocessing=Preprocessing(800, crop_pct=1.0, interpolation="bilinear"), classes=COCO, num_classes=len(coco_labels()),
+        num_params=int(weights.meta["num_params"]), dataset="COCO 2017", weights=Weights(source.file_name, source),
+        build=partial(_build_rcnn, entry, source), kind="detector")
 
 
 # ---------------------------------------------------------------- Ultralytics YOLO
@@ -330,24 +322,15 @@ YOLO_DETECTORS: tuple[YoloEntry, ...] = (
 )
 
 
-def ultralytics_available() -> bool:
-    """Whether the ``ultralytics`` package is installed (without importing it)."""
-    return importlib.util.find_spec("ultralytics") is not None
-
-
 def import_yolo() -> Any:
     """``ultralytics.YOLO``.
 
     Raises
     ------
-    ViewvoteError
+    MissingExtraError
         ultralytics is not installed (the message names the extra and its AGPL-3.0 licence).
     """
-    if not ultralytics_available():
-        raise ViewvoteError(f"YOLO detectors {YOLO_EXTRA_HINT}")
-    from ultralytics import YOLO
-
-    return YOLO
+    return require("ultralytics", "yolo", f"YOLO detectors ({YOLO_LICENCE})").YOLO
 
 
 def _yolo_to_detections(result: Any, keep_masks: bool) -> Detections:
@@ -440,32 +423,15 @@ def _build_yolo(entry: YoloEntry, source: TorchHubWeights, weights_path: str | N
                       device or default_device(), keep_masks, max_detections)
 
 
-def yolo_availability(source: TorchHubWeights) -> str:
-    """The missing extra, else :func:`viewvote.networks.weights.availability`."""
-    return YOLO_EXTRA_HINT if not ultralytics_available() else availability(source)
-
-
-def _register_yolo(entry: YoloEntry) -> NetworkSpec:
-    source = register_weights(yolo_source(entry))
-    return register_network(NetworkSpec(
-        name=entry.name,
-        display_name=entry.display_name,
-        source="ultralytics (AGPL-3.0)",
+def yolo_spec(entry: YoloEntry) -> NetworkSpec:
+    """The registry entry of an Ultralytics model (extra ``'yolo'``)."""
+    source = yolo_source(entry)
+    return NetworkSpec(
+        name=entry.name, display_name=entry.display_name, source="ultralytics (AGPL-3.0)",
         preprocessing=Preprocessing(640, crop_pct=1.0, interpolation="bilinear", mean=(0.0, 0.0, 0.0), std=(1.0, 1.0, 1.0)),
-        label_set=COCO_LABEL_SET,
-        num_classes=len(coco_labels()),
-        num_params=entry.num_params,
-        dataset="COCO 2017",
-        weights_id=entry.weights_file,
-        build=partial(_build_yolo, entry, source),
-        weights_hint=f"{YOLO_EXTRA_HINT.removeprefix('needs extra: ')}; then {source.hint}",
-        kind="detector",
-        extra="yolo",
-        availability=partial(yolo_availability, source),
-    ))
+        classes=COCO, num_classes=len(coco_labels()), num_params=entry.num_params, dataset="COCO 2017",
+        weights=Weights(entry.weights_file, source, licence=YOLO_LICENCE), build=partial(_build_yolo, entry, source),
+        kind="detector", extra="yolo")
 
 
-for _rcnn in RCNN_DETECTORS:
-    _register_rcnn(_rcnn)
-for _yolo in YOLO_DETECTORS:
-    _register_yolo(_yolo)
+register_networks([*map(rcnn_spec, RCNN_DETECTORS), *map(yolo_spec, YOLO_DETECTORS)])

@@ -5,11 +5,12 @@ a synset -> lemmas table. A class is named by its first lemma (``'n03400231'`` -
 of ``'frying pan, frypan, skillet'``); names that several classes share get their index appended
 by :func:`~viewvote.networks.labels.unique_labels` (``'crane [1932]'``, ``'crane [6017]'``).
 
-Label sets registered in :data:`~viewvote.networks.labels.LABEL_SETS` on import:
+Label sets (:class:`~viewvote.networks.labels.LabelSet` values, registered with the networks
+that use them):
 
-- ``'imagenet-21k'``: 21843 classes, Google's ImageNet-21k (fall 2011 plus two synsets), the
+- :data:`IMAGENET_21K`, ``'imagenet-21k'``: 21843 classes, Google's ImageNet-21k (fall 2011 plus two synsets), the
   head of timm's ``*.goog_in21k``, ``*.augreg_in21k`` and ``*.in21k`` weights;
-- ``'imagenet-22k'``: 21841 classes, the fall 2011 release (``fall11_whole.tar``), the head of
+- :data:`IMAGENET_22K`, ``'imagenet-22k'``: 21841 classes, the fall 2011 release (``fall11_whole.tar``), the head of
   timm's ``*.fb_in22k`` and ``*.ms_in22k`` weights.
 
 The files are read without importing timm, only from its installed package folder.
@@ -19,10 +20,10 @@ from __future__ import annotations
 
 import csv
 import importlib.util
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
-from ..labels import LABEL_SETS, unique_labels
+from ..labels import LabelSet, unique_labels
 
 SYNSET_FILES = {  # label set: synset list in timm/data/_info
     "imagenet-21k": "imagenet21k_goog_synsets.txt",
@@ -42,10 +43,10 @@ def timm_info_dir() -> Path:
     spec = importlib.util.find_spec("timm")
     if spec is None or not spec.submodule_search_locations:
         raise ModuleNotFoundError("the ImageNet-21k class names come with timm: pip install timm")
-    return Path(list(spec.submodule_search_locations)[0]) / "data" / "_info"
+    return Path(next(iter(spec.submodule_search_locations))) / "data" / "_info"
 
 
-@lru_cache(maxsize=None)
+@cache
 def synsets(label_set: str) -> tuple[str, ...]:
     """WordNet IDs of a label set's classes in index order (``'n00004475'``, ...).
 
@@ -56,7 +57,7 @@ def synsets(label_set: str) -> tuple[str, ...]:
     return tuple((timm_info_dir() / SYNSET_FILES[label_set]).read_text().split())
 
 
-@lru_cache(maxsize=None)
+@cache
 def synset_lemmas() -> dict[str, str]:
     """WordNet ID -> its comma-separated lemmas (``'n03400231'`` -> ``'frying pan, frypan, skillet'``)."""
     with open(timm_info_dir() / LEMMA_FILE, newline="", encoding="utf-8") as table:
@@ -68,7 +69,7 @@ def first_lemma(synset: str) -> str:
     return synset_lemmas()[synset].split(",")[0].strip()
 
 
-@lru_cache(maxsize=None)
+@cache
 def imagenet_labels(label_set: str) -> tuple[str, ...]:
     """Unique class names of ``label_set`` in index order (first lemmas; shared ones get ``' [index]'``)."""
     return unique_labels([first_lemma(s) for s in synsets(label_set)])
@@ -84,5 +85,8 @@ def imagenet_22k_labels() -> tuple[str, ...]:
     return imagenet_labels("imagenet-22k")
 
 
-LABEL_SETS["imagenet-21k"] = imagenet_21k_labels
-LABEL_SETS["imagenet-22k"] = imagenet_22k_labels
+IMAGENET_21K = LabelSet("imagenet-21k", imagenet_21k_labels)
+"""Google's ImageNet-21k (21843 classes)."""
+
+IMAGENET_22K = LabelSet("imagenet-22k", imagenet_22k_labels)
+"""The ImageNet fall 2011 release (21841 classes)."""

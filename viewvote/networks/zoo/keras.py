@@ -48,7 +48,6 @@ the tests against torchvision's list).
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 from dataclasses import dataclass
@@ -59,174 +58,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ...errors import ViewvoteError, WeightsUnavailableError
+from ..._extras import require
+from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
+from ..labels import IMAGENET_1K
 from ..preprocess import Preprocessing
-from ..registry import NetworkSpec, register_network
-from ..weights import WeightsSource, availability, check_weights_options, register_weights, resolve_weights
-
-EXTRA_HINT = "needs extra: pip install 'viewvote[keras]'"
+from ..registry import register_networks
+from ..spec import NetworkSpec
+from ..weights import Weights, WeightsSource, check_weights_options, resolve_weights
 
 #: ``keras.applications.imagenet_utils`` constants, per mode.
 CAFFE_MEAN_BGR = (103.939, 116.779, 123.68)
 TORCH_MEAN = (0.485, 0.456, 0.406)
 TORCH_STD = (0.229, 0.224, 0.225)
-
-
-@dataclass(frozen=True)
-class KerasEntry:
-    """One ``keras.applications`` network.
-
-    Attributes
-    ----------
-    application : str
-        Constructor in ``keras.applications`` (``'ResNet50'``); also the display name.
-    module : str
-        Its module in ``keras.applications`` (``'resnet'``), whose ``preprocess_input`` it uses.
-    mode : {'caffe', 'tf', 'torch'}
-        The module's ``preprocess_input`` mode.
-    input_size : int
-    num_params : int
-    weights_file : str
-        The ImageNet weights file Keras caches in ``$KERAS_HOME/models/``.
-    url : str
-        Where Keras downloads it from.
-    file_hash : str or None
-        Keras's MD5 of the file (checked on download), where Keras has one.
-    """
-
-    application: str
-    module: str
-    mode: str
-    input_size: int
-    num_params: int
-    weights_file: str
-    url: str
-    file_hash: str | None = None
-
-    @property
-    def name(self) -> str:
-        return "keras_" + self.application.lower()
-
-
-_BASE = "https://storage.googleapis.com/tensorflow/keras-applications/"
-_T = "_weights_tf_dim_ordering_tf_kernels.h5"
-
-
-def _entry(application: str, module: str, mode: str, size: int, params: int, file: str, folder: str,
-           file_hash: str | None = None, remote: str | None = None) -> KerasEntry:
-    return KerasEntry(application, module, mode, size, params, file, f"{_BASE}{folder}/{remote or file}", file_hash)
-
-
-KERAS_NETWORKS: tuple[KerasEntry, ...] = (
-    _entry("Xception", "xception", "tf", 299, 22_910_480, "xception" + _T, "xception", "0a58e3b7378bc2990ea3b43d5981f1f6"),
-    _entry("VGG16", "vgg16", "caffe", 224, 138_357_544, "vgg16" + _T, "vgg16", "64373286793e3c8b2b4e3219cbf3544b"),
-    _entry("VGG19", "vgg19", "caffe", 224, 143_667_240, "vgg19" + _T, "vgg19", "cbe5617147190e668d6c5d5026f83318"),
-    _entry("ResNet50", "resnet", "caffe", 224, 25_636_712, "resnet50" + _T, "resnet", "2cb95161c43110f7111970584f804107"),
-    _entry("ResNet101", "resnet", "caffe", 224, 44_707_176, "resnet101" + _T, "resnet", "f1aeb4b969a6efcfb50fad2f0c20cfc5"),
-    _entry("ResNet152", "resnet", "caffe", 224, 60_419_944, "resnet152" + _T, "resnet", "100835be76be38e30d865e96f2aaae62"),
-    _entry("ResNet50V2", "resnet_v2", "tf", 224, 25_613_800, "resnet50v2" + _T, "resnet", "3ef43a0b657b3be2300d5770ece849e0"),
-    _entry("ResNet101V2", "resnet_v2", "tf", 224, 44_675_560, "resnet101v2" + _T, "resnet", "6343647c601c52e1368623803854d971"),
-    _entry("ResNet152V2", "resnet_v2", "tf", 224, 60_380_648, "resnet152v2" + _T, "resnet", "a49b44d1979771252814e80f8ec446f9"),
-    _entry("InceptionV3", "inception_v3", "tf", 299, 23_851_784, "inception_v3" + _T, "inception_v3",
-           "9a0d58056eeedaa3f26cb7ebd46da564"),
-    _entry("InceptionResNetV2", "inception_resnet_v2", "tf", 299, 55_873_736, "inception_resnet_v2" + _T, "inception_resnet_v2",
-           "e693bd0210a403b3192acc6073ad2e96"),
-    _entry("MobileNet", "mobilenet", "tf", 224, 4_253_864, "mobilenet_1_0_224_tf.h5", "mobilenet"),
-    _entry("MobileNetV2", "mobilenet_v2", "tf", 224, 3_538_984, "mobilenet_v2" + _T[:-3] + "_1.0_224.h5", "mobilenet_v2"),
-    _entry("DenseNet121", "densenet", "torch", 224, 8_062_504, "densenet121" + _T, "densenet",
-           "9d60b8095a5708f2dcce2bca79d332c7"),
-    _entry("DenseNet169", "densenet", "torch", 224, 14_307_880, "densenet169" + _T, "densenet",
-           "d699b8f76981ab1b30698df4c175e90b"),
-    _entry("DenseNet201", "densenet", "torch", 224, 20_242_984, "densenet201" + _T, "densenet",
-           "1ceb130c1ea1b78c3bf6114dbdfd8807"),
-    _entry("NASNetMobile", "nasnet", "tf", 224, 5_326_716, "nasnet_mobile.h5", "nasnet", "020fb642bf7360b370c678b08e0adf61",
-           remote="NASNet-mobile.h5"),
-    _entry("NASNetLarge", "nasnet", "tf", 331, 88_949_818, "nasnet_large.h5", "nasnet", "11577c9a518f0070763c2b964a382f17",
-           remote="NASNet-large.h5"),
-)
-
-
-def keras_preprocess(images: NDArray[np.uint8], mode: str) -> NDArray[np.float32]:
-    """``keras.applications.imagenet_utils.preprocess_input`` in numpy, channels last.
-
-    Parameters
-    ----------
-    images : (B, S, S, 3) uint8
-        RGB images.
-    mode : {'caffe', 'tf', 'torch'}
-
-    Returns
-    -------
-    (B, S, S, 3) float32
-        BGR for ``'caffe'``, RGB otherwise.
-    """
-    x = images.astype(np.float32)
-    if mode == "tf":
-        x /= np.float32(127.5)
-        x -= np.float32(1.0)
-        return x
-    if mode == "torch":
-        x /= np.float32(255.0)
-        x -= np.asarray(TORCH_MEAN, np.float32)
-        x /= np.asarray(TORCH_STD, np.float32)
-        return x
-    if mode == "caffe":
-        x = np.ascontiguousarray(x[..., ::-1])
-        x -= np.asarray(CAFFE_MEAN_BGR, np.float32)
-        return x
-    raise ValueError(f"unknown Keras preprocessing mode {mode!r}; use 'caffe', 'tf' or 'torch'")
-
-
-def spec_preprocessing(entry: KerasEntry) -> Preprocessing:
-    """The resize policy and the per-mode normalisation written as [0, 1] RGB mean / std.
-
-    The runner normalises with :func:`keras_preprocess`; the mean / std here describe the same
-    values per RGB channel (``'caffe'``: ``x - mean`` in 0-255 units, i.e. mean / 255 and
-    std 1 / 255; its BGR order is not expressible and is applied by the runner).
-    """
-    if entry.mode == "tf":
-        mean, std = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
-    elif entry.mode == "torch":
-        mean, std = TORCH_MEAN, TORCH_STD
-    else:
-        bgr = CAFFE_MEAN_BGR
-        mean, std = (bgr[2] / 255, bgr[1] / 255, bgr[0] / 255), (1 / 255,) * 3
-    return Preprocessing(entry.input_size, crop_pct=1.0, interpolation="nearest", mean=mean, std=std)
-
-
-# ---------------------------------------------------------------- importing keras
-
-
-def keras_available() -> bool:
-    """Whether the ``keras`` package is installed (without importing it)."""
-    return importlib.util.find_spec("keras") is not None
-
-
-def import_keras() -> Any:
-    """Import Keras 3 on the torch backend.
-
-    Sets ``KERAS_BACKEND=torch`` unless it is set already.
-
-    Raises
-    ------
-    ViewvoteError
-        keras is not installed, ``KERAS_BACKEND`` names another backend, or keras was already
-        imported with another backend.
-    """
-    backend = os.environ.get("KERAS_BACKEND", "").strip()
-    if "keras" not in sys.modules and backend not in ("", "torch"):
-        raise ViewvoteError(f"KERAS_BACKEND={backend!r}: viewvote's Keras networks run on the torch backend; "
-                            "unset KERAS_BACKEND or set it to 'torch'")
-    os.environ.setdefault("KERAS_BACKEND", "torch")
-    if not keras_available():
-        raise ViewvoteError(f"Keras networks {EXTRA_HINT}")
-    import keras
-
-    active = keras.backend.backend()
-    if active != "torch":
-        raise ViewvoteError(f"keras was already imported with the {active!r} backend; viewvote's Keras networks "
-                            "need KERAS_BACKEND=torch set before keras is first imported")
-    return keras
 
 
 # ---------------------------------------------------------------- weights
@@ -287,14 +130,151 @@ class KerasWeights(WeightsSource):
         return "copy it there (keras.applications puts it there itself)"
 
 
-def weights_source(entry: KerasEntry) -> KerasWeights:
-    """Where the ImageNet weights of ``entry`` come from."""
-    return KerasWeights(network=entry.name, url=entry.url, weights_file=entry.weights_file, file_hash=entry.file_hash)
+
+@dataclass(frozen=True)
+class KerasEntry:
+    """One ``keras.applications`` network.
+
+    Attributes
+    ----------
+    application : str
+        Constructor in ``keras.applications`` (``'ResNet50'``); also the display name.
+    module : str
+        Its module in ``keras.applications`` (``'resnet'``), whose ``preprocess_input`` it uses.
+    mode : {'caffe', 'tf', 'torch'}
+        The module's ``preprocess_input`` mode.
+    input_size : int
+    num_params : int
+    weights : KerasWeights
+        Its ImageNet weights: the file Keras caches in ``$KERAS_HOME/models/``, where Keras
+        downloads it from and Keras's MD5 of it (checked on download), where Keras has one.
+    """
+
+    application: str
+    module: str
+    mode: str
+    input_size: int
+    num_params: int
+    weights: KerasWeights
+
+    @property
+    def name(self) -> str:
+        return "keras_" + self.application.lower()
 
 
-def keras_availability(source: KerasWeights) -> str:
-    """The missing extra, else ``'present'``, ``'would download'`` or ``'missing (offline): FILE'``."""
-    return EXTRA_HINT if not keras_available() else availability(source)
+_BASE = "https://storage.googleapis.com/tensorflow/keras-applications/"
+_T = "_weights_tf_dim_ordering_tf_kernels.h5"
+
+
+def _entry(application: str, module: str, mode: str, size: int, params: int, file: str, folder: str,
+           file_hash: str | None = None, remote: str | None = None) -> KerasEntry:
+    weights = KerasWeights(f"keras_{application.lower()}", f"{_BASE}{folder}/{remote or file}", file, file_hash)
+    return KerasEntry(application, module, mode, size, params, weights)
+
+
+KERAS_NETWORKS: tuple[KerasEntry, ...] = (
+    _entry("Xception", "xception", "tf", 299, 22_910_480, "xception" + _T, "xception", "0a58e3b7378bc2990ea3b43d5981f1f6"),
+    _entry("VGG16", "vgg16", "caffe", 224, 138_357_544, "vgg16" + _T, "vgg16", "64373286793e3c8b2b4e3219cbf3544b"),
+    _entry("VGG19", "vgg19", "caffe", 224, 143_667_240, "vgg19" + _T, "vgg19", "cbe5617147190e668d6c5d5026f83318"),
+    _entry("ResNet50", "resnet", "caffe", 224, 25_636_712, "resnet50" + _T, "resnet", "2cb95161c43110f7111970584f804107"),
+    _entry("ResNet101", "resnet", "caffe", 224, 44_707_176, "resnet101" + _T, "resnet", "f1aeb4b969a6efcfb50fad2f0c20cfc5"),
+    _entry("ResNet152", "resnet", "caffe", 224, 60_419_944, "resnet152" + _T, "resnet", "100835be76be38e30d865e96f2aaae62"),
+    _entry("ResNet50V2", "resnet_v2", "tf", 224, 25_613_800, "resnet50v2" + _T, "resnet", "3ef43a0b657b3be2300d5770ece849e0"),
+    _entry("ResNet101V2", "resnet_v2", "tf", 224, 44_675_560, "resnet101v2" + _T, "resnet", "6343647c601c52e1368623803854d971"),
+    _entry("ResNet152V2", "resnet_v2", "tf", 224, 60_380_648, "resnet152v2" + _T, "resnet", "a49b44d1979771252814e80f8ec446f9"),
+    _entry("InceptionV3", "inception_v3", "tf", 299, 23_851_784, "inception_v3" + _T, "inception_v3",
+           "9a0d58056eeedaa3f26cb7ebd46da564"),
+    _entry("InceptionResNetV2", "inception_resnet_v2", "tf", 299, 55_873_736, "inception_resnet_v2" + _T, "inception_resnet_v2",
+           "e693bd0210a403b3192acc6073ad2e96"),
+    _entry("MobileNet", "mobilenet", "tf", 224, 4_253_864, "mobilenet_1_0_224_tf.h5", "mobilenet"),
+    _entry("MobileNetV2", "mobilenet_v2", "tf", 224, 3_538_984, "mobilenet_v2" + _T[:-3] + "_1.0_224.h5", "mobilenet_v2"),
+    _entry("DenseNet121", "densenet", "torch", 224, 8_062_504, "densenet121" + _T, "densenet",
+           "9d60b8095a5708f2dcce2bca79d332c7"),
+    _entry("DenseNet169", "densenet", "torch", 224, 14_307_880, "densenet169" + _T, "densenet",
+           "d699b8f76981ab1b30698df4c175e90b"),
+    _entry("DenseNet201", "densenet", "torch", 224, 20_242_984, "densenet201" + _T, "densenet",
+           "1ceb130c1ea1b78c3bf6114dbdfd8807"),
+    _entry("NASNetMobile", "nasnet", "tf", 224, 5_326_716, "nasnet_mobile.h5", "nasnet", "020fb642bf7360b370c678b08e0adf61",
+           remote="NASNet-mobile.h5"),
+    _entry("NASNetLarge", "nasnet", "tf", 331, 88_949_818, "nasnet_large.h5", "nasnet", "11577c9a518f0070763c2b964a382f17",
+           remote="NASNet-large.h5"),
+)
+
+
+def keras_preprocess(images: NDArray[np.uint8], mode: str) -> NDArray[np.float32]:
+    """``keras.applications.imagenet_utils.preprocess_input`` in numpy, channels last.
+
+    Parameters
+    ----------
+    images : (B, S, S, 3) uint8
+        RGB images.
+    mode : {'caffe', 'tf', 'torch'}
+
+    Returns
+    -------
+    (B, S, S, 3) float32
+        BGR for ``'caffe'``, RGB otherwise.
+    """
+    x = images.astype(np.float32)
+    if mode == "tf":
+        x /= np.float32(127.5)
+        x -= np.float32(1.0)
+        return x
+    if mode == "torch":
+        x /= np.float32(255.0)
+        x -= np.asarray(TORCH_MEAN, np.float32)
+        x /= np.asarray(TORCH_STD, np.float32)
+        return x
+    if mode == "caffe":
+        x = np.ascontiguousarray(x[..., ::-1])
+        x -= np.asarray(CAFFE_MEAN_BGR, np.float32)
+        return x
+    raise SettingsError(f"unknown Keras preprocessing mode {mode!r}; use 'caffe', 'tf' or 'torch'")
+
+
+def spec_preprocessing(entry: KerasEntry) -> Preprocessing:
+    """The resize policy and the per-mode normalisation written as [0, 1] RGB mean / std.
+
+    The runner normalises with :func:`keras_preprocess`; the mean / std here describe the same
+    values per RGB channel (``'caffe'``: ``x - mean`` in 0-255 units, i.e. mean / 255 and
+    std 1 / 255; its BGR order is not expressible and is applied by the runner).
+    """
+    if entry.mode == "tf":
+        mean, std = (0.5, 0.5, 0.5), (0.5, 0.5, 0.5)
+    elif entry.mode == "torch":
+        mean, std = TORCH_MEAN, TORCH_STD
+    else:
+        bgr = CAFFE_MEAN_BGR
+        mean, std = (bgr[2] / 255, bgr[1] / 255, bgr[0] / 255), (1 / 255,) * 3
+    return Preprocessing(entry.input_size, crop_pct=1.0, interpolation="nearest", mean=mean, std=std)
+
+
+# ---------------------------------------------------------------- importing keras
+
+
+def import_keras() -> Any:
+    """Import Keras 3 on the torch backend.
+
+    Sets ``KERAS_BACKEND=torch`` unless it is set already.
+
+    Raises
+    ------
+    MissingExtraError
+        keras is not installed (the message names the extra).
+    ViewvoteError
+        ``KERAS_BACKEND`` names another backend, or keras was already imported with another backend.
+    """
+    backend = os.environ.get("KERAS_BACKEND", "").strip()
+    if "keras" not in sys.modules and backend not in ("", "torch"):
+        raise ViewvoteError(f"KERAS_BACKEND={backend!r}: viewvote's Keras networks run on the torch backend; "
+                            "unset KERAS_BACKEND or set it to 'torch'")
+    os.environ.setdefault("KERAS_BACKEND", "torch")
+    keras = require("keras", "keras", "Keras networks")
+    active = keras.backend.backend()
+    if active != "torch":
+        raise ViewvoteError(f"keras was already imported with the {active!r} backend; viewvote's Keras networks "
+                            "need KERAS_BACKEND=torch set before keras is first imported")
+    return keras
 
 
 def load_keras_weights(model: Any, path: str | os.PathLike[str], entry: KerasEntry) -> Any:
@@ -310,15 +290,12 @@ def load_keras_weights(model: Any, path: str | os.PathLike[str], entry: KerasEnt
     return model
 
 
-def build_keras_model(entry: KerasEntry, source: KerasWeights | None = None, weights_path: str | None = None,
-                      random_weights: bool = False) -> Any:
+def build_keras_model(entry: KerasEntry, weights_path: str | None = None, random_weights: bool = False) -> Any:
     """The Keras model of ``entry`` with logits out, and its weights unless ``random_weights``.
 
     Parameters
     ----------
     entry : KerasEntry
-    source : KerasWeights, optional
-        Where the ImageNet weights come from; default :func:`weights_source`.
     weights_path : str, optional
         A Keras weights file (``.h5`` as Keras caches them, or ``.weights.h5``) to use instead.
     random_weights : bool
@@ -336,7 +313,7 @@ def build_keras_model(entry: KerasEntry, source: KerasWeights | None = None, wei
     """
     check_weights_options(weights_path, random_weights, entry.name)
     keras = import_keras()
-    path = None if random_weights else resolve_weights(source or weights_source(entry), weights_path)
+    path = None if random_weights else resolve_weights(entry.weights, weights_path)
     model = getattr(keras.applications, entry.application)(weights=None, classifier_activation=None)
     if path is not None:
         load_keras_weights(model, path, entry)
@@ -385,29 +362,18 @@ class KerasRunner:
         return torch.softmax(logits.float(), dim=1).cpu().numpy()
 
 
-def _build(entry: KerasEntry, source: KerasWeights, weights_path: str | None, *, random_weights: bool = False) -> KerasRunner:
+def _build(entry: KerasEntry, weights_path: str | None, *, random_weights: bool = False) -> KerasRunner:
     """``NetworkSpec.build`` of a Keras entry: a :class:`KerasRunner`; ``random_weights=True`` skips the weights."""
-    return KerasRunner(build_keras_model(entry, source, weights_path, random_weights), entry.mode)
+    return KerasRunner(build_keras_model(entry, weights_path, random_weights), entry.mode)
 
 
-def _register(entry: KerasEntry) -> NetworkSpec:
-    source = register_weights(weights_source(entry))
-    return register_network(NetworkSpec(
-        name=entry.name,
-        display_name=entry.application,
-        source=f"keras.applications.{entry.module}",
-        preprocessing=spec_preprocessing(entry),
-        label_set="imagenet-1k",
-        num_classes=1000,
-        num_params=entry.num_params,
-        dataset="ImageNet-1k",
-        weights_id=entry.weights_file,
-        build=partial(_build, entry, source),
-        weights_hint=f"{EXTRA_HINT.removeprefix('needs extra: ')}; then {source.hint}",
-        extra="keras",
-        availability=partial(keras_availability, source),
-    ))
+def spec_of(entry: KerasEntry) -> NetworkSpec:
+    """The registry entry of ``entry`` (extra ``'keras'``)."""
+    return NetworkSpec(
+        name=entry.name, display_name=entry.application, source=f"keras.applications.{entry.module}",
+        preprocessing=spec_preprocessing(entry), classes=IMAGENET_1K, num_classes=1000, num_params=entry.num_params,
+        dataset="ImageNet-1k", weights=Weights(entry.weights.file_name, entry.weights), build=partial(_build, entry),
+        extra="keras")
 
 
-for _entry_ in KERAS_NETWORKS:
-    _register(_entry_)
+register_networks(spec_of(entry) for entry in KERAS_NETWORKS)

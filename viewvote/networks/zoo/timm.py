@@ -20,11 +20,14 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from . import imagenet21k  # noqa: F401  (registers the 'imagenet-21k' and 'imagenet-22k' label sets)
-from ..labels import get_labels
+from ..._extras import available
+from ...errors import ViewvoteError
+from ..labels import IMAGENET_1K, LabelSet
 from ..preprocess import Preprocessing
-from ..registry import NetworkSpec, register_network
-from ..weights import HfHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ..registry import register_networks
+from ..spec import NetworkSpec
+from ..weights import HfHubWeights, Weights, check_weights_options, load_weights, resolve_weights
+from .imagenet21k import IMAGENET_21K, IMAGENET_22K
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,7 @@ class TimmEntry:
     Attributes
     ----------
     display_name : str
-    label_set : str
+    classes : LabelSet
     dataset : str
         Training data of the weights.
     num_params : int
@@ -42,17 +45,17 @@ class TimmEntry:
     """
 
     display_name: str
-    label_set: str
+    classes: LabelSet
     dataset: str
     num_params: int
 
 
 TIMM_MODELS: dict[str, TimmEntry] = {
-    "resnetv2_50x1_bit.goog_in21k": TimmEntry("BiT-M R50x1 (ImageNet-21k)", "imagenet-21k", "ImageNet-21k", 68_256_659),
-    "convnext_tiny.fb_in22k": TimmEntry("ConvNeXt-T (ImageNet-22k)", "imagenet-22k", "ImageNet-22k", 44_615_857),
-    "convnext_tiny.fb_in22k_ft_in1k": TimmEntry("ConvNeXt-T (22k, fine-tuned 1k)", "imagenet-1k",
+    "resnetv2_50x1_bit.goog_in21k": TimmEntry("BiT-M R50x1 (ImageNet-21k)", IMAGENET_21K, "ImageNet-21k", 68_256_659),
+    "convnext_tiny.fb_in22k": TimmEntry("ConvNeXt-T (ImageNet-22k)", IMAGENET_22K, "ImageNet-22k", 44_615_857),
+    "convnext_tiny.fb_in22k_ft_in1k": TimmEntry("ConvNeXt-T (22k, fine-tuned 1k)", IMAGENET_1K,
                                                 "ImageNet-22k, fine-tuned on ImageNet-1k", 28_589_128),
-    "deit_small_patch16_224.fb_in1k": TimmEntry("DeiT-S", "imagenet-1k", "ImageNet-1k", 22_050_664),
+    "deit_small_patch16_224.fb_in1k": TimmEntry("DeiT-S", IMAGENET_1K, "ImageNet-1k", 22_050_664),
 }
 
 
@@ -62,7 +65,7 @@ def pretrained_cfg(name: str) -> dict[str, Any]:
 
     cfg = get_pretrained_cfg(name)
     if cfg is None:
-        raise ValueError(f"timm has no pretrained config {name!r}")
+        raise ViewvoteError(f"timm has no pretrained config {name!r}")
     return cfg.to_dict()
 
 
@@ -74,7 +77,7 @@ def preprocessing_of(cfg: dict[str, Any]) -> Preprocessing:
 
     Raises
     ------
-    ValueError
+    ViewvoteError
         A crop mode other than ``'center'`` or a non-square input.
     """
     from timm.data import resolve_data_config
@@ -82,12 +85,12 @@ def preprocessing_of(cfg: dict[str, Any]) -> Preprocessing:
     config = resolve_data_config(pretrained_cfg=cfg)
     _, height, width = config["input_size"]
     if config.get("crop_mode", "center") != "center" or height != width:
-        raise ValueError(f"{cfg.get('architecture')}: only square centre crops are supported, got {config}")
+        raise ViewvoteError(f"{cfg.get('architecture')}: only square centre crops are supported, got {config}")
     resize = math.floor(height / config["crop_pct"])
     pre = Preprocessing(height, crop_pct=height / resize, interpolation=config["interpolation"],
                         mean=tuple(config["mean"]), std=tuple(config["std"]))
     if pre.resize_size != resize:
-        raise ValueError(f"{cfg.get('architecture')}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
+        raise ViewvoteError(f"{cfg.get('architecture')}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
     return pre
 
 
@@ -95,7 +98,7 @@ def hub_source(name: str, cfg: dict[str, Any]) -> HfHubWeights:
     """Where timm's ``pretrained=True`` gets the weights of ``name``: its hub repository."""
     hub_id = cfg.get("hf_hub_id")
     if not hub_id:
-        raise ValueError(f"{name}: timm has no Hugging Face hub weights for it")
+        raise ViewvoteError(f"{name}: timm has no Hugging Face hub weights for it")
     repo_id, _, revision = hub_id.partition("@")
     file_names = (cfg["hf_hub_filename"],) if cfg.get("hf_hub_filename") else ("model.safetensors", "pytorch_model.bin")
     return HfHubWeights(network=name, repo_id=repo_id, file_names=file_names, revision=revision or None)
@@ -119,35 +122,17 @@ def _build(name: str, source: HfHubWeights, weights_path: str | None, *, random_
     return model.eval()
 
 
-def _register(name: str, entry: TimmEntry) -> NetworkSpec:
+def spec_of(name: str, entry: TimmEntry) -> NetworkSpec:
+    """The registry entry of timm model ``name`` (``'architecture.tag'``), from its pretrained config."""
     cfg = pretrained_cfg(name)
-    if cfg["num_classes"] != len(get_labels(entry.label_set)):
-        raise ValueError(f"{name}: {cfg['num_classes']} classes, but {entry.label_set} has {len(get_labels(entry.label_set))}")
+    if cfg["num_classes"] != len(entry.classes.labels):
+        raise ViewvoteError(f"{name}: {cfg['num_classes']} classes, but {entry.classes.name} has {len(entry.classes.labels)}")
     source = hub_source(name, cfg)
-    register_weights(source)
-    return register_network(NetworkSpec(
-        name=name,
-        display_name=entry.display_name,
-        source="timm",
-        preprocessing=preprocessing_of(cfg),
-        label_set=entry.label_set,
-        num_classes=cfg["num_classes"],
-        num_params=entry.num_params,
-        dataset=entry.dataset,
-        weights_id=source.repo_id,
-        build=partial(_build, name, source),
-        weights_hint=source.hint,
-        availability=partial(availability, source),
-    ))
+    return NetworkSpec(
+        name=name, display_name=entry.display_name, source="timm", preprocessing=preprocessing_of(cfg), classes=entry.classes,
+        num_classes=cfg["num_classes"], num_params=entry.num_params, dataset=entry.dataset,
+        weights=Weights(source.repo_id, source), build=partial(_build, name, source))
 
 
-def _register_all() -> None:
-    try:
-        import timm  # noqa: F401
-    except ImportError:  # timm is a core dependency; without it these entries are just absent
-        return
-    for name, entry in TIMM_MODELS.items():
-        _register(name, entry)
-
-
-_register_all()
+if available("timm"):  # timm is a core dependency; without it these entries are just absent
+    register_networks(spec_of(name, entry) for name, entry in TIMM_MODELS.items())

@@ -21,10 +21,12 @@ import re
 from functools import partial
 from typing import Any
 
-from ..labels import imagenet_1k_labels, unique_labels
+from ...errors import ViewvoteError
+from ..labels import IMAGENET_1K, unique_labels
 from ..preprocess import Preprocessing
-from ..registry import NetworkSpec, register_network
-from ..weights import TorchHubWeights, availability, check_weights_options, load_weights, register_weights, resolve_weights
+from ..registry import register_networks
+from ..spec import NetworkSpec
+from ..weights import TorchHubWeights, Weights, check_weights_options, load_weights, resolve_weights
 
 TORCHVISION_MODELS: dict[str, str] = {  # torchvision model name: display name (the paper's Table 1 spelling where it has one)
     "resnet50": "ResNet50",
@@ -69,7 +71,7 @@ def preprocessing_of(weights: Any) -> Preprocessing:
 
     Raises
     ------
-    ValueError
+    ViewvoteError
         The transform cannot be expressed (non-square crop, unknown interpolation).
     """
     transform = weights.transforms()
@@ -78,7 +80,7 @@ def preprocessing_of(weights: Any) -> Preprocessing:
     pre = Preprocessing(crop, crop_pct=crop / resize, interpolation=interpolation,
                         mean=tuple(transform.mean), std=tuple(transform.std))
     if pre.resize_size != resize:
-        raise ValueError(f"{weights}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
+        raise ViewvoteError(f"{weights}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
     return pre
 
 
@@ -119,27 +121,16 @@ def _build(name: str, weights: Any, source: TorchHubWeights, weights_path: str |
     return model.eval()
 
 
-def _register(name: str, display_name: str) -> NetworkSpec:
+def spec_of(name: str, display_name: str) -> NetworkSpec:
+    """The registry entry of torchvision model ``name``, from its default weights' metadata."""
     weights = default_weights(name)
-    if unique_labels(weights.meta["categories"]) != imagenet_1k_labels():
-        raise ValueError(f"{weights}: its categories are not the imagenet-1k label set")
+    if unique_labels(weights.meta["categories"]) != IMAGENET_1K.labels:
+        raise ViewvoteError(f"{weights}: its categories are not the imagenet-1k label set")
     source = TorchHubWeights(network=name, url=weights.url)
-    register_weights(source)
-    return register_network(NetworkSpec(
-        name=name,
-        display_name=display_name,
-        source="torchvision",
-        preprocessing=preprocessing_of(weights),
-        label_set="imagenet-1k",
-        num_classes=len(weights.meta["categories"]),
-        num_params=int(weights.meta["num_params"]),
-        dataset="ImageNet-1k",
-        weights_id=source.file_name,
-        build=partial(_build, name, weights, source),
-        weights_hint=source.hint,
-        availability=partial(availability, source),
-    ))
+    return NetworkSpec(
+        name=name, display_name=display_name, source="torchvision", preprocessing=preprocessing_of(weights),
+        classes=IMAGENET_1K, num_classes=len(weights.meta["categories"]), num_params=int(weights.meta["num_params"]),
+        dataset="ImageNet-1k", weights=Weights(source.file_name, source), build=partial(_build, name, weights, source))
 
 
-for _name, _display_name in TORCHVISION_MODELS.items():
-    _register(_name, _display_name)
+register_networks(spec_of(name, display_name) for name, display_name in TORCHVISION_MODELS.items())

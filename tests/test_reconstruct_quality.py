@@ -36,7 +36,8 @@ def test_matches_brute_force_on_small_sets(seed):
     assert chamfer_distance(a, b, squared=True) == pytest.approx(chamfer_sq, rel=1e-12)
     assert fscore(a, b, 0.3) == pytest.approx((f, p, r), rel=1e-12)
     m = surface_metrics(a, b, 0.3)
-    assert (m.chamfer, m.chamfer_squared, m.precision, m.recall, m.fscore) == pytest.approx((chamfer, chamfer_sq, p, r, f), rel=1e-12)
+    measured = (m.chamfer, m.chamfer_squared, m.precision, m.recall, m.fscore)
+    assert measured == pytest.approx((chamfer, chamfer_sq, p, r, f), rel=1e-12)
     assert m.hausdorff == pytest.approx(max(_brute_nn(a, b).max(), _brute_nn(b, a).max()))
     assert (m.n_a, m.n_b) == (300, 211)
 
@@ -65,7 +66,7 @@ def test_plane_shifted_along_its_normal_by_a_known_distance():
     # a sampled square and its copy 2 mm above: every nearest neighbour is the twin (the others are farther)
     square = trimesh.Trimesh([[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]], [[0, 1, 2], [0, 2, 3]])
     a = sample_surface(square, 40_000, seed=0)
-    b = a + [0.0, 0.0, 0.002]
+    b = a + np.array([0.0, 0.0, 0.002])
     assert chamfer_distance(a, b) == pytest.approx(0.002, rel=1e-9)
     assert fscore(a, b, 0.0021) == (1.0, 1.0, 1.0)
     assert fscore(a, b, 0.0019)[0] == 0.0

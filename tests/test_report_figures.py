@@ -8,9 +8,14 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from viewvote import Predictions, ViewSphere
-from viewvote.report.figures import (AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap,
-                                       fooling_negatives_sheet, worst_views_sheet)
-from viewvote.evaluate.metrics import ThresholdSweep, best_threshold, sweep_exact, sweep_grid
+from viewvote.evaluate.sweep import ThresholdSweep, best_threshold, sweep_exact, sweep_grid
+from viewvote.report.figures import (
+    AccuracyCurveDisplay,
+    RatesCurveDisplay,
+    ViewSphereHeatmap,
+    fooling_negatives_sheet,
+    worst_views_sheet,
+)
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +165,7 @@ def test_worst_views_sheet_shows_the_lowest_scores_lowest_first():
 def test_fooling_negatives_sheet_shows_the_highest_scores_as_square_tiles():
     colours = _colours(5)
     sizes = [(40, 80), (100, 50), (64, 64), (30, 90), (120, 120)]
-    images = [_solid(c, h, w) for c, (h, w) in zip(colours, sizes)]
+    images = [_solid(c, h, w) for c, (h, w) in zip(colours, sizes, strict=True)]
     striped = np.concatenate([_solid((255, 0, 0), 30, 30), _solid((0, 200, 0), 30, 30), _solid((0, 0, 255), 30, 30)],
                              axis=1)  # wide: red | green | blue
     images.append(striped)

@@ -1,0 +1,255 @@
+"""The app's HTTP endpoints: each converts a request into calls of :class:`~viewvote.app.state.AppState`
+(and so of viewvote's API) and the answer into JSON, a file or a stream of server-sent events.
+
+Clients name samples, models, negative sets, jobs and runs only by id, never by path.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import FileResponse, Response, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from .. import __version__
+from ..errors import UnknownNameError, ViewvoteError
+from ..networks import get_network_spec, resolve_target, wordnet
+from ..networks import labels as label_module
+from ..render import RenderSettings
+from ..settings import DEFAULT_UP, LIGHTS, PROJECTIONS, UP_AXES
+from ..store import ResultStore
+from ..views import ViewSphere
+from .jobs import FINISHED, Job
+from .library import NotFoundError, check_id, new_id
+from .results import NoSuchDownloadError, clean, ref_of_run
+from .schemas import JobRequest, PreviewRequest, UpAxis, ViewsRequest
+from .state import DOWNLOADS, AppState, cameras, network_table
+from .uploads import UploadError, receive_to_file
+
+STATIC = Path(__file__).parent / "static"
+
+
+def install_routes(app: FastAPI, state: AppState) -> None:
+    """Add every endpoint (and the static files) to ``app``."""
+    _add_page_routes(app)
+    _add_model_routes(app, state)
+    _add_network_routes(app)
+    _add_job_routes(app, state)
+    _add_run_routes(app, state)
+
+
+def _add_page_routes(app: FastAPI) -> None:
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> FileResponse:
+        return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
+
+    @app.get("/api/health")
+    def health() -> dict[str, Any]:
+        return {"ok": True, "version": __version__}
+
+    @app.get("/api/config")
+    def config(request: Request) -> dict[str, Any]:
+        state: AppState = request.app.state.viewvote
+        limits = state.limits
+        return clean({"version": __version__, "up_axes": list(UP_AXES), "projections": list(PROJECTIONS), "lights": list(LIGHTS),
+                      "views": ViewSphere().to_dict(), "render": RenderSettings().to_dict(),
+                      "limits": {"max_upload_bytes": limits.upload.max_upload_bytes, "max_views": limits.max_views,
+                                 "max_image_size": limits.max_image_size, "max_networks": limits.max_networks,
+                                 "max_negative_images": limits.upload.max_negative_images,
+                                 "max_bootstrap": limits.max_bootstrap},
+                      "wordnet": wordnet.missing_reason() is None})
+
+
+async def _receive(request: Request, state: AppState) -> Path:
+    """The request body in a temporary file of the library (bounded by the upload limit)."""
+    limit = state.limits.upload.max_upload_bytes
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise UploadError(f"upload too large: {int(declared)} bytes (limit {limit} bytes)", 413)
+    tmp = state.library.tmp_dir / f"upload-{new_id()}"
+    await receive_to_file(request.stream(), tmp, limit)
+    return tmp
+
+
+def _add_model_routes(app: FastAPI, state: AppState) -> None:
+    @app.get("/api/models")
+    def list_models() -> dict[str, Any]:
+        return clean({"models": [m.to_dict() for m in state.library.list_models()]})
+
+    @app.post("/api/models", status_code=201)
+    async def upload_model(request: Request, name: str | None = None) -> dict[str, Any]:
+        """The body is the file itself: a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, OBJ or point cloud."""
+        tmp = await _receive(request, state)
+        entry = await run_in_threadpool(state.library.add_model, tmp, name)
+        return clean(entry.to_dict())
+
+    @app.get("/api/models/{model_id}")
+    def get_model(model_id: str) -> dict[str, Any]:
+        return clean(state.library.get_model(model_id).to_dict())
+
+    @app.get("/api/models/{model_id}/preview.glb")
+    def preview_glb(model_id: str, up: UpAxis = DEFAULT_UP) -> FileResponse:
+        entry = state.library.get_model(model_id)
+        return FileResponse(state.library.preview_glb(entry, up), media_type="model/gltf-binary")
+
+    @app.post("/api/views")
+    def views(request: ViewsRequest) -> dict[str, Any]:
+        return cameras(request.views.sphere(state.limits.max_views))
+
+    @app.post("/api/preview")
+    def preview(request: PreviewRequest) -> dict[str, Any]:
+        return clean(state.preview(request))
+
+    @app.get("/api/negatives")
+    def list_negatives() -> dict[str, Any]:
+        return {"sets": [s.to_dict() for s in state.library.list_negative_sets()]}
+
+    @app.post("/api/negatives", status_code=201)
+    async def new_negatives(request: Request, name: str | None = None) -> dict[str, Any]:
+        """The body is one image (PNG, JPEG, WebP, BMP) or a zip of images; makes a new set."""
+        tmp = await _receive(request, state)
+        entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, None)
+        return {**entry.to_dict(), "skipped": skipped}
+
+    @app.post("/api/negatives/{set_id}")
+    async def add_negatives(set_id: str, request: Request, name: str | None = None) -> dict[str, Any]:
+        """Add one image or a zip of images to the set ``set_id``."""
+        state.library.get_negative_set(set_id)
+        tmp = await _receive(request, state)
+        entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, set_id)
+        return {**entry.to_dict(), "skipped": skipped}
+
+
+def _add_network_routes(app: FastAPI) -> None:
+    @app.get("/api/networks")
+    def networks() -> dict[str, Any]:
+        return clean({"networks": list(network_table())})
+
+    @app.get("/api/networks/{name}/labels")
+    def labels(name: str) -> dict[str, Any]:
+        spec = _spec_or_404(name)
+        hierarchy = label_module.has_wnids(spec.label_set) and wordnet.missing_reason() is None
+        return {"network": spec.name, "label_set": spec.label_set, "labels": list(spec.labels), "hierarchy": hierarchy}
+
+    @app.get("/api/targets")
+    def targets(network: str, target: str) -> dict[str, Any]:
+        """What ``target`` resolves to in ``network``'s labels (exact, WNID, synonym or hyponym matches)."""
+        spec = _spec_or_404(network)
+        if len(target) > 500:
+            raise UploadError("target too long (limit 500 characters)")
+        describe = getattr(label_module, "describe_target", None)
+        try:
+            if describe is not None:
+                return clean({"ok": True, **describe(target, spec.labels, spec.label_set)})
+            indices = resolve_target(target, spec.labels)
+        except ViewvoteError as exc:  # an answer, not a failure: the page shows it while typing
+            return {"ok": False, "target": target, "error": str(exc)}
+        return {"ok": True, "target": target, "indices": indices, "classes": [spec.labels[i] for i in indices], "matches": []}
+
+
+def _spec_or_404(name: str) -> Any:
+    try:
+        return get_network_spec(name)
+    except UnknownNameError as exc:
+        raise NotFoundError(str(exc)) from None
+
+
+def _add_job_routes(app: FastAPI, state: AppState) -> None:
+    @app.post("/api/jobs", status_code=202)
+    def submit(request: JobRequest) -> dict[str, Any]:
+        payload, entry = state.payload(request)
+        kind = "evaluate" if payload.is_evaluation else "classify"
+        title = f"{kind} {entry.name} with {', '.join(payload.networks)}"
+        return state.job_json(state.jobs.submit(title, request.model_dump(), payload))
+
+    @app.get("/api/jobs")
+    def list_jobs() -> dict[str, Any]:
+        return {"jobs": [state.job_json(j) for j in state.jobs.list()]}
+
+    @app.get("/api/jobs/{job_id}")
+    def get_job(job_id: str) -> dict[str, Any]:
+        return state.job_json(state.jobs.get(job_id))
+
+    @app.delete("/api/jobs/{job_id}")
+    def cancel_job(job_id: str) -> dict[str, Any]:
+        return state.job_json(state.jobs.cancel(job_id))
+
+    @app.get("/api/jobs/{job_id}/events")
+    async def job_events(job_id: str) -> StreamingResponse:
+        """Server-sent events: one ``job`` event per change, until the job has finished."""
+        job = state.jobs.get(job_id)
+        return StreamingResponse(_job_stream(state, job), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+    @app.get("/api/jobs/{job_id}/result")
+    def job_result(job_id: str) -> dict[str, Any]:
+        job = state.done_job(job_id)
+        result = state.results.result(job.result)
+        return {**result, "downloads": state.job_json(job)["downloads"]}
+
+    @app.get("/api/jobs/{job_id}/download/{what}")
+    def job_download(job_id: str, what: str) -> Response:
+        job = state.done_job(job_id)
+        return _download(state, job.result, what, job.result.get("id") or job_id[:12])
+
+
+async def _job_stream(state: AppState, job: Job) -> AsyncIterator[str]:
+    last, ticks = -1, 0
+    while True:
+        data = state.job_json(job)
+        if data["version"] != last:
+            last = data["version"]
+            yield f"event: job\ndata: {json.dumps(data)}\n\n"
+        if data["status"] in FINISHED:
+            return
+        ticks += 1
+        if ticks % 60 == 0:
+            yield ": keep-alive\n\n"
+        await asyncio.sleep(0.25)
+
+
+def _download(state: AppState, ref: dict[str, Any], what: str, stem: str) -> Response:
+    if what not in DOWNLOADS:
+        raise NoSuchDownloadError(f"unknown download {what[:40]!r}; use one of {', '.join(DOWNLOADS)}")
+    data, media_type = state.results.download(ref, what)
+    name = f"viewvote-{stem}-{what}"
+    return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+
+def _add_run_routes(app: FastAPI, state: AppState) -> None:
+    def ref(run_id: str) -> dict[str, Any]:
+        check_id(run_id, "run")
+        with ResultStore(state.store_path) as store:
+            return ref_of_run(store, run_id)
+
+    @app.get("/api/runs")
+    def runs() -> dict[str, Any]:
+        return {"runs": state.runs()}
+
+    @app.get("/api/runs/{run_id}")
+    def run(run_id: str) -> dict[str, Any]:
+        reference = ref(run_id)
+        return {**state.results.result(reference), "downloads": state.run_links(run_id, reference)}
+
+    @app.get("/api/runs/{run_id}/download/{what}")
+    def run_download(run_id: str, what: str) -> Response:
+        return _download(state, ref(run_id), what, run_id)
+
+    @app.get("/api/runs/{run_id}/images/{index}")
+    def run_image(run_id: str, index: int) -> Response:
+        check_id(run_id, "run")
+        return Response(state.results.image_png(run_id, index), media_type="image/png",
+                        headers={"Cache-Control": "max-age=86400, immutable"})
+

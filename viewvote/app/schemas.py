@@ -1,0 +1,165 @@
+"""The app's request models and limits.
+
+:data:`ViewParams` and :data:`RenderParams` are derived from the settings dataclasses
+(:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`): one field per
+dataclass field that its :func:`viewvote.settings.setting` exposes to the app, with the same
+name, default, description, choices (``Literal``) and bounds, so that a new setting reaches the
+app's API without a copy here. Every model forbids unknown fields.
+"""
+
+from __future__ import annotations
+
+import typing
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from ..render import RenderSettings
+from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UP_AXES, option_of, settings_fields
+from ..views import ViewSphere
+from .uploads import UploadError, UploadLimits
+
+if TYPE_CHECKING:  # mypy: a str; pydantic (at run time): exactly the axes of UP_AXES
+    UpAxis = str
+else:
+    UpAxis = Literal[UP_AXES]
+
+
+@dataclass(frozen=True)
+class AppLimits:
+    """Bounds on uploads and jobs (all configurable through :func:`create_app`).
+
+    Attributes
+    ----------
+    upload : UploadLimits
+        Body size, zip entries and inflated size, compression ratio, negative images.
+    max_views : int
+        Most views of one job's view sphere.
+    max_image_size : int
+        Largest render size, pixels.
+    max_networks : int
+        Most networks in one job.
+    max_pending_jobs : int
+        Most jobs waiting at once.
+    max_preview_views : int
+        Most views a live preview renders.
+    max_bootstrap : int
+        Most bootstrap replicates per network.
+    """
+
+    upload: UploadLimits = field(default_factory=UploadLimits)
+    max_views: int = 5000
+    max_image_size: int = 1024
+    max_networks: int = 8
+    max_pending_jobs: int = 16
+    max_preview_views: int = 12
+    max_bootstrap: int = 2000
+
+
+
+# -- request models derived from the settings dataclasses ----------------------------------------------
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def settings_model(cls: type, base: type[_Strict], doc: str) -> Any:
+    """A pydantic model (named ``base`` without its underscore) with the app's fields of settings dataclass ``cls``.
+
+    Parameters
+    ----------
+    cls : dataclass type
+        Fields declared with :func:`viewvote.settings.setting`; those with ``app=False`` are left out.
+    base : type
+        The model's base class (its methods, e.g. the conversion back to ``cls``).
+    doc : str
+        The model's docstring (its description in the OpenAPI schema).
+
+    Returns
+    -------
+    type of BaseModel
+        One field per app field: the dataclass field's type (``Literal`` of its ``choices``),
+        default, ``description`` (its help) and bounds (``ge``, ``gt``, ``le``, ``lt``).
+    """
+    hints = typing.get_type_hints(cls)
+    fields: dict[str, Any] = {}
+    for f in settings_fields(cls, surface="app"):
+        opt = option_of(f)
+        annotation = Literal.__getitem__(opt.choices) if opt.choices else hints[f.name]  # Literal[...] of a run-time tuple
+        fields[f.name] = (annotation, Field(f.default, ge=opt.ge, gt=opt.gt, le=opt.le, lt=opt.lt, description=opt.help or None))
+    return create_model(base.__name__.lstrip("_"), __base__=base, __doc__=doc, __module__=__name__, **fields)
+
+
+class _ViewParams(_Strict):
+    def sphere(self, max_views: int) -> ViewSphere:
+        """The :class:`~viewvote.views.ViewSphere` of these fields (the others keep their defaults).
+
+        Raises
+        ------
+        UploadError
+            More than ``max_views`` views (422).
+        """
+        sphere = ViewSphere(**self.model_dump())
+        if len(sphere) > max_views:
+            raise UploadError(f"{len(sphere)} views are too many (limit {max_views}); use larger steps", 422)
+        return sphere
+
+
+class _RenderParams(_Strict):
+    def settings(self, max_size: int) -> RenderSettings:
+        """The :class:`~viewvote.render.RenderSettings` of these fields (the others keep their defaults).
+
+        Raises
+        ------
+        UploadError
+            ``size`` above ``max_size`` pixels (422).
+        """
+        values = self.model_dump()
+        if values["size"] is not None and values["size"] > max_size:
+            raise UploadError(f"image size {values['size']} is above the limit of {max_size} pixels", 422)
+        return RenderSettings(**values)
+
+
+if TYPE_CHECKING:  # mypy sees the base classes; the fields are made at run time from the dataclasses
+    ViewParams = _ViewParams
+    RenderParams = _RenderParams
+else:
+    ViewParams = settings_model(ViewSphere, _ViewParams, "The view sphere (see :class:`viewvote.ViewSphere`).")
+    RenderParams = settings_model(RenderSettings, _RenderParams, "How views are rendered (see :class:`viewvote.RenderSettings`); "
+                                  "``size`` None = the network's input size.")
+
+
+# -- the app's own requests ------------------------------------------------------------------------
+
+
+class PreviewRequest(_Strict):
+    model: str = Field(max_length=64)
+    up: UpAxis = DEFAULT_UP
+    views: ViewParams = Field(default_factory=ViewParams)
+    render: RenderParams = Field(default_factory=RenderParams)
+    count: int = Field(6, ge=0, le=64)
+
+
+class ViewsRequest(_Strict):
+    views: ViewParams = Field(default_factory=ViewParams)
+
+
+class NegativeModelParam(_Strict):
+    model: str = Field(max_length=64)
+    up: UpAxis = DEFAULT_UP
+
+
+class JobRequest(_Strict):
+    """A classification (no negatives) or an evaluation (with negatives) of one model."""
+
+    model: str = Field(max_length=64)
+    up: UpAxis = DEFAULT_UP
+    views: ViewParams = Field(default_factory=ViewParams)
+    render: RenderParams = Field(default_factory=RenderParams)
+    networks: list[str] = Field(default_factory=lambda: [DEFAULT_NETWORK], min_length=1, max_length=64)
+    target: str | None = Field(None, max_length=500)
+    negatives: list[str] = Field(default_factory=list, max_length=64)
+    negative_models: list[NegativeModelParam] = Field(default_factory=list, max_length=32)
+    bootstrap: int = Field(200, ge=0)

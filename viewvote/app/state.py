@@ -1,0 +1,177 @@
+"""The app's state: its library, results, job queue and limits, and the work behind the routes.
+
+:class:`AppState` turns checked requests (:mod:`viewvote.app.schemas`) into calls of viewvote's
+API: previews rendered here, jobs resolved to server paths and queued, runs read from the store.
+"""
+
+from __future__ import annotations
+
+import base64
+import threading
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from ..networks import get_network_spec, resolve_target
+from ..render import Renderer, encode_png, render_views
+from ..settings import DEFAULT_IMAGE_SIZE
+from ..store import ResultStore
+from ..views import ViewSphere
+from .jobs import DONE, Job, JobQueue
+from .library import Library, ModelEntry
+from .results import JobPayload, Results, clean, run_job
+from .schemas import AppLimits, JobRequest, PreviewRequest
+from .uploads import UploadError
+
+DOWNLOADS = ("result.json", "table.csv", "views.csv", "report.html")
+MAX_PREVIEW_SIZE = 512
+"""Largest side of a preview image, pixels."""
+
+
+@lru_cache(maxsize=1)
+def network_table() -> tuple[dict[str, Any], ...]:
+    """:func:`viewvote.networks.registry.describe` of every network (computed once: it imports every zoo)."""
+    from ..networks.registry import describe
+
+    rows = describe()
+    order = {"present": 0, "would download": 1}
+    return tuple(sorted(rows, key=lambda r: (order.get(str(r["availability"]), 2), r["name"])))
+
+
+def _data_uri_png(image: NDArray[np.uint8]) -> str:
+    """An (H, W, 3) uint8 image as a ``data:image/png;base64,...`` URI."""
+    return "data:image/png;base64," + base64.b64encode(encode_png(image)).decode("ascii")
+
+
+def _pick(n: int, count: int) -> list[int]:
+    """``count`` view indices spread over ``0..n-1``."""
+    if count <= 0 or n == 0:
+        return []
+    return sorted({round(float(x)) for x in np.linspace(0, n - 1, min(count, n))})
+
+
+
+class AppState:
+    """The app's parts: library, results, job queue and limits."""
+
+    def __init__(self, store_path: Path, upload_dir: Path, limits: AppLimits, isolate_jobs: bool = True) -> None:
+        self.store_path = store_path
+        self.limits = limits
+        self.library = Library(upload_dir, limits.upload)
+        self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
+        self.jobs = JobQueue(run_job, max_pending=limits.max_pending_jobs, isolate=isolate_jobs)
+        # The previews are the only OpenGL work in the server process (jobs render in their own
+        # process); viewvote's renderers share one context per process, so one preview at a time.
+        self.preview_lock = threading.Lock()
+        ResultStore(store_path).close()  # fail at start-up on an unusable store
+
+    # -- models and previews --------------------------------------------------------------------
+
+    def preview(self, request: PreviewRequest) -> dict[str, Any]:
+        """The camera positions of a view sphere and a few views rendered with viewvote."""
+        entry = self.library.get_model(request.model)
+        sphere = request.views.sphere(self.limits.max_views)
+        settings = request.render.settings(self.limits.max_image_size)
+        settings = settings.with_size(min(settings.size or DEFAULT_IMAGE_SIZE, MAX_PREVIEW_SIZE))
+        views = sphere.views()
+        chosen = [views[i] for i in _pick(len(views), min(request.count, self.limits.max_preview_views))]
+        images: list[dict[str, Any]] = []
+        if chosen:
+            model = self.library.load(entry, request.up)
+            with self.preview_lock, Renderer() as renderer:  # created, used and released in this thread
+                batch = render_views(model, chosen, settings, renderer=renderer)
+            images = [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar, "src": _data_uri_png(im)}
+                      for v, im in zip(chosen, batch.images, strict=True)]
+        return {**cameras(sphere), "images": images}
+
+    # -- jobs -----------------------------------------------------------------------------------
+
+    def payload(self, request: JobRequest) -> tuple[JobPayload, ModelEntry]:
+        """Check a job request completely (ids, names, target, settings) and resolve it to server paths."""
+        entry = self.library.get_model(request.model)
+        networks = list(dict.fromkeys(request.networks))
+        if len(networks) > self.limits.max_networks:
+            raise UploadError(f"{len(networks)} networks are too many for one job (limit {self.limits.max_networks})")
+        specs = [get_network_spec(name) for name in networks]
+        target = (request.target or "").strip() or None
+        evaluation = bool(request.negatives or request.negative_models)
+        if evaluation and target is None:
+            raise UploadError("an evaluation against negatives needs a target class: the class the object is")
+        if target is not None:
+            for spec in specs:
+                resolve_target(target, spec.labels, spec.label_set)
+        folders = []
+        for set_id in dict.fromkeys(request.negatives):
+            negative_set = self.library.get_negative_set(set_id)
+            if not negative_set.files():
+                raise UploadError(f"the negative set {negative_set.name!r} holds no images")
+            folders.append(str(negative_set.images_dir))
+        others = []
+        for item in request.negative_models:
+            other = self.library.get_model(item.model)
+            others.append((str(other.paths[0]), item.up))
+        if request.bootstrap > self.limits.max_bootstrap:
+            raise UploadError(f"bootstrap {request.bootstrap} is above the limit of {self.limits.max_bootstrap}")
+        payload = JobPayload(tuple(str(p) for p in entry.paths), request.up, request.views.sphere(self.limits.max_views),
+                             request.render.settings(self.limits.max_image_size), tuple(s.name for s in specs), target,
+                             tuple(folders), tuple(others), request.bootstrap, str(self.store_path))
+        return payload, entry
+
+    def job_json(self, job: Job) -> dict[str, Any]:
+        """A job's public state, with links once it is done."""
+        data = job.snapshot()
+        if job.status == DONE:
+            base = f"/api/jobs/{job.id}"
+            data["result_url"] = f"{base}/result"
+            data["downloads"] = {what: f"{base}/download/{what}" for what in self._downloads(job.result)}
+            data["run_ids"] = [job.result["id"]] if job.result["kind"] == "evaluation" else job.result["ids"]
+        return data
+
+    @staticmethod
+    def _downloads(ref: dict[str, Any]) -> list[str]:
+        return [w for w in DOWNLOADS if w != "table.csv" or ref["kind"] == "evaluation"]
+
+    def run_links(self, run_id: str, ref: dict[str, Any]) -> dict[str, str]:
+        return {what: f"/api/runs/{run_id}/download/{what}" for what in self._downloads(ref)}
+
+    def done_job(self, job_id: str) -> Job:
+        job = self.jobs.get(job_id)
+        if job.status != DONE:
+            detail = f": {job.error}" if job.error else ""
+            raise StarletteHTTPException(409, f"job {job_id} is {job.status}{detail}; no result")
+        return job
+
+    # -- runs -----------------------------------------------------------------------------------
+
+    def runs(self, limit: int = 200) -> list[dict[str, Any]]:
+        """Evaluations, and classified view sets that no evaluation includes, newest first."""
+        with ResultStore(self.store_path) as store:
+            records = store.list_runs()
+        used = {run_id for r in records if r.kind == "evaluation" for run_id in r.inputs}
+        records = [r for r in records if r.kind == "evaluation" or (r.kind == "views" and r.id not in used)][:limit]
+        return [clean(self._run_summary(r)) for r in records]
+
+    def _run_summary(self, record: Any) -> dict[str, Any]:
+        names = self.library.name_for_path
+        base = {"id": record.id, "kind": record.kind, "created": record.created, "duration_s": record.duration_s}
+        result = record.result or {}
+        if record.kind == "evaluation":
+            table = result.get("table") or [{}]
+            return {**base, "model": names(result.get("model", "")), "target": result.get("target"),
+                    "networks": [n.get("network") for n in result.get("networks", [])],
+                    "best_network": result.get("best_network"), "label": table[0].get("labeling"),
+                    "overall_success_pct": table[0].get("overall_success_pct")}
+        return {**base, "model": names(record.model_path or ""), "target": None, "networks": [record.network],
+                "label": result.get("majority"), "n_views": record.n_images}
+
+
+def cameras(sphere: ViewSphere) -> dict[str, Any]:
+    """The directions of a sphere's views (from :meth:`viewvote.ViewSphere.views`)."""
+    views = sphere.views()
+    return {"n_views": len(views), "sphere": sphere.to_dict(),
+            "cameras": [[*np.round(v.direction, 5).tolist(), v.azimuth, v.polar] for v in views]}
+

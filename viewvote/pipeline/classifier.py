@@ -1,0 +1,444 @@
+"""The one classification path: the views of a model classified by a network, through a result store.
+
+:class:`ViewClassifier` is what :func:`viewvote.classify_model`, :func:`viewvote.evaluate_model`,
+the app's jobs and studies call. Given a :class:`~viewvote.store.ResultStore` it looks the views
+up under their cache key (the model files' sha256 and up axis, the view sphere, the render
+settings, the network and its weights id) and reads them back; on a miss it renders, classifies,
+and stores the predictions (with thumbnails of the views). Without a store it renders and
+classifies and writes nothing, except the checkpoint of a run given an ``out_dir``: after every
+batch of views the predictions so far are written there, so an interrupted run resumes.
+
+Networks are built and the OpenGL context is created only when something must be computed, so
+a classification served by the store costs neither.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._files import write_npz_atomic
+from ..aggregate import majority_vote, soft_vote
+from ..classify import Predictions
+from ..errors import SettingsError, ViewvoteError
+from ..model.model3d import Model3D, load_model, model_sha256
+from ..networks import Network, get_network, get_network_spec
+from ..networks.registry import explicit_weights_id
+from ..render import RenderBatch, Renderer, RenderSettings, save_views
+from ..render.renderer import borrowed_renderer
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, ProgressCallback
+from ..store import ResultStore, RunRecord, cache_key, read_thumbnails
+from ..views import View, ViewSphere
+
+STAGE = "render+classify"
+"""The progress stage of rendering and classifying views (counted in views)."""
+
+THUMBNAIL = 112
+"""Side of the stored thumbnails of views, pixels."""
+
+ModelInput = str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D
+"""A model file, the files of one model's parts, or a loaded :class:`Model3D`."""
+
+StoreInput = ResultStore | str | os.PathLike[str]
+"""An open result store or the path of one (opened and closed by the user of it)."""
+
+
+class ModelSource:
+    """A 3D model identified by its files' hash, loaded only when its views must be rendered.
+
+    Parameters
+    ----------
+    model : path, list of paths (parts of one model), or Model3D
+    up : str
+        The files' up axis (see :func:`viewvote.model.model3d.load_model`); a Model3D keeps its own.
+    """
+
+    def __init__(self, model: ModelInput, up: str = "z") -> None:
+        self._sha256: str | None = None
+        self.load_s = 0.0
+        """Seconds loading the model took (0 for a Model3D given)."""
+        if isinstance(model, Model3D):
+            self._model: Model3D | None = model
+            self.paths, self.up = model.source, model.up
+        else:
+            self._model = None
+            self.paths = (os.fspath(model),) if isinstance(model, (str, os.PathLike)) else tuple(os.fspath(p) for p in model)
+            self.up = up
+
+    @property
+    def sha256(self) -> str:
+        """SHA-256 of the model's files (:func:`~viewvote.model.model3d.model_sha256`), read once."""
+        if self._sha256 is None:
+            self._sha256 = self._model.sha256 if self._model is not None else model_sha256(self.paths)
+        return self._sha256
+
+    @property
+    def name(self) -> str:
+        """The model's files, comma-separated."""
+        return ", ".join(self.paths)
+
+    @property
+    def loaded(self) -> bool:
+        return self._model is not None
+
+    def load(self) -> Model3D:
+        """The model (loaded on the first call, which :attr:`load_s` times)."""
+        if self._model is None:
+            start = time.perf_counter()
+            self._model = load_model(self.paths, up=self.up)
+            self.load_s = time.perf_counter() - start
+        return self._model
+
+    def summary(self) -> dict[str, object]:
+        """Files, hash, up axis, vertex and face counts, texture flag (``result.json``'s ``model``)."""
+        mesh = self.load()
+        return {"source": list(mesh.source), "sha256": mesh.sha256, "up": mesh.up, "n_vertices": mesh.n_vertices,
+                "n_faces": mesh.n_faces, "textured": mesh.is_textured}
+
+
+def job_stage(network: str | Network, source: ModelSource) -> str:
+    """``'<network>: <first file name>'``: the progress stage of one model's views in a multi-model job."""
+    name = network.name if isinstance(network, Network) else network
+    return f"{name}: {Path(source.paths[0]).name if source.paths else 'model'}"
+
+
+@dataclass
+class ClassifiedViews:
+    """Every view of one model classified by one network, and where the store keeps them.
+
+    Attributes
+    ----------
+    source : ModelSource
+    predictions : Predictions
+        (N, C) probabilities of the N views.
+    sphere : ViewSphere
+    render : RenderSettings
+        As rendered (the image size resolved).
+    key : str
+        The views' cache key (:func:`views_key`).
+    run : RunRecord or None
+        The store's views run (None without a store).
+    computed : bool
+        True when rendered and classified now, False when read from the store.
+    thumbnail_file : Path or None
+        The store's thumbnails of the views (None without a store).
+    timings : dict
+        Seconds: ``network_s`` (building the network), ``load_s``, ``render_classify_s``.
+    """
+
+    source: ModelSource
+    predictions: Predictions
+    sphere: ViewSphere
+    render: RenderSettings
+    key: str
+    run: RunRecord | None
+    computed: bool
+    thumbnail_file: Path | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def stored_run(self) -> RunRecord:
+        """:attr:`run`, for views classified through a store."""
+        if self.run is None:
+            raise ViewvoteError(f"the views of {self.source.name} were classified without a result store")
+        return self.run
+
+    @property
+    def thumbnails(self) -> NDArray[np.uint8] | None:
+        """(N, t, t, 3) uint8 small copies of the views, if the store keeps them."""
+        return read_thumbnails(self.thumbnail_file)
+
+    def model_summary(self) -> dict[str, object]:
+        """The model's ``result.json`` summary: from the stored run when there, else from the loaded model."""
+        stored = (self.run.result or {}).get("model") if self.run is not None and not self.source.loaded else None
+        if isinstance(stored, dict):
+            return {**stored, "source": list(self.source.paths)}
+        return self.source.summary()
+
+
+def resolve_render(render: RenderSettings | None, input_size: int) -> RenderSettings:
+    """``render`` (default settings) with the image size set to the network's ``input_size`` when unset."""
+    settings = render or RenderSettings()
+    return settings if settings.size is not None else settings.with_size(input_size)
+
+
+def views_key(source: ModelSource, sphere: ViewSphere, render: RenderSettings, network: str,
+              weights_id: str) -> tuple[str, dict[str, Any]]:
+    """The cache key of a model's views and the settings stored with them.
+
+    Parameters
+    ----------
+    source : ModelSource
+        Gives the files' sha256 and the up axis.
+    sphere, render : ViewSphere, RenderSettings
+        ``render`` with its size resolved (:func:`resolve_render`).
+    network, weights_id : str
+        The classifier (see :meth:`ViewClassifier.weights_id`).
+
+    Returns
+    -------
+    key : str
+        64 hex characters (:func:`viewvote.store.cache_key`).
+    settings : dict
+        ``{'views', 'render', 'up'}``: the run's ``settings``.
+    """
+    settings = {"views": sphere.to_dict(), "render": render.to_dict(), "up": source.up}
+    return cache_key("views", source.sha256, settings, network, weights_id), settings
+
+
+def read_checkpoint(path: Path | None, n_classes: int) -> NDArray[np.float32]:
+    """(n, C) float32 probabilities of the first n views saved by an interrupted run (n = 0 if none)."""
+    if path is not None and path.is_file():
+        with np.load(path) as z:
+            probabilities = z["probabilities"]
+        if probabilities.ndim == 2 and probabilities.shape[1] == n_classes:
+            return probabilities
+    return np.zeros((0, n_classes), np.float32)
+
+
+def render_and_classify(model: Model3D, network: Network, views: Sequence[View], render: RenderSettings, *,
+                        renderer: Renderer, batch_size: int = DEFAULT_BATCH_SIZE, checkpoint: Path | None = None,
+                        progress: ProgressCallback | None = None,
+                        on_render: Callable[[RenderBatch], None] | None = None) -> NDArray[np.float32]:
+    """Render ``views`` of ``model`` batch by batch and classify each batch as it comes.
+
+    Parameters
+    ----------
+    model, network, views, render
+        What to render with which settings, and the classifier.
+    renderer : Renderer
+    batch_size : int
+        Views per render batch and forward pass.
+    checkpoint : path, optional
+        Resume from the probabilities saved there, and save them there after every batch.
+    progress : callable, optional
+        ``progress('render+classify', done, total)``, before the first batch and after each.
+    on_render : callable, optional
+        Called with every :class:`RenderBatch` before it is classified.
+
+    Returns
+    -------
+    (N, C) float32
+        One row per view, in the order of ``views``.
+    """
+    done = read_checkpoint(checkpoint, len(network.labels))
+    chunks, finished = [done], len(done)
+    if progress:
+        progress(STAGE, finished, len(views))
+    for batch in renderer.iter_batches(model, views[finished:], render, batch_size=batch_size):
+        if on_render is not None:
+            on_render(batch)
+        chunks += list(network.iter_proba(batch.images, batch_size))
+        finished += len(batch)
+        if checkpoint is not None:
+            write_npz_atomic(checkpoint, probabilities=np.concatenate(chunks))
+        if progress:
+            progress(STAGE, finished, len(views))
+    return np.concatenate(chunks)
+
+
+def thumbnails_of(batch: RenderBatch, side: int = THUMBNAIL) -> NDArray[np.uint8]:
+    """(B, side, side, 3) uint8 Lanczos-downscaled copies of a batch's images."""
+    from PIL import Image
+
+    return np.stack([np.asarray(Image.fromarray(im).resize((side, side), Image.Resampling.LANCZOS)) for im in batch.images])
+
+
+class ViewClassifier:
+    """Classifies the views of models, through a result store when given one.
+
+    Parameters
+    ----------
+    store : ResultStore or path, optional
+        Read predictions back from it and store new ones (a path is opened here and closed by
+        :meth:`close`). None: compute everything, store nothing.
+    renderer : Renderer, optional
+        Reused for every model (else one is created on the first miss and released by :meth:`close`).
+    weights : mapping, optional
+        Network name -> weights file.
+    runtime : str
+        Inference runtime of the networks built from names (see :mod:`viewvote.networks.runtimes`).
+    batch_size : int
+        Views per render batch and forward pass.
+    progress : callable, optional
+        ``progress(stage, done, total)``.
+
+    Use it as a context manager (or call :meth:`close`)::
+
+        with ViewClassifier("viewvote.db") as classifier:
+            views = classifier.classify(ModelSource("mug.obj"), "efficientnet_lite0", ViewSphere())
+    """
+
+    def __init__(self, store: StoreInput | None = None, *, renderer: Renderer | None = None,
+                 weights: Mapping[str, str | os.PathLike[str]] | None = None, runtime: str = DEFAULT_RUNTIME,
+                 batch_size: int = DEFAULT_BATCH_SIZE, progress: ProgressCallback | None = None) -> None:
+        self._stack = ExitStack()
+        self.store: ResultStore | None = None
+        if store is not None:
+            self.store = store if isinstance(store, ResultStore) else self._stack.enter_context(ResultStore(store))
+        self._given_renderer = renderer
+        self._renderer: Renderer | None = None
+        self._networks: dict[str, Network] = {}
+        self.weights = dict(weights or {})
+        self.runtime = runtime
+        self.batch_size = batch_size
+        self.progress = progress
+
+    @property
+    def result_store(self) -> ResultStore:
+        """The store, for work that cannot be done without one."""
+        if self.store is None:
+            raise SettingsError("this needs a result store: create the ViewClassifier with a store")
+        return self.store
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the renderer this object created and close the store it opened (idempotent)."""
+        self._stack.close()
+        self._renderer = None
+
+    # -- what a classification needs, made on first use ----------------------------------------
+
+    def network(self, network: str | Network) -> Network:
+        """The built network (a name is built once, with its weights file and the runtime)."""
+        if isinstance(network, Network):
+            return network
+        if network not in self._networks:
+            self._networks[network] = get_network(network, weights=self.weights.get(network), runtime=self.runtime)
+        return self._networks[network]
+
+    def labels(self, network: str | Network) -> tuple[str, ...]:
+        """The network's class names (a name's without building it)."""
+        return network.labels if isinstance(network, Network) else get_network_spec(network).labels
+
+    def input_size(self, network: str | Network) -> int:
+        """The network's input image side, pixels (a name's without building it)."""
+        return network.input_size if isinstance(network, Network) else get_network_spec(network).input_size
+
+    def weights_id(self, network: str | Network) -> str:
+        """The weights id under which the network's predictions are stored (a name's without building it)."""
+        if isinstance(network, Network):
+            return network.weights_id
+        weights = self.weights.get(network)
+        weights_id = explicit_weights_id(weights) if weights else get_network_spec(network).weights_id
+        return weights_id + "@bf16" if "bf16" in self.runtime else weights_id
+
+    def renderer(self) -> Renderer:
+        """The renderer (the given one, or one created now and released by :meth:`close`)."""
+        if self._renderer is None:
+            self._renderer = self._stack.enter_context(borrowed_renderer(self._given_renderer))
+        return self._renderer
+
+    def stage_progress(self, stage: str) -> ProgressCallback | None:
+        """The progress callback with every report renamed to ``stage``."""
+        progress = self.progress
+        if progress is None or stage == STAGE:
+            return progress
+        return lambda _stage, done, total: progress(stage, done, total)
+
+    # -- the classification --------------------------------------------------------------------
+
+    def classify(self, source: ModelSource | ModelInput, network: str | Network, sphere: ViewSphere | None = None,
+                 render: RenderSettings | None = None, *, stage: str = STAGE, out_dir: str | os.PathLike[str] | None = None,
+                 save_views: bool = False, on_render: Callable[[RenderBatch], None] | None = None) -> ClassifiedViews:
+        """Every view of ``source`` classified by ``network``: read from the store, or rendered and classified.
+
+        Parameters
+        ----------
+        source : ModelSource, path(s) or Model3D
+        network : str or Network
+        sphere : ViewSphere, optional
+            Default: the paper's 60 x 7 = 420 views.
+        render : RenderSettings, optional
+            The image size defaults to the network's input size.
+        stage : str
+            The progress stage reported while rendering and classifying.
+        out_dir : path, optional
+            Checkpoint there after every batch, so that an interrupted run resumes.
+        save_views : bool
+            Also write every view as a PNG under ``out_dir/views`` (rendered again on a store hit).
+        on_render : callable, optional
+            Called with every :class:`RenderBatch` before it is classified (not on a store hit).
+        """
+        source = source if isinstance(source, ModelSource) else ModelSource(source)
+        if self.store is None:
+            source.load()  # needed anyway; its hash comes with it
+        sphere = sphere or ViewSphere()
+        render = resolve_render(render, self.input_size(network))
+        name = network.name if isinstance(network, Network) else network
+        key, settings = views_key(source, sphere, render, name, self.weights_id(network))
+        hit = self.store.get_predictions(key) if self.store is not None else None
+        if hit is not None:
+            if save_views and out_dir is not None:
+                self._write_views(source, sphere, render, Path(out_dir) / "views")
+            return ClassifiedViews(source, hit[1], sphere, render, key, hit[0], False, self._thumbnail_file(key))
+        checkpoint = Path(out_dir) / f".checkpoint-{key[:16]}.npz" if out_dir is not None else None
+        views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
+        predictions, thumbs, timings = self._compute(source, network, sphere.views(), render, stage=stage,
+                                                     checkpoint=checkpoint, views_dir=views_dir, on_render=on_render)
+        run = self._keep(source, name, self.weights_id(network), predictions, key, settings, thumbs, timings)
+        if checkpoint is not None:
+            checkpoint.unlink(missing_ok=True)
+        thumbnail_file = self._thumbnail_file(key) if run is not None else None
+        return ClassifiedViews(source, predictions, sphere, render, key, run, True, thumbnail_file, timings)
+
+    def _compute(self, source: ModelSource, network: str | Network, views: Sequence[View], render: RenderSettings, *,
+                 stage: str, checkpoint: Path | None, views_dir: Path | None,
+                 on_render: Callable[[RenderBatch], None] | None,
+                 ) -> tuple[Predictions, list[NDArray[np.uint8]], dict[str, float]]:
+        """Build the network, load the model, render and classify ``views``: (predictions, thumbnails, timings)."""
+        clock, timings = time.perf_counter(), {}  # seconds per step
+        net = self.network(network)
+        timings["network_s"] = time.perf_counter() - clock
+        model = source.load()
+        timings["load_s"] = source.load_s
+        thumbs: list[NDArray[np.uint8]] = []
+
+        def each_batch(batch: RenderBatch) -> None:
+            if views_dir is not None:
+                save_views(batch.views, batch.images, views_dir)
+            if self.store is not None:
+                thumbs.append(thumbnails_of(batch))
+            if on_render is not None:
+                on_render(batch)
+
+        clock = time.perf_counter()
+        probabilities = render_and_classify(model, net, views, render, renderer=self.renderer(), batch_size=self.batch_size,
+                                            checkpoint=checkpoint, progress=self.stage_progress(stage), on_render=each_batch)
+        timings["render_classify_s"] = time.perf_counter() - clock
+        return Predictions.from_views(probabilities, net, views), thumbs, timings
+
+    def _keep(self, source: ModelSource, network: str, weights_id: str, predictions: Predictions, key: str,
+              settings: dict[str, Any], thumbs: list[NDArray[np.uint8]], timings: dict[str, float]) -> RunRecord | None:
+        """Store fresh predictions (and a full set of thumbnails) under ``key``; None without a store."""
+        if self.store is None:
+            return None
+        if thumbs and sum(map(len, thumbs)) == len(predictions):  # a resumed run lacks the first views' thumbnails
+            self.store.put_thumbnails(key, np.concatenate(thumbs))
+        p, labels = predictions.probabilities, predictions.labels
+        result = {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": source.summary()}
+        return self.store.put_predictions(key, predictions, kind="views", model_path=source.name, model_sha256=source.sha256,
+                                          settings=settings, network=network, weights_id=weights_id,
+                                          duration_s=sum(timings.values()), result=result)
+
+    def _thumbnail_file(self, key: str) -> Path | None:
+        return self.store.thumbnails_path(key) if self.store is not None else None
+
+    def _write_views(self, source: ModelSource, sphere: ViewSphere, render: RenderSettings, folder: Path) -> None:
+        """Render the views again only to write them as PNG files (a store hit with ``save_views``)."""
+        for batch in self.renderer().iter_batches(source.load(), sphere.views(), render, batch_size=self.batch_size):
+            save_views(batch.views, batch.images, folder)
+

@@ -18,11 +18,11 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import importlib.util  # noqa: E402
+import importlib.util
 
-from viewvote import Renderer  # noqa: E402
-from viewvote.evaluate import NegativeModel, evaluate_model, write_negative_folder  # noqa: E402
-from viewvote.store import ResultStore  # noqa: E402
+from viewvote import Renderer
+from viewvote.evaluate import NegativeModel, evaluate_model, write_negative_folder
+from viewvote.store import ResultStore
 
 RESULTS = Path(__file__).parent / "results"
 NETWORKS = ["efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
@@ -32,7 +32,7 @@ def _package_dir(name: str) -> Path:
     spec = importlib.util.find_spec(name)
     if spec is None:
         raise SystemExit(f"{name} is missing: pip install -e '.[test]'")
-    return Path(list(spec.submodule_search_locations)[0])
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 def main() -> None:
@@ -53,7 +53,7 @@ def main() -> None:
                 times = []
                 for _ in range(3):
                     t = time.perf_counter()
-                    evaluation = evaluate_model(mug, target, n_boot=n_boot, **kwargs)
+                    evaluate_model(mug, target, n_boot=n_boot, **kwargs)
                     times.append(time.perf_counter() - t)
                 rows.append({"target": target, "bootstrap": n_boot, "seconds": min(times)})
         assert store.counters()["classifications"] == counters["classifications"], "re-evaluation classified again"
@@ -61,16 +61,24 @@ def main() -> None:
         n_views, n_neg = len(e.view_scores), len(e.negative_scores)
         store.close()
     per_network = {r["bootstrap"]: r["seconds"] / len(NETWORKS) for r in rows}
-    report = {"networks": NETWORKS, "n_views": n_views, "n_negatives": n_neg, "first_evaluation_s": fill_s,
-              "re_evaluation": rows, "per_network_s": per_network,
-              "table": [r.to_dict() for r in first.table],
-              "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    report = {
+        "networks": NETWORKS,
+        "n_views": n_views,
+        "n_negatives": n_neg,
+        "first_evaluation_s": fill_s,
+        "re_evaluation": rows,
+        "per_network_s": per_network,
+        "table": [r.to_dict() for r in first.table],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "evaluate.json").write_text(json.dumps(report, indent=2) + "\n")
     print(f"first evaluation (render + classify {len(NETWORKS)} networks x {n_views} + {n_neg} images): {fill_s:.1f} s")
     for r in rows:
-        print(f"re-evaluation from the store, target {r['target']!r}, bootstrap {r['bootstrap']}: {r['seconds']:.3f} s "
-              f"({r['seconds'] / len(NETWORKS) * 1000:.0f} ms per network)")
+        print(
+            f"re-evaluation from the store, target {r['target']!r}, bootstrap {r['bootstrap']}: {r['seconds']:.3f} s "
+            f"({r['seconds'] / len(NETWORKS) * 1000:.0f} ms per network)"
+        )
     print(first.markdown())
     print(f"wrote {RESULTS / 'evaluate.json'}")
 

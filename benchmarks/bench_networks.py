@@ -80,10 +80,18 @@ def torchvision_spec(name: str, size: int, crop_pct: float = 0.875) -> NetworkSp
         kwargs = {"aux_logits": True, "init_weights": False} if name == "inception_v3" else {}
         return getattr(torchvision.models, name)(weights=None, **kwargs).eval()
 
-    return NetworkSpec(name=f"bench_{name}", display_name=name, source="torchvision (random weights)",
-                       preprocessing=Preprocessing(size, crop_pct, "bilinear", IMAGENET_MEAN, IMAGENET_STD),
-                       classes=IMAGENET_1K, num_classes=1000, num_params=0, dataset="none",
-                       weights=Weights("random-seed0"), build=build)
+    return NetworkSpec(
+        name=f"bench_{name}",
+        display_name=name,
+        source="torchvision (random weights)",
+        preprocessing=Preprocessing(size, crop_pct, "bilinear", IMAGENET_MEAN, IMAGENET_STD),
+        classes=IMAGENET_1K,
+        num_classes=1000,
+        num_params=0,
+        dataset="none",
+        weights=Weights("random-seed0"),
+        build=build,
+    )
 
 
 def benchmark_specs(names: list[str]) -> dict[str, NetworkSpec]:
@@ -156,8 +164,9 @@ class NaiveLoop:
         return np.concatenate(out)
 
 
-def build_runners(module: torch.nn.Module, spec: NetworkSpec, cache: Path, runtime_names: tuple[str, ...],
-                  log: Callable[[str], None]) -> tuple[dict[str, Any], dict[str, Any]]:
+def build_runners(
+    module: torch.nn.Module, spec: NetworkSpec, cache: Path, runtime_names: tuple[str, ...], log: Callable[[str], None]
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The naive loop and one runner per runtime (exported, validated and cached); failures are reported."""
     runners: dict[str, Any] = {"naive": NaiveLoop(module, spec.preprocessing)}
     info: dict[str, Any] = {"build_s": {}, "validation": {}, "errors": {}}
@@ -165,7 +174,7 @@ def build_runners(module: torch.nn.Module, spec: NetworkSpec, cache: Path, runti
         start = time.perf_counter()
         try:
             runners[runtime] = runtimes.make_runner(module, spec, runtime, "cpu", cache_dir=cache)
-        except Exception as exc:  # noqa: BLE001 - report and go on: one failing runtime should not lose the run
+        except Exception as exc:
             info["errors"][runtime] = str(exc)
             log(f"{spec.name}: {runtime} failed: {exc}")
             continue
@@ -192,15 +201,23 @@ def round_robin(runners: dict[str, Any], images: np.ndarray, budget: Budget) -> 
             times[name].append(time.perf_counter() - t)
         rounds += 1
     n = len(images)
-    return {name: {"images_per_s": n / min(ts), "median_images_per_s": n / statistics.median(ts), "runs": len(ts)}
-            for name, ts in times.items()}
+    return {
+        name: {"images_per_s": n / min(ts), "median_images_per_s": n / statistics.median(ts), "runs": len(ts)}
+        for name, ts in times.items()
+    }
 
 
 # --------------------------------------------------------------------------------------- one network
 
 
-def bench_network(spec: NetworkSpec, cache: Path, batches: tuple[int, ...], runtime_names: tuple[str, ...],
-                  budget: Budget, log: Callable[[str], None]) -> dict[str, Any]:
+def bench_network(
+    spec: NetworkSpec,
+    cache: Path,
+    batches: tuple[int, ...],
+    runtime_names: tuple[str, ...],
+    budget: Budget,
+    log: Callable[[str], None],
+) -> dict[str, Any]:
     """Each runtime at each batch size side by side with the naive loop, and ``auto``'s pick.
 
     The naive loop takes part in every batch size's rounds (it still runs one image per
@@ -224,7 +241,9 @@ def bench_network(spec: NetworkSpec, cache: Path, batches: tuple[int, ...], runt
     auto = runtimes.make_runner(module, spec, "auto", "cpu", cache_dir=cache)
     result["auto"] = {"choice": auto.runtime, "record": auto.auto, "pick_s": round(time.perf_counter() - start, 2)}
     if auto.runtime not in result["runtimes"]:  # not measured above (--runtimes left it out)
-        result["runtimes"][auto.runtime] = {str(b): round_robin({"auto": auto}, images_for(size, b), budget)["auto"] for b in batches}
+        result["runtimes"][auto.runtime] = {
+            str(b): round_robin({"auto": auto}, images_for(size, b), budget)["auto"] for b in batches
+        }
     log(f"{spec.name}: auto picked {auto.runtime} (its timing at batch {runtimes.AUTO_BATCH}: {auto.auto['images_per_s']})")
     return result
 
@@ -269,8 +288,10 @@ def markdown(report: dict[str, Any], batches: tuple[int, ...]) -> str:
         naive = net["naive"]
         best = max(r["images_per_s"] for r in naive.values())
         cells = " | ".join(f"{naive[str(b)]['images_per_s']:.1f}" for b in batches)
-        lines.append(f"| {name} ({gflop:.2f} GFLOP) | naive loop (1 image per call) | {cells} | {best * gflop:.0f} | "
-                     f"{100 * best * gflop / peak:.0f}% | 1 |")
+        lines.append(
+            f"| {name} ({gflop:.2f} GFLOP) | naive loop (1 image per call) | {cells} | {best * gflop:.0f} | "
+            f"{100 * best * gflop / peak:.0f}% | 1 |"
+        )
         for runtime, error in net.get("errors", {}).items():
             lines.append(f"| | {runtime} | failed: {error[:60]} |" + " |" * (len(batches) + 2))
         rows = [(runtime, runtime) for runtime in net["runtimes"]] + [(f"auto -> {net['auto']['choice']}", net["auto"]["choice"])]
@@ -281,10 +302,12 @@ def markdown(report: dict[str, Any], batches: tuple[int, ...]) -> str:
             cells = " | ".join(f"{by_batch[str(b)]['images_per_s']:.1f}" for b in batches)
             lines.append(f"| | {label} | {cells} | {best * gflop:.0f} | {100 * best * gflop / peak:.0f}% | {ratio:.1f} (b{at}) |")
     gemm = report["gemm"]
-    lines.append(f"\nGEMM peak ({gemm['n']}^3 torch matmul, {report['machine']['threads']} threads; the highest of "
-                 f"{len(gemm['fp32_samples'])} samples taken around the networks): fp32 {gemm['fp32_gflops']:.0f} GFLOP/s "
-                 f"(samples {', '.join(f'{v:.0f}' for v in gemm['fp32_samples'])}), bf16 {gemm['bf16_gflops']:.0f}; "
-                 "the bf16 rows' share is of the fp32 peak.")
+    lines.append(
+        f"\nGEMM peak ({gemm['n']}^3 torch matmul, {report['machine']['threads']} threads; the highest of "
+        f"{len(gemm['fp32_samples'])} samples taken around the networks): fp32 {gemm['fp32_gflops']:.0f} GFLOP/s "
+        f"(samples {', '.join(f'{v:.0f}' for v in gemm['fp32_samples'])}), bf16 {gemm['bf16_gflops']:.0f}; "
+        "the bf16 rows' share is of the fp32 peak."
+    )
     return "\n".join(lines)
 
 
@@ -292,28 +315,46 @@ def machine() -> dict[str, Any]:
     import onnxruntime
     import openvino
 
-    return {"cpu": runtimes.machine_id(), "platform": platform.platform(), "threads": runtimes.num_threads(),
-            "torch_threads": torch.get_num_threads(), "torch": torch.__version__, "onnxruntime": onnxruntime.__version__,
-            "openvino": openvino.__version__, "bf16": runtimes.cpu_supports_bf16(),
-            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
+    return {
+        "cpu": runtimes.machine_id(),
+        "platform": platform.platform(),
+        "threads": runtimes.num_threads(),
+        "torch_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "onnxruntime": onnxruntime.__version__,
+        "openvino": openvino.__version__,
+        "bf16": runtimes.cpu_supports_bf16(),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+    }
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="three networks, batches 1 and 8, one timed run each")
-    parser.add_argument("--networks", nargs="+", default=None,
-                        help="subset of efficientnet_lite0 resnet50 mobilenet_v2 inception_v3 densenet121")
+    parser.add_argument(
+        "--networks", nargs="+", default=None, help="subset of efficientnet_lite0 resnet50 mobilenet_v2 inception_v3 densenet121"
+    )
     parser.add_argument("--runtimes", nargs="+", default=list(RUNTIMES), choices=RUNTIMES)
-    parser.add_argument("--cache-dir", type=Path, default=None,
-                        help="artifact cache to (re)use; default a fresh temporary one, so exports are part of the run")
+    parser.add_argument(
+        "--cache-dir",
+        type=Path,
+        default=None,
+        help="artifact cache to (re)use; default a fresh temporary one, so exports are part of the run",
+    )
     parser.add_argument("--out", type=Path, default=RESULTS / "networks.json")
     args = parser.parse_args(argv)
-    names = args.networks or (["efficientnet_lite0", "resnet50", "mobilenet_v2"] if args.quick else
-                              ["efficientnet_lite0", "resnet50", "mobilenet_v2", "inception_v3", "densenet121"])
+    names = args.networks or (
+        ["efficientnet_lite0", "resnet50", "mobilenet_v2"]
+        if args.quick
+        else ["efficientnet_lite0", "resnet50", "mobilenet_v2", "inception_v3", "densenet121"]
+    )
     batches = (1, 8) if args.quick else BATCHES
     budget = Budget(1, 0.3, 5) if args.quick else Budget()
     start = time.perf_counter()
-    log = lambda msg: print(f"[{time.perf_counter() - start:6.1f} s] {msg}", flush=True)
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - start:6.1f} s] {msg}", flush=True)
+
     cache = args.cache_dir or Path(tempfile.mkdtemp(prefix="viewvote-bench-"))
     try:
         n = 2048 if args.quick else 4096

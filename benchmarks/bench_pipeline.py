@@ -16,10 +16,9 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import numpy as np  # noqa: E402
 
-from viewvote import RenderSettings, Renderer, ViewSphere, classify_model, get_network, load_model  # noqa: E402
-from viewvote.model.examples import get_example  # noqa: E402
+from viewvote import Renderer, RenderSettings, ViewSphere, classify_model, get_network, load_model
+from viewvote.model.examples import get_example
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -40,8 +39,10 @@ def bench_render(renderer: Renderer, model, n_views: int, repeats: int) -> list[
         for msaa in (0, 4):
             settings = RenderSettings(size=size, msaa=msaa)
             list(renderer.iter_batches(model, views[:8], settings))  # warm-up: upload, shader compile
-            seconds = best_of(lambda: [b for b in renderer.iter_batches(model, views, settings, batch_size=64)], repeats)
-            rows.append({"size": size, "msaa": msaa, "views": len(views), "seconds": seconds, "views_per_s": len(views) / seconds})
+            seconds = best_of(lambda s=settings: list(renderer.iter_batches(model, views, s, batch_size=64)), repeats)
+            rows.append(
+                {"size": size, "msaa": msaa, "views": len(views), "seconds": seconds, "views_per_s": len(views) / seconds}
+            )
     return rows
 
 
@@ -62,9 +63,15 @@ def bench_end_to_end(renderer: Renderer, path: Path, repeats: int) -> dict:
     t = time.perf_counter()
     net.predict_proba(batch.images, batch_size=32)
     batched_s = (time.perf_counter() - t) / 32
-    return {"model": str(path), "n_views": result.n_views, "label": result.majority.label, **best,
-            "inference_per_image_batch1_s": per_image_s, "inference_per_image_batch32_s": batched_s,
-            "batch32_speedup": per_image_s / batched_s}
+    return {
+        "model": str(path),
+        "n_views": result.n_views,
+        "label": result.majority.label,
+        **best,
+        "inference_per_image_batch1_s": per_image_s,
+        "inference_per_image_batch32_s": batched_s,
+        "batch32_speedup": per_image_s / batched_s,
+    }
 
 
 def main() -> None:
@@ -82,8 +89,14 @@ def main() -> None:
         e2e = bench_end_to_end(renderer, example.path, args.repeats)
         gl = renderer.info
     report = {
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "gl_renderer": gl["GL_RENDERER"],
-                    "torch": torch.__version__, "torch_threads": torch.get_num_threads(), "moderngl": moderngl.__version__},
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "gl_renderer": gl["GL_RENDERER"],
+            "torch": torch.__version__,
+            "torch_threads": torch.get_num_threads(),
+            "moderngl": moderngl.__version__,
+        },
         "model": {"path": str(example.path), "faces": model.n_faces},
         "render": render_rows,
         "end_to_end_420_views_lite0": e2e,
@@ -95,11 +108,15 @@ def main() -> None:
     print("| image | MSAA | views/s | vs. no MSAA |\n|---|---|---|---|")
     for r in render_rows:
         print(f"| {r['size']} px | {r['msaa'] or 'off'} | {r['views_per_s']:.0f} | {r['views_per_s'] / base[r['size']]:.2f}x |")
-    print(f"\nend to end, 420 views, EfficientNet-Lite0: {e2e['total_s']:.1f} s "
-          f"(render+classify {e2e['render_classify_s']:.1f} s, load {e2e['load_s']:.2f} s, network {e2e['network_s']:.2f} s); "
-          f"label {e2e['label']!r}")
-    print(f"inference per image: batch 1 {1000 * e2e['inference_per_image_batch1_s']:.1f} ms, "
-          f"batch 32 {1000 * e2e['inference_per_image_batch32_s']:.1f} ms ({e2e['batch32_speedup']:.2f}x)")
+    print(
+        f"\nend to end, 420 views, EfficientNet-Lite0: {e2e['total_s']:.1f} s "
+        f"(render+classify {e2e['render_classify_s']:.1f} s, load {e2e['load_s']:.2f} s, network {e2e['network_s']:.2f} s); "
+        f"label {e2e['label']!r}"
+    )
+    print(
+        f"inference per image: batch 1 {1000 * e2e['inference_per_image_batch1_s']:.1f} ms, "
+        f"batch 32 {1000 * e2e['inference_per_image_batch32_s']:.1f} ms ({e2e['batch32_speedup']:.2f}x)"
+    )
     print(f"wrote {RESULTS / 'pipeline.json'}")
 
 

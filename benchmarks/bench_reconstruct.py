@@ -50,9 +50,11 @@ def _mug_path() -> Path:
 
 def bench_reconstruction(path: Path, renderer: Renderer, size: int) -> list[dict]:
     rows = []
-    cases = [("known steps, axis estimated", 0.0, True, False),
-             ("known steps, axis from calibration", 0.0, True, True),
-             ("unknown angles (2 deg jitter)", 2.0, False, False)]
+    cases = [
+        ("known steps, axis estimated", 0.0, True, False),
+        ("known steps, axis from calibration", 0.0, True, True),
+        ("unknown angles (2 deg jitter)", 2.0, False, False),
+    ]
     for name, jitter, known, calibrated in cases:
         settings = ScanSettings(size=size, noise=0.0005, outliers=0.01, angle_jitter=jitter, table_offset=(0.01, -0.005), seed=1)
         t = time.perf_counter()
@@ -70,15 +72,31 @@ def bench_reconstruction(path: Path, renderer: Renderer, size: int) -> list[dict
         mesh.apply_transform(scans[0].pose @ np.linalg.inv(result.frame))
         tau = 0.01 * float(np.linalg.norm(truth.extents))
         m = surface_metrics(mesh, truth, tau, n=100_000)
-        c = surface_metrics(transform_points(result.cloud.points, scans[0].pose @ np.linalg.inv(result.frame)), truth, tau,
-                            n=100_000)
-        rows.append({"case": name, "n_scans": len(scans), "scan_px": size, "points": result.report.stages.input,
-                     "fused_points": result.report.stages.radius, "mesh_vertices": result.report.mesh["vertices"],
-                     "simulate_s": simulate_s, "reconstruct_s": seconds, "timings": result.report.timings,
-                     "max_rotation_error_deg": errors.max_rotation_deg, "max_displacement_mm": errors.max_displacement * 1000,
-                     "mesh": m.to_dict(), "cloud": c.to_dict()})
-        print(f"  {name}: {seconds:.1f} s, pose error <= {errors.max_rotation_deg:.2f} deg / "
-              f"{errors.max_displacement * 1000:.2f} mm, mesh {m.text()}", flush=True)
+        c = surface_metrics(
+            transform_points(result.cloud.points, scans[0].pose @ np.linalg.inv(result.frame)), truth, tau, n=100_000
+        )
+        rows.append(
+            {
+                "case": name,
+                "n_scans": len(scans),
+                "scan_px": size,
+                "points": result.report.stages.input,
+                "fused_points": result.report.stages.radius,
+                "mesh_vertices": result.report.mesh["vertices"],
+                "simulate_s": simulate_s,
+                "reconstruct_s": seconds,
+                "timings": result.report.timings,
+                "max_rotation_error_deg": errors.max_rotation_deg,
+                "max_displacement_mm": errors.max_displacement * 1000,
+                "mesh": m.to_dict(),
+                "cloud": c.to_dict(),
+            }
+        )
+        print(
+            f"  {name}: {seconds:.1f} s, pose error <= {errors.max_rotation_deg:.2f} deg / "
+            f"{errors.max_displacement * 1000:.2f} mm, mesh {m.text()}",
+            flush=True,
+        )
     return rows
 
 
@@ -88,8 +106,9 @@ def bench_point_rendering(path: Path, renderer: Renderer, n_views: int) -> list[
     rows = []
     for n in (100_000, 1_000_000):
         points, faces, colors = trimesh.sample.sample_surface(mesh, n, sample_color=True, seed=0)
-        cloud = PointCloud(np.asarray(points, np.float32), np.asarray(colors, np.uint8),
-                           np.asarray(mesh.face_normals[faces], np.float32))
+        cloud = PointCloud(
+            np.asarray(points, np.float32), np.asarray(colors, np.uint8), np.asarray(mesh.face_normals[faces], np.float32)
+        )
         model = normalise(Model3D([], [cloud], ("mug samples",), "", "z"))
         for msaa in (4, 0):
             settings = RenderSettings(size=224, msaa=msaa)
@@ -100,8 +119,17 @@ def bench_point_rendering(path: Path, renderer: Renderer, n_views: int) -> list[
             for _ in renderer.iter_batches(model, views, settings, batch_size=32):
                 pass
             seconds = time.perf_counter() - t
-            rows.append({"points": n, "size": 224, "msaa": msaa, "views": len(views), "seconds": seconds,
-                         "views_per_s": len(views) / seconds, "upload_and_first_views_s": upload_s})
+            rows.append(
+                {
+                    "points": n,
+                    "size": 224,
+                    "msaa": msaa,
+                    "views": len(views),
+                    "seconds": seconds,
+                    "views_per_s": len(views) / seconds,
+                    "upload_and_first_views_s": upload_s,
+                }
+            )
             print(f"  {n} points, msaa {msaa}: {len(views) / seconds:.1f} views/s", flush=True)
     return rows
 
@@ -115,8 +143,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULTS / "reconstruct.json")
     args = parser.parse_args()
     path = _mug_path()
-    out: dict[str, object] = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
-                                          "cpus": os.cpu_count()}}
+    out: dict[str, object] = {
+        "machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count()}
+    }
     with Renderer() as renderer:
         out["machine"]["gl"] = renderer.info
         print("reconstruction of 15 scans of the red coffee mug:", flush=True)
@@ -127,9 +156,14 @@ def main() -> None:
             print("incomplete model (top-only scans), EfficientNet-Lite0:", flush=True)
             t = time.perf_counter()
             sphere = ViewSphere(azimuth_step=30 if args.quick else 12)
-            result = incomplete_scan_experiment(path, "coffee mug, cup", network=get_network("efficientnet_lite0"),
-                                                renderer=renderer, scan=ScanSettings(size=args.size, noise=0.0005, seed=1),
-                                                views=sphere)
+            result = incomplete_scan_experiment(
+                path,
+                "coffee mug, cup",
+                network=get_network("efficientnet_lite0"),
+                renderer=renderer,
+                scan=ScanSettings(size=args.size, noise=0.0005, seed=1),
+                views=sphere,
+            )
             result["seconds"] = time.perf_counter() - t
             out["incomplete"] = result
             print(format_incomplete(result), flush=True)
@@ -137,9 +171,11 @@ def main() -> None:
     print(f"\n| case | reconstruct s | pose error deg / mm | Chamfer mm | F@{1:.0f}% diag |")
     print("|---|---|---|---|---|")
     for row in out["reconstruction"]:
-        print(f"| {row['case']} | {row['reconstruct_s']:.1f} | "
-              f"{row['max_rotation_error_deg']:.2f} / {row['max_displacement_mm']:.2f} | "
-              f"{row['mesh']['chamfer'] * 1000:.2f} | {row['mesh']['fscore']:.3f} |")
+        print(
+            f"| {row['case']} | {row['reconstruct_s']:.1f} | "
+            f"{row['max_rotation_error_deg']:.2f} / {row['max_displacement_mm']:.2f} | "
+            f"{row['mesh']['chamfer'] * 1000:.2f} | {row['mesh']['fscore']:.3f} |"
+        )
     print("\n| points | msaa | views/s |\n|---|---|---|")
     for row in out["point_rendering"]:
         print(f"| {row['points']:,} | {row['msaa']} | {row['views_per_s']:.1f} |")

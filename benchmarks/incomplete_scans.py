@@ -26,8 +26,14 @@ from viewvote.render.renderer import borrowed_renderer
 from viewvote.settings import DEFAULT_NETWORK
 
 
-def _reconstruct_variants(model: Model3D, name: str, variants: dict[str, ScanSettings], reconstruct: ReconstructSettings,
-                          use_calibration: bool, renderer: Renderer) -> tuple[dict[str, Model3D], dict[str, dict[str, Any]]]:
+def _reconstruct_variants(
+    model: Model3D,
+    name: str,
+    variants: dict[str, ScanSettings],
+    reconstruct: ReconstructSettings,
+    use_calibration: bool,
+    renderer: Renderer,
+) -> tuple[dict[str, Model3D], dict[str, dict[str, Any]]]:
     """Simulate and reconstruct each scanner variant: the meshes as models and what each reconstruction made."""
     models: dict[str, Model3D] = {}
     recon: dict[str, dict[str, Any]] = {}
@@ -39,17 +45,30 @@ def _reconstruct_variants(model: Model3D, name: str, variants: dict[str, ScanSet
             chosen = chosen.with_changes(table_axis=scan_set.table_axis, table_point=scan_set.table_point)
         result = reconstruct_scans(list(scan_set), chosen)
         models[variant] = mesh_to_model(result.mesh, f"{name} ({variant})")
-        recon[variant] = {"vertices": result.report.mesh["vertices"], "faces": result.report.mesh["faces"],
-                          "table_cut_m": settings.table_cut, "seconds": time.perf_counter() - t,
-                          "points": result.report.stages.radius}
+        recon[variant] = {
+            "vertices": result.report.mesh["vertices"],
+            "faces": result.report.mesh["faces"],
+            "table_cut_m": settings.table_cut,
+            "seconds": time.perf_counter() - t,
+            "points": result.report.stages.radius,
+        }
     return models, recon
 
 
-def incomplete_scan_experiment(model_path: str | os.PathLike[str], target: str | Sequence[str], *,
-                               network: Network | str = DEFAULT_NETWORK, up: str = "z", scan: ScanSettings | None = None,
-                               cut_fraction: float = 0.5, views: ViewSphere | None = None, renderer: Renderer | None = None,
-                               include_original: bool = True, use_calibration: bool = True,
-                               reconstruct: ReconstructSettings | None = None) -> dict[str, Any]:
+def incomplete_scan_experiment(
+    model_path: str | os.PathLike[str],
+    target: str | Sequence[str],
+    *,
+    network: Network | str = DEFAULT_NETWORK,
+    up: str = "z",
+    scan: ScanSettings | None = None,
+    cut_fraction: float = 0.5,
+    views: ViewSphere | None = None,
+    renderer: Renderer | None = None,
+    include_original: bool = True,
+    use_calibration: bool = True,
+    reconstruct: ReconstructSettings | None = None,
+) -> dict[str, Any]:
     """Classify complete and top-only reconstructions of a model (see the module docstring).
 
     Parameters
@@ -91,8 +110,9 @@ def incomplete_scan_experiment(model_path: str | os.PathLike[str], target: str |
         model = load_model(model_path, up=scan.up)
         height = float(np.ptp(model.all_vertices()[:, 2])) * scan.unit / model.scale
         variants = {"complete": scan, "top_only": replace(scan, table_cut=cut_fraction * height)}
-        models, recon = _reconstruct_variants(model, Path(model_path).stem, variants, reconstruct or ReconstructSettings(),
-                                              use_calibration, gl)
+        models, recon = _reconstruct_variants(
+            model, Path(model_path).stem, variants, reconstruct or ReconstructSettings(), use_calibration, gl
+        )
         if include_original:
             models = {"original": model, **models}
         out: dict[str, dict[str, Any]] = {}
@@ -102,12 +122,24 @@ def incomplete_scan_experiment(model_path: str | os.PathLike[str], target: str |
                 r = classify_model(m, net, s, target=target, renderer=gl)
                 summary = r.target
                 assert summary is not None  # a target was given
-                out[name][key] = {"label": r.label, "soft": r.soft.label, "n_views": r.n_views,
-                                  "top1_share": summary.top1_share, "mean_score": summary.mean_score,
-                                  "top1_share_by_polar": summary.top1_share_by_polar}
-    return {"model": str(model_path), "target": target if isinstance(target, str) else list(target),
-            "cut_fraction": cut_fraction, "scan": scan.to_dict(), "views": sphere.to_dict(), "network": net.name,
-            "reconstruction": recon, "models": out}
+                out[name][key] = {
+                    "label": r.label,
+                    "soft": r.soft.label,
+                    "n_views": r.n_views,
+                    "top1_share": summary.top1_share,
+                    "mean_score": summary.mean_score,
+                    "top1_share_by_polar": summary.top1_share_by_polar,
+                }
+    return {
+        "model": str(model_path),
+        "target": target if isinstance(target, str) else list(target),
+        "cut_fraction": cut_fraction,
+        "scan": scan.to_dict(),
+        "views": sphere.to_dict(),
+        "network": net.name,
+        "reconstruction": recon,
+        "models": out,
+    }
 
 
 def format_incomplete(result: dict[str, Any]) -> str:
@@ -116,6 +148,8 @@ def format_incomplete(result: dict[str, Any]) -> str:
     for name, spheres in result["models"].items():
         for key, s in spheres.items():
             rings = "  ".join(f"{p}:{v:.0%}" for p, v in s["top1_share_by_polar"].items())
-            lines.append(f"  {name:9s} {key}: {s['label']!r} (soft {s['soft']!r}), top-1 {s['top1_share']:.0%} of {s['n_views']} "
-                         f"views | by polar {rings}")
+            lines.append(
+                f"  {name:9s} {key}: {s['label']!r} (soft {s['soft']!r}), top-1 {s['top1_share']:.0%} of {s['n_views']} "
+                f"views | by polar {rings}"
+            )
     return "\n".join(lines)

@@ -136,8 +136,9 @@ def test_views_and_preview(client: TestClient, mug_id: str) -> None:
     directions = np.array([c[:3] for c in views["cameras"]])
     assert np.allclose(np.linalg.norm(directions, axis=1), 1.0, atol=1e-4)
     assert views["cameras"][0][3:] == [0.0, 0.0]  # azimuth, polar of the first view: the top
-    preview = client.post("/api/preview", json={"model": mug_id, "views": SMALL, "render": {"size": 96, "light": "above"},
-                                                "count": 4}).json()
+    preview = client.post(
+        "/api/preview", json={"model": mug_id, "views": SMALL, "render": {"size": 96, "light": "above"}, "count": 4}
+    ).json()
     assert preview["n_views"] == N_VIEWS and len(preview["images"]) == 4
     for item in preview["images"]:
         assert item["src"].startswith("data:image/png;base64,")
@@ -202,8 +203,10 @@ def test_classification_job(client: TestClient, mug_id: str) -> None:
 
 def test_evaluation_job_over_server_sent_events(client: TestClient) -> None:
     """The bundled frying pan against the bundled photos: the paper's table, curves and per-image scores."""
-    job = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": SMALL, "target": "frying pan",
-                                         "negatives": ["bundled"], "bootstrap": 100}).json()
+    job = client.post(
+        "/api/jobs",
+        json={"model": "sample-frying_pan", "views": SMALL, "target": "frying pan", "negatives": ["bundled"], "bootstrap": 100},
+    ).json()
     events = []
     with client.stream("GET", f"/api/jobs/{job['id']}/events") as stream:
         assert stream.headers["content-type"].startswith("text/event-stream")
@@ -263,8 +266,17 @@ def test_evaluation_with_uploaded_negatives_and_a_negative_model(client: TestCli
     set_id = first.json()["id"]
     second = client.post(f"/api/negatives/{set_id}?name=rocket.png", content=encoded(skimage.data.rocket(), "PNG")).json()
     assert second["n_images"] == 2 and second["names"] == ["cat.jpg", "rocket.png"]
-    job = client.post("/api/jobs", json={"model": mug_id, "views": SMALL, "target": "coffee mug, cup", "negatives": [set_id],
-                                         "negative_models": [{"model": "sample-frying_pan", "up": "z"}], "bootstrap": 0}).json()
+    job = client.post(
+        "/api/jobs",
+        json={
+            "model": mug_id,
+            "views": SMALL,
+            "target": "coffee mug, cup",
+            "negatives": [set_id],
+            "negative_models": [{"model": "sample-frying_pan", "up": "z"}],
+            "bootstrap": 0,
+        },
+    ).json()
     done = wait_done(client, job["id"])
     assert done["status"] == DONE, done["error"]
     e = client.get(done["result_url"]).json()["networks"][0]["evaluation"]
@@ -396,9 +408,17 @@ def test_queue_limit_and_cancel_exception() -> None:
 def test_evaluation_of_two_networks_is_ranked(client: TestClient) -> None:
     """Two networks in one job: one ranked table, one block per network, each with its own input size."""
     tiny = {"azimuth_step": 120, "polar_step": 60, "max_polar": 120}  # 3 x 3 = 9 views
-    job = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": tiny, "target": "frying pan",
-                                         "networks": ["efficientnet_lite1", "efficientnet_lite0"], "negatives": ["bundled"],
-                                         "bootstrap": 0}).json()
+    job = client.post(
+        "/api/jobs",
+        json={
+            "model": "sample-frying_pan",
+            "views": tiny,
+            "target": "frying pan",
+            "networks": ["efficientnet_lite1", "efficientnet_lite0"],
+            "negatives": ["bundled"],
+            "bootstrap": 0,
+        },
+    ).json()
     done = wait_done(client, job["id"])
     assert done["status"] == DONE, done["error"]
     result = client.get(done["result_url"]).json()
@@ -462,7 +482,13 @@ def test_request_models_are_derived_from_the_settings_dataclasses() -> None:
     assert views.sphere(100) == ViewSphere(layout="fibonacci", n_views=30)
     render = RenderParams.model_validate({"size": 64, "light": "above", "crop": True})
     assert render.settings(1024) == RenderSettings(size=64, light="above", crop=True)
-    for model, values in ((ViewParams, {"azimuth_step": 0}), (ViewParams, {"layout": "cube"}), (ViewParams, {"radius": 3}),
-                          (RenderParams, {"msaa": 17}), (RenderParams, {"fov": 180}), (RenderParams, {"background": [0, 0, 0]})):
+    for model, values in (
+        (ViewParams, {"azimuth_step": 0}),
+        (ViewParams, {"layout": "cube"}),
+        (ViewParams, {"radius": 3}),
+        (RenderParams, {"msaa": 17}),
+        (RenderParams, {"fov": 180}),
+        (RenderParams, {"background": [0, 0, 0]}),
+    ):
         with pytest.raises(pydantic.ValidationError):
             model.model_validate(values)

@@ -22,18 +22,25 @@ import pytest
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 if not Path(CHROMIUM).exists():
-    pytest.skip("Debian chromium is not installed (apt-get install chromium); the browser tests need it",
-                allow_module_level=True)
+    pytest.skip("Debian chromium is not installed (apt-get install chromium); the browser tests need it", allow_module_level=True)
 sync_api = pytest.importorskip("playwright.sync_api", reason="the Python package playwright is not installed")
 pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
 
 from viewvote.app.server import _bind, create_app  # noqa: E402
 
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts" / "app"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run",
-                 # WebGL on the CPU (SwiftShader), for the three.js views
-                 "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    # WebGL on the CPU (SwiftShader), for the three.js views
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 N_VIEWS = 42
 
 
@@ -71,8 +78,9 @@ def context(tmp_path_factory: pytest.TempPathFactory):
     profile = tmp_path_factory.mktemp("chromium-profile")
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with sync_api.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM, headless=True,
-                                                   args=CHROMIUM_ARGS, viewport={"width": 1400, "height": 1000})
+        ctx = p.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS, viewport={"width": 1400, "height": 1000}
+        )
         yield ctx
         ctx.close()
 
@@ -135,8 +143,9 @@ def test_empty_states_and_keyboard(context, server: str) -> None:
 
 def test_upload_classify_threshold_and_views(context, server: str, mug_path: Path) -> None:
     page, console = open_page(context, server)
-    page.set_input_files("#model-file", files=[{"name": "red_coffee_mug.zip", "mimeType": "application/zip",
-                                                "buffer": mug_zip(mug_path)}])
+    page.set_input_files(
+        "#model-file", files=[{"name": "red_coffee_mug.zip", "mimeType": "application/zip", "buffer": mug_zip(mug_path)}]
+    )
     page.wait_for_selector("#upload-status.ok", timeout=60_000)
     assert "Uploaded red_coffee_mug" in page.locator("#upload-status").inner_text()
     sync_api.expect(page.locator("#model-select option:checked")).to_have_text("red_coffee_mug")
@@ -205,8 +214,9 @@ def test_upload_classify_threshold_and_views(context, server: str, mug_path: Pat
     assert page.locator("#view-grid figure").count() == failures
     assert page.locator("#view-count").inner_text() == f"Showing {failures} of {N_VIEWS} views"
     page.select_option("#view-filter", "all")
-    wait_until(page, "() => [...document.querySelectorAll('#view-grid img')].slice(0, 12)"
-                     ".every(i => i.complete && i.naturalWidth > 0)")
+    wait_until(
+        page, "() => [...document.querySelectorAll('#view-grid img')].slice(0, 12).every(i => i.complete && i.naturalWidth > 0)"
+    )
     page.locator("#results-section").screenshot(path=str(ARTIFACTS / "04-views.png"))
 
     # the view sphere, and the past run listed from the store

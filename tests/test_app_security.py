@@ -24,8 +24,9 @@ from viewvote.app.uploads import MiB, UploadError, UploadLimits, safe_extract, s
 
 pytestmark = pytest.mark.filterwarnings("ignore::viewvote.MissingTextureWarning")  # bare OBJ uploads: reported in info
 
-LIMITS = AppLimits(upload=UploadLimits(max_upload_bytes=4 * MiB, max_zip_files=20, max_unzipped_bytes=8 * MiB,
-                                       max_negative_images=5))
+LIMITS = AppLimits(
+    upload=UploadLimits(max_upload_bytes=4 * MiB, max_zip_files=20, max_unzipped_bytes=8 * MiB, max_negative_images=5)
+)
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +79,9 @@ def files_outside(root: Path) -> list[Path]:
 # -- zips -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["../evil.obj", "pan/../../evil.obj", "/tmp/evil.obj", "..\\evil.obj", "C:/evil.obj",
-                                  "pan/./x.obj"])
+@pytest.mark.parametrize(
+    "name", ["../evil.obj", "pan/../../evil.obj", "/tmp/evil.obj", "..\\evil.obj", "C:/evil.obj", "pan/./x.obj"]
+)
 def test_zip_slip_is_refused(client: TestClient, root: Path, obj_text: bytes, name: str) -> None:
     response = client.post("/api/models?name=slip.zip", content=make_zip([("model.obj", obj_text), (name, b"v 0 0 0\n")]))
     assert_json_error(response, 422, "zip member")
@@ -104,8 +106,12 @@ def test_zip_total_size_and_count_limits(client: TestClient, root: Path, obj_tex
     rng = np.random.default_rng(0)
     big = [(f"noise{i}.bin", rng.bytes(MiB)) for i in range(3)]  # incompressible: passes the ratio check
     too_big = make_zip([("model.obj", obj_text), *big])
-    limited = create_app(root / "store" / "other.db", root / "store" / "other-uploads",
-                         AppLimits(upload=UploadLimits(max_unzipped_bytes=2 * MiB)), start_worker=False)
+    limited = create_app(
+        root / "store" / "other.db",
+        root / "store" / "other-uploads",
+        AppLimits(upload=UploadLimits(max_unzipped_bytes=2 * MiB)),
+        start_worker=False,
+    )
     with TestClient(limited, base_url="http://127.0.0.1") as c:
         assert_json_error(c.post("/api/models?name=big.zip", content=too_big), 413, "inflates to more than")
     many = make_zip([("model.obj", obj_text), *[(f"f{i}.txt", b"x") for i in range(30)]])
@@ -117,7 +123,7 @@ def _lying_zip(real: bytes, claimed: int) -> bytes:
     data = bytearray(make_zip([("big.bin", real)]))
     for signature, offset in ((b"PK\x03\x04", 22), (b"PK\x01\x02", 24)):
         at = data.find(signature)
-        data[at + offset:at + offset + 4] = struct.pack("<I", claimed)
+        data[at + offset : at + offset + 4] = struct.pack("<I", claimed)
     return bytes(data)
 
 
@@ -159,12 +165,15 @@ def test_empty_upload(client: TestClient) -> None:
     assert_json_error(client.post("/api/models", content=b""), 400, "empty")
 
 
-@pytest.mark.parametrize("content, words", [
-    (png_bytes(), "unsupported file type"),                       # an image sent as a model (name says .obj)
-    (b"<html><script>alert(1)</script></html>", "unsupported file type"),
-    (b"\x7fELF\x02\x01\x01" + b"\0" * 200, "unsupported file type"),
-    (b"just some words\nnothing of a model\n", "unsupported file type"),
-])
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        (png_bytes(), "unsupported file type"),  # an image sent as a model (name says .obj)
+        (b"<html><script>alert(1)</script></html>", "unsupported file type"),
+        (b"\x7fELF\x02\x01\x01" + b"\0" * 200, "unsupported file type"),
+        (b"just some words\nnothing of a model\n", "unsupported file type"),
+    ],
+)
 def test_wrong_model_type_is_refused_by_content(client: TestClient, content: bytes, words: str) -> None:
     assert_json_error(client.post("/api/models?name=model.obj", content=content), 415, words)
 
@@ -198,8 +207,13 @@ def test_negatives_must_be_images(client: TestClient, obj_text: bytes) -> None:
 
 
 def test_image_type_is_read_from_magic_bytes(tmp_path: Path) -> None:
-    for data, expected in ((png_bytes(), ".png"), (b"\xff\xd8\xff\xe0" + b"\0" * 20, ".jpg"), (b"GIF89a", None),
-                           (b"RIFF\0\0\0\0WEBPVP8 ", ".webp"), (b"BM" + b"\0" * 30, ".bmp")):
+    for data, expected in (
+        (png_bytes(), ".png"),
+        (b"\xff\xd8\xff\xe0" + b"\0" * 20, ".jpg"),
+        (b"GIF89a", None),
+        (b"RIFF\0\0\0\0WEBPVP8 ", ".webp"),
+        (b"BM" + b"\0" * 30, ".bmp"),
+    ):
         path = tmp_path / "x.png"
         path.write_bytes(data)
         assert sniff_image(path) == expected
@@ -210,16 +224,33 @@ def test_image_type_is_read_from_magic_bytes(tmp_path: Path) -> None:
 
 # -- paths in parameters ----------------------------------------------------------------------------
 
-TRAVERSALS = ["..", "../../etc/passwd", "%2e%2e%2f%2e%2e%2fetc%2fpasswd", "sample-../../etc", "..%5c..%5cwindows",
-              "%00", "/etc/passwd", "a" * 200]
+TRAVERSALS = [
+    "..",
+    "../../etc/passwd",
+    "%2e%2e%2f%2e%2e%2fetc%2fpasswd",
+    "sample-../../etc",
+    "..%5c..%5cwindows",
+    "%00",
+    "/etc/passwd",
+    "a" * 200,
+]
 
 
 @pytest.mark.parametrize("evil", TRAVERSALS)
 def test_path_injection_in_url_parameters(client: TestClient, evil: str) -> None:
-    urls = [f"/api/models/{evil}", f"/api/models/{evil}/preview.glb", f"/api/runs/{evil}", f"/api/runs/{evil}/images/0",
-            f"/api/runs/{evil}/download/result.json", f"/api/jobs/{evil}", f"/api/jobs/{evil}/result",
-            f"/api/jobs/{evil}/download/report.html", f"/api/networks/{evil}/labels", f"/static/{evil}",
-            f"/static/../{evil}"]
+    urls = [
+        f"/api/models/{evil}",
+        f"/api/models/{evil}/preview.glb",
+        f"/api/runs/{evil}",
+        f"/api/runs/{evil}/images/0",
+        f"/api/runs/{evil}/download/result.json",
+        f"/api/jobs/{evil}",
+        f"/api/jobs/{evil}/result",
+        f"/api/jobs/{evil}/download/report.html",
+        f"/api/networks/{evil}/labels",
+        f"/static/{evil}",
+        f"/static/../{evil}",
+    ]
     page = client.get("/").content
     for url in urls:
         response = client.get(url)
@@ -309,8 +340,9 @@ def test_errors_are_json_with_a_message(client: TestClient) -> None:
     assert json.loads(bad_json.text)["error"]
 
 
-def test_loopback_by_default_and_a_warning_elsewhere(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_loopback_by_default_and_a_warning_elsewhere(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     import uvicorn
 
     from viewvote.app.security import is_loopback

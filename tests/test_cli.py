@@ -49,14 +49,17 @@ def test_render_writes_views_and_contact_sheet(frypan_path, tmp_path):
     assert Image.open(tmp_path / "contact_sheet.png").size == (6 * 64, 7 * 64)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["classify", "{bad}"], "{bad}: cannot read"),
-    (["classify", "{mug}", "--network", "resnet5O"], "unknown network"),
-    (["classify", "{mug}", "--target", "coffe mug"], "did you mean 'coffee mug'"),
-    (["classify", "{mug}", "--max-polar", "270"], "polar range"),
-    (["classify", "{mug}", "--background", "1,2"], "--background '1,2': expected three integers 0..255 such as 255,255,255"),
-    (["simulate-scans", "{mug}", "-o", "{bad}.d", "--table-offset", "x,1"], "--table-offset 'x,1': expected two numbers"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["classify", "{bad}"], "{bad}: cannot read"),
+        (["classify", "{mug}", "--network", "resnet5O"], "unknown network"),
+        (["classify", "{mug}", "--target", "coffe mug"], "did you mean 'coffee mug'"),
+        (["classify", "{mug}", "--max-polar", "270"], "polar range"),
+        (["classify", "{mug}", "--background", "1,2"], "--background '1,2': expected three integers 0..255 such as 255,255,255"),
+        (["simulate-scans", "{mug}", "-o", "{bad}.d", "--table-offset", "x,1"], "--table-offset 'x,1': expected two numbers"),
+    ],
+)
 def test_bad_input_gives_one_line_error_and_non_zero_exit(tmp_path, mug_path, args, message):
     bad = tmp_path / "broken.glb"
     bad.write_bytes(b"\x00garbage" * 20)
@@ -74,11 +77,22 @@ def test_missing_texture_is_a_one_line_warning(mug_path, tmp_path):
 
     for name in ("red_coffee_mug.obj", "red_coffee_mug.mtl"):
         shutil.copy(mug_path.parent / name, tmp_path / name)
-    proc = run("render", str(tmp_path / "red_coffee_mug.obj"), "--out", str(tmp_path / "r"), "--azimuth-step", "120",
-               "--size", "32", "-q")
+    proc = run(
+        "render",
+        str(tmp_path / "red_coffee_mug.obj"),
+        "--out",
+        str(tmp_path / "r"),
+        "--azimuth-step",
+        "120",
+        "--size",
+        "32",
+        "-q",
+    )
     warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
-    assert warnings == [f"viewvote: warning: {tmp_path / 'red_coffee_mug.mtl'}: texture file 'red_coffee_mug_texture.png' "
-                        "is missing; rendering untextured"]
+    assert warnings == [
+        f"viewvote: warning: {tmp_path / 'red_coffee_mug.mtl'}: texture file 'red_coffee_mug_texture.png' "
+        "is missing; rendering untextured"
+    ]
 
 
 @pytest.mark.slow
@@ -99,8 +113,25 @@ def test_evaluate_runs_and_report(mug_path, tmp_path):
     negatives = write_negative_folder(tmp_path / "negatives")
     (negatives / "broken.jpg").write_bytes(b"\xff\xd8\xff truncated")
     store, out = tmp_path / "runs.db", tmp_path / "eval"
-    proc = run("evaluate", str(mug_path), "--target", "coffee mug", "--negatives", str(negatives), "--azimuth-step", "60",
-               "--network", "efficientnet_lite0", "--store", str(store), "--out", str(out), "--bootstrap", "100", "-q")
+    proc = run(
+        "evaluate",
+        str(mug_path),
+        "--target",
+        "coffee mug",
+        "--negatives",
+        str(negatives),
+        "--azimuth-step",
+        "60",
+        "--network",
+        "efficientnet_lite0",
+        "--store",
+        str(store),
+        "--out",
+        str(out),
+        "--bootstrap",
+        "100",
+        "-q",
+    )
     assert "| efficientnet_lite0 |" in proc.stdout and "most successful network: efficientnet_lite0" in proc.stdout
     assert "broken.jpg" in proc.stderr and "1 negative file(s) skipped" in proc.stderr
     evaluation = json.loads((out / "evaluation.json").read_text())
@@ -145,8 +176,16 @@ def test_simulate_scans_then_reconstruct(mug_path, tmp_path):
     scans = tmp_path / "scans"
     out = run("simulate-scans", str(mug_path), "-o", str(scans), "--size", "128", "--n-scans", "12").stdout
     assert "wrote 12 scans" in out and len(list(scans.glob("*.ply"))) == 12
-    report = run("reconstruct", str(scans), "-o", str(tmp_path / "mug.ply"), "--turntable-step", "30",
-                 "--report", str(tmp_path / "report.json")).stdout
+    report = run(
+        "reconstruct",
+        str(scans),
+        "-o",
+        str(tmp_path / "mug.ply"),
+        "--turntable-step",
+        "30",
+        "--report",
+        str(tmp_path / "report.json"),
+    ).stdout
     assert "mesh (poisson)" in report and (tmp_path / "mug.ply").stat().st_size > 10_000
     assert json.loads((tmp_path / "report.json").read_text())["scans"]
     bad = run("reconstruct", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.ply"), check=False)
@@ -188,8 +227,23 @@ def test_options_are_derived_from_the_settings_dataclasses(capsys):
     args = parser.parse_args(["classify", "m.obj"])
     assert cli.sphere_from_args(args) == ViewSphere() and cli.render_settings_from_args(args) == RenderSettings()
     assert (args.network, args.runtime, args.store, args.up) == (DEFAULT_NETWORK, DEFAULT_RUNTIME, None, "z")
-    args = parser.parse_args(["classify", "m.obj", "--layout", "fibonacci", "--n-views", "50", "--size", "64", "--crop",
-                              "--background", "0,128,255", "--point-size", "3"])
+    args = parser.parse_args(
+        [
+            "classify",
+            "m.obj",
+            "--layout",
+            "fibonacci",
+            "--n-views",
+            "50",
+            "--size",
+            "64",
+            "--crop",
+            "--background",
+            "0,128,255",
+            "--point-size",
+            "3",
+        ]
+    )
     assert cli.sphere_from_args(args) == ViewSphere(layout="fibonacci", n_views=50)
     assert cli.render_settings_from_args(args) == RenderSettings(size=64, crop=True, background=(0, 128, 255), point_size=3.0)
     assert parser.parse_args(["evaluate", "m.obj", "--target", "cup"]).store == DEFAULT_STORE
@@ -208,8 +262,9 @@ def test_options_are_derived_from_the_settings_dataclasses(capsys):
 
 def _python(code: str, **env: str) -> str:
     environ = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"} | env
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=environ,
-                          check=True).stdout.strip()
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=environ, check=True
+    ).stdout.strip()
 
 
 def test_importing_viewvote_leaves_omp_wait_policy_alone():
@@ -218,7 +273,9 @@ def test_importing_viewvote_leaves_omp_wait_policy_alone():
 
 
 def test_the_cli_entry_point_sets_a_passive_omp_wait_policy():
-    code = "import os\nfrom viewvote import cli\ntry:\n    cli.main(['--version'])\nexcept SystemExit:\n    pass\n" \
-           "print(os.environ.get('OMP_WAIT_POLICY'))"
+    code = (
+        "import os\nfrom viewvote import cli\ntry:\n    cli.main(['--version'])\nexcept SystemExit:\n    pass\n"
+        "print(os.environ.get('OMP_WAIT_POLICY'))"
+    )
     assert _python(code).splitlines()[-1] == "PASSIVE"
     assert _python(code, OMP_WAIT_POLICY="ACTIVE").splitlines()[-1] == "ACTIVE"  # the user's own setting wins

@@ -163,10 +163,23 @@ def test_interval_to_dict_is_the_stored_json() -> None:
     pos, neg, az = _realistic()
     result = bootstrap_interval(pos, neg, az, n_boot=200, seed=3)
     d = json.loads(json.dumps(result.to_dict()))  # plain python types
-    assert list(d) == ["success_rate", "tpr_at_best", "threshold", "confidence", "n_boot", "n_valid", "block_size",
-                       "n_azimuth", "seed", "method"]
-    assert d["success_rate"] == {"estimate": result.success_rate.estimate, "low": result.success_rate.low,
-                                 "high": result.success_rate.high}
+    assert list(d) == [
+        "success_rate",
+        "tpr_at_best",
+        "threshold",
+        "confidence",
+        "n_boot",
+        "n_valid",
+        "block_size",
+        "n_azimuth",
+        "seed",
+        "method",
+    ]
+    assert d["success_rate"] == {
+        "estimate": result.success_rate.estimate,
+        "low": result.success_rate.low,
+        "high": result.success_rate.high,
+    }
     assert Interval(**d["tpr_at_best"]) == result.tpr_at_best
     assert (d["confidence"], d["n_boot"], d["seed"], d["block_size"]) == (0.95, 200, 3, 5)
     assert d["method"].startswith("percentile; circular block bootstrap")

@@ -31,11 +31,24 @@ def photo_folder(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def evaluated(tmp_path_factory, mug_path, bottle_paths, duck_path, photo_folder, renderer):
+def negatives(bottle_paths, duck_path, photo_folder):
+    """The photos, the duck (y up) and the wine bottle's body: what the mug is told apart from."""
+    return {"negatives": photo_folder, "negative_models": [NegativeModel(str(duck_path), "y"), str(bottle_paths[0])]}
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory, mug_path, negatives, renderer):
     store = ResultStore(tmp_path_factory.mktemp("store") / "viewvote.db")
-    evaluation = evaluate_model(mug_path, "coffee mug, cup", negatives=photo_folder,
-                                negative_models=[NegativeModel(str(duck_path), "y"), str(bottle_paths[0])],
-                                views=SPHERE, render=RenderSettings(), store=store, renderer=renderer, n_boot=200)
+    evaluation = evaluate_model(
+        mug_path,
+        "coffee mug, cup",
+        views=SPHERE,
+        render=RenderSettings(),
+        store=store,
+        renderer=renderer,
+        n_boot=200,
+        **negatives,
+    )
     yield store, evaluation
     store.close()
 
@@ -63,8 +76,20 @@ def test_files_and_figures_are_written(evaluated, tmp_path):
     _, evaluation = evaluated
     written = write_evaluation(evaluation, tmp_path)
     names = {p.name for p in written}
-    assert {"table.md", "table.csv", "table.json", "evaluation.json", "accuracy.png", "accuracy.svg", "rates.png",
-            "rates.svg", "sphere_score.png", "sphere_correct.png", "worst_views.png", "fooling_negatives.png"} <= names
+    assert {
+        "table.md",
+        "table.csv",
+        "table.json",
+        "evaluation.json",
+        "accuracy.png",
+        "accuracy.svg",
+        "rates.png",
+        "rates.svg",
+        "sphere_score.png",
+        "sphere_correct.png",
+        "worst_views.png",
+        "fooling_negatives.png",
+    } <= names
     saved = json.loads((tmp_path / "evaluation.json").read_text())
     assert saved["best_network"] == "efficientnet_lite0"
     assert saved["networks"][0]["row"]["labeling"] in {"coffee mug", "cup"}
@@ -74,12 +99,10 @@ def test_files_and_figures_are_written(evaluated, tmp_path):
     assert Image.open(tmp_path / "figures" / "efficientnet_lite0" / "accuracy.png").size[0] > 300
 
 
-def test_second_evaluation_is_served_from_the_store(evaluated, mug_path, bottle_paths, duck_path, photo_folder):
+def test_second_evaluation_is_served_from_the_store(evaluated, mug_path, negatives):
     store, first = evaluated
     before = store.counters()
-    again = evaluate_model(mug_path, "coffee mug", negatives=photo_folder,
-                           negative_models=[NegativeModel(str(duck_path), "y"), str(bottle_paths[0])],
-                           views=SPHERE, store=store, grid_step=0.1, n_boot=0)
+    again = evaluate_model(mug_path, "coffee mug", views=SPHERE, store=store, grid_step=0.1, n_boot=0, **negatives)
     after = store.counters()
     assert after["renders"] == before["renders"] and after["classifications"] == before["classifications"]
     assert after["cache_hits"] == before["cache_hits"] + 4  # mug, duck, bottle views and the photos
@@ -125,8 +148,9 @@ def test_classify_and_evaluate_share_the_stored_views(mug_path, lite0, photo_fol
         np.testing.assert_array_equal(e.views.predictions.probabilities, classified.predictions.probabilities)
 
         other = ViewSphere(azimuth_step=120)  # and the other way round: evaluate first, then classify
-        first = evaluate_model(mug_path, "coffee mug", negatives=photo_folder, views=other, store=store, n_boot=0,
-                               renderer=renderer)
+        first = evaluate_model(
+            mug_path, "coffee mug", negatives=photo_folder, views=other, store=store, n_boot=0, renderer=renderer
+        )
         renders = store.counters()["renders"]
         again = classify_model(mug_path, "efficientnet_lite0", other, store=store)
         assert store.counters()["renders"] == renders and again.run.id == first.get("efficientnet_lite0").views.run.id

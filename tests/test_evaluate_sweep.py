@@ -100,9 +100,7 @@ def test_rate_invariants(scores: tuple[np.ndarray, np.ndarray]) -> None:
         np.testing.assert_allclose(sweep.tnr + sweep.fpr, 1.0, atol=1e-12)
         assert np.all(sweep.tp + sweep.fn == pos.size)
         assert np.all(sweep.tn + sweep.fp == neg.size)
-        np.testing.assert_allclose(
-            sweep.accuracy, (sweep.tp + sweep.tn) / (pos.size + neg.size), atol=1e-15
-        )
+        np.testing.assert_allclose(sweep.accuracy, (sweep.tp + sweep.tn) / (pos.size + neg.size), atol=1e-15)
 
 
 def test_best_accuracy_at_least_majority_rate(scores: tuple[np.ndarray, np.ndarray]) -> None:

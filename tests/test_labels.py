@@ -76,8 +76,15 @@ def test_apple_is_granny_smith(labels):
 
 
 def test_bottle_is_the_bottles_wordnet_lists(labels):
-    assert classes("bottle", labels) == {"beer bottle", "pill bottle", "pop bottle", "water bottle", "wine bottle",
-                                         "water jug", "whiskey jug"}
+    assert classes("bottle", labels) == {
+        "beer bottle",
+        "pill bottle",
+        "pop bottle",
+        "water bottle",
+        "wine bottle",
+        "water jug",
+        "whiskey jug",
+    }
     assert classes("jug", labels) == {"water jug", "whiskey jug"}
 
 
@@ -208,8 +215,15 @@ def test_imagenet_1k_outputs_line_up_with_the_sorted_ilsvrc_synsets(labels):
     assert [wordnet.wnid_of(s) for s in index] == list(imagenet_1k_wnids())  # viewvote's WNIDs (timm), index by index
     specs = [get_network_spec(name) for name in list_networks()]
     imagenet = [s for s in specs if s.label_set == "imagenet-1k"]
-    families = {"keras_resnet50", "keras_nasnetlarge", "clip_vit_b32", "resnet50", "inception_v3", "efficientnet_lite0",
-                "deit_small_patch16_224.fb_in1k"}
+    families = {
+        "keras_resnet50",
+        "keras_nasnetlarge",
+        "clip_vit_b32",
+        "resnet50",
+        "inception_v3",
+        "efficientnet_lite0",
+        "deit_small_patch16_224.fb_in1k",
+    }
     assert families <= {s.name for s in imagenet}
     for spec in imagenet:
         assert misnamed(spec.labels, index) == [], spec.name

@@ -93,14 +93,17 @@ def test_complete_model_raises_no_texture_warning(frypan_path):
         load_model(frypan_path)
 
 
-@pytest.mark.parametrize("name, content, message", [
-    ("garbage.glb", b"\x00\x01not a gltf binary at all" * 10, "cannot read"),
-    ("empty.obj", b"", "empty"),
-    ("text.obj", b"this is not\nan obj file\n", "no triangles"),
-    ("nan.obj", b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),
-    ("point.obj", b"v 1 1 1\nv 1 1 1\nv 1 1 1\nf 1 2 3\n", "zero size"),
-    ("model.fbx", b"binary", "unsupported file type"),
-])
+@pytest.mark.parametrize(
+    "name, content, message",
+    [
+        ("garbage.glb", b"\x00\x01not a gltf binary at all" * 10, "cannot read"),
+        ("empty.obj", b"", "empty"),
+        ("text.obj", b"this is not\nan obj file\n", "no triangles"),
+        ("nan.obj", b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),
+        ("point.obj", b"v 1 1 1\nv 1 1 1\nv 1 1 1\nf 1 2 3\n", "zero size"),
+        ("model.fbx", b"binary", "unsupported file type"),
+    ],
+)
 def test_bad_files_raise_one_line_errors_naming_the_file(tmp_path, name, content, message):
     path = tmp_path / name
     path.write_bytes(content)

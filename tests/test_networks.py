@@ -31,9 +31,14 @@ def test_unknown_network_suggests_the_closest():
 def test_preprocessing_matches_torchvision_transforms(photos, name):
     pre = get_network_spec(name).preprocessing
     size = pre.input_size
-    reference = transforms.Compose([
-        transforms.Resize(round(size / 0.875), interpolation=transforms.InterpolationMode.BICUBIC),
-        transforms.CenterCrop(size), transforms.ToTensor(), transforms.Normalize([0.5] * 3, [0.5] * 3)])
+    reference = transforms.Compose(
+        [
+            transforms.Resize(round(size / 0.875), interpolation=transforms.InterpolationMode.BICUBIC),
+            transforms.CenterCrop(size),
+            transforms.ToTensor(),
+            transforms.Normalize([0.5] * 3, [0.5] * 3),
+        ]
+    )
     for image in photos.values():
         ours = pre([image])[0]
         theirs = reference(Image.fromarray(image)).numpy()

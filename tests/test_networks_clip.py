@@ -104,8 +104,13 @@ def test_text_classifier_is_the_normalised_mean_of_prompt_embeddings(clip, photo
 
 
 def test_custom_templates_and_comma_separated_labels(clip):
-    runner = clip_zoo.ClipRunner(clip.module, open_clip.get_tokenizer("ViT-B-32"), normalise_labels("mug, cup"),
-                                 check_templates(["a {} on a table"]), clip.spec.preprocessing)
+    runner = clip_zoo.ClipRunner(
+        clip.module,
+        open_clip.get_tokenizer("ViT-B-32"),
+        normalise_labels("mug, cup"),
+        check_templates(["a {} on a table"]),
+        clip.spec.preprocessing,
+    )
     assert runner.labels == ("mug", "cup") and runner.prompts("mug") == ["a mug on a table"]
     assert runner.text_features.shape == (2, 512)
 

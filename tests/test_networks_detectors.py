@@ -20,8 +20,10 @@ from viewvote.networks import get_labels, get_network_spec
 from viewvote.networks.zoo import detectors
 from viewvote.networks.zoo.detectors import Detections, coco91_to_80, coco_labels, detections_to_class_scores
 
-RCNN_FILES = {"maskrcnn_resnet50_fpn": "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth",
-              "fasterrcnn_resnet50_fpn": "fasterrcnn_resnet50_fpn_coco-258fb6c6.pth"}
+RCNN_FILES = {
+    "maskrcnn_resnet50_fpn": "maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth",
+    "fasterrcnn_resnet50_fpn": "fasterrcnn_resnet50_fpn_coco-258fb6c6.pth",
+}
 needs_yolo = pytest.mark.skipif(not available("ultralytics"), reason="the yolo extra is not installed")
 
 
@@ -57,8 +59,9 @@ def test_torchvision_91_slots_map_onto_the_80():
 
     table = coco91_to_80()
     assert table.shape == (91,) and table[0] == -1 and table[1] == 0 and table[90] == 79
-    assert [i for i, name in enumerate(_COCO_CATEGORIES) if table[i] < 0] == [i for i, name in enumerate(_COCO_CATEGORIES)
-                                                                             if name in ("N/A", "__background__")]
+    assert [i for i, name in enumerate(_COCO_CATEGORIES) if table[i] < 0] == [
+        i for i, name in enumerate(_COCO_CATEGORIES) if name in ("N/A", "__background__")
+    ]
     for slot, index in enumerate(table):
         if index >= 0:
             assert coco_labels()[index] == _COCO_CATEGORIES[slot]
@@ -109,10 +112,12 @@ def test_reduction_rejects_bad_detections():
 
 
 def test_torchvision_output_to_detections_maps_labels_and_drops_na():
-    output = {"boxes": torch.tensor([[0, 0, 10, 10], [5, 5, 20, 20], [1, 1, 2, 2]], dtype=torch.float32),
-              "labels": torch.tensor([1, 12, 90]),  # person, N/A, toothbrush
-              "scores": torch.tensor([0.8, 0.95, 0.4]),
-              "masks": torch.tensor([0.2, 0.6, 0.9]).reshape(3, 1, 1, 1).expand(3, 1, 4, 4).clone()}
+    output = {
+        "boxes": torch.tensor([[0, 0, 10, 10], [5, 5, 20, 20], [1, 1, 2, 2]], dtype=torch.float32),
+        "labels": torch.tensor([1, 12, 90]),  # person, N/A, toothbrush
+        "scores": torch.tensor([0.8, 0.95, 0.4]),
+        "masks": torch.tensor([0.2, 0.6, 0.9]).reshape(3, 1, 1, 1).expand(3, 1, 4, 4).clone(),
+    }
     d = detectors._to_detections(output, keep_masks=True)
     assert len(d) == 2 and d.labels.tolist() == [0, 79]
     np.testing.assert_allclose(d.scores, [0.8, 0.4])
@@ -177,8 +182,7 @@ def test_rcnn_weights_from_the_torch_cache_and_an_explicit_file(fasterrcnn, view
     path.parent.mkdir(parents=True)
     torch.save(fasterrcnn.module.state_dict(), path)
     assert spec.availability() == "present"
-    for net in (get_network(spec.name, max_detections=8),
-                get_network(spec.name, weights=path, max_detections=8)):
+    for net in (get_network(spec.name, max_detections=8), get_network(spec.name, weights=path, max_detections=8)):
         ours, theirs = net.module.state_dict(), fasterrcnn.module.state_dict()
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
         assert {m.eps for m in net.module.modules() if hasattr(m, "eps") and type(m).__name__ == "FrozenBatchNorm2d"} == {0.0}
@@ -235,8 +239,10 @@ def test_yolo_weights_from_the_cache_and_an_explicit_file(yolo, view, tmp_path, 
     path.parent.mkdir(parents=True)
     yolo.runner.model.save(path)  # Ultralytics' own checkpoint format (fp16)
     reference = yolo.predict_proba(view)
-    for net in (get_network("yolov8n", score_threshold=0.0, max_detections=8),
-                get_network("yolov8n", weights=path, score_threshold=0.0, max_detections=8)):
+    for net in (
+        get_network("yolov8n", score_threshold=0.0, max_detections=8),
+        get_network("yolov8n", weights=path, score_threshold=0.0, max_detections=8),
+    ):
         np.testing.assert_allclose(net.predict_proba(view), reference, atol=1e-3)
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"junk")

@@ -25,9 +25,26 @@ if not available("keras"):
 # keras's torch backend converts tensors with np.array(x) (numpy 2 copy-keyword notice)
 pytestmark = pytest.mark.filterwarnings("ignore:__array__ implementation doesn't accept a copy keyword:DeprecationWarning")
 
-PAPER_NAMES = {"Xception", "VGG16", "VGG19", "ResNet50", "ResNet101", "ResNet152", "ResNet50V2", "ResNet101V2",
-               "ResNet152V2", "InceptionV3", "InceptionResNetV2", "MobileNet", "MobileNetV2", "DenseNet121",
-               "DenseNet169", "DenseNet201", "NASNetMobile", "NASNetLarge"}
+PAPER_NAMES = {
+    "Xception",
+    "VGG16",
+    "VGG19",
+    "ResNet50",
+    "ResNet101",
+    "ResNet152",
+    "ResNet50V2",
+    "ResNet101V2",
+    "ResNet152V2",
+    "InceptionV3",
+    "InceptionResNetV2",
+    "MobileNet",
+    "MobileNetV2",
+    "DenseNet121",
+    "DenseNet169",
+    "DenseNet201",
+    "NASNetMobile",
+    "NASNetLarge",
+}
 SLOW = {"VGG16", "VGG19", "NASNetLarge", "InceptionResNetV2", "ResNet152", "ResNet152V2", "DenseNet201"}
 ENTRIES = {e.application: e for e in KERAS_NETWORKS}
 
@@ -55,8 +72,13 @@ def test_registry_lists_every_paper_network_with_keras_metadata():
         spec = get_network_spec(entry.name)
         assert spec.display_name in PAPER_NAMES and spec.display_name == entry.application
         assert spec.extra == "keras" and spec.kind == "classifier" and spec.label_set == "imagenet-1k"
-        assert spec.input_size == (299 if entry.application in {"Xception", "InceptionV3", "InceptionResNetV2"}
-                                   else 331 if entry.application == "NASNetLarge" else 224)
+        assert spec.input_size == (
+            299
+            if entry.application in {"Xception", "InceptionV3", "InceptionResNetV2"}
+            else 331
+            if entry.application == "NASNetLarge"
+            else 224
+        )
         assert spec.weights_id == entry.weights.weights_file and entry.weights.weights_file.endswith(".h5")
         assert spec.preprocessing.crop_pct == 1.0 and spec.preprocessing.interpolation == "nearest"
         assert spec.num_classes == len(spec.labels) == 1000
@@ -111,8 +133,9 @@ def test_keras_labels_are_torchvisions_imagenet_order():
     assert names[638].startswith("maillot") and names[639].startswith("maillot")
 
 
-@pytest.mark.parametrize("application", [
-    pytest.param(a, marks=pytest.mark.slow) if a in SLOW else a for a in sorted(PAPER_NAMES)])
+@pytest.mark.parametrize(
+    "application", [pytest.param(a, marks=pytest.mark.slow) if a in SLOW else a for a in sorted(PAPER_NAMES)]
+)
 def test_every_entry_builds_and_maps_an_image_to_1000_classes(keras, photos, application):
     entry = ENTRIES[application]
     net = get_network(entry.name, random_weights=True)
@@ -138,8 +161,9 @@ def test_the_three_modes_differ_as_documented(photos):
     x = image.astype(np.float32)
     np.testing.assert_allclose(keras_preprocess(image, "tf"), x / 127.5 - 1, atol=1e-6)
     np.testing.assert_allclose(keras_preprocess(image, "caffe"), x[..., ::-1] - [103.939, 116.779, 123.68], atol=1e-4)
-    np.testing.assert_allclose(keras_preprocess(image, "torch"), (x / 255 - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        keras_preprocess(image, "torch"), (x / 255 - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225], atol=1e-5
+    )
     with pytest.raises(ValueError, match="mode"):
         keras_preprocess(image, "bgr")
 
@@ -178,8 +202,9 @@ def test_softmax_of_logits_equals_keras_softmax_head(keras, mobilenet, photos):
 
 def test_batching_does_not_change_probabilities(mobilenet, photos):
     images = [photos["chelsea"], photos["coffee"]] * 2
-    np.testing.assert_allclose(mobilenet.predict_proba(images, batch_size=1), mobilenet.predict_proba(images, batch_size=3),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        mobilenet.predict_proba(images, batch_size=1), mobilenet.predict_proba(images, batch_size=3), atol=1e-5
+    )
 
 
 def _write_keras_cache_file(model, path) -> None:

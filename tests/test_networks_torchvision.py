@@ -16,8 +16,23 @@ from viewvote.networks import get_network_spec, imagenet_1k_labels, list_network
 from viewvote.networks.zoo.torchvision import TORCHVISION_MODELS
 
 NAMES = list(TORCHVISION_MODELS)
-REQUIRED = {"resnet50", "resnet101", "resnet152", "vgg16", "vgg19", "mobilenet_v2", "mobilenet_v3_large", "densenet121",
-            "densenet169", "densenet201", "inception_v3", "efficientnet_b0", "efficientnet_v2_s", "convnext_tiny", "vit_b_16"}
+REQUIRED = {
+    "resnet50",
+    "resnet101",
+    "resnet152",
+    "vgg16",
+    "vgg19",
+    "mobilenet_v2",
+    "mobilenet_v3_large",
+    "densenet121",
+    "densenet169",
+    "densenet201",
+    "inception_v3",
+    "efficientnet_b0",
+    "efficientnet_v2_s",
+    "convnext_tiny",
+    "vit_b_16",
+}
 
 
 @pytest.fixture(autouse=True)
@@ -36,8 +51,13 @@ def test_registers_the_zoo_with_its_weights_metadata():
         assert spec.weights_id == weights.url.rsplit("/", 1)[1] and re.fullmatch(r"[\w.]+-[0-9a-f]{8}\.pth", spec.weights_id)
         assert f"viewvote networks fetch {name}" in spec.weights_hint
     displays = {n: get_network_spec(n).display_name for n in ("resnet50", "vgg16", "densenet121", "inception_v3", "mobilenet_v2")}
-    assert displays == {"resnet50": "ResNet50", "vgg16": "VGG16", "densenet121": "DenseNet121", "inception_v3": "InceptionV3",
-                        "mobilenet_v2": "MobileNetV2"}
+    assert displays == {
+        "resnet50": "ResNet50",
+        "vgg16": "VGG16",
+        "densenet121": "DenseNet121",
+        "inception_v3": "InceptionV3",
+        "mobilenet_v2": "MobileNetV2",
+    }
     assert get_network_spec("resnet50").weights_id == "resnet50-11ad3fa6.pth"  # IMAGENET1K_V2
     assert get_network_spec("inception_v3").input_size == 299
 
@@ -69,8 +89,11 @@ def test_builds_with_random_weights_and_maps_an_image_to_its_classes(name):
 
 def legacy_densenet_keys(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """Lay a DenseNet state out as torchvision's released files do: 'denselayer1.norm.1.weight', no num_batches_tracked."""
-    return {re.sub(r"(denselayer\d+\.(?:norm|relu|conv))([12])\.", r"\1.\2.", k): v for k, v in state.items()
-            if not k.endswith("num_batches_tracked")}
+    return {
+        re.sub(r"(denselayer\d+\.(?:norm|relu|conv))([12])\.", r"\1.\2.", k): v
+        for k, v in state.items()
+        if not k.endswith("num_batches_tracked")
+    }
 
 
 @pytest.mark.parametrize("name", ["mobilenet_v2", "densenet121", "inception_v3"])

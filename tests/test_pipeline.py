@@ -37,16 +37,25 @@ def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer
             raise Stop
 
     with pytest.raises(Stop):
-        classify_model(mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16,
-                       progress=stop_after_two_batches, renderer=renderer)
+        classify_model(
+            mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16, progress=stop_after_two_batches, renderer=renderer
+        )
     assert not (tmp_path / "result.json").exists()
     (checkpoint,) = tmp_path.glob(".checkpoint-*.npz")
     with np.load(checkpoint) as z:
         assert len(z["probabilities"]) == 32
 
     starts = []
-    resumed = classify_model(mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16,
-                             progress=lambda s, d, t: starts.append(d), renderer=renderer)
+    resumed = classify_model(
+        mug_path,
+        lite0,
+        sphere,
+        settings,
+        out_dir=tmp_path,
+        batch_size=16,
+        progress=lambda s, d, t: starts.append(d),
+        renderer=renderer,
+    )
     assert starts[0] == 32 and starts[-1] == 84
     fresh = classify_model(mug_path, lite0, sphere, settings, batch_size=16, renderer=renderer)
     np.testing.assert_allclose(resumed.predictions.probabilities, fresh.predictions.probabilities, atol=1e-6)
@@ -60,8 +69,9 @@ def test_unknown_target_fails_before_rendering(mug_path, lite0):
 
 
 def test_mug_from_the_side_is_a_cup_or_mug(mug_path, lite0, renderer):
-    result = classify_model(mug_path, lite0, ViewSphere(azimuth_step=30, min_polar=60, max_polar=90),
-                            target="coffee mug, cup", renderer=renderer)
+    result = classify_model(
+        mug_path, lite0, ViewSphere(azimuth_step=30, min_polar=60, max_polar=90), target="coffee mug, cup", renderer=renderer
+    )
     assert result.n_views == 24
     assert result.soft.label in {"coffee mug", "cup"}
     assert result.target.top1_share > 0.6
@@ -77,15 +87,20 @@ def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_p
         assert thumbs is not None and thumbs.shape == (28, 112, 112, 3)
 
         rendered = []
-        second = classify_model(mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store,
-                                on_render=rendered.append)
+        second = classify_model(
+            mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, on_render=rendered.append
+        )
         assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 1}
         assert rendered == [] and second.run == first.run  # read back: no GL context, no rendering
         np.testing.assert_array_equal(second.predictions.probabilities, first.predictions.probabilities)
         np.testing.assert_array_equal(second.predictions.polar, first.predictions.polar)
         assert second.to_dict()["model"] == first.to_dict()["model"]
-        assert (second.majority, second.soft, second.votes, second.target) == (first.majority, first.soft, first.votes,
-                                                                                first.target)
+        assert (second.majority, second.soft, second.votes, second.target) == (
+            first.majority,
+            first.soft,
+            first.votes,
+            first.target,
+        )
         by_name = classify_model(mug_path, "efficientnet_lite0", sphere, settings, store=store)  # same key as the network
         assert by_name.run == first.run and store.counters()["cache_hits"] == 2
         other = classify_model(mug_path, lite0, ViewSphere(azimuth_step=120), settings, store=store, renderer=renderer)

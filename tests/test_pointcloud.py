@@ -20,15 +20,17 @@ def mug_cloud(mug_path):
 
 def _write_pcd(path, points, colors, binary):
     rgb = (colors[:, 0].astype(np.uint32) << 16) | (colors[:, 1].astype(np.uint32) << 8) | colors[:, 2]
-    header = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
-              f"WIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(points)}\nDATA {'binary' if binary else 'ascii'}\n")
+    header = (
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+        f"WIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(points)}\nDATA {'binary' if binary else 'ascii'}\n"
+    )
     if binary:
         table = np.zeros(len(points), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("rgb", "f4")])
         table["x"], table["y"], table["z"] = points.T
         table["rgb"] = rgb.view(np.float32)
         path.write_bytes(header.encode() + table.tobytes())
     else:
-        lines = "\n".join(f"{x:.6f} {y:.6f} {z:.6f} {v}" for (x, y, z), v in zip(points, rgb.view(np.float32)))
+        lines = "\n".join(f"{x:.6f} {y:.6f} {z:.6f} {v}" for (x, y, z), v in zip(points, rgb.view(np.float32), strict=True))
         path.write_text(header + lines + "\n")
 
 
@@ -70,7 +72,7 @@ def test_bad_clouds(tmp_path):
         assert load_model(nan).n_points == 2
     garbage = tmp_path / "garbage.pcd"
     garbage.write_text("not a pcd\n")
-    with pytest.raises(ModelLoadError, match="garbage.pcd"):
+    with pytest.raises(ModelLoadError, match=r"garbage\.pcd"):
         load_model(garbage)
 
 
@@ -91,8 +93,8 @@ def test_huge_cloud_is_voxel_downsampled_with_a_note(tmp_path, mug_cloud):
 def test_splats_are_depth_correct_and_on_white(renderer):
     # a near red point and a far blue point on the line of sight of the top view
     for order in ([0, 1], [1, 0]):
-        pts = np.array([[0, 0, 0.5], [0, 0, -0.5], [1, 0, 0], [-1, 0, 0]], np.float32)[order + [2, 3]]
-        cols = np.array([[255, 0, 0, 255], [0, 0, 255, 255], [0, 255, 0, 255], [0, 255, 0, 255]], np.uint8)[order + [2, 3]]
+        pts = np.array([[0, 0, 0.5], [0, 0, -0.5], [1, 0, 0], [-1, 0, 0]], np.float32)[[*order, 2, 3]]
+        cols = np.array([[255, 0, 0, 255], [0, 0, 255, 255], [0, 255, 0, 255], [0, 255, 0, 255]], np.uint8)[[*order, 2, 3]]
         from viewvote.model.model3d import Model3D
 
         model = Model3D([], [PointCloud(pts, cols)], source=("synthetic",))
@@ -109,8 +111,9 @@ def test_sampled_mug_cloud_is_classified_like_the_mesh(tmp_path, mug_cloud, lite
     trimesh.PointCloud(points, colors=colors).export(path)
     model = load_model(path)
     assert point_spacing(model.clouds[0].points) < 0.02
-    result = classify_model(model, lite0, ViewSphere(azimuth_step=30, min_polar=30, max_polar=90), target="coffee mug, cup",
-                            renderer=renderer)
+    result = classify_model(
+        model, lite0, ViewSphere(azimuth_step=30, min_polar=30, max_polar=90), target="coffee mug, cup", renderer=renderer
+    )
     assert result.soft.label in {"coffee mug", "cup"}
     assert result.target.top1_share > 0.5
     with warnings.catch_warnings():

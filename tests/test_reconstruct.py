@@ -193,8 +193,10 @@ def test_given_calibration_axis_registers_the_frying_pan(pan_set):
 
 @pytest.mark.slow
 def test_mug_reconstruction_and_fused_cloud_keep_their_label(mug_known, lite0, renderer):
-    for model in (mesh_to_model(mug_known.mesh), cloud_to_model(mug_known.cloud.points, mug_known.cloud.colors,
-                                                                 mug_known.cloud.normals)):
+    for model in (
+        mesh_to_model(mug_known.mesh),
+        cloud_to_model(mug_known.cloud.points, mug_known.cloud.colors, mug_known.cloud.normals),
+    ):
         result = classify_model(model, lite0, SPHERE, target=MUG_TARGET, renderer=renderer)
         assert result.soft.label in result.target.classes, (result.soft.label, result.top_k[:3])
         assert result.target.top1_share >= 0.3
@@ -202,8 +204,10 @@ def test_mug_reconstruction_and_fused_cloud_keep_their_label(mug_known, lite0, r
 
 @pytest.mark.slow
 def test_frying_pan_reconstruction_keeps_its_label(pan_unknown, lite0, renderer):
-    for model in (mesh_to_model(pan_unknown.mesh), cloud_to_model(pan_unknown.cloud.points, pan_unknown.cloud.colors,
-                                                                  pan_unknown.cloud.normals)):
+    for model in (
+        mesh_to_model(pan_unknown.mesh),
+        cloud_to_model(pan_unknown.cloud.points, pan_unknown.cloud.colors, pan_unknown.cloud.normals),
+    ):
         result = classify_model(model, lite0, SPHERE, target="frying pan", renderer=renderer)
         assert result.soft.label == "frying pan", result.top_k[:3]
 
@@ -224,15 +228,21 @@ def test_files_in_files_out_and_both_surface_methods(pan_small, frypan_path, tmp
     summary = simulate_scans_to_dir(frypan_path, scans_dir, ScanSettings(size=160, n_scans=8, noise=0.0005, seed=4))
     assert summary.startswith("wrote 8 scans") and (scans_dir / "poses.json").is_file()
     out = tmp_path / "pan.ply"
-    report = reconstruct_files([scans_dir], out, ReconstructSettings(turntable_step_deg=45.0), calibration=scans_dir,
-                               report_path=tmp_path / "report.json")
+    report = reconstruct_files(
+        [scans_dir],
+        out,
+        ReconstructSettings(turntable_step_deg=45.0),
+        calibration=scans_dir,
+        report_path=tmp_path / "report.json",
+    )
     assert report.output == str(out) and report.mode == "turntable (given axis)"
     assert json.loads((tmp_path / "report.json").read_text())["mesh"]["vertices"] == report.mesh["vertices"]
     model = load_model(out)
     assert model.n_faces == report.mesh["faces"] and model.parts[0].vertex_colors is not None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pan.ply", "report.json", "scans"]  # no temporary files left
-    mesh, bp_report = reconstruct(list(pan_small), turntable_step_deg=45.0, method="ball-pivoting",
-                                  output=tmp_path / "pan_bp.obj")
+    mesh, bp_report = reconstruct(
+        list(pan_small), turntable_step_deg=45.0, method="ball-pivoting", output=tmp_path / "pan_bp.obj"
+    )
     assert bp_report.mesh["method"] == "ball-pivoting" and len(mesh.faces) > 1000
     obj = load_model(tmp_path / "pan_bp.obj")
     assert obj.n_faces == len(mesh.faces) and obj.parts[0].vertex_colors is not None  # OBJ: v x y z r g b
@@ -259,8 +269,11 @@ def test_scans_that_do_not_overlap_fail_and_write_nothing(mug_set, pan_set, tmp_
     pan = pan_set[0]
     scans = [mug_set[0], Scan(pan.points, pan.colors, "pan_000")]
     out = tmp_path / "bad.ply"
-    for options in ({"turntable_step_deg": 24.0, "table_axis": mug_set.table_axis, "table_point": mug_set.table_point},
-                    {"turntable_step_deg": 24.0}, {}):
+    for options in (
+        {"turntable_step_deg": 24.0, "table_axis": mug_set.table_axis, "table_point": mug_set.table_point},
+        {"turntable_step_deg": 24.0},
+        {},
+    ):
         with pytest.raises(RegistrationError) as info:
             reconstruct_scans(scans, ReconstructSettings(**options), output=out)
         assert info.value.fitness < 0.3 and {info.value.scan, info.value.target} == {"scan_000", "pan_000"}
@@ -278,8 +291,12 @@ def test_empty_planar_collinear_and_tiny_scans_are_refused(mug_set):
     tilt = rotation_about_axis(np.array([1.0, 1, 0]), np.zeros(3), 30)[:3, :3]
     plane = np.c_[rng.uniform(size=(2000, 2)), np.full(2000, 0.5)] @ tilt.T
     line = np.outer(rng.uniform(size=2000), [0.1, 0.2, 0.3]) + 1e-6 * rng.normal(size=(2000, 3))
-    cases = {"empty": (np.zeros((0, 3)), "is empty"), "plane": (plane, "planar"), "line": (line, "collinear"),
-             "tiny": (rng.normal(size=(20, 3)), "only 20 points")}
+    cases = {
+        "empty": (np.zeros((0, 3)), "is empty"),
+        "plane": (plane, "planar"),
+        "line": (line, "collinear"),
+        "tiny": (rng.normal(size=(20, 3)), "only 20 points"),
+    }
     for name, (points, message) in cases.items():
         bad = Scan(points, grey(len(points)), name)
         with pytest.raises(ScanError, match=message):
@@ -312,16 +329,19 @@ def test_missing_open3d_gives_one_line_error(monkeypatch, mug_set, tmp_path):
     assert "\n" not in str(info.value) and not (tmp_path / "x.ply").exists()
 
 
-@pytest.mark.parametrize("options, message", [
-    ({"method": "marching-cubes"}, "unknown surface method"),
-    ({"orient": "north"}, "unknown normal orientation"),
-    ({"max_points_per_scan": 10}, "at least 100"),
-    ({"turntable_step_deg": 24.0, "table_angles_deg": [0, 24]}, "not both"),
-    ({"turntable_step_deg": 360.0}, "within \\(0, 360\\)"),
-    ({"table_axis": (0, 0, 1)}, "both table_axis and table_point"),
-    ({"table_axis": (0, 0), "table_point": (0, 0, 0)}, "3 finite numbers"),
-    ({"voxel_size": -0.001}, "positive"),
-])
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"method": "marching-cubes"}, "unknown surface method"),
+        ({"orient": "north"}, "unknown normal orientation"),
+        ({"max_points_per_scan": 10}, "at least 100"),
+        ({"turntable_step_deg": 24.0, "table_angles_deg": [0, 24]}, "not both"),
+        ({"turntable_step_deg": 360.0}, "within \\(0, 360\\)"),
+        ({"table_axis": (0, 0, 1)}, "both table_axis and table_point"),
+        ({"table_axis": (0, 0), "table_point": (0, 0, 0)}, "3 finite numbers"),
+        ({"voxel_size": -0.001}, "positive"),
+    ],
+)
 def test_settings_refuse_bad_values(options, message):
     with pytest.raises(SettingsError, match=message):
         ReconstructSettings(**options)
@@ -387,8 +407,11 @@ def test_filters_match_brute_force():
     clouds = [points[:200] + 0.0005, points[:300], points[100:410]]
     support = cross_scan_support(clouds, 0.002)
     for i, cloud in enumerate(clouds):
-        brute = sum((np.sqrt(((cloud[:, None] - other[None]) ** 2).sum(-1)).min(axis=1) <= 0.002)
-                    for j, other in enumerate(clouds) if j != i)
+        brute = sum(
+            (np.sqrt(((cloud[:, None] - other[None]) ** 2).sum(-1)).min(axis=1) <= 0.002)
+            for j, other in enumerate(clouds)
+            if j != i
+        )
         assert np.array_equal(support[i], brute)
     masks = consistent_masks(clouds, 0.002, 2)
     assert all(np.array_equal(m, s >= 2) for m, s in zip(masks, support, strict=True))
@@ -407,9 +430,15 @@ def test_voxel_fuse_averages_and_keeps_labels():
 
 @pytest.mark.slow
 def test_incomplete_top_only_scans_classified_on_half_and_whole_spheres(mug_path, lite0, renderer):
-    result = incomplete_scan_experiment(mug_path, MUG_TARGET, network=lite0, renderer=renderer, include_original=False,
-                                        scan=ScanSettings(size=160, n_scans=10, noise=0.0005, elevation=45.0),
-                                        views=ViewSphere(azimuth_step=90))
+    result = incomplete_scan_experiment(
+        mug_path,
+        MUG_TARGET,
+        network=lite0,
+        renderer=renderer,
+        include_original=False,
+        scan=ScanSettings(size=160, n_scans=10, noise=0.0005, elevation=45.0),
+        views=ViewSphere(azimuth_step=90),
+    )
     models = result["models"]
     assert set(models) == {"complete", "top_only"}
     for spheres in models.values():

@@ -23,7 +23,7 @@ def _brute_nn(a, b):
 def _brute(a, b, tau):
     da, db = _brute_nn(a, b), _brute_nn(b, a)
     p, r = (da <= tau).mean(), (db <= tau).mean()
-    return (da.mean() + db.mean()) / 2, ((da ** 2).mean() + (db ** 2).mean()) / 2, p, r, 0 if p + r == 0 else 2 * p * r / (p + r)
+    return (da.mean() + db.mean()) / 2, ((da**2).mean() + (db**2).mean()) / 2, p, r, 0 if p + r == 0 else 2 * p * r / (p + r)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -57,7 +57,7 @@ def test_shifted_copy_has_chamfer_equal_to_the_shift():
     shift = np.array([0.1, -0.2, 0.05])
     s = float(np.linalg.norm(shift))
     assert chamfer_distance(grid, grid + shift) == pytest.approx(s, rel=1e-12)
-    assert chamfer_distance(grid, grid + shift, squared=True) == pytest.approx(s ** 2, rel=1e-12)
+    assert chamfer_distance(grid, grid + shift, squared=True) == pytest.approx(s**2, rel=1e-12)
     assert fscore(grid, grid + shift, 0.99 * s)[0] == 0.0
     assert fscore(grid, grid + shift, 1.01 * s)[0] == 1.0
 

@@ -106,10 +106,12 @@ def test_noise_outliers_and_jitter_are_seeded_and_sized(mug, renderer):
     assert dz.std() == pytest.approx(0.001, rel=0.05) and abs(dz.mean()) < 1e-4
     assert len(clean[1]) < len(uncut[1])  # the height cut removes the table and the lowest millimetres
     # outliers: the requested share of pixels moves far off the surface
-    flying = simulate_scans(mug, ScanSettings(size=SIZE, n_scans=1, noise=0.0, outliers=0.05, seed=2, table=False, table_cut=0.0),
-                            renderer=renderer)[0]
-    flat = simulate_scans(mug, ScanSettings(size=SIZE, n_scans=1, noise=0.0, seed=2, table=False, table_cut=0.0),
-                          renderer=renderer)[0]
+    flying = simulate_scans(
+        mug, ScanSettings(size=SIZE, n_scans=1, noise=0.0, outliers=0.05, seed=2, table=False, table_cut=0.0), renderer=renderer
+    )[0]
+    flat = simulate_scans(
+        mug, ScanSettings(size=SIZE, n_scans=1, noise=0.0, seed=2, table=False, table_cut=0.0), renderer=renderer
+    )[0]
     _, i, j = np.intersect1d(key(flat), key(flying), return_indices=True)
     assert len(i) >= len(flat) - 20  # outliers below the table plane are cut like any point there
     moved = np.abs(flying.points[j, 2] - flat.points[i, 2]) > 0.003
@@ -157,8 +159,16 @@ def test_write_and_read_scans_round_trip(mug_scans, tmp_path):
 
 
 def test_bad_settings_and_files_fail_with_one_line_errors(mug, tmp_path):
-    for bad in ({"n_scans": 0}, {"size": 4}, {"elevation": 95}, {"noise": -1}, {"outliers": 1.0}, {"fill": 0}, {"unit": 0},
-                {"ambient": 2}):
+    for bad in (
+        {"n_scans": 0},
+        {"size": 4},
+        {"elevation": 95},
+        {"noise": -1},
+        {"outliers": 1.0},
+        {"fill": 0},
+        {"unit": 0},
+        {"ambient": 2},
+    ):
         with pytest.raises(SettingsError):
             ScanSettings(**bad)
     with pytest.raises(SettingsError, match="no scans"):

@@ -33,8 +33,13 @@ def test_unit_sphere_fills_the_requested_fraction(renderer):
     sphere = _unit_sphere()
     for projection in ("perspective", "orthographic"):
         for fill in (0.5, 0.9):
-            batch = render_views(sphere, ViewSphere(azimuth_step=120, polar_step=90).views(),
-                                 RenderSettings(size=200, fill=fill, projection=projection, msaa=0), mask=True, renderer=renderer)
+            batch = render_views(
+                sphere,
+                ViewSphere(azimuth_step=120, polar_step=90).views(),
+                RenderSettings(size=200, fill=fill, projection=projection, msaa=0),
+                mask=True,
+                renderer=renderer,
+            )
             for mask in batch.masks:
                 rows, cols = np.nonzero(mask)
                 assert (rows.max() - rows.min() + 1) == pytest.approx(fill * 200, abs=2.5)
@@ -44,8 +49,9 @@ def test_unit_sphere_fills_the_requested_fraction(renderer):
 
 def test_crop_centres_the_object_and_fills_the_frame(renderer, mug):
     margin = 0.05
-    batch = render_views(mug, SPHERE_SMALL.views(), RenderSettings(size=224, crop=True, crop_margin=margin), mask=True,
-                         renderer=renderer)
+    batch = render_views(
+        mug, SPHERE_SMALL.views(), RenderSettings(size=224, crop=True, crop_margin=margin), mask=True, renderer=renderer
+    )
     plain = render_views(mug, SPHERE_SMALL.views(), RenderSettings(size=224), mask=True, renderer=renderer)
     for mask in batch.masks:
         rows, cols = np.nonzero(mask)
@@ -122,8 +128,9 @@ def test_depth_is_within_the_unit_sphere_and_background_is_inf(renderer, mug):
 
 
 def test_background_colour_is_configurable(renderer, frypan):
-    b = render_views(frypan, SPHERE_SMALL.views()[:4], RenderSettings(size=64, background=(0, 128, 255), msaa=0), mask=True,
-                     renderer=renderer)
+    b = render_views(
+        frypan, SPHERE_SMALL.views()[:4], RenderSettings(size=64, background=(0, 128, 255), msaa=0), mask=True, renderer=renderer
+    )
     np.testing.assert_array_equal(b.images[~b.masks], np.broadcast_to([0, 128, 255], b.images[~b.masks].shape))
 
 

@@ -107,8 +107,15 @@ def test_heatmap_puts_each_view_in_its_cell():
     sphere = ViewSphere()
     views = [v for v in sphere.views() if (v.polar_index, v.azimuth_index) != (2, 5)]  # one cell left empty
     values = np.array([1000 * v.polar_index + v.azimuth_index for v in views], float)
-    display = ViewSphereHeatmap.from_predictions([v.azimuth_index for v in views], [v.polar_index for v in views],
-                                                 values, sphere.azimuths, sphere.polars, vmin=0, vmax=7000)
+    display = ViewSphereHeatmap.from_predictions(
+        [v.azimuth_index for v in views],
+        [v.polar_index for v in views],
+        values,
+        sphere.azimuths,
+        sphere.polars,
+        vmin=0,
+        vmax=7000,
+    )
     grid = display.image_.get_array()
     assert grid.shape == (7, 60)
     assert grid[0, 0] == 0 and grid[1, 59] == 1059 and grid[6, 17] == 6017 and grid[2, 6] == 2006
@@ -123,9 +130,15 @@ def test_heatmap_from_predictions_uses_their_angles():
     order = np.random.default_rng(3).permutation(len(views))
     shuffled = [views[i] for i in order]
     n = len(shuffled)
-    preds = Predictions(np.full((n, 2), 0.5, np.float32), ("a", "b"), "net",
-                        azimuth=np.array([v.azimuth for v in shuffled]), polar=np.array([v.polar for v in shuffled]),
-                        azimuth_index=np.zeros(n, np.int64), polar_index=np.zeros(n, np.int64))
+    preds = Predictions(
+        np.full((n, 2), 0.5, np.float32),
+        ("a", "b"),
+        "net",
+        azimuth=np.array([v.azimuth for v in shuffled]),
+        polar=np.array([v.polar for v in shuffled]),
+        azimuth_index=np.zeros(n, np.int64),
+        polar_index=np.zeros(n, np.int64),
+    )
     values = np.array([v.polar / 180 * 0.5 + v.azimuth / 360 * 0.1 for v in shuffled])
     grid = ViewSphereHeatmap.from_scores(preds, values).image_.get_array()
     assert grid.shape == (7, 4) and not grid.mask.any()
@@ -134,8 +147,15 @@ def test_heatmap_from_predictions_uses_their_angles():
 
 
 def test_heatmap_rejects_photos_and_clashing_cells():
-    photos = Predictions(np.full((2, 2), 0.5, np.float32), ("a", "b"), "net", azimuth=np.full(2, np.nan),
-                         polar=np.full(2, np.nan), azimuth_index=np.full(2, -1), polar_index=np.full(2, -1))
+    photos = Predictions(
+        np.full((2, 2), 0.5, np.float32),
+        ("a", "b"),
+        "net",
+        azimuth=np.full(2, np.nan),
+        polar=np.full(2, np.nan),
+        azimuth_index=np.full(2, -1),
+        polar_index=np.full(2, -1),
+    )
     with pytest.raises(ValueError, match="not views"):
         ViewSphereHeatmap.from_scores(photos, [0.1, 0.2])
     with pytest.raises(ValueError, match="one cell"):
@@ -166,8 +186,9 @@ def test_fooling_negatives_sheet_shows_the_highest_scores_as_square_tiles():
     colours = _colours(5)
     sizes = [(40, 80), (100, 50), (64, 64), (30, 90), (120, 120)]
     images = [_solid(c, h, w) for c, (h, w) in zip(colours, sizes, strict=True)]
-    striped = np.concatenate([_solid((255, 0, 0), 30, 30), _solid((0, 200, 0), 30, 30), _solid((0, 0, 255), 30, 30)],
-                             axis=1)  # wide: red | green | blue
+    striped = np.concatenate(
+        [_solid((255, 0, 0), 30, 30), _solid((0, 200, 0), 30, 30), _solid((0, 0, 255), 30, 30)], axis=1
+    )  # wide: red | green | blue
     images.append(striped)
     scores = [0.2, 0.7, 0.1, 0.4, 0.05, 0.9]
     sheet = fooling_negatives_sheet(images, scores, [f"n{i}.jpg" for i in range(6)], k=3, tile=48)

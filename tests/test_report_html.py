@@ -81,15 +81,23 @@ def figure_file(tmp_path: Path) -> Path:
     return path
 
 
-ROWS = [{"network": "efficientnet_lite0", "top1": 0.8571428, "n": np.int64(42)},
-        {"network": "lite1 <b>bold</b>", "top1": np.float32(0.5), "ci": None}]
+ROWS = [
+    {"network": "efficientnet_lite0", "top1": 0.8571428, "n": np.int64(42)},
+    {"network": "lite1 <b>bold</b>", "top1": np.float32(0.5), "ci": None},
+]
 
 
 def sections(figure_file: Path) -> list[ReportSection]:
-    return [ReportSection("Accuracy & agreement", text="Top-1 over 42 models.\n\nSecond <paragraph>.", rows=ROWS,
-                          images=[("confusion <script>alert(1)</script>", figure_file)]),
-            ReportSection("Views", images=[('polar "rings"', png(10, 20, 1)), ("wide", png(5, 40, 2))]),
-            ReportSection("Notes", text="nothing else")]
+    return [
+        ReportSection(
+            "Accuracy & agreement",
+            text="Top-1 over 42 models.\n\nSecond <paragraph>.",
+            rows=ROWS,
+            images=[("confusion <script>alert(1)</script>", figure_file)],
+        ),
+        ReportSection("Views", images=[('polar "rings"', png(10, 20, 1)), ("wide", png(5, 40, 2))]),
+        ReportSection("Notes", text="nothing else"),
+    ]
 
 
 def test_sections_appear_in_order_with_a_table_of_contents(tmp_path: Path, figure_file: Path) -> None:
@@ -104,9 +112,11 @@ def test_sections_appear_in_order_with_a_table_of_contents(tmp_path: Path, figur
 def test_the_table_holds_the_values_and_labels(figure_file: Path) -> None:
     doc = Document(render_html(sections(figure_file)))
     (table,) = doc.tables
-    assert table == [["network", "top1", "n", "ci"],
-                     ["efficientnet_lite0", "0.8571", "42", ""],
-                     ["lite1 <b>bold</b>", "0.5", "", ""]]
+    assert table == [
+        ["network", "top1", "n", "ci"],
+        ["efficientnet_lite0", "0.8571", "42", ""],
+        ["lite1 <b>bold</b>", "0.5", "", ""],
+    ]
     assert "b" not in doc.tags  # the label is text, not markup
     assert doc.texts["p"][1:] == ["Top-1 over 42 models.", "Second <paragraph>.", "nothing else"]  # after the meta line
 

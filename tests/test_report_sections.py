@@ -27,9 +27,21 @@ THUMB = 16
 
 
 def _run(run_id: str, kind: str, n: int) -> RunRecord:
-    return RunRecord(id=run_id, kind=kind, created="2026-01-01T00:00:00", duration_s=1.0, cache_key=None,
-                     model_path=None, model_sha256=None, settings={}, network=NETWORK, weights_id="w",
-                     versions={}, predictions_path=None, n_images=n)
+    return RunRecord(
+        id=run_id,
+        kind=kind,
+        created="2026-01-01T00:00:00",
+        duration_s=1.0,
+        cache_key=None,
+        model_path=None,
+        model_sha256=None,
+        settings={},
+        network=NETWORK,
+        weights_id="w",
+        versions={},
+        predictions_path=None,
+        n_images=n,
+    )
 
 
 def _predictions(mass: np.ndarray, target: int, other: int, labels: tuple[str, ...], views: bool) -> Predictions:
@@ -57,10 +69,20 @@ def evaluation(tmp_path_factory: pytest.TempPathFactory) -> Evaluation:
     for i in range(4):
         photos.append(str(folder / f"photo <{i}>.png"))
         Image.fromarray(rng.integers(0, 255, (30, 40, 3), dtype=np.uint8)).save(photos[-1])
-    views = ImageSet("mug.obj", _predictions(view_mass, mug, wok, labels, True), _run("views1", "views", view_mass.size),
-                     False, folder / "thumbnails.npz")
-    negatives = ImageSet(str(folder), _predictions(np.array([0.05, 0.2, 0.6, 0.1]), mug, wok, labels, False),
-                         _run("photos1", "negatives", 4), False, paths=photos)
+    views = ImageSet(
+        "mug.obj",
+        _predictions(view_mass, mug, wok, labels, True),
+        _run("views1", "views", view_mass.size),
+        False,
+        folder / "thumbnails.npz",
+    )
+    negatives = ImageSet(
+        str(folder),
+        _predictions(np.array([0.05, 0.2, 0.6, 0.1]), mug, wok, labels, False),
+        _run("photos1", "negatives", 4),
+        False,
+        paths=photos,
+    )
     e = evaluate_network(views, [negatives], NETWORK, "coffee mug", n_boot=50)
     return Evaluation("mug.obj", "coffee mug", [e], comparison_table([e.row]), [("bad.jpg", "truncated")], 1.5, "ev1")
 
@@ -98,9 +120,21 @@ def test_report_sections_of_an_evaluation(evaluation: Evaluation) -> None:
 def test_write_evaluation_writes_tables_json_and_figures(evaluation: Evaluation, tmp_path: Path) -> None:
     written = write_evaluation(evaluation, tmp_path)
     names = sorted(str(p.relative_to(tmp_path)) for p in written)
-    figures = [f"figures/{NETWORK}/{n}" for n in ("accuracy.png", "accuracy.svg", "fooling_negatives.png", "rates.png",
-                                                   "rates.svg", "sphere_correct.png", "sphere_correct.svg",
-                                                   "sphere_score.png", "sphere_score.svg", "worst_views.png")]
+    figures = [
+        f"figures/{NETWORK}/{n}"
+        for n in (
+            "accuracy.png",
+            "accuracy.svg",
+            "fooling_negatives.png",
+            "rates.png",
+            "rates.svg",
+            "sphere_correct.png",
+            "sphere_correct.svg",
+            "sphere_score.png",
+            "sphere_score.svg",
+            "worst_views.png",
+        )
+    ]
     assert names == sorted(["evaluation.json", "table.csv", "table.json", "table.md", *figures])
     assert all(p.is_file() for p in written)
     saved = json.loads((tmp_path / "evaluation.json").read_text())
@@ -111,7 +145,8 @@ def test_write_evaluation_writes_tables_json_and_figures(evaluation: Evaluation,
 
     only = tmp_path / "no_figures"
     assert sorted(p.name for p in write_evaluation(evaluation, only, figures=False)) == sorted(
-        ["evaluation.json", "table.csv", "table.json", "table.md"])
+        ["evaluation.json", "table.csv", "table.json", "table.md"]
+    )
     assert not (only / "figures").exists()
     assert [p.name for p in evaluation.save(tmp_path / "save")] == ["table.md", "table.csv", "table.json", "evaluation.json"]
 

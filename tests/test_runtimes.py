@@ -81,8 +81,18 @@ class Tiny(torch.nn.Module):
 
 
 def tiny_spec(weights_id: str = "tiny-v1") -> NetworkSpec:
-    return NetworkSpec("tiny_test_net", "Tiny", "tests", Preprocessing(32), IMAGENET_1K, 10, 0, "none", Weights(weights_id),
-                       build=lambda *a, **k: None)
+    return NetworkSpec(
+        "tiny_test_net",
+        "Tiny",
+        "tests",
+        Preprocessing(32),
+        IMAGENET_1K,
+        10,
+        0,
+        "none",
+        Weights(weights_id),
+        build=lambda *a, **k: None,
+    )
 
 
 def tiny(seed: int = 0, **kwargs: bool) -> Tiny:
@@ -130,6 +140,7 @@ BF16_MIN_TOP1_AGREEMENT = 0.97
 
 
 @pytest.mark.slow
+@pytest.mark.hardware
 def test_openvino_bf16_keeps_top1_and_the_vote(lite0_cache, views, torch_probs):
     if not runtimes.cpu_supports_bf16():
         pytest.skip("this CPU has no bf16 support in OpenVINO (OPTIMIZATION_CAPABILITIES lacks BF16)")
@@ -175,8 +186,9 @@ def test_artifact_is_keyed_by_the_weights_state_and_id(tmp_path, runtime):
     first, changed = tiny(0), tiny(0)
     with torch.no_grad():
         changed.fc.bias[0] += 1.0  # the same architecture and weights id, other values (a --weights file)
-    runners = [make_runner(m, s, runtime, cache_dir=tmp_path) for m, s in
-               ((first, spec), (changed, spec), (first, tiny_spec("tiny-v2")))]
+    runners = [
+        make_runner(m, s, runtime, cache_dir=tmp_path) for m, s in ((first, spec), (changed, spec), (first, tiny_spec("tiny-v2")))
+    ]
     folders = {r.path.parent for r in runners}
     assert len(folders) == 3 and all((f / "meta.json").is_file() for f in folders)
     images = tiny_images()
@@ -242,6 +254,7 @@ def test_a_missing_package_says_what_to_install(tmp_path, monkeypatch):
     assert "onnx" not in runtimes.available_runtimes()
 
 
+@pytest.mark.hardware
 def test_cuda_requests_fall_back_to_the_cpu_when_unavailable(tmp_path, caplog):
     import onnxruntime
 

@@ -29,8 +29,16 @@ def make_predictions(n: int = 420, seed: int = 0) -> Predictions:
     p /= p.sum(axis=1, keepdims=True)
     az_i, po_i = np.meshgrid(np.arange(60), np.arange(7), indexing="xy")
     az_i, po_i = az_i.ravel()[:n], po_i.ravel()[:n]
-    return Predictions(p.astype(np.float32), imagenet_1k_labels(), "efficientnet_lite0", "lite0-imagenet-v1",
-                       az_i * 6.0, po_i * 30.0, az_i.astype(np.int64), po_i.astype(np.int64))
+    return Predictions(
+        p.astype(np.float32),
+        imagenet_1k_labels(),
+        "efficientnet_lite0",
+        "lite0-imagenet-v1",
+        az_i * 6.0,
+        po_i * 30.0,
+        az_i.astype(np.int64),
+        po_i.astype(np.int64),
+    )
 
 
 def views_key(settings: dict | None = None) -> str:
@@ -38,9 +46,16 @@ def views_key(settings: dict | None = None) -> str:
 
 
 def put(store: ResultStore, key: str, predictions: Predictions | None = None, **kw) -> RunRecord:
-    args = dict(kind="views", model_path="mug.obj", model_sha256=SHA, settings=SETTINGS,
-                network="efficientnet_lite0", weights_id="lite0-imagenet-v1", duration_s=1.5,
-                result={"majority": "coffee mug"})
+    args = dict(
+        kind="views",
+        model_path="mug.obj",
+        model_sha256=SHA,
+        settings=SETTINGS,
+        network="efficientnet_lite0",
+        weights_id="lite0-imagenet-v1",
+        duration_s=1.5,
+        result={"majority": "coffee mug"},
+    )
     args.update(kw)
     return store.put_predictions(key, predictions if predictions is not None else make_predictions(), **args)
 
@@ -104,11 +119,13 @@ def test_cache_key_is_canonical_and_sensitive() -> None:
     reordered = {"render": {"fov": 30.0, "size": 224}, "views": dict(reversed(list(SETTINGS["views"].items())))}
     assert views_key(reordered) == views_key()
     assert len(views_key()) == 64
-    other = [views_key({**SETTINGS, "render": {"size": 256, "fov": 30.0}}),
-             cache_key("negatives", SHA, SETTINGS, "efficientnet_lite0", "lite0-imagenet-v1"),
-             cache_key("views", "cd" * 32, SETTINGS, "efficientnet_lite0", "lite0-imagenet-v1"),
-             cache_key("views", SHA, SETTINGS, "efficientnet_lite1", "lite0-imagenet-v1"),
-             cache_key("views", SHA, SETTINGS, "efficientnet_lite0", "other-weights")]
+    other = [
+        views_key({**SETTINGS, "render": {"size": 256, "fov": 30.0}}),
+        cache_key("negatives", SHA, SETTINGS, "efficientnet_lite0", "lite0-imagenet-v1"),
+        cache_key("views", "cd" * 32, SETTINGS, "efficientnet_lite0", "lite0-imagenet-v1"),
+        cache_key("views", SHA, SETTINGS, "efficientnet_lite1", "lite0-imagenet-v1"),
+        cache_key("views", SHA, SETTINGS, "efficientnet_lite0", "other-weights"),
+    ]
     assert len({views_key(), *other}) == 6
 
 
@@ -127,8 +144,16 @@ def test_negatives_count_classifications_only(store: ResultStore, tmp_path: Path
     digest = files_sha256(files)
     assert digest != files_sha256(list(reversed(files)))
     key = cache_key("negatives", digest, {"files": digest}, "efficientnet_lite0", "lite0-imagenet-v1")
-    record = put(store, key, make_predictions(3), kind="negatives", model_path=None, model_sha256=None,
-                 settings={"files": digest}, result=None)
+    record = put(
+        store,
+        key,
+        make_predictions(3),
+        kind="negatives",
+        model_path=None,
+        model_sha256=None,
+        settings={"files": digest},
+        result=None,
+    )
     assert record.kind == "negatives" and record.n_images == 3 and record.result is None
     assert store.counters() == {"renders": 0, "classifications": 1, "cache_hits": 0}
     with pytest.raises(ValueError, match="unknown prediction run kind 'evaluation'"):
@@ -347,8 +372,12 @@ RACE_SCRIPT = textwrap.dedent("""
 
 def test_concurrent_writers_same_key(tmp_path: Path) -> None:
     path = tmp_path / "viewvote.db"
-    procs = [subprocess.Popen([sys.executable, "-c", RACE_SCRIPT, str(path)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(3)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", RACE_SCRIPT, str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(3)
+    ]
     outputs = [p.communicate(timeout=60) for p in procs]
     assert [p.returncode for p in procs] == [0, 0, 0], [err for _, err in outputs]
     ids = {out.strip() for out, _ in outputs}

@@ -8,11 +8,14 @@ from viewvote.render.camera import look_at
 from viewvote.views import ViewSphere
 
 
-@pytest.mark.parametrize("max_polar, n_views, polars", [
-    (180, 420, [0, 30, 60, 90, 120, 150, 180]),
-    (120, 300, [0, 30, 60, 90, 120]),
-    (90, 240, [0, 30, 60, 90]),
-])
+@pytest.mark.parametrize(
+    "max_polar, n_views, polars",
+    [
+        (180, 420, [0, 30, 60, 90, 120, 150, 180]),
+        (120, 300, [0, 30, 60, 90, 120]),
+        (90, 240, [0, 30, 60, 90]),
+    ],
+)
 def test_paper_view_counts(max_polar, n_views, polars):
     sphere = ViewSphere(max_polar=max_polar)
     views = sphere.views()
@@ -77,8 +80,10 @@ def test_fibonacci_sphere_is_even():
     assert max(v.polar for v in cap.views()) <= 90
 
 
-@pytest.mark.parametrize("kwargs", [{"max_polar": 200}, {"min_polar": 100, "max_polar": 90}, {"azimuth_step": 0},
-                                    {"layout": "spiral"}, {"radius": 0.5}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"max_polar": 200}, {"min_polar": 100, "max_polar": 90}, {"azimuth_step": 0}, {"layout": "spiral"}, {"radius": 0.5}],
+)
 def test_bad_settings_raise(kwargs):
     with pytest.raises(SettingsError):
         ViewSphere(**kwargs).views()

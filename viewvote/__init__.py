@@ -23,13 +23,13 @@ from __future__ import annotations
 from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
 from .classify import Predictions, classify_batches, classify_images
 from .errors import (
-                     ImageDecodeError,
-                     ModelLoadError,
-                     RenderError,
-                     SettingsError,
-                     UnknownNameError,
-                     ViewvoteError,
-                     WeightsUnavailableError,
+    ImageDecodeError,
+    ModelLoadError,
+    RenderError,
+    SettingsError,
+    UnknownNameError,
+    ViewvoteError,
+    WeightsUnavailableError,
 )
 from .evaluate import Evaluation, evaluate_model
 from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
@@ -41,9 +41,37 @@ from .views import View, ViewSphere
 __version__ = "0.1.0"
 
 __all__ = [
-    "ClassificationResult", "Evaluation", "ImageDecodeError", "MeshPart", "MissingTextureWarning", "Model3D", "ModelLoadError",
-    "Predictions", "RenderError", "RenderSettings", "Renderer", "SettingsError", "TargetSummary", "UnknownNameError",
-    "View", "ViewSphere", "ViewvoteError", "Vote", "WeightsUnavailableError", "classify_batches", "classify_images",
-    "classify_model", "evaluate_model", "get_network", "list_networks", "load_model", "log_vote", "majority_vote", "render_model",
-    "render_views", "soft_vote", "top_k", "vote_counts",
+    "ClassificationResult",
+    "Evaluation",
+    "ImageDecodeError",
+    "MeshPart",
+    "MissingTextureWarning",
+    "Model3D",
+    "ModelLoadError",
+    "Predictions",
+    "RenderError",
+    "RenderSettings",
+    "Renderer",
+    "SettingsError",
+    "TargetSummary",
+    "UnknownNameError",
+    "View",
+    "ViewSphere",
+    "ViewvoteError",
+    "Vote",
+    "WeightsUnavailableError",
+    "classify_batches",
+    "classify_images",
+    "classify_model",
+    "evaluate_model",
+    "get_network",
+    "list_networks",
+    "load_model",
+    "log_vote",
+    "majority_vote",
+    "render_model",
+    "render_views",
+    "soft_vote",
+    "top_k",
+    "vote_counts",
 ]

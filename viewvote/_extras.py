@@ -66,4 +66,6 @@ def require(module: str, extra: str, feature: str) -> ModuleType:
         return importlib.import_module(module)
     except (ImportError, OSError) as exc:  # OSError: a missing system library (e.g. libusb for open3d)
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise MissingExtraError(f"{feature} needs {module}, which cannot be imported ({detail}); install it with {hint(extra)}") from exc
+        raise MissingExtraError(
+            f"{feature} needs {module}, which cannot be imported ({detail}); install it with {hint(extra)}"
+        ) from exc

@@ -126,8 +126,16 @@ def top_k(probabilities: NDArray[np.floating], labels: tuple[str, ...] | list[st
     out = []
     for rank, i in enumerate(order[:k]):
         following = mean[order[rank + 1]] if rank + 1 < len(order) else 0.0
-        out.append({"rank": rank + 1, "label": labels[i], "index": int(i), "mean_probability": float(mean[i]),
-                    "votes": int(votes[i]), "margin": float(mean[i] - following)})
+        out.append(
+            {
+                "rank": rank + 1,
+                "label": labels[i],
+                "index": int(i),
+                "mean_probability": float(mean[i]),
+                "votes": int(votes[i]),
+                "margin": float(mean[i] - following),
+            }
+        )
     return out
 
 
@@ -164,8 +172,10 @@ class TargetSummary:
 
     def text(self) -> str:
         """One line: the target, its classes, the top-1 share (percent) and the mean score."""
-        return (f"target {self.name!r} ({', '.join(self.classes)}): top-1 in {100 * self.top1_share:.1f}% of views, "
-                f"mean score {self.mean_score:.3f}")
+        return (
+            f"target {self.name!r} ({', '.join(self.classes)}): top-1 in {100 * self.top1_share:.1f}% of views, "
+            f"mean score {self.mean_score:.3f}"
+        )
 
 
 def summarize_target(predictions: Predictions, target: str | Sequence[str]) -> TargetSummary:
@@ -185,8 +195,13 @@ def summarize_target(predictions: Predictions, target: str | Sequence[str]) -> T
         ring = predictions.polar == polar
         by_polar[f"{polar:g}"] = float(hit[ring].mean())
     name = target if isinstance(target, str) else ", ".join(target)
-    return TargetSummary(name, [predictions.labels[i] for i in classes], float(hit.mean()),
-                         float(predictions.target_score(classes).mean()), by_polar)
+    return TargetSummary(
+        name,
+        [predictions.labels[i] for i in classes],
+        float(hit.mean()),
+        float(predictions.target_score(classes).mean()),
+        by_polar,
+    )
 
 
 class Aggregation(TypedDict):
@@ -213,6 +228,11 @@ def aggregate_all(predictions: Predictions, target: str | Sequence[str] | None =
         Length of the ``'top_k'`` ranking.
     """
     p, labels = predictions.probabilities, predictions.labels
-    return {"majority": majority_vote(p, labels), "soft": soft_vote(p, labels), "log": log_vote(p, labels),
-            "votes": vote_counts(p, labels), "top_k": top_k(p, labels, k),
-            "target": summarize_target(predictions, target) if target else None}
+    return {
+        "majority": majority_vote(p, labels),
+        "soft": soft_vote(p, labels),
+        "log": log_vote(p, labels),
+        "votes": vote_counts(p, labels),
+        "top_k": top_k(p, labels, k),
+        "target": summarize_target(predictions, target) if target else None,
+    }

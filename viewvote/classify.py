@@ -63,10 +63,17 @@ class Predictions:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write an ``.npz`` (probabilities, labels, view angles) atomically."""
-        write_npz_atomic(path, probabilities=self.probabilities, labels=np.array(self.labels),
-                         network=np.array(self.network), weights_id=np.array(self.weights_id),
-                         azimuth=self.azimuth, polar=self.polar, azimuth_index=self.azimuth_index,
-                         polar_index=self.polar_index)
+        write_npz_atomic(
+            path,
+            probabilities=self.probabilities,
+            labels=np.array(self.labels),
+            network=np.array(self.network),
+            weights_id=np.array(self.weights_id),
+            azimuth=self.azimuth,
+            polar=self.polar,
+            azimuth_index=self.azimuth_index,
+            polar_index=self.polar_index,
+        )
 
     @classmethod
     def from_views(cls, probabilities: NDArray[np.float32], network: Network, views: Sequence[View]) -> Predictions:
@@ -81,20 +88,39 @@ class Predictions:
         views : sequence of View
             The N views (their angles and grid coordinates are kept).
         """
-        return cls(probabilities, network.labels, network.name, network.weights_id,
-                   np.array([v.azimuth for v in views], np.float64), np.array([v.polar for v in views], np.float64),
-                   np.array([v.azimuth_index for v in views], np.int64), np.array([v.polar_index for v in views], np.int64))
+        return cls(
+            probabilities,
+            network.labels,
+            network.name,
+            network.weights_id,
+            np.array([v.azimuth for v in views], np.float64),
+            np.array([v.polar for v in views], np.float64),
+            np.array([v.azimuth_index for v in views], np.int64),
+            np.array([v.polar_index for v in views], np.int64),
+        )
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Predictions:
         """Read an ``.npz`` written by :meth:`save`."""
         with np.load(path, allow_pickle=False) as z:
-            return cls(z["probabilities"], tuple(str(s) for s in z["labels"]), str(z["network"]), str(z["weights_id"]),
-                       z["azimuth"], z["polar"], z["azimuth_index"], z["polar_index"])
+            return cls(
+                z["probabilities"],
+                tuple(str(s) for s in z["labels"]),
+                str(z["network"]),
+                str(z["weights_id"]),
+                z["azimuth"],
+                z["polar"],
+                z["azimuth_index"],
+                z["polar_index"],
+            )
 
 
-def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_size: int = DEFAULT_BATCH_SIZE,
-                     on_batch: Callable[[int], None] | None = None) -> Predictions:
+def classify_batches(
+    network: Network,
+    batches: Iterable[RenderBatch],
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    on_batch: Callable[[int], None] | None = None,
+) -> Predictions:
     """Run ``network`` over rendered view batches.
 
     Parameters
@@ -124,9 +150,18 @@ def classify_batches(network: Network, batches: Iterable[RenderBatch], batch_siz
     return Predictions.from_views(probabilities, network, views)
 
 
-def classify_images(network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
-                    batch_size: int = DEFAULT_BATCH_SIZE) -> Predictions:
+def classify_images(
+    network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = DEFAULT_BATCH_SIZE
+) -> Predictions:
     """Classify plain images (photos, negatives): (N, H, W, 3) uint8 or a list of RGB arrays."""
     n = len(images)
-    return Predictions(network.predict_proba(images, batch_size), network.labels, network.name, network.weights_id,
-                       np.full(n, np.nan), np.full(n, np.nan), np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+    return Predictions(
+        network.predict_proba(images, batch_size),
+        network.labels,
+        network.name,
+        network.weights_id,
+        np.full(n, np.nan),
+        np.full(n, np.nan),
+        np.full(n, -1, np.int64),
+        np.full(n, -1, np.int64),
+    )

@@ -27,7 +27,7 @@ from .evaluate.evaluation import evaluate_model, evaluation_from_store
 from .model.examples import get_example
 from .model.model3d import load_model
 from .model.pointcloud import DEFAULT_MAX_POINTS
-from .networks import describe, fetch, get_network
+from .networks import describe, fetch
 from .pipeline import classify_model, render_model
 from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
 from .reconstruct.settings import ReconstructSettings
@@ -103,12 +103,20 @@ def add_settings_options(p: argparse.ArgumentParser, cls: type, title: str) -> N
         if kind is bool:
             group.add_argument(_flag(f), dest=f.name, action="store_false" if f.default else "store_true", help=opt.help)
         elif kind is tuple:
-            group.add_argument(_flag(f), dest=f.name, default=_text(f.default), metavar=opt.metavar,
-                               help=_help(opt.help, f.default))
+            group.add_argument(
+                _flag(f), dest=f.name, default=_text(f.default), metavar=opt.metavar, help=_help(opt.help, f.default)
+            )
         else:
             metavar = opt.metavar or (None if opt.choices else _flag(f).lstrip("-").replace("-", "_").upper())
-            group.add_argument(_flag(f), dest=f.name, type=kind, default=f.default, choices=opt.choices, metavar=metavar,
-                               help=_help(opt.help, f.default))
+            group.add_argument(
+                _flag(f),
+                dest=f.name,
+                type=kind,
+                default=f.default,
+                choices=opt.choices,
+                metavar=metavar,
+                help=_help(opt.help, f.default),
+            )
 
 
 def _parse_tuple(f: Any, hint: Any, text: str) -> tuple[Any, ...]:
@@ -142,8 +150,12 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
     group = p.add_argument_group("model")
     add_up_option(group)
-    group.add_argument("--max-points", type=int, default=DEFAULT_MAX_POINTS,
-                       help=_help("voxel-downsample larger point clouds", DEFAULT_MAX_POINTS))
+    group.add_argument(
+        "--max-points",
+        type=int,
+        default=DEFAULT_MAX_POINTS,
+        help=_help("voxel-downsample larger point clouds", DEFAULT_MAX_POINTS),
+    )
     add_settings_options(p, ViewSphere, "view sphere")
     add_settings_options(p, RenderSettings, "rendering")
 
@@ -157,8 +169,12 @@ def add_store_option(p: argparse.ArgumentParser, help: str = "result store", def
 
 
 def add_runtime_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--runtime", default=DEFAULT_RUNTIME, choices=RUNTIMES,
-                   help=_help("inference runtime; auto: the fastest one here, measured once", DEFAULT_RUNTIME))
+    p.add_argument(
+        "--runtime",
+        default=DEFAULT_RUNTIME,
+        choices=RUNTIMES,
+        help=_help("inference runtime; auto: the fastest one here, measured once", DEFAULT_RUNTIME),
+    )
 
 
 def add_quiet_option(p: argparse.ArgumentParser) -> None:
@@ -171,6 +187,11 @@ def _load(args: argparse.Namespace) -> Any:
 
 def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
     return settings_from_args(ViewSphere, args)
+
+
+def view_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords every command that views a model passes on: ``views``, ``render`` and ``up``."""
+    return {"views": sphere_from_args(args), "render": render_settings_from_args(args), "up": args.up}
 
 
 def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
@@ -201,12 +222,20 @@ class _Progress:
 
 def cmd_classify(args: argparse.Namespace) -> int:
     progress = _Progress(args.quiet)
-    network = get_network(args.network, weights=args.weights, runtime=args.runtime)
     try:
-        result = classify_model(_load(args), network=network, views=sphere_from_args(args),
-                                render=render_settings_from_args(args), target=args.target, up=args.up,
-                                batch_size=args.batch_size, out_dir=args.out,
-                                save_views=args.save_views, progress=progress, store=args.store)
+        result = classify_model(
+            _load(args),
+            network=args.network,
+            weights=args.weights,
+            runtime=args.runtime,
+            target=args.target,
+            batch_size=args.batch_size,
+            out_dir=args.out,
+            save_views=args.save_views,
+            progress=progress,
+            store=args.store,
+            **view_options(args),
+        )
     finally:
         progress.close()
     print(result.summary())
@@ -240,8 +269,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"demo: {example.credit}\n  {example.path}\n  expected ImageNet class: {example.imagenet_class!r}")
     progress = _Progress(args.quiet)
     try:
-        result = classify_model(example.path, network=args.network, up=example.up, target=example.imagenet_class,
-                                out_dir=args.out, progress=progress)
+        result = classify_model(
+            example.path, network=args.network, up=example.up, target=example.imagenet_class, out_dir=args.out, progress=progress
+        )
     finally:
         progress.close()
     print(result.summary())
@@ -263,8 +293,10 @@ def cmd_networks(args: argparse.Namespace) -> int:
     print(f"{'name':34s} {'display name':30s} {'kind':10s} {'input':>5s} {'classes':>7s} {'params':>8s}  weights")
     for r in rows:
         millions = typing.cast(int, r["num_params"]) / 1e6
-        print(f"{r['name']:34s} {r['display_name']:30s} {r['kind']:10s} {r['input_size']:5d} {r['num_classes']:7d} "
-              f"{millions:7.1f}M  {r['availability']}")
+        print(
+            f"{r['name']:34s} {r['display_name']:30s} {r['kind']:10s} {r['input_size']:5d} {r['num_classes']:7d} "
+            f"{millions:7.1f}M  {r['availability']}"
+        )
     print(f"{len(rows)} networks; weights: 'present' = on disk, 'would download' = fetched on first use when online")
     return 0
 
@@ -275,10 +307,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     progress = _Progress(args.quiet)
     try:
         evaluation = evaluate_model(
-            args.model, args.target, negatives=args.negatives, negative_models=args.negative_model,
-            networks=args.network or [DEFAULT_NETWORK], views=sphere_from_args(args),
-            render=render_settings_from_args(args), up=args.up, store=args.store, grid_step=args.grid_step,
-            n_boot=args.bootstrap, runtime=args.runtime, progress=progress)
+            args.model,
+            args.target,
+            negatives=args.negatives,
+            negative_models=args.negative_model,
+            networks=args.network or [DEFAULT_NETWORK],
+            store=args.store,
+            grid_step=args.grid_step,
+            n_boot=args.bootstrap,
+            runtime=args.runtime,
+            progress=progress,
+            **view_options(args),
+        )
     finally:
         progress.close()
     for path, reason in evaluation.failed_negatives:
@@ -287,8 +327,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"{PROG}: warning: {len(evaluation.failed_negatives)} negative file(s) skipped", file=sys.stderr)
     print(evaluation.markdown())
     best = evaluation.networks[[e.network for e in evaluation.networks].index(evaluation.best_network)]
-    print(f"most successful network: {evaluation.best_network} (overall success {100 * best.row.overall_success:.1f}% "
-          f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)")
+    print(
+        f"most successful network: {evaluation.best_network} (overall success {100 * best.row.overall_success:.1f}% "
+        f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)"
+    )
     print(f"stored as evaluation {evaluation.id} in {args.store}")
     if args.out:
         write_evaluation(evaluation, args.out, figures=not args.no_figures)
@@ -307,8 +349,10 @@ def cmd_runs(args: argparse.Namespace) -> int:
             what = (r.result or {}).get("target", "") if r.kind == "evaluation" else (r.model_path or "")
             print(f"{r.id:14s} {r.kind:10s} {r.created[:19]:20s} {r.network or '-':20s} {r.n_images or 0:6d}  {what}")
         counters = store.counters()
-        print(f"{len(runs)} run(s); renders {counters.get('renders', 0)}, classifications "
-              f"{counters.get('classifications', 0)}, cache hits {counters.get('cache_hits', 0)}")
+        print(
+            f"{len(runs)} run(s); renders {counters.get('renders', 0)}, classifications "
+            f"{counters.get('classifications', 0)}, cache hits {counters.get('cache_hits', 0)}"
+        )
     return 0
 
 
@@ -338,8 +382,7 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
 
 
 def cmd_app(args: argparse.Namespace) -> int:
-    serve(args.host, args.port, args.store, upload_dir=args.upload_dir, max_upload_mb=args.max_upload_mb,
-          open_browser=args.open)
+    serve(args.host, args.port, args.store, upload_dir=args.upload_dir, max_upload_mb=args.max_upload_mb, open_browser=args.open)
     return 0
 
 
@@ -349,11 +392,22 @@ Subparsers = argparse._SubParsersAction  # the object add_subparsers returns (ar
 def build_parser() -> argparse.ArgumentParser:
     """The ``viewvote`` parser: one sub-command per ``_add_*`` function below."""
     parser = argparse.ArgumentParser(
-        prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote.")
+        prog=PROG, description="Classify 3D objects by rendering many views and letting pre-trained 2D networks vote."
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_classify, _add_render, _add_demo, _add_evaluate, _add_runs, _add_report, _add_simulate_scans,
-                _add_reconstruct, _add_app, _add_networks):
+    for add in (
+        _add_classify,
+        _add_render,
+        _add_demo,
+        _add_evaluate,
+        _add_runs,
+        _add_report,
+        _add_simulate_scans,
+        _add_reconstruct,
+        _add_app,
+        _add_networks,
+    ):
         add(sub)
     return parser
 
@@ -364,8 +418,12 @@ def _add_classify(sub: Subparsers) -> None:
     p.add_argument("--network", default=DEFAULT_NETWORK, help=_help("network name, see 'viewvote networks'", DEFAULT_NETWORK))
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
     add_runtime_option(p)
-    p.add_argument("--target", default=None, help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
-                   "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)")
+    p.add_argument(
+        "--target",
+        default=None,
+        help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
+        "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)",
+    )
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, help=_help("views per batch", DEFAULT_BATCH_SIZE))
     add_store_option(p, "keep the renders and predictions in this result store and reuse them (default: none)", default=None)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
@@ -397,15 +455,26 @@ def _add_evaluate(sub: Subparsers) -> None:
     add_model_options(p)
     p.add_argument("--target", required=True, help="the object's class name(s), comma separated")
     p.add_argument("--negatives", default=None, metavar="DIR", help="folder of negative images (jpg/png/webp/bmp)")
-    p.add_argument("--negative-model", action="append", default=[], metavar="MODEL[@UP]",
-                   help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)")
+    p.add_argument(
+        "--negative-model",
+        action="append",
+        default=[],
+        metavar="MODEL[@UP]",
+        help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)",
+    )
     p.add_argument("--network", action="append", default=[], help=f"network to evaluate (repeatable; default {DEFAULT_NETWORK})")
     add_store_option(p)
     add_runtime_option(p)
-    p.add_argument("--grid-step", type=float, default=DEFAULT_GRID_STEP,
-                   help=_help("threshold grid of the plots", DEFAULT_GRID_STEP))
-    p.add_argument("--bootstrap", type=int, default=DEFAULT_BOOTSTRAP, metavar="N",
-                   help=_help("bootstrap replicates, 0 = none", DEFAULT_BOOTSTRAP))
+    p.add_argument(
+        "--grid-step", type=float, default=DEFAULT_GRID_STEP, help=_help("threshold grid of the plots", DEFAULT_GRID_STEP)
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=DEFAULT_BOOTSTRAP,
+        metavar="N",
+        help=_help("bootstrap replicates, 0 = none", DEFAULT_BOOTSTRAP),
+    )
     p.add_argument("--out", default=None, metavar="DIR", help="write evaluation.json, the table and the figures here")
     p.add_argument("--no-figures", action="store_true")
     add_quiet_option(p)

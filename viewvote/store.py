@@ -87,8 +87,22 @@ _SCHEMA = (
         PRIMARY KEY (evaluation_id, run_id))""",
 )
 
-_COLUMNS = ("id", "kind", "created", "duration_s", "cache_key", "model_path", "model_sha256", "settings_json",
-            "network", "weights_id", "versions_json", "predictions_path", "n_images", "result_json")
+_COLUMNS = (
+    "id",
+    "kind",
+    "created",
+    "duration_s",
+    "cache_key",
+    "model_path",
+    "model_sha256",
+    "settings_json",
+    "network",
+    "weights_id",
+    "versions_json",
+    "predictions_path",
+    "n_images",
+    "result_json",
+)
 
 
 class StoreError(ViewvoteError):
@@ -159,12 +173,23 @@ class RunRecord:
 
     @classmethod
     def _from_row(cls, row: sqlite3.Row, inputs: tuple[str, ...] = ()) -> RunRecord:
-        return cls(id=row["id"], kind=row["kind"], created=row["created"], duration_s=row["duration_s"],
-                   cache_key=row["cache_key"], model_path=row["model_path"], model_sha256=row["model_sha256"],
-                   settings=_loads(row["settings_json"]) or {}, network=row["network"],
-                   weights_id=row["weights_id"], versions=_loads(row["versions_json"]) or {},
-                   predictions_path=row["predictions_path"], n_images=row["n_images"],
-                   result=_loads(row["result_json"]), inputs=inputs)
+        return cls(
+            id=row["id"],
+            kind=row["kind"],
+            created=row["created"],
+            duration_s=row["duration_s"],
+            cache_key=row["cache_key"],
+            model_path=row["model_path"],
+            model_sha256=row["model_sha256"],
+            settings=_loads(row["settings_json"]) or {},
+            network=row["network"],
+            weights_id=row["weights_id"],
+            versions=_loads(row["versions_json"]) or {},
+            predictions_path=row["predictions_path"],
+            n_images=row["n_images"],
+            result=_loads(row["result_json"]),
+            inputs=inputs,
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,8 +243,14 @@ def cache_key(kind: str, content_hash: str, settings: Mapping[str, Any], network
     str
         64 hex characters: sha256 of the canonical JSON of all fields.
     """
-    fields = {"kind": kind, "content": content_hash, "settings": dict(settings), "network": network,
-              "weights": weights_id, "schema": SCHEMA_VERSION}
+    fields = {
+        "kind": kind,
+        "content": content_hash,
+        "settings": dict(settings),
+        "network": network,
+        "weights": weights_id,
+        "schema": SCHEMA_VERSION,
+    }
     return hashlib.sha256(canonical_json(fields).encode("utf-8")).hexdigest()
 
 
@@ -329,8 +360,10 @@ class ResultStore:
         with self._transaction() as conn:
             version = conn.execute("PRAGMA user_version").fetchone()[0]
             if version > SCHEMA_VERSION:
-                raise StoreError(f"the store {self.path} has schema version {version}; this viewvote reads "
-                                 f"up to {SCHEMA_VERSION}, upgrade viewvote")
+                raise StoreError(
+                    f"the store {self.path} has schema version {version}; this viewvote reads "
+                    f"up to {SCHEMA_VERSION}, upgrade viewvote"
+                )
             for statement in _SCHEMA:
                 conn.execute(statement)
             conn.executemany("INSERT OR IGNORE INTO counters (name, value) VALUES (?, 0)", [(c,) for c in COUNTERS])
@@ -357,10 +390,20 @@ class ResultStore:
             _increment(conn, "cache_hits")
         return record, predictions
 
-    def put_predictions(self, key: str, predictions: Predictions, *, kind: str, model_path: str | os.PathLike[str] | None = None,
-                        model_sha256: str | None = None, settings: Mapping[str, Any] | None = None,
-                        network: str | None = None, weights_id: str | None = None, duration_s: float | None = None,
-                        result: Any = None) -> RunRecord:
+    def put_predictions(
+        self,
+        key: str,
+        predictions: Predictions,
+        *,
+        kind: str,
+        model_path: str | os.PathLike[str] | None = None,
+        model_sha256: str | None = None,
+        settings: Mapping[str, Any] | None = None,
+        network: str | None = None,
+        weights_id: str | None = None,
+        duration_s: float | None = None,
+        result: Any = None,
+    ) -> RunRecord:
         """Store freshly computed ``predictions`` under ``key``.
 
         The ``.npz`` is written atomically first; then the row is inserted and the counters
@@ -394,12 +437,22 @@ class ResultStore:
             raise SettingsError(f"unknown prediction run kind {kind!r}; expected one of {', '.join(PREDICTION_KINDS)}")
         run_id = _new_id()
         relative = f"{self.predictions_dir.name}/{run_id}.npz"
-        values = {"id": run_id, "kind": kind, "created": _now(), "duration_s": duration_s, "cache_key": key,
-                  "model_path": None if model_path is None else os.fspath(model_path), "model_sha256": model_sha256,
-                  "settings_json": _dumps(dict(settings or {})), "network": network or predictions.network,
-                  "weights_id": predictions.weights_id if weights_id is None else weights_id,
-                  "versions_json": _dumps(package_versions()), "predictions_path": relative,
-                  "n_images": len(predictions), "result_json": _dumps(result)}
+        values = {
+            "id": run_id,
+            "kind": kind,
+            "created": _now(),
+            "duration_s": duration_s,
+            "cache_key": key,
+            "model_path": None if model_path is None else os.fspath(model_path),
+            "model_sha256": model_sha256,
+            "settings_json": _dumps(dict(settings or {})),
+            "network": network or predictions.network,
+            "weights_id": predictions.weights_id if weights_id is None else weights_id,
+            "versions_json": _dumps(package_versions()),
+            "predictions_path": relative,
+            "n_images": len(predictions),
+            "result_json": _dumps(result),
+        }
         final = self.root / relative
         predictions.save(final)
         try:
@@ -436,8 +489,9 @@ class ResultStore:
         """``INSERT`` one ``runs`` row; ``False`` if its cache key was already there."""
         names = ", ".join(_COLUMNS)
         marks = ", ".join("?" for _ in _COLUMNS)
-        cursor = conn.execute(f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT (cache_key) DO NOTHING",
-                              [values[c] for c in _COLUMNS])
+        cursor = conn.execute(
+            f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT (cache_key) DO NOTHING", [values[c] for c in _COLUMNS]
+        )
         return cursor.rowcount == 1
 
     def load_predictions(self, record: RunRecord | str) -> Predictions:
@@ -493,9 +547,16 @@ class ResultStore:
 
     # -- evaluations ---------------------------------------------------------------------------
 
-    def add_evaluation(self, summary: Mapping[str, Any], inputs: Iterable[str | RunRecord], duration_s: float | None = None,
-                       *, settings: Mapping[str, Any] | None = None, network: str | None = None,
-                       weights_id: str | None = None) -> RunRecord:
+    def add_evaluation(
+        self,
+        summary: Mapping[str, Any],
+        inputs: Iterable[str | RunRecord],
+        duration_s: float | None = None,
+        *,
+        settings: Mapping[str, Any] | None = None,
+        network: str | None = None,
+        weights_id: str | None = None,
+    ) -> RunRecord:
         """Record an evaluation: its summary and the runs it used.
 
         Parameters
@@ -517,14 +578,27 @@ class ResultStore:
         for run_id in input_ids:
             self.get_run(run_id)
         run_id = _new_id()
-        values = {"id": run_id, "kind": "evaluation", "created": _now(), "duration_s": duration_s, "cache_key": None,
-                  "model_path": None, "model_sha256": None, "settings_json": _dumps(dict(settings or {})),
-                  "network": network, "weights_id": weights_id, "versions_json": _dumps(package_versions()),
-                  "predictions_path": None, "n_images": None, "result_json": _dumps(dict(summary))}
+        values = {
+            "id": run_id,
+            "kind": "evaluation",
+            "created": _now(),
+            "duration_s": duration_s,
+            "cache_key": None,
+            "model_path": None,
+            "model_sha256": None,
+            "settings_json": _dumps(dict(settings or {})),
+            "network": network,
+            "weights_id": weights_id,
+            "versions_json": _dumps(package_versions()),
+            "predictions_path": None,
+            "n_images": None,
+            "result_json": _dumps(dict(summary)),
+        }
         with self._transaction() as conn:
             self._insert_run(conn, values)
-            conn.executemany("INSERT INTO evaluation_inputs (evaluation_id, run_id) VALUES (?, ?)",
-                             [(run_id, i) for i in input_ids])
+            conn.executemany(
+                "INSERT INTO evaluation_inputs (evaluation_id, run_id) VALUES (?, ?)", [(run_id, i) for i in input_ids]
+            )
         return self.get_run(run_id)
 
     # -- queries -------------------------------------------------------------------------------
@@ -549,8 +623,9 @@ class ResultStore:
         row = self._db.execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()
         if row is None:
             raise self._unknown_run(run_id)
-        inputs = self._db.execute("SELECT run_id FROM evaluation_inputs WHERE evaluation_id = ? ORDER BY rowid",
-                                  (run_id,)).fetchall()
+        inputs = self._db.execute(
+            "SELECT run_id FROM evaluation_inputs WHERE evaluation_id = ? ORDER BY rowid", (run_id,)
+        ).fetchall()
         return RunRecord._from_row(row, tuple(r[0] for r in inputs))
 
     def _inputs_by_evaluation(self) -> dict[str, tuple[str, ...]]:
@@ -565,8 +640,9 @@ class ResultStore:
         suggestions = closest_names(str(run_id), ids)
         hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
         one_line = " ".join(str(run_id).split())
-        return UnknownRunError(f"unknown run id {one_line!r}; the store {self.path} has {len(ids)} "
-                               f"run{'' if len(ids) == 1 else 's'}{newest}{hint}")
+        return UnknownRunError(
+            f"unknown run id {one_line!r}; the store {self.path} has {len(ids)} run{'' if len(ids) == 1 else 's'}{newest}{hint}"
+        )
 
     def counters(self) -> dict[str, int]:
         """``renders``, ``classifications``, ``cache_hits`` (and any other counter) -> value."""
@@ -586,11 +662,16 @@ class ResultStore:
         if not self.predictions_dir.is_dir():
             return []
         referenced = {r[0] for r in self._db.execute("SELECT predictions_path FROM runs WHERE predictions_path IS NOT NULL")}
-        referenced |= {f"{self.predictions_dir.name}/{self.thumbnails_path(r[0]).name}"
-                       for r in self._db.execute("SELECT cache_key FROM runs WHERE cache_key IS NOT NULL")}
+        referenced |= {
+            f"{self.predictions_dir.name}/{self.thumbnails_path(r[0]).name}"
+            for r in self._db.execute("SELECT cache_key FROM runs WHERE cache_key IS NOT NULL")
+        }
         cutoff = time.time() - min_age_s
-        return sorted(p for p in self.predictions_dir.glob("*.npz")
-                      if f"{self.predictions_dir.name}/{p.name}" not in referenced and p.stat().st_mtime <= cutoff)
+        return sorted(
+            p
+            for p in self.predictions_dir.glob("*.npz")
+            if f"{self.predictions_dir.name}/{p.name}" not in referenced and p.stat().st_mtime <= cutoff
+        )
 
     def remove_orphans(self, min_age_s: float = 3600.0) -> list[Path]:
         """Delete :meth:`orphan_files` (left by killed processes); returns what was deleted."""
@@ -612,5 +693,6 @@ def read_thumbnails(path: str | os.PathLike[str] | None) -> NDArray[np.uint8] | 
 
 
 def _increment(conn: sqlite3.Connection, name: str, by: int = 1) -> None:
-    conn.execute("INSERT INTO counters (name, value) VALUES (?, ?) ON CONFLICT (name) DO UPDATE SET value = value + ?",
-                 (name, by, by))
+    conn.execute(
+        "INSERT INTO counters (name, value) VALUES (?, ?) ON CONFLICT (name) DO UPDATE SET value = value + ?", (name, by, by)
+    )

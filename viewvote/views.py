@@ -186,11 +186,19 @@ class ViewSphere:
         return out
 
     def _view(self, index: int, azimuth: float, polar: float, center: NDArray[np.float64], ai: int, pi: int) -> View:
-        return View(index, azimuth, polar, spherical_direction(azimuth, polar), camera_up(azimuth, polar),
-                    center, self.radius, ai, pi)
+        return View(
+            index, azimuth, polar, spherical_direction(azimuth, polar), camera_up(azimuth, polar), center, self.radius, ai, pi
+        )
 
     def to_dict(self) -> dict[str, object]:
         """Settings as plain JSON types."""
-        return {"layout": self.layout, "azimuth_step": self.azimuth_step, "polar_step": self.polar_step,
-                "min_polar": self.min_polar, "max_polar": self.max_polar, "radius": self.radius,
-                "center": list(self.center), "n_views": len(self)}
+        return {
+            "layout": self.layout,
+            "azimuth_step": self.azimuth_step,
+            "polar_step": self.polar_step,
+            "min_polar": self.min_polar,
+            "max_polar": self.max_polar,
+            "radius": self.radius,
+            "center": list(self.center),
+            "n_views": len(self),
+        }

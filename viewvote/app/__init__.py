@@ -23,14 +23,19 @@ def _server() -> Any:
     return server
 
 
-def create_app(store_path: str | os.PathLike[str] = DEFAULT_STORE, upload_dir: str | os.PathLike[str] | None = None,
-               limits: Any = None, **options: Any) -> Any:
+def create_app(
+    store_path: str | os.PathLike[str] = DEFAULT_STORE,
+    upload_dir: str | os.PathLike[str] | None = None,
+    limits: Any = None,
+    **options: Any,
+) -> Any:
     """Build the ASGI app (see :func:`viewvote.app.server.create_app`)."""
     return _server().create_app(store_path, upload_dir, limits, **options)
 
 
-def serve(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, store: str | os.PathLike[str] = DEFAULT_STORE,
-          **options: Any) -> None:
+def serve(
+    host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, store: str | os.PathLike[str] = DEFAULT_STORE, **options: Any
+) -> None:
     """Run the app until interrupted (see :func:`viewvote.app.server.serve`)."""
     _server().serve(host, port, store, **options)
 

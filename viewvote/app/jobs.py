@@ -92,10 +92,22 @@ class Job:
 
     def snapshot(self) -> dict[str, Any]:
         """The public state (JSON types)."""
-        return {"id": self.id, "title": self.title, "params": self.params, "status": self.status, "stage": self.stage,
-                "done": self.done, "total": self.total, "stages_done": self.stages_done, "error": self.error,
-                "created": self.created, "started": self.started, "finished": self.finished, "version": self.version,
-                "cancel_requested": self.cancel_requested.is_set()}
+        return {
+            "id": self.id,
+            "title": self.title,
+            "params": self.params,
+            "status": self.status,
+            "stage": self.stage,
+            "done": self.done,
+            "total": self.total,
+            "stages_done": self.stages_done,
+            "error": self.error,
+            "created": self.created,
+            "started": self.started,
+            "finished": self.finished,
+            "version": self.version,
+            "cancel_requested": self.cancel_requested.is_set(),
+        }
 
 
 class JobQueue:
@@ -118,8 +130,9 @@ class JobQueue:
         report before the worker is killed.
     """
 
-    def __init__(self, runner: Runner, max_pending: int = 16, keep_finished: int = 200, isolate: bool = True,
-                 cancel_grace_s: float = 20.0) -> None:
+    def __init__(
+        self, runner: Runner, max_pending: int = 16, keep_finished: int = 200, isolate: bool = True, cancel_grace_s: float = 20.0
+    ) -> None:
         self.runner = runner
         self.max_pending = max_pending
         self.keep_finished = keep_finished
@@ -261,8 +274,11 @@ class JobQueue:
             if message[0] == "progress":
                 self._record(job, *message[1:])
             elif message[0] == "died":
-                return (FAILED, f"the worker process stopped unexpectedly (exit code {message[1]}); "
-                        "it is restarted for the next job", None)
+                return (
+                    FAILED,
+                    f"the worker process stopped unexpectedly (exit code {message[1]}); it is restarted for the next job",
+                    None,
+                )
             else:
                 return message[0], message[1], message[2]
 

@@ -80,9 +80,15 @@ def default_up(paths: list[Path]) -> str:
 
 def model_info(model: Model3D) -> dict[str, Any]:
     """Public facts about a loaded model."""
-    return {"n_vertices": model.n_vertices, "n_faces": model.n_faces, "n_points": model.n_points,
-            "n_parts": len(model.parts), "n_clouds": len(model.clouds), "textured": model.is_textured,
-            "sha256": model.sha256}
+    return {
+        "n_vertices": model.n_vertices,
+        "n_faces": model.n_faces,
+        "n_points": model.n_points,
+        "n_parts": len(model.parts),
+        "n_clouds": len(model.clouds),
+        "textured": model.is_textured,
+        "sha256": model.sha256,
+    }
 
 
 @dataclass
@@ -117,8 +123,17 @@ class ModelEntry:
 
     def to_dict(self) -> dict[str, Any]:
         """What clients see: no server paths (``files`` are relative to the model's own folder)."""
-        return {"id": self.id, "name": self.name, "kind": self.kind, "up": self.up, "created": self.created,
-                "files": self.files, "info": self.info, "suggested_target": self.suggested_target, "credit": self.credit}
+        return {
+            "id": self.id,
+            "name": self.name,
+            "kind": self.kind,
+            "up": self.up,
+            "created": self.created,
+            "files": self.files,
+            "info": self.info,
+            "suggested_target": self.suggested_target,
+            "credit": self.credit,
+        }
 
 
 @dataclass
@@ -138,12 +153,21 @@ class NegativeSet:
 
     def files(self) -> list[Path]:
         """The image files, in order."""
-        return sorted(p for p in self.images_dir.iterdir() if p.is_file() and not p.name.startswith(".")) \
-            if self.images_dir.is_dir() else []
+        return (
+            sorted(p for p in self.images_dir.iterdir() if p.is_file() and not p.name.startswith("."))
+            if self.images_dir.is_dir()
+            else []
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "name": self.name, "kind": self.kind, "n_images": len(self.files()), "names": self.names,
-                "created": self.created}
+        return {
+            "id": self.id,
+            "name": self.name,
+            "kind": self.kind,
+            "n_images": len(self.files()),
+            "names": self.names,
+            "created": self.created,
+        }
 
 
 class Library:
@@ -167,9 +191,17 @@ class Library:
 
     def _sample(self, name: str) -> ModelEntry:
         example = EXAMPLES[name]
-        return ModelEntry(f"{SAMPLE_PREFIX}{name}", name.replace("_", " "), "sample", [example.path], example.up,
-                          self.root / "samples" / name, [example.path.name], suggested_target=example.imagenet_class,
-                          credit=example.credit)
+        return ModelEntry(
+            f"{SAMPLE_PREFIX}{name}",
+            name.replace("_", " "),
+            "sample",
+            [example.path],
+            example.up,
+            self.root / "samples" / name,
+            [example.path.name],
+            suggested_target=example.imagenet_class,
+            credit=example.credit,
+        )
 
     def uploads(self) -> list[ModelEntry]:
         entries = []
@@ -186,8 +218,8 @@ class Library:
     def get_model(self, model_id: str) -> ModelEntry:
         """The model ``model_id``; :class:`NotFoundError` for anything else."""
         check_id(model_id, "model")
-        if model_id.startswith(SAMPLE_PREFIX) and model_id[len(SAMPLE_PREFIX):] in EXAMPLES:
-            return self._sample(model_id[len(SAMPLE_PREFIX):])
+        if model_id.startswith(SAMPLE_PREFIX) and model_id[len(SAMPLE_PREFIX) :] in EXAMPLES:
+            return self._sample(model_id[len(SAMPLE_PREFIX) :])
         return self._upload_entry(model_id)
 
     def _upload_entry(self, model_id: str) -> ModelEntry:
@@ -197,8 +229,17 @@ class Library:
             raise NotFoundError(f"unknown model id {model_id!r}")
         meta = json.loads(meta_file.read_text(encoding="utf-8"))
         files = folder / "files"
-        return ModelEntry(model_id, meta["name"], "upload", [files / p for p in meta["files"]], meta["up"], folder,
-                          list(meta["files"]), meta.get("created", ""), meta.get("info", {}))
+        return ModelEntry(
+            model_id,
+            meta["name"],
+            "upload",
+            [files / p for p in meta["files"]],
+            meta["up"],
+            folder,
+            list(meta["files"]),
+            meta.get("created", ""),
+            meta.get("info", {}),
+        )
 
     def add_model(self, upload: Path, name: str | None) -> ModelEntry:
         """Turn a received body (a zip or one model file) into a model entry.
@@ -227,8 +268,14 @@ class Library:
             label = display_name(name, paths[0].name)
             if label.lower().endswith(".zip") and len(label) > 4:
                 label = label[:-4]
-            meta = {"id": model_id, "name": label, "files": [str(p.relative_to(files_dir)) for p in paths],
-                    "up": up, "created": _now(), "info": info}
+            meta = {
+                "id": model_id,
+                "name": label,
+                "files": [str(p.relative_to(files_dir)) for p in paths],
+                "up": up,
+                "created": _now(),
+                "info": info,
+            }
             write_json_atomic(folder / "meta.json", meta)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
@@ -359,8 +406,10 @@ class Library:
                     if set_id is None:  # nothing of a new set is kept
                         shutil.rmtree(entry.folder, ignore_errors=True)
                     raise
-                write_json_atomic(entry.folder / "meta.json", {"id": entry.id, "name": entry.name, "names": entry.names,
-                                                               "created": entry.created})
+                write_json_atomic(
+                    entry.folder / "meta.json",
+                    {"id": entry.id, "name": entry.name, "names": entry.names, "created": entry.created},
+                )
         finally:
             upload.unlink(missing_ok=True)
         return entry, skipped

@@ -71,15 +71,25 @@ def run_job(payload: JobPayload, progress: ProgressCallback) -> dict[str, Any]:
     """Run one job through the viewvote API; returns a reference to its runs in the store."""
     if payload.is_evaluation:
         evaluation = evaluate_model(
-            list(payload.model_paths), payload.target or "", negatives=_negative_source(payload.negative_folders),
+            list(payload.model_paths),
+            payload.target or "",
+            negatives=_negative_source(payload.negative_folders),
             negative_models=[NegativeModel(path, up) for path, up in payload.negative_models],
-            networks=list(payload.networks), views=payload.sphere, render=payload.render, up=payload.up,
-            store=payload.store_path, n_boot=payload.n_boot, progress=progress)
+            networks=list(payload.networks),
+            views=payload.sphere,
+            render=payload.render,
+            up=payload.up,
+            store=payload.store_path,
+            n_boot=payload.n_boot,
+            progress=progress,
+        )
         return {"kind": "evaluation", "id": evaluation.id, "n_boot": payload.n_boot}
     source = ModelSource(list(payload.model_paths), payload.up)
     with ViewClassifier(payload.store_path, progress=progress) as classifier:
-        ids = [classifier.classify(source, name, payload.sphere, payload.render, stage=job_stage(name, source)).stored_run.id
-               for name in payload.networks]
+        ids = [
+            classifier.classify(source, name, payload.sphere, payload.render, stage=job_stage(name, source)).stored_run.id
+            for name in payload.networks
+        ]
     return {"kind": "classification", "ids": ids, "target": payload.target}
 
 
@@ -117,38 +127,52 @@ def _views_block(image_set: ImageSet, classes: list[int]) -> dict[str, Any]:
     top1 = p.top1
     directions = [spherical_direction(a, b).round(5).tolist() for a, b in zip(p.azimuth, p.polar, strict=True)]
     return {
-        "azimuth": p.azimuth.tolist(), "polar": p.polar.tolist(),
-        "azimuth_index": p.azimuth_index.tolist(), "polar_index": p.polar_index.tolist(),
+        "azimuth": p.azimuth.tolist(),
+        "polar": p.polar.tolist(),
+        "azimuth_index": p.azimuth_index.tolist(),
+        "polar_index": p.polar_index.tolist(),
         "direction": directions,
-        "top1": p.top1_labels(), "top1_p": p.probabilities[np.arange(len(p)), top1].round(5).tolist(),
+        "top1": p.top1_labels(),
+        "top1_p": p.probabilities[np.arange(len(p)), top1].round(5).tolist(),
         "score": p.target_score(classes).tolist() if classes else None,  # exact: the slider counts from these
         "hit": np.isin(top1, classes).tolist() if classes else None,
     }
 
 
-def network_block(image_set: ImageSet, target: str | None, names: Names,
-                  evaluation: NetworkEvaluation | None = None) -> dict[str, Any]:
+def network_block(
+    image_set: ImageSet, target: str | None, names: Names, evaluation: NetworkEvaluation | None = None
+) -> dict[str, Any]:
     """One network's part of a result: votes, labels, per-view data and the evaluation."""
     p = image_set.predictions
     network = image_set.run.network or p.network
     agg = aggregate_all(p, target or None)
     classes = resolve_target(target, p.labels) if target else []
     block: dict[str, Any] = {
-        "network": network, "display_name": _display_name(network), "weights": p.weights_id,
-        "views_run": image_set.run.id, "n_views": len(p), "up": (image_set.run.settings or {}).get("up"),
+        "network": network,
+        "display_name": _display_name(network),
+        "weights": p.weights_id,
+        "views_run": image_set.run.id,
+        "n_views": len(p),
+        "up": (image_set.run.settings or {}).get("up"),
         "labels": {k: asdict(agg[k]) for k in ("majority", "soft", "log")},
-        "votes": list(agg["votes"].items())[:15], "top_k": agg["top_k"],
+        "votes": list(agg["votes"].items())[:15],
+        "top_k": agg["top_k"],
         "target": asdict(agg["target"]) if agg["target"] else None,
         "views": _views_block(image_set, classes),
         "thumbnails": image_set.thumbnail_file is not None and image_set.thumbnail_file.is_file(),
         "evaluation": None,
     }
     if evaluation is not None:
-        block["evaluation"] = {**evaluation.to_dict(), "sweep": evaluation.summary.sweep.to_dict(),
-                               "negative_scores": evaluation.negative_scores.tolist(),
-                               "negative_items": _negative_items(evaluation, names),
-                               "negative_sources": [{"name": names(s.name), "n": len(s.predictions), "run": s.run.id,
-                                                     "kind": s.run.kind} for s in evaluation.negatives]}
+        block["evaluation"] = {
+            **evaluation.to_dict(),
+            "sweep": evaluation.summary.sweep.to_dict(),
+            "negative_scores": evaluation.negative_scores.tolist(),
+            "negative_items": _negative_items(evaluation, names),
+            "negative_sources": [
+                {"name": names(s.name), "n": len(s.predictions), "run": s.run.id, "kind": s.run.kind}
+                for s in evaluation.negatives
+            ],
+        }
     return block
 
 
@@ -173,27 +197,42 @@ def _negative_items(e: NetworkEvaluation, names: Names) -> list[dict[str, Any]]:
 def evaluation_result(evaluation: Evaluation, names: Names, model_ids: ModelIds = lambda _: None) -> dict[str, Any]:
     """The result of an evaluation job (or a stored evaluation)."""
     e = evaluation
-    return clean({
-        "kind": "evaluation", "id": e.id, "model": names(e.model), "model_id": model_ids(e.model), "target": e.target,
-        "best_network": e.best_network,
-        "table": [r.to_dict() for r in e.table], "table_markdown": e.markdown(),
-        "failed_negatives": [{"name": names(p), "reason": r} for p, r in e.failed_negatives],
-        "duration_s": e.duration_s,
-        "networks": [network_block(n.views, e.target, names, n) for n in e.networks],
-    })
+    return clean(
+        {
+            "kind": "evaluation",
+            "id": e.id,
+            "model": names(e.model),
+            "model_id": model_ids(e.model),
+            "target": e.target,
+            "best_network": e.best_network,
+            "table": [r.to_dict() for r in e.table],
+            "table_markdown": e.markdown(),
+            "failed_negatives": [{"name": names(p), "reason": r} for p, r in e.failed_negatives],
+            "duration_s": e.duration_s,
+            "networks": [network_block(n.views, e.target, names, n) for n in e.networks],
+        }
+    )
 
 
-def classification_result(sets: Sequence[ImageSet], target: str | None, names: Names,
-                          model_ids: ModelIds = lambda _: None) -> dict[str, Any]:
+def classification_result(
+    sets: Sequence[ImageSet], target: str | None, names: Names, model_ids: ModelIds = lambda _: None
+) -> dict[str, Any]:
     """The result of a classification job (views only, no negatives)."""
     first = sets[0].run
-    return clean({
-        "kind": "classification", "id": first.id if len(sets) == 1 else None, "model": names(first.model_path or ""),
-        "model_id": model_ids(first.model_path or ""),
-        "target": target, "best_network": None, "table": None, "failed_negatives": [],
-        "duration_s": sum(s.run.duration_s or 0.0 for s in sets),
-        "networks": [network_block(s, target, names) for s in sets],
-    })
+    return clean(
+        {
+            "kind": "classification",
+            "id": first.id if len(sets) == 1 else None,
+            "model": names(first.model_path or ""),
+            "model_id": model_ids(first.model_path or ""),
+            "target": target,
+            "best_network": None,
+            "table": None,
+            "failed_negatives": [],
+            "duration_s": sum(s.run.duration_s or 0.0 for s in sets),
+            "networks": [network_block(s, target, names) for s in sets],
+        }
+    )
 
 
 # -- reading results back from the store -----------------------------------------------------------
@@ -261,8 +300,7 @@ class Results:
             if ref["kind"] == "evaluation":
                 value = evaluation_result(load_evaluation(store, ref["id"], ref.get("n_boot")), self.names, self.model_ids)
             else:
-                value = classification_result(load_view_sets(store, ref["ids"]), ref.get("target"), self.names,
-                                              self.model_ids)
+                value = classification_result(load_view_sets(store, ref["ids"]), ref.get("target"), self.names, self.model_ids)
         with self._lock:
             self._json[key] = value
             while len(self._json) > 16:
@@ -349,6 +387,16 @@ def views_csv(result: dict[str, Any]) -> str:
     for block in result["networks"]:
         v = block["views"]
         for i in range(block["n_views"]):
-            writer.writerow([block["network"], i, v["azimuth"][i], v["polar"][i], v["top1"][i], v["top1_p"][i],
-                             "" if v["score"] is None else v["score"][i], "" if v["hit"] is None else int(v["hit"][i])])
+            writer.writerow(
+                [
+                    block["network"],
+                    i,
+                    v["azimuth"][i],
+                    v["polar"][i],
+                    v["top1"][i],
+                    v["top1_p"][i],
+                    "" if v["score"] is None else v["score"][i],
+                    "" if v["hit"] is None else int(v["hit"][i]),
+                ]
+            )
     return out.getvalue()

@@ -63,13 +63,25 @@ def _add_page_routes(app: FastAPI) -> None:
     def config(request: Request) -> dict[str, Any]:
         state: AppState = request.app.state.viewvote
         limits = state.limits
-        return clean({"version": __version__, "up_axes": list(UP_AXES), "projections": list(PROJECTIONS), "lights": list(LIGHTS),
-                      "views": ViewSphere().to_dict(), "render": RenderSettings().to_dict(),
-                      "limits": {"max_upload_bytes": limits.upload.max_upload_bytes, "max_views": limits.max_views,
-                                 "max_image_size": limits.max_image_size, "max_networks": limits.max_networks,
-                                 "max_negative_images": limits.upload.max_negative_images,
-                                 "max_bootstrap": limits.max_bootstrap},
-                      "wordnet": wordnet.missing_reason() is None})
+        return clean(
+            {
+                "version": __version__,
+                "up_axes": list(UP_AXES),
+                "projections": list(PROJECTIONS),
+                "lights": list(LIGHTS),
+                "views": ViewSphere().to_dict(),
+                "render": RenderSettings().to_dict(),
+                "limits": {
+                    "max_upload_bytes": limits.upload.max_upload_bytes,
+                    "max_views": limits.max_views,
+                    "max_image_size": limits.max_image_size,
+                    "max_networks": limits.max_networks,
+                    "max_negative_images": limits.upload.max_negative_images,
+                    "max_bootstrap": limits.max_bootstrap,
+                },
+                "wordnet": wordnet.missing_reason() is None,
+            }
+        )
 
 
 async def _receive(request: Request, state: AppState) -> Path:
@@ -190,8 +202,11 @@ def _add_job_routes(app: FastAPI, state: AppState) -> None:
     async def job_events(job_id: str) -> StreamingResponse:
         """Server-sent events: one ``job`` event per change, until the job has finished."""
         job = state.jobs.get(job_id)
-        return StreamingResponse(_job_stream(state, job), media_type="text/event-stream",
-                                 headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+        return StreamingResponse(
+            _job_stream(state, job),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+        )
 
     @app.get("/api/jobs/{job_id}/result")
     def job_result(job_id: str) -> dict[str, Any]:
@@ -250,6 +265,6 @@ def _add_run_routes(app: FastAPI, state: AppState) -> None:
     @app.get("/api/runs/{run_id}/images/{index}")
     def run_image(run_id: str, index: int) -> Response:
         check_id(run_id, "run")
-        return Response(state.results.image_png(run_id, index), media_type="image/png",
-                        headers={"Cache-Control": "max-age=86400, immutable"})
-
+        return Response(
+            state.results.image_png(run_id, index), media_type="image/png", headers={"Cache-Control": "max-age=86400, immutable"}
+        )

@@ -57,7 +57,6 @@ class AppLimits:
     max_bootstrap: int = 2000
 
 
-
 # -- request models derived from the settings dataclasses ----------------------------------------------
 
 
@@ -127,8 +126,11 @@ if TYPE_CHECKING:  # mypy sees the base classes; the fields are made at run time
     RenderParams = _RenderParams
 else:
     ViewParams = settings_model(ViewSphere, _ViewParams, "The view sphere (see :class:`viewvote.ViewSphere`).")
-    RenderParams = settings_model(RenderSettings, _RenderParams, "How views are rendered (see :class:`viewvote.RenderSettings`); "
-                                  "``size`` None = the network's input size.")
+    RenderParams = settings_model(
+        RenderSettings,
+        _RenderParams,
+        "How views are rendered (see :class:`viewvote.RenderSettings`); ``size`` None = the network's input size.",
+    )
 
 
 # -- the app's own requests ------------------------------------------------------------------------

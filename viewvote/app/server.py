@@ -44,9 +44,15 @@ def _default_upload_dir(store_path: Path) -> Path:
     return store_path.parent / f"{store_path.stem}.uploads"
 
 
-def create_app(store_path: str | os.PathLike[str] = DEFAULT_STORE, upload_dir: str | os.PathLike[str] | None = None,
-               limits: AppLimits | None = None, *, allowed_hosts: tuple[str, ...] | None = LOOPBACK_NAMES,
-               start_worker: bool = True, isolate_jobs: bool = True) -> Any:
+def create_app(
+    store_path: str | os.PathLike[str] = DEFAULT_STORE,
+    upload_dir: str | os.PathLike[str] | None = None,
+    limits: AppLimits | None = None,
+    *,
+    allowed_hosts: tuple[str, ...] | None = LOOPBACK_NAMES,
+    start_worker: bool = True,
+    isolate_jobs: bool = True,
+) -> Any:
     """Build the ASGI app.
 
     Parameters
@@ -71,8 +77,9 @@ def create_app(store_path: str | os.PathLike[str] = DEFAULT_STORE, upload_dir: s
         and the :class:`AppState` is ``.app.state.viewvote``.
     """
     store = Path(store_path)
-    state = AppState(store, Path(upload_dir) if upload_dir is not None else _default_upload_dir(store), limits or AppLimits(),
-                     isolate_jobs)
+    state = AppState(
+        store, Path(upload_dir) if upload_dir is not None else _default_upload_dir(store), limits or AppLimits(), isolate_jobs
+    )
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -83,13 +90,13 @@ def create_app(store_path: str | os.PathLike[str] = DEFAULT_STORE, upload_dir: s
         state.jobs.stop(timeout=2.0)
 
     # no Swagger UI: it loads from a CDN, and the app works offline under a strict CSP
-    app = FastAPI(title="viewvote", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,
-                  openapi_url="/api/openapi.json")
+    app = FastAPI(
+        title="viewvote", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None, openapi_url="/api/openapi.json"
+    )
     app.state.viewvote = state
     install_error_handlers(app)
     install_routes(app, state)
     return GuardMiddleware(app, allowed_hosts)
-
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -105,9 +112,16 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
-def serve(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, store: str | os.PathLike[str] = DEFAULT_STORE, *,
-          upload_dir: str | os.PathLike[str] | None = None, limits: AppLimits | None = None,
-          max_upload_mb: float | None = None, open_browser: bool = False) -> None:
+def serve(
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    store: str | os.PathLike[str] = DEFAULT_STORE,
+    *,
+    upload_dir: str | os.PathLike[str] | None = None,
+    limits: AppLimits | None = None,
+    max_upload_mb: float | None = None,
+    open_browser: bool = False,
+) -> None:
     """Run the app until interrupted (what ``viewvote app`` calls).
 
     Parameters
@@ -142,8 +156,11 @@ def serve(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, store: str | os.Pa
 
     loopback = is_loopback(host)
     if not loopback:
-        print(f"viewvote: warning: listening on {host}, not on loopback: anyone who can reach this port can upload "
-              "files and run jobs on this machine", file=sys.stderr)
+        print(
+            f"viewvote: warning: listening on {host}, not on loopback: anyone who can reach this port can upload "
+            "files and run jobs on this machine",
+            file=sys.stderr,
+        )
     sock = _bind(host, port)
     port = sock.getsockname()[1]
     allowed = tuple(dict.fromkeys((*LOOPBACK_NAMES, host.strip("[]")))) if loopback else None

@@ -54,7 +54,6 @@ def _pick(n: int, count: int) -> list[int]:
     return sorted({round(float(x)) for x in np.linspace(0, n - 1, min(count, n))})
 
 
-
 class AppState:
     """The app's parts: library, results, job queue and limits."""
 
@@ -84,8 +83,10 @@ class AppState:
             model = self.library.load(entry, request.up)
             with self.preview_lock, Renderer() as renderer:  # created, used and released in this thread
                 batch = render_views(model, chosen, settings, renderer=renderer)
-            images = [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar, "src": _data_uri_png(im)}
-                      for v, im in zip(chosen, batch.images, strict=True)]
+            images = [
+                {"index": v.index, "azimuth": v.azimuth, "polar": v.polar, "src": _data_uri_png(im)}
+                for v, im in zip(chosen, batch.images, strict=True)
+            ]
         return {**cameras(sphere), "images": images}
 
     # -- jobs -----------------------------------------------------------------------------------
@@ -116,9 +117,18 @@ class AppState:
             others.append((str(other.paths[0]), item.up))
         if request.bootstrap > self.limits.max_bootstrap:
             raise UploadError(f"bootstrap {request.bootstrap} is above the limit of {self.limits.max_bootstrap}")
-        payload = JobPayload(tuple(str(p) for p in entry.paths), request.up, request.views.sphere(self.limits.max_views),
-                             request.render.settings(self.limits.max_image_size), tuple(s.name for s in specs), target,
-                             tuple(folders), tuple(others), request.bootstrap, str(self.store_path))
+        payload = JobPayload(
+            tuple(str(p) for p in entry.paths),
+            request.up,
+            request.views.sphere(self.limits.max_views),
+            request.render.settings(self.limits.max_image_size),
+            tuple(s.name for s in specs),
+            target,
+            tuple(folders),
+            tuple(others),
+            request.bootstrap,
+            str(self.store_path),
+        )
         return payload, entry
 
     def job_json(self, job: Job) -> dict[str, Any]:
@@ -161,17 +171,30 @@ class AppState:
         result = record.result or {}
         if record.kind == "evaluation":
             table = result.get("table") or [{}]
-            return {**base, "model": names(result.get("model", "")), "target": result.get("target"),
-                    "networks": [n.get("network") for n in result.get("networks", [])],
-                    "best_network": result.get("best_network"), "label": table[0].get("labeling"),
-                    "overall_success_pct": table[0].get("overall_success_pct")}
-        return {**base, "model": names(record.model_path or ""), "target": None, "networks": [record.network],
-                "label": result.get("majority"), "n_views": record.n_images}
+            return {
+                **base,
+                "model": names(result.get("model", "")),
+                "target": result.get("target"),
+                "networks": [n.get("network") for n in result.get("networks", [])],
+                "best_network": result.get("best_network"),
+                "label": table[0].get("labeling"),
+                "overall_success_pct": table[0].get("overall_success_pct"),
+            }
+        return {
+            **base,
+            "model": names(record.model_path or ""),
+            "target": None,
+            "networks": [record.network],
+            "label": result.get("majority"),
+            "n_views": record.n_images,
+        }
 
 
 def cameras(sphere: ViewSphere) -> dict[str, Any]:
     """The directions of a sphere's views (from :meth:`viewvote.ViewSphere.views`)."""
     views = sphere.views()
-    return {"n_views": len(views), "sphere": sphere.to_dict(),
-            "cameras": [[*np.round(v.direction, 5).tolist(), v.azimuth, v.polar] for v in views]}
-
+    return {
+        "n_views": len(views),
+        "sphere": sphere.to_dict(),
+        "cameras": [[*np.round(v.direction, 5).tolist(), v.azimuth, v.polar] for v in views],
+    }

@@ -146,8 +146,27 @@ def _is_number(text: str) -> bool:
 
 def _looks_like_obj(lines: list[str]) -> bool:
     keys = {line.split(maxsplit=1)[0] for line in lines if line and not line.startswith("#")}
-    return "v" in keys and keys <= {"v", "vt", "vn", "vp", "f", "l", "p", "o", "g", "s", "usemtl", "mtllib", "cstype", "deg",
-                                     "curv", "surf", "parm", "end", "mg"}
+    return "v" in keys and keys <= {
+        "v",
+        "vt",
+        "vn",
+        "vp",
+        "f",
+        "l",
+        "p",
+        "o",
+        "g",
+        "s",
+        "usemtl",
+        "mtllib",
+        "cstype",
+        "deg",
+        "curv",
+        "surf",
+        "parm",
+        "end",
+        "mg",
+    }
 
 
 def _looks_like_columns(lines: list[str]) -> bool:
@@ -271,8 +290,11 @@ def _check_member(info: zipfile.ZipInfo, limits: UploadLimits) -> None:
     if info.flag_bits & 0x1:
         raise UploadError(f"zip member {info.filename!r} is encrypted")
     if info.file_size > MiB and info.file_size > limits.max_compression_ratio * max(info.compress_size, 1):
-        raise UploadError(f"zip member {info.filename!r} inflates {info.file_size / max(info.compress_size, 1):.0f}x "
-                          f"(limit {limits.max_compression_ratio:.0f}x): refusing a possible zip bomb", 413)
+        raise UploadError(
+            f"zip member {info.filename!r} inflates {info.file_size / max(info.compress_size, 1):.0f}x "
+            f"(limit {limits.max_compression_ratio:.0f}x): refusing a possible zip bomb",
+            413,
+        )
 
 
 def _skipped(path: PurePosixPath) -> bool:
@@ -383,8 +405,11 @@ def place_single_model(upload: Path, folder: Path, name: str) -> Path:
     """
     suffix = sniff_model(upload)
     if suffix is None:
-        raise UploadError("unsupported file type: the content is not a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, "
-                          "OBJ or point cloud (PCD, XYZ, NPY)", 415)
+        raise UploadError(
+            "unsupported file type: the content is not a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, "
+            "OBJ or point cloud (PCD, XYZ, NPY)",
+            415,
+        )
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / f"{safe_name(Path(name).stem if name else '', 'model')}{suffix}"
     shutil.move(os.fspath(upload), target)

@@ -58,6 +58,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import SettingsError
+from ..settings import DEFAULT_BOOTSTRAP
 from .counts import score_pair
 from .sweep import best_threshold, exact_thresholds, sweep_exact
 
@@ -74,8 +75,10 @@ __all__ = [
 ]
 
 _CHUNK = 256  # replicates processed at once
-METHOD = ("percentile; circular block bootstrap of views over azimuth columns, "
-          "iid bootstrap of negatives; threshold re-optimised per replicate")
+METHOD = (
+    "percentile; circular block bootstrap of views over azimuth columns, "
+    "iid bootstrap of negatives; threshold re-optimised per replicate"
+)
 
 
 # ---------------------------------------------------------------------------
@@ -83,9 +86,7 @@ METHOD = ("percentile; circular block bootstrap of views over azimuth columns, "
 # ---------------------------------------------------------------------------
 
 
-def _as_azimuth_index(
-    view_azimuth_index: ArrayLike, n_azimuth: int | None
-) -> tuple[NDArray[np.int64], int]:
+def _as_azimuth_index(view_azimuth_index: ArrayLike, n_azimuth: int | None) -> tuple[NDArray[np.int64], int]:
     """Validate azimuth column indices.
 
     Parameters
@@ -153,9 +154,7 @@ def _block_size(block_size: int | None, n_azimuth: int) -> int:
 # ---------------------------------------------------------------------------
 
 
-def draw_block_columns(
-    n_azimuth: int, block_size: int, n_boot: int, rng: np.random.Generator
-) -> NDArray[np.int64]:
+def draw_block_columns(n_azimuth: int, block_size: int, n_boot: int, rng: np.random.Generator) -> NDArray[np.int64]:
     """Draw circular blocks of azimuth columns for ``n_boot`` replicates.
 
     Parameters
@@ -285,9 +284,7 @@ def draw_resamples(
 # ---------------------------------------------------------------------------
 
 
-def _counts_at_or_above(
-    replicate: NDArray[np.int64], bins: NDArray[np.int64], n_rep: int, n_thr: int
-) -> NDArray[np.int64]:
+def _counts_at_or_above(replicate: NDArray[np.int64], bins: NDArray[np.int64], n_rep: int, n_thr: int) -> NDArray[np.int64]:
     """Per replicate, number of drawn scores ``>=`` each threshold.
 
     Parameters
@@ -343,7 +340,7 @@ def bootstrap_replicates(
     scores_pos: ArrayLike,
     scores_neg: ArrayLike,
     view_azimuth_index: ArrayLike,
-    n_boot: int = 1000,
+    n_boot: int = DEFAULT_BOOTSTRAP,
     block_size: int | None = None,
     seed: int = 0,
     n_azimuth: int | None = None,
@@ -379,9 +376,7 @@ def bootstrap_replicates(
     pos, neg = score_pair(scores_pos, scores_neg)
     idx, a = _as_azimuth_index(view_azimuth_index, n_azimuth)
     if idx.size != pos.size:
-        raise SettingsError(
-            f"view_azimuth_index has {idx.size} entries but scores_pos has {pos.size}"
-        )
+        raise SettingsError(f"view_azimuth_index has {idx.size} entries but scores_pos has {pos.size}")
     n_boot = int(n_boot)
     if n_boot < 1:
         raise SettingsError("n_boot must be >= 1")
@@ -477,15 +472,18 @@ class BootstrapInterval:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain python types, the intervals as ``{"estimate", "low", "high"}`` dicts."""
-        return {"success_rate": self.success_rate.to_dict(), "tpr_at_best": self.tpr_at_best.to_dict(),
-                **{f.name: getattr(self, f.name) for f in fields(self)[2:]}}
+        return {
+            "success_rate": self.success_rate.to_dict(),
+            "tpr_at_best": self.tpr_at_best.to_dict(),
+            **{f.name: getattr(self, f.name) for f in fields(self)[2:]},
+        }
 
 
 def bootstrap_interval(
     scores_pos: ArrayLike,
     scores_neg: ArrayLike,
     view_azimuth_index: ArrayLike,
-    n_boot: int = 1000,
+    n_boot: int = DEFAULT_BOOTSTRAP,
     block_size: int | None = None,
     confidence: float = 0.95,
     seed: int = 0,
@@ -517,6 +515,13 @@ def bootstrap_interval(
     success, tpr = bootstrap_replicates(pos, neg, idx, n_boot=n_boot, block_size=size, seed=seed, n_azimuth=a)
     best = best_threshold(sweep_exact(pos, neg))
     return BootstrapInterval(
-        success_rate=Interval.of(success, best.accuracy, conf), tpr_at_best=Interval.of(tpr, best.tpr, conf),
-        threshold=float(best.threshold), confidence=conf, n_boot=int(n_boot), n_valid=int(success.size),
-        block_size=int(size), n_azimuth=int(a), seed=int(seed))
+        success_rate=Interval.of(success, best.accuracy, conf),
+        tpr_at_best=Interval.of(tpr, best.tpr, conf),
+        threshold=float(best.threshold),
+        confidence=conf,
+        n_boot=int(n_boot),
+        n_valid=int(success.size),
+        block_size=int(size),
+        n_azimuth=int(a),
+        seed=int(seed),
+    )

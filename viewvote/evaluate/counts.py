@@ -78,15 +78,13 @@ def _as_scores(scores: ArrayLike, name: str) -> NDArray[np.float64]:
     if arr.size == 0:
         kind = "positive (generated view)" if name.endswith("pos") else "negative"
         raise SettingsError(
-            f"{name} is empty: an evaluation needs at least one {kind} score "
-            "(both positives and negatives are required)"
+            f"{name} is empty: an evaluation needs at least one {kind} score (both positives and negatives are required)"
         )
     if not np.all(np.isfinite(arr)):
         raise SettingsError(f"{name} contains NaN or infinite scores")
     if arr.min() < 0.0 or arr.max() > 1.0:
         raise SettingsError(
-            f"{name} must lie in [0, 1] (probability mass of the target classes); "
-            f"got range [{arr.min()!r}, {arr.max()!r}]"
+            f"{name} must lie in [0, 1] (probability mass of the target classes); got range [{arr.min()!r}, {arr.max()!r}]"
         )
     return arr
 

@@ -36,7 +36,16 @@ from ..errors import SettingsError, ViewvoteError
 from ..networks import get_network_spec, resolve_target
 from ..pipeline import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from ..render import Renderer, RenderSettings
-from ..settings import DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_STORE, UP_AXES, ProgressCallback
+from ..settings import (
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_GRID_STEP,
+    DEFAULT_NETWORK,
+    DEFAULT_RUNTIME,
+    DEFAULT_STORE,
+    DEFAULT_UP,
+    UP_AXES,
+    ProgressCallback,
+)
 from ..store import ResultStore, RunRecord, cache_key, files_sha256, read_thumbnails
 from ..views import ViewSphere
 from .bootstrap import BootstrapInterval, bootstrap_interval
@@ -51,7 +60,7 @@ class NegativeModel:
     """Another 3D model whose views serve as negatives (rendered with the same settings)."""
 
     path: str
-    up: str = "z"
+    up: str = DEFAULT_UP
 
     @classmethod
     def parse(cls, text: str) -> NegativeModel:
@@ -104,8 +113,14 @@ class ImageSet:
     def from_record(cls, store: ResultStore, record: RunRecord) -> ImageSet:
         """A stored views or negatives run read back (thumbnails of views, image paths of photos)."""
         thumbnails = store.thumbnails_path(record.cache_key) if record.kind == "views" and record.cache_key else None
-        return cls(record.model_path or "", store.load_predictions(record), record, False, thumbnails,
-                   list((record.settings or {}).get("paths", [])))
+        return cls(
+            record.model_path or "",
+            store.load_predictions(record),
+            record,
+            False,
+            thumbnails,
+            list((record.settings or {}).get("paths", [])),
+        )
 
     @cached_property
     def thumbnails(self) -> NDArray[np.uint8] | None:
@@ -141,11 +156,16 @@ class NetworkEvaluation:
         correct = self.view_scores >= self.best.threshold
         by_polar = {f"{polar:g}": float(correct[p.polar == polar].mean()) for polar in np.unique(p.polar)}
         return {
-            "network": self.network, "display_name": self.display_name, "weights": p.weights_id,
-            "target": self.target, "target_classes": self.target_classes,
-            "row": self.row.to_dict(), "most_common_labeling": self.labeling,
+            "network": self.network,
+            "display_name": self.display_name,
+            "weights": p.weights_id,
+            "target": self.target,
+            "target_classes": self.target_classes,
+            "row": self.row.to_dict(),
+            "most_common_labeling": self.labeling,
             "votes_top5": dict(list(vote_counts(p.probabilities, p.labels).items())[:5]),
-            "n_views": len(self.view_scores), "n_negatives": len(self.negative_scores),
+            "n_views": len(self.view_scores),
+            "n_negatives": len(self.negative_scores),
             "negative_sources": [{"name": s.name, "n": len(s.predictions), "run": s.run.id} for s in self.negatives],
             "summary": self.summary.to_dict(include_sweep=False),
             "grid_sweep": self.grid.to_dict(),
@@ -179,10 +199,16 @@ class Evaluation:
         raise KeyError(network)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "model": self.model, "target": self.target, "best_network": self.best_network,
-                "table": [r.to_dict() for r in self.table], "networks": [e.to_dict() for e in self.networks],
-                "failed_negatives": [{"path": p, "reason": r} for p, r in self.failed_negatives],
-                "duration_s": self.duration_s}
+        return {
+            "id": self.id,
+            "model": self.model,
+            "target": self.target,
+            "best_network": self.best_network,
+            "table": [r.to_dict() for r in self.table],
+            "networks": [e.to_dict() for e in self.networks],
+            "failed_negatives": [{"path": p, "reason": r} for p, r in self.failed_negatives],
+            "duration_s": self.duration_s,
+        }
 
     def markdown(self) -> str:
         return to_markdown(self.table)
@@ -209,8 +235,12 @@ def _write_bytes(f: IO[bytes], data: bytes) -> None:
 # -- stored predictions of negative photos ------------------------------------------------------
 
 
-def classify_photos(classifier: ViewClassifier, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-                    network: str, decoded: dict[str, NegativeImages] | None = None) -> ImageSet:
+def classify_photos(
+    classifier: ViewClassifier,
+    source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    network: str,
+    decoded: dict[str, NegativeImages] | None = None,
+) -> ImageSet:
     """The predictions of a set of negative images, through the classifier's store (decoded and classified on a miss).
 
     The set is identified by the bytes of its files; files that do not decode are kept in the
@@ -235,8 +265,14 @@ def classify_photos(classifier: ViewClassifier, source: str | os.PathLike[str] |
     if hit is not None:
         record, predictions = hit
         stored = record.settings or {}
-        return ImageSet(name, predictions, record, False, paths=list(stored.get("paths", [])),
-                        failed=[(str(p), str(r)) for p, r in stored.get("failed", [])])
+        return ImageSet(
+            name,
+            predictions,
+            record,
+            False,
+            paths=list(stored.get("paths", [])),
+            failed=[(str(p), str(r)) for p, r in stored.get("failed", [])],
+        )
     decoded = {} if decoded is None else decoded
     negatives = decoded[name] = decoded.get(name) or load_negative_images(source)
     start = time.perf_counter()
@@ -245,17 +281,32 @@ def classify_photos(classifier: ViewClassifier, source: str | os.PathLike[str] |
     if stage:
         stage("", len(negatives), len(negatives))
     record = store.put_predictions(
-        key, predictions, kind="negatives", model_path=name, model_sha256=content,
+        key,
+        predictions,
+        kind="negatives",
+        model_path=name,
+        model_sha256=content,
         settings={**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
-        network=network, weights_id=weights_id, duration_s=time.perf_counter() - start)
+        network=network,
+        weights_id=weights_id,
+        duration_s=time.perf_counter() - start,
+    )
     return ImageSet(name, predictions, record, True, paths=list(negatives.paths), failed=list(negatives.failed))
 
 
 # -- the evaluation ----------------------------------------------------------------------------
 
 
-def evaluate_network(views: ImageSet, negatives: Sequence[ImageSet], network: str, target: str | Sequence[str], *,
-                     grid_step: float = 0.04, n_boot: int = 1000, seed: int = 0) -> NetworkEvaluation:
+def evaluate_network(
+    views: ImageSet,
+    negatives: Sequence[ImageSet],
+    network: str,
+    target: str | Sequence[str],
+    *,
+    grid_step: float = DEFAULT_GRID_STEP,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> NetworkEvaluation:
     """Score one network's views against its negatives (pure arithmetic on stored predictions).
 
     Raises
@@ -276,10 +327,20 @@ def evaluate_network(views: ImageSet, negatives: Sequence[ImageSet], network: st
     labeling = majority_vote(p.probabilities, p.labels).label
     display = get_network_spec(network).display_name
     return NetworkEvaluation(
-        network=network, display_name=display, target=target if isinstance(target, str) else ", ".join(target),
-        target_classes=[p.labels[i] for i in classes], views=views, negatives=list(negatives), view_scores=pos,
-        negative_scores=neg, summary=summary, grid=sweep_grid(pos, neg, grid_step), interval=interval,
-        labeling=labeling, row=row_from_best(network, summary.best, labeling, interval))
+        network=network,
+        display_name=display,
+        target=target if isinstance(target, str) else ", ".join(target),
+        target_classes=[p.labels[i] for i in classes],
+        views=views,
+        negatives=list(negatives),
+        view_scores=pos,
+        negative_scores=neg,
+        summary=summary,
+        grid=sweep_grid(pos, neg, grid_step),
+        interval=interval,
+        labeling=labeling,
+        row=row_from_best(network, summary.best, labeling, interval),
+    )
 
 
 def evaluate_model(
@@ -291,10 +352,10 @@ def evaluate_model(
     networks: Sequence[str] = (DEFAULT_NETWORK,),
     views: ViewSphere | None = None,
     render: RenderSettings | None = None,
-    up: str = "z",
+    up: str = DEFAULT_UP,
     store: StoreInput = DEFAULT_STORE,
-    grid_step: float = 0.04,
-    n_boot: int = 1000,
+    grid_step: float = DEFAULT_GRID_STEP,
+    n_boot: int = DEFAULT_BOOTSTRAP,
     seed: int = 0,
     weights: dict[str, str] | None = None,
     runtime: str = DEFAULT_RUNTIME,
@@ -351,14 +412,18 @@ def evaluate_model(
             negative_sets = [views_of(other, name) for other in others]
             if negatives is not None:
                 negative_sets.append(classify_photos(classifier, negatives, name, decoded))
-            results.append(evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step,
-                                            n_boot=n_boot, seed=seed))
+            results.append(
+                evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step, n_boot=n_boot, seed=seed)
+            )
         return _recorded(classifier.result_store, source.name, results, time.perf_counter() - start)
 
 
-def _check_inputs(target: str | Sequence[str], networks: Sequence[str],
-                  negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None,
-                  negative_models: Sequence[NegativeModel | str]) -> list[ModelSource]:
+def _check_inputs(
+    target: str | Sequence[str],
+    networks: Sequence[str],
+    negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None,
+    negative_models: Sequence[NegativeModel | str],
+) -> list[ModelSource]:
     """Fail on names, targets and negatives before any work; returns the negative models' sources."""
     if not networks:
         raise SettingsError("no network to evaluate")
@@ -381,8 +446,14 @@ def _recorded(store: ResultStore, model: str, results: list[NetworkEvaluation], 
     return evaluation
 
 
-def evaluation_from_store(store: ResultStore, evaluation_id: str, *, grid_step: float = 0.04, n_boot: int = 1000,
-                          seed: int = 0) -> Evaluation:
+def evaluation_from_store(
+    store: ResultStore,
+    evaluation_id: str,
+    *,
+    grid_step: float = DEFAULT_GRID_STEP,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> Evaluation:
     """Rebuild a stored evaluation from its stored predictions (no rendering, no inference)."""
     record = store.get_run(evaluation_id)
     if record.kind != "evaluation":
@@ -392,13 +463,23 @@ def evaluation_from_store(store: ResultStore, evaluation_id: str, *, grid_step: 
     for entry in saved.get("networks", []):
         view_set = ImageSet.from_record(store, store.get_run(entry["runs"]["views"]))
         negative_sets = [ImageSet.from_record(store, store.get_run(run_id)) for run_id in entry["runs"]["negatives"]]
-        results.append(evaluate_network(view_set, negative_sets, entry["network"], entry["target"], grid_step=grid_step,
-                                        n_boot=n_boot, seed=seed))
+        results.append(
+            evaluate_network(
+                view_set, negative_sets, entry["network"], entry["target"], grid_step=grid_step, n_boot=n_boot, seed=seed
+            )
+        )
     if not results:
         raise ViewvoteError(f"evaluation {evaluation_id} lists no networks")
     failed = [(f["path"], f["reason"]) for f in saved.get("failed_negatives", [])]
-    return Evaluation(saved.get("model", ""), saved.get("target", ""), results, comparison_table(r.row for r in results),
-                      failed, float(saved.get("duration_s", 0.0)), evaluation_id)
+    return Evaluation(
+        saved.get("model", ""),
+        saved.get("target", ""),
+        results,
+        comparison_table(r.row for r in results),
+        failed,
+        float(saved.get("duration_s", 0.0)),
+        evaluation_id,
+    )
 
 
 def negative_images_of(image_set: ImageSet) -> list[NDArray[np.uint8]] | None:

@@ -157,6 +157,7 @@ def _decode_all(paths: Sequence[Path]) -> NegativeImages:
 
 def _none_decodes(failed: list[tuple[str, str]], where: str, base: Path | None) -> ImageDecodeError:
     """The error for a source where no file decodes, listing the first failures."""
+
     def name(path: str) -> str:
         return str(Path(path).relative_to(base)) if base is not None else path
 
@@ -165,8 +166,9 @@ def _none_decodes(failed: list[tuple[str, str]], where: str, base: Path | None) 
     return ImageDecodeError(f"none of the {len(failed)} images {where}decodes: {listed}{more}")
 
 
-def load_negative_images(source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-                         recursive: bool = True) -> NegativeImages:
+def load_negative_images(
+    source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], recursive: bool = True
+) -> NegativeImages:
     """Decode the negative images of a folder or of a list of files.
 
     Parameters
@@ -197,8 +199,7 @@ def load_negative_images(source: str | os.PathLike[str] | Sequence[str | os.Path
     return loaded
 
 
-def list_negative_files(source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-                        recursive: bool = True) -> list[Path]:
+def list_negative_files(source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], recursive: bool = True) -> list[Path]:
     """The image files a negative source names, without decoding them.
 
     A folder gives its ``.jpg/.jpeg/.png/.webp/.bmp`` files in sorted order (hidden ones

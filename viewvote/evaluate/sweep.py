@@ -115,12 +115,24 @@ def _build_sweep(pos: NDArray[np.float64], neg: NDArray[np.float64], thresholds:
     n_pos, n_neg = int(pos.size), int(neg.size)
     tp = count_at_or_above(np.sort(pos), thresholds)
     fp = count_at_or_above(np.sort(neg), thresholds)
-    counts: dict[str, Any] = {"tp": tp, "fn": n_pos - tp, "tn": n_neg - fp, "fp": fp, "correct": tp + (n_neg - fp),
-                              "n_pos": n_pos, "n_neg": n_neg, "total": n_pos + n_neg}
+    counts: dict[str, Any] = {
+        "tp": tp,
+        "fn": n_pos - tp,
+        "tn": n_neg - fp,
+        "fp": fp,
+        "correct": tp + (n_neg - fp),
+        "n_pos": n_pos,
+        "n_neg": n_neg,
+        "total": n_pos + n_neg,
+    }
     rates = {name: counts[num].astype(np.float64) / float(counts[den]) for name, (num, den) in RATES.items()}
-    return ThresholdSweep(thresholds=_readonly(thresholds.astype(np.float64)), n_pos=n_pos, n_neg=n_neg,
-                          **{name: _readonly(counts[name]) for name in _COUNTS},
-                          **{name: _readonly(rate) for name, rate in rates.items()})
+    return ThresholdSweep(
+        thresholds=_readonly(thresholds.astype(np.float64)),
+        n_pos=n_pos,
+        n_neg=n_neg,
+        **{name: _readonly(counts[name]) for name in _COUNTS},
+        **{name: _readonly(rate) for name, rate in rates.items()},
+    )
 
 
 def exact_thresholds(pos: NDArray[np.float64], neg: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -176,12 +176,21 @@ def row_from_best(network: str, best: BestThreshold, labeling: str, interval: Bo
     if interval is None:
         return Row(network, best.accuracy, best.tpr, best.threshold, labeling)
     success, tpr = interval.success_rate, interval.tpr_at_best
-    return Row(network, best.accuracy, best.tpr, best.threshold, labeling, overall_success_ci=(success.low, success.high),
-               view_success_ci=(tpr.low, tpr.high), confidence=interval.confidence)
+    return Row(
+        network,
+        best.accuracy,
+        best.tpr,
+        best.threshold,
+        labeling,
+        overall_success_ci=(success.low, success.high),
+        view_success_ci=(tpr.low, tpr.high),
+        confidence=interval.confidence,
+    )
 
 
-def row_from_scores(network: str, scores_pos: ArrayLike, scores_neg: ArrayLike, labeling: str,
-                    interval: BootstrapInterval | None = None) -> Row:
+def row_from_scores(
+    network: str, scores_pos: ArrayLike, scores_neg: ArrayLike, labeling: str, interval: BootstrapInterval | None = None
+) -> Row:
     """Build a row from raw scores (exact sweep, then :func:`best_threshold`).
 
     ``scores_pos`` (N,) and ``scores_neg`` (M,) are the target scores of the views and of the

@@ -27,8 +27,13 @@ class Example:
 
 
 EXAMPLES = {
-    "frying_pan": Example("frying_pan", DATA / "chefmate_8_frypan" / "chefmate_8_frypan.obj", "z", "frying pan",
-                          "Google Scanned Objects 'Chefmate 8 Frypan', CC BY 4.0"),
+    "frying_pan": Example(
+        "frying_pan",
+        DATA / "chefmate_8_frypan" / "chefmate_8_frypan.obj",
+        "z",
+        "frying pan",
+        "Google Scanned Objects 'Chefmate 8 Frypan', CC BY 4.0",
+    ),
 }
 
 

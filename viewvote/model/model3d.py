@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     import trimesh
 
 from ..errors import ModelLoadError, SettingsError
-from ..settings import UP_AXES
+from ..settings import DEFAULT_UP, UP_AXES
 from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
@@ -97,7 +97,7 @@ class Model3D:
     clouds: list[PointCloud] = field(default_factory=list)
     source: tuple[str, ...] = ()
     sha256: str = ""
-    up: str = "z"
+    up: str = DEFAULT_UP
     scale: float = 1.0
     offset: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
@@ -196,8 +196,11 @@ def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
                 mtl = path.parent / match.group(1).decode("utf-8", "replace")
                 if mtl.is_file():
                     files.append(mtl)
-                    files += [mtl.parent / t.split()[-1] for t in _MAP.findall(mtl.read_text("utf-8", "replace"))
-                              if (mtl.parent / t.split()[-1]).is_file()]
+                    files += [
+                        mtl.parent / t.split()[-1]
+                        for t in _MAP.findall(mtl.read_text("utf-8", "replace"))
+                        if (mtl.parent / t.split()[-1]).is_file()
+                    ]
     return files
 
 
@@ -219,7 +222,9 @@ def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
     try:
         loaded = trimesh.load(str(path), process=False)
     except Exception as exc:  # trimesh raises many types for corrupt files
-        raise ModelLoadError(f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
+        raise ModelLoadError(
+            f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
+        ) from exc
     if isinstance(loaded, trimesh.Scene):
         meshes = []
         for node in loaded.graph.nodes_geometry:
@@ -249,7 +254,9 @@ def _image_array(image: object) -> NDArray[np.uint8] | None:
         image = image.convert("RGBA" if "A" in image.mode or image.mode == "P" else "RGB")
     if max(image.size) > MAX_TEXTURE_SIZE:
         factor = MAX_TEXTURE_SIZE / max(image.size)
-        image = image.resize((max(1, round(image.width * factor)), max(1, round(image.height * factor))), Image.Resampling.LANCZOS)
+        image = image.resize(
+            (max(1, round(image.width * factor)), max(1, round(image.height * factor))), Image.Resampling.LANCZOS
+        )
     return np.asarray(image, dtype=np.uint8)
 
 
@@ -309,8 +316,9 @@ def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> 
     )
 
 
-def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = "z",
-               max_points: int = DEFAULT_MAX_POINTS) -> Model3D:
+def load_model(
+    paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = DEFAULT_UP, max_points: int = DEFAULT_MAX_POINTS
+) -> Model3D:
     """Load one model from one file, or from several files that are its parts.
 
     Parameters
@@ -362,7 +370,9 @@ def load_model(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
             continue
         if suffix == ".obj":
             for mtl, name in missing_textures(path):
-                warnings.warn(f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2)
+                warnings.warn(
+                    f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2
+                )
         file_parts = [p for p in (_part_from_trimesh(m, rotation) for m in _trimesh_meshes(path)) if p is not None]
         if not file_parts:
             raise ModelLoadError(f"{path}: contains no triangles")
@@ -385,8 +395,12 @@ def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:
     if len(cloud) <= max_points:
         return cloud
     small, side = voxel_downsample(cloud, max_points)
-    warnings.warn(f"{path}: {len(cloud)} points voxel-downsampled to {len(small)} (voxel {side:.4g} file units; "
-                  f"limit max_points={max_points})", PointCloudNoteWarning, stacklevel=3)
+    warnings.warn(
+        f"{path}: {len(cloud)} points voxel-downsampled to {len(small)} (voxel {side:.4g} file units; "
+        f"limit max_points={max_points})",
+        PointCloudNoteWarning,
+        stacklevel=3,
+    )
     return small
 
 

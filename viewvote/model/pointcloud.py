@@ -91,8 +91,16 @@ def _cloud(points: NDArray[np.floating], colors: NDArray | None, normals: NDArra
     return PointCloud(pts, rgba, nrm)
 
 
-_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4",
-              ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4"}
+_PCD_TYPES = {
+    ("F", 4): "f4",
+    ("F", 8): "f8",
+    ("U", 1): "u1",
+    ("U", 2): "u2",
+    ("U", 4): "u4",
+    ("I", 1): "i1",
+    ("I", 2): "i2",
+    ("I", 4): "i4",
+}
 
 
 def read_pcd(path: Path) -> PointCloud:
@@ -120,7 +128,7 @@ def read_pcd(path: Path) -> PointCloud:
         raise ModelLoadError(f"{path}: not a PCD file (bad header: {exc})") from exc
     columns: list[str] = []
     dtype = []
-    for name, size, kind, count in zip(fields, sizes, types, counts):
+    for name, size, kind, count in zip(fields, sizes, types, counts, strict=False):
         for i in range(count):
             col = name if count == 1 else f"{name}_{i}"
             columns.append(col)
@@ -132,8 +140,10 @@ def read_pcd(path: Path) -> PointCloud:
         array = np.frombuffer(raw, dtype=np.dtype(dtype), count=n, offset=offset)
         values = {c: array[c] for c in columns}
     else:
-        raise ModelLoadError(f"{path}: PCD data mode {mode!r} is not supported; convert it with Open3D "
-                             "(pip install 'viewvote[reconstruct]') to binary or ascii")
+        raise ModelLoadError(
+            f"{path}: PCD data mode {mode!r} is not supported; convert it with Open3D "
+            "(pip install 'viewvote[reconstruct]') to binary or ascii"
+        )
     if not {"x", "y", "z"} <= set(values):
         raise ModelLoadError(f"{path}: PCD file has no x, y, z fields")
     points = np.stack([values["x"], values["y"], values["z"]], axis=1).astype(np.float64)
@@ -184,7 +194,9 @@ def read_point_cloud(path: str | Path) -> PointCloud:
     except ModelLoadError:
         raise
     except Exception as exc:
-        raise ModelLoadError(f"{path}: cannot read point cloud ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from exc
+        raise ModelLoadError(
+            f"{path}: cannot read point cloud ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from exc
     return _drop_non_finite(cloud, path)
 
 
@@ -207,10 +219,10 @@ def _drop_non_finite(cloud: PointCloud, path: Path) -> PointCloud:
     if cloud.normals is not None:
         finite &= np.isfinite(cloud.normals).all(axis=1)
     if not finite.all():
-        warnings.warn(f"{path}: dropped {int((~finite).sum())} points with non-finite coordinates", PointCloudNoteWarning,
-                      stacklevel=3)
-        cloud = PointCloud(cloud.points[finite], cloud.colors[finite],
-                           None if cloud.normals is None else cloud.normals[finite])
+        warnings.warn(
+            f"{path}: dropped {int((~finite).sum())} points with non-finite coordinates", PointCloudNoteWarning, stacklevel=3
+        )
+        cloud = PointCloud(cloud.points[finite], cloud.colors[finite], None if cloud.normals is None else cloud.normals[finite])
     if len(cloud) == 0:
         raise ModelLoadError(f"{path}: contains no points")
     return cloud
@@ -249,8 +261,11 @@ def voxel_downsample(cloud: PointCloud, max_points: int) -> tuple[PointCloud, fl
     if cloud.normals is not None:
         normals = mean(cloud.normals.astype(np.float64))
         normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    out = PointCloud(mean(pts).astype(np.float32), mean(cloud.colors.astype(np.float64)).round().astype(np.uint8),
-                     None if normals is None else normals.astype(np.float32))
+    out = PointCloud(
+        mean(pts).astype(np.float32),
+        mean(cloud.colors.astype(np.float64)).round().astype(np.uint8),
+        None if normals is None else normals.astype(np.float32),
+    )
     return out, float(side)
 
 

@@ -7,6 +7,22 @@ from .runners import Runner, TorchRunner
 from .spec import NetworkSpec
 from .weights import Weights
 
-__all__ = ["IMAGENET_1K", "LabelSet", "Network", "NetworkSpec", "Preprocessing", "Runner", "TorchRunner", "Weights", "describe",
-           "fetch", "get_labels", "get_network", "get_network_spec", "imagenet_1k_labels", "list_networks", "register_network",
-           "resolve_target"]
+__all__ = [
+    "IMAGENET_1K",
+    "LabelSet",
+    "Network",
+    "NetworkSpec",
+    "Preprocessing",
+    "Runner",
+    "TorchRunner",
+    "Weights",
+    "describe",
+    "fetch",
+    "get_labels",
+    "get_network",
+    "get_network_spec",
+    "imagenet_1k_labels",
+    "list_networks",
+    "register_network",
+    "resolve_target",
+]

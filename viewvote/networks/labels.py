@@ -254,8 +254,12 @@ class Match:
     @property
     def text(self) -> str:
         """One line for the CLI: ``"'bear' -> brown bear (hyponym of bear.n.01 (n02131653))"``."""
-        how = {"exact": "exact class name", "wnid": "WNID", "synonym": f"WordNet synonym: {self.via}",
-               "hyponym": f"hyponym of {self.via}"}[self.how]
+        how = {
+            "exact": "exact class name",
+            "wnid": "WNID",
+            "synonym": f"WordNet synonym: {self.via}",
+            "hyponym": f"hyponym of {self.via}",
+        }[self.how]
         return f"{self.name!r} -> {self.label} ({how})"
 
 
@@ -290,7 +294,7 @@ def _target_names(target: str | Sequence[str], labels: Sequence[str]) -> list[st
 def _split_prefix(name: str) -> tuple[str, bool]:
     """``'all:pot'`` -> ``('pot', True)``; ``'pot'`` -> ``('pot', False)``."""
     if name[: len(HIERARCHY_PREFIX)].lower() == HIERARCHY_PREFIX:
-        return name[len(HIERARCHY_PREFIX):].strip(), True
+        return name[len(HIERARCHY_PREFIX) :].strip(), True
     return name, False
 
 
@@ -303,7 +307,8 @@ def _wordnet_missing_error(name: str, labels: Sequence[str]) -> UnknownNameError
     hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
     return wordnet.WordNetUnavailableError(
         f"unknown class {name!r}: it is not a class name, and synonyms, WNIDs and hypernyms need WordNet ({reason}); "
-        f"exact class names work without it{hint}")
+        f"exact class names work without it{hint}"
+    )
 
 
 def _synsets_of(name: str) -> list[Synset]:
@@ -324,12 +329,15 @@ def _synonyms(name: str, synsets: list[Synset], labels: Sequence[str], label_set
 def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
     """Rule 4: the classes strictly below any of the synsets ``roots``."""
     wnids, below = _wnids(label_set), _hierarchy(label_set).below
-    return [Match(name, i, labels[i], "hyponym", wordnet.synset_text(s), wnids[i])
-            for s in roots for i in below.get(wordnet.wnid_of(s), ()) if wnids[i] != wordnet.wnid_of(s)]
+    return [
+        Match(name, i, labels[i], "hyponym", wordnet.synset_text(s), wnids[i])
+        for s in roots
+        for i in below.get(wordnet.wnid_of(s), ())
+        if wnids[i] != wordnet.wnid_of(s)
+    ]
 
 
-def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label_set: str,
-                     everything: bool) -> list[Match]:
+def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label_set: str, everything: bool) -> list[Match]:
     """Rules 2-4 for one name; with ``everything`` (``all:``) also the classes below ``exact`` ones."""
     wnids, index_of = _wnids(label_set), _wnid_index(label_set)
     found = list(exact)
@@ -402,15 +410,17 @@ def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -
     except ViewvoteError as error:  # timm missing
         if exact:
             return exact
-        raise wordnet.WordNetUnavailableError(f"unknown class {name!r}: it is not a class name, and {error}; "
-                                              "exact class names work without it") from None
+        raise wordnet.WordNetUnavailableError(
+            f"unknown class {name!r}: it is not a class name, and {error}; exact class names work without it"
+        ) from None
     if label_set is None or len(wnids) != len(labels):  # no WNIDs, or labels that are not this set's
         if exact:
             return exact
         raise unknown_name("class", name, labels)
     exact = [Match(m.name, m.index, m.label, m.how, wnid=wnids[m.index]) for m in exact]
-    return sorted(_dedupe(_wordnet_matches(name, exact, labels, label_set, everything)),
-                  key=lambda m: (m.how != "exact", m.index))
+    return sorted(
+        _dedupe(_wordnet_matches(name, exact, labels, label_set, everything)), key=lambda m: (m.how != "exact", m.index)
+    )
 
 
 def match_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> list[Match]:
@@ -468,7 +478,10 @@ def describe_target(target: str | Sequence[str], labels: Sequence[str], label_se
     """
     matches = match_target(target, labels, label_set)
     indices = sorted({m.index for m in matches})
-    return {"target": target if isinstance(target, str) else ", ".join(target),
-            "label_set": label_set_of(labels, label_set),
-            "indices": indices, "classes": [labels[i] for i in indices],
-            "matches": [{**asdict(m), "text": m.text} for m in matches]}
+    return {
+        "target": target if isinstance(target, str) else ", ".join(target),
+        "label_set": label_set_of(labels, label_set),
+        "indices": indices,
+        "classes": [labels[i] for i in indices],
+        "matches": [{**asdict(m), "text": m.text} for m in matches],
+    }

@@ -80,5 +80,10 @@ class Preprocessing:
         return self.normalise(self.crop_batch(images))
 
     def to_dict(self) -> dict[str, object]:
-        return {"input_size": self.input_size, "crop_pct": self.crop_pct, "interpolation": self.interpolation,
-                "mean": list(self.mean), "std": list(self.std)}
+        return {
+            "input_size": self.input_size,
+            "crop_pct": self.crop_pct,
+            "interpolation": self.interpolation,
+            "mean": list(self.mean),
+            "std": list(self.std),
+        }

@@ -145,8 +145,14 @@ class Network:
         Identifies the weights in caches; default the spec's (see :func:`explicit_weights_id`).
     """
 
-    def __init__(self, spec: NetworkSpec, runner: Runner, labels: tuple[str, ...] | None = None,
-                 runtime: str = DEFAULT_RUNTIME, weights_id: str | None = None) -> None:
+    def __init__(
+        self,
+        spec: NetworkSpec,
+        runner: Runner,
+        labels: tuple[str, ...] | None = None,
+        runtime: str = DEFAULT_RUNTIME,
+        weights_id: str | None = None,
+    ) -> None:
         self.spec = spec
         self.runner = runner
         self.runtime = runtime
@@ -170,8 +176,9 @@ class Network:
         """The torch module, for runners that have one (else None)."""
         return getattr(self.runner, "module", None)
 
-    def predict_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
-                      batch_size: int = DEFAULT_BATCH_SIZE) -> NDArray[np.float32]:
+    def predict_proba(
+        self, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = DEFAULT_BATCH_SIZE
+    ) -> NDArray[np.float32]:
         """Class scores of a batch of images.
 
         Parameters
@@ -189,15 +196,21 @@ class Network:
             return np.zeros((0, len(self.labels)), np.float32)
         return np.concatenate(list(self.iter_proba(images, batch_size)))
 
-    def iter_proba(self, images: NDArray[np.uint8] | list[NDArray[np.uint8]],
-                   batch_size: int = DEFAULT_BATCH_SIZE) -> Iterator[NDArray[np.float32]]:
+    def iter_proba(
+        self, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = DEFAULT_BATCH_SIZE
+    ) -> Iterator[NDArray[np.float32]]:
         """Yield (b, C) float32 scores, ``batch_size`` images at a time."""
         for start in range(0, len(images), batch_size):
-            yield self.runner.predict(self.spec.preprocessing.crop_batch(images[start:start + batch_size]))
+            yield self.runner.predict(self.spec.preprocessing.crop_batch(images[start : start + batch_size]))
 
 
-def get_network(name: str, weights: str | os.PathLike[str] | None = None, device: str | None = None,
-                runtime: str = DEFAULT_RUNTIME, **options: Any) -> Network:
+def get_network(
+    name: str,
+    weights: str | os.PathLike[str] | None = None,
+    device: str | None = None,
+    runtime: str = DEFAULT_RUNTIME,
+    **options: Any,
+) -> Network:
     """Build a registered network with its pre-trained weights.
 
     Parameters
@@ -263,8 +276,20 @@ def describe(names: Iterable[str] | None = None) -> list[dict[str, object]]:
     rows = []
     for name in names or list_networks():
         spec = get_network_spec(name)
-        rows.append({"name": spec.name, "display_name": spec.display_name, "source": spec.source,
-                     "input_size": spec.input_size, "label_set": spec.label_set, "num_classes": spec.num_classes,
-                     "num_params": spec.num_params, "dataset": spec.dataset, "weights": spec.weights_id,
-                     "kind": spec.kind, "extra": spec.extra, "availability": spec.availability()})
+        rows.append(
+            {
+                "name": spec.name,
+                "display_name": spec.display_name,
+                "source": spec.source,
+                "input_size": spec.input_size,
+                "label_set": spec.label_set,
+                "num_classes": spec.num_classes,
+                "num_params": spec.num_params,
+                "dataset": spec.dataset,
+                "weights": spec.weights_id,
+                "kind": spec.kind,
+                "extra": spec.extra,
+                "availability": spec.availability(),
+            }
+        )
     return rows

@@ -59,7 +59,7 @@ def _env_flag(name: str) -> bool:
 def _single_line(text: str, limit: int = 300) -> str:
     """Collapse whitespace (newlines included) and cut to ``limit`` characters."""
     line = " ".join(str(text).split())
-    return line if len(line) <= limit else line[:limit - 3] + "..."
+    return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
 # --------------------------------------------------------------------------- reachability
@@ -186,10 +186,14 @@ class WeightsSource(ABC):
 
     def unavailable(self, reason: str) -> WeightsUnavailableError:
         """The one-line error for weights that are neither cached nor downloadable."""
-        return WeightsUnavailableError(_single_line(
-            f"{self.network}: weights file {self.file_name} is not in {self.cache_dir()} and cannot be downloaded "
-            f"here ({reason}); download {self.url} on a connected machine with `viewvote networks fetch {self.network}` "
-            f"and {self.where_to_copy()}, or give a weights file of your own", limit=1000))
+        return WeightsUnavailableError(
+            _single_line(
+                f"{self.network}: weights file {self.file_name} is not in {self.cache_dir()} and cannot be downloaded "
+                f"here ({reason}); download {self.url} on a connected machine with `viewvote networks fetch {self.network}` "
+                f"and {self.where_to_copy()}, or give a weights file of your own",
+                limit=1000,
+            )
+        )
 
     @property
     def hint(self) -> str:
@@ -343,8 +347,16 @@ class HfHubWeights(WeightsSource):
         last_error: BaseException | None = None
         for name in self.file_names:
             try:
-                return Path(hf_hub_download(self.repo_id, name, revision=self.revision, cache_dir=self.cache_dir(),
-                                            library_name=self.library, etag_timeout=PROBE_TIMEOUT_S * 3))
+                return Path(
+                    hf_hub_download(
+                        self.repo_id,
+                        name,
+                        revision=self.revision,
+                        cache_dir=self.cache_dir(),
+                        library_name=self.library,
+                        etag_timeout=PROBE_TIMEOUT_S * 3,
+                    )
+                )
             except remote_missing as exc:
                 last_error = exc
             except Exception as exc:  # connection, HTTP and file-system errors
@@ -477,7 +489,7 @@ def _unwrap_checkpoint(checkpoint: Any, path: Path) -> dict[str, Any]:
         raise WeightsUnavailableError(f"{path}: holds no state dict")
     state = dict(state)
     if all(isinstance(k, str) and k.startswith("module.") for k in state):
-        state = {k[len("module."):]: v for k, v in state.items()}
+        state = {k[len("module.") :]: v for k, v in state.items()}
     return state
 
 
@@ -516,8 +528,9 @@ def read_state_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
     return _unwrap_checkpoint(checkpoint, path)
 
 
-def load_weights(model: Any, path: str | os.PathLike[str], network: str,
-                 rename: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> Any:
+def load_weights(
+    model: Any, path: str | os.PathLike[str], network: str, rename: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+) -> Any:
     """Load a weights file into ``model`` (strictly: every key must match).
 
     Parameters
@@ -553,4 +566,3 @@ def check_weights_options(weights_path: str | None, random_weights: bool, networ
     """Refuse a weights file together with ``random_weights=True``."""
     if random_weights and weights_path is not None:
         raise SettingsError(f"{network}: pass either a weights file or random_weights=True, not both")
-

@@ -38,14 +38,51 @@ WNID_PATTERN = re.compile(r"^n\d{8}$")
 # needs them as a ``lexnames`` file, which Debian's wordnet-base does not install; they are part of
 # the database format, not data about words.
 LEXNAMES: tuple[str, ...] = (
-    "adj.all", "adj.pert", "adv.all", "noun.Tops", "noun.act", "noun.animal", "noun.artifact",
-    "noun.attribute", "noun.body", "noun.cognition", "noun.communication", "noun.event",
-    "noun.feeling", "noun.food", "noun.group", "noun.location", "noun.motive", "noun.object",
-    "noun.person", "noun.phenomenon", "noun.plant", "noun.possession", "noun.process",
-    "noun.quantity", "noun.relation", "noun.shape", "noun.state", "noun.substance", "noun.time",
-    "verb.body", "verb.change", "verb.cognition", "verb.communication", "verb.competition",
-    "verb.consumption", "verb.contact", "verb.creation", "verb.emotion", "verb.motion",
-    "verb.perception", "verb.possession", "verb.social", "verb.stative", "verb.weather", "adj.ppl",
+    "adj.all",
+    "adj.pert",
+    "adv.all",
+    "noun.Tops",
+    "noun.act",
+    "noun.animal",
+    "noun.artifact",
+    "noun.attribute",
+    "noun.body",
+    "noun.cognition",
+    "noun.communication",
+    "noun.event",
+    "noun.feeling",
+    "noun.food",
+    "noun.group",
+    "noun.location",
+    "noun.motive",
+    "noun.object",
+    "noun.person",
+    "noun.phenomenon",
+    "noun.plant",
+    "noun.possession",
+    "noun.process",
+    "noun.quantity",
+    "noun.relation",
+    "noun.shape",
+    "noun.state",
+    "noun.substance",
+    "noun.time",
+    "verb.body",
+    "verb.change",
+    "verb.cognition",
+    "verb.communication",
+    "verb.competition",
+    "verb.consumption",
+    "verb.contact",
+    "verb.creation",
+    "verb.emotion",
+    "verb.motion",
+    "verb.perception",
+    "verb.possession",
+    "verb.social",
+    "verb.stative",
+    "verb.weather",
+    "adj.ppl",
 )
 _POS_NUMBERS = {"noun": 1, "verb": 2, "adj": 3, "adv": 4}
 
@@ -68,7 +105,7 @@ def wordnet_dir() -> Path | None:
     """The WordNet database folder: ``$WNSEARCHDIR`` if set, else the first of :data:`WORDNET_DIRS`
     holding ``data.noun``; ``None`` when there is none."""
     env = os.environ.get("WNSEARCHDIR")
-    for folder in ([env] if env else WORDNET_DIRS):
+    for folder in [env] if env else WORDNET_DIRS:
         if (Path(folder) / "data.noun").is_file() and (Path(folder) / "index.noun").is_file():
             return Path(folder).resolve()
     return None
@@ -128,8 +165,9 @@ def _reader(folder: str) -> WordNetCorpusReader:
         warnings.filterwarnings("ignore", message="The multilingual functions are not available")
         reader = _FolderReader(folder, None)
     if reader.get_version() != "3.0":
-        raise WordNetUnavailableError(f"{folder} holds WordNet {reader.get_version()}, but ImageNet's WNIDs are "
-                                      f"WordNet 3.0 offsets: {INSTALL_HINT}")
+        raise WordNetUnavailableError(
+            f"{folder} holds WordNet {reader.get_version()}, but ImageNet's WNIDs are WordNet 3.0 offsets: {INSTALL_HINT}"
+        )
     return reader
 
 

@@ -12,5 +12,17 @@ from .api import classify_model, render_model
 from .classifier import STAGE, ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage, views_key
 from .result import ClassificationResult
 
-__all__ = ["STAGE", "ClassificationResult", "ClassifiedViews", "ModelInput", "ModelSource", "StoreInput", "TargetSummary",
-           "ViewClassifier", "classify_model", "job_stage", "render_model", "views_key"]
+__all__ = [
+    "STAGE",
+    "ClassificationResult",
+    "ClassifiedViews",
+    "ModelInput",
+    "ModelSource",
+    "StoreInput",
+    "TargetSummary",
+    "ViewClassifier",
+    "classify_model",
+    "job_stage",
+    "render_model",
+    "views_key",
+]

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from ..networks import Network, resolve_target
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_IMAGE_SIZE, DEFAULT_NETWORK, DEFAULT_RUNTIME, ProgressCallback
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_IMAGE_SIZE, DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
 from ..views import ViewSphere
 from .classifier import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier
 from .result import ClassificationResult
@@ -32,7 +32,7 @@ def classify_model(
     render: RenderSettings | None = None,
     *,
     target: str | Sequence[str] | None = None,
-    up: str = "z",
+    up: str = DEFAULT_UP,
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     out_dir: str | os.PathLike[str] | None = None,
@@ -89,12 +89,14 @@ def classify_model(
     """
     start = time.perf_counter()
     source = ModelSource(model, up)
-    with ViewClassifier(store, renderer=renderer, weights=_weights_of(network, weights), runtime=runtime,
-                        batch_size=batch_size, progress=progress) as classifier:
+    with ViewClassifier(
+        store, renderer=renderer, weights=_weights_of(network, weights), runtime=runtime, batch_size=batch_size, progress=progress
+    ) as classifier:
         if target:
             resolve_target(target, classifier.labels(network))
-        classified = classifier.classify(source, network, views, render, out_dir=out_dir, save_views=save_views,
-                                         on_render=on_render)
+        classified = classifier.classify(
+            source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+        )
     result = _result(classified, target, start)
     if out_dir is not None:
         result.save(out_dir)
@@ -112,13 +114,26 @@ def _result(classified: ClassifiedViews, target: str | Sequence[str] | None, sta
     model = classified.model_summary()
     timings["total_s"] = time.perf_counter() - start
     return ClassificationResult.from_predictions(
-        classified.predictions, target, model=model, views=classified.sphere.to_dict(),
-        render=classified.render.to_dict(), timings=timings, run=classified.run)
+        classified.predictions,
+        target,
+        model=model,
+        views=classified.sphere.to_dict(),
+        render=classified.render.to_dict(),
+        timings=timings,
+        run=classified.run,
+    )
 
 
-def render_model(model: ModelInput, views: ViewSphere | None = None, render: RenderSettings | None = None, *,
-                 up: str = "z", batch_size: int = 64, progress: ProgressCallback | None = None,
-                 renderer: Renderer | None = None) -> RenderBatch:
+def render_model(
+    model: ModelInput,
+    views: ViewSphere | None = None,
+    render: RenderSettings | None = None,
+    *,
+    up: str = DEFAULT_UP,
+    batch_size: int = 64,
+    progress: ProgressCallback | None = None,
+    renderer: Renderer | None = None,
+) -> RenderBatch:
     """Render every view of ``model`` into one :class:`RenderBatch` (images, masks).
 
     Parameters

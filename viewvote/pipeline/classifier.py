@@ -34,7 +34,7 @@ from ..networks import Network, get_network, get_network_spec
 from ..networks.registry import explicit_weights_id
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, ProgressCallback
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
 from ..store import ResultStore, RunRecord, cache_key, read_thumbnails
 from ..views import View, ViewSphere
 
@@ -61,7 +61,7 @@ class ModelSource:
         The files' up axis (see :func:`viewvote.model.model3d.load_model`); a Model3D keeps its own.
     """
 
-    def __init__(self, model: ModelInput, up: str = "z") -> None:
+    def __init__(self, model: ModelInput, up: str = DEFAULT_UP) -> None:
         self._sha256: str | None = None
         self.load_s = 0.0
         """Seconds loading the model took (0 for a Model3D given)."""
@@ -100,8 +100,14 @@ class ModelSource:
     def summary(self) -> dict[str, object]:
         """Files, hash, up axis, vertex and face counts, texture flag (``result.json``'s ``model``)."""
         mesh = self.load()
-        return {"source": list(mesh.source), "sha256": mesh.sha256, "up": mesh.up, "n_vertices": mesh.n_vertices,
-                "n_faces": mesh.n_faces, "textured": mesh.is_textured}
+        return {
+            "source": list(mesh.source),
+            "sha256": mesh.sha256,
+            "up": mesh.up,
+            "n_vertices": mesh.n_vertices,
+            "n_faces": mesh.n_faces,
+            "textured": mesh.is_textured,
+        }
 
 
 def job_stage(network: str | Network, source: ModelSource) -> str:
@@ -170,8 +176,9 @@ def resolve_render(render: RenderSettings | None, input_size: int) -> RenderSett
     return settings if settings.size is not None else settings.with_size(input_size)
 
 
-def views_key(source: ModelSource, sphere: ViewSphere, render: RenderSettings, network: str,
-              weights_id: str) -> tuple[str, dict[str, Any]]:
+def views_key(
+    source: ModelSource, sphere: ViewSphere, render: RenderSettings, network: str, weights_id: str
+) -> tuple[str, dict[str, Any]]:
     """The cache key of a model's views and the settings stored with them.
 
     Parameters
@@ -204,10 +211,18 @@ def read_checkpoint(path: Path | None, n_classes: int) -> NDArray[np.float32]:
     return np.zeros((0, n_classes), np.float32)
 
 
-def render_and_classify(model: Model3D, network: Network, views: Sequence[View], render: RenderSettings, *,
-                        renderer: Renderer, batch_size: int = DEFAULT_BATCH_SIZE, checkpoint: Path | None = None,
-                        progress: ProgressCallback | None = None,
-                        on_render: Callable[[RenderBatch], None] | None = None) -> NDArray[np.float32]:
+def render_and_classify(
+    model: Model3D,
+    network: Network,
+    views: Sequence[View],
+    render: RenderSettings,
+    *,
+    renderer: Renderer,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    checkpoint: Path | None = None,
+    progress: ProgressCallback | None = None,
+    on_render: Callable[[RenderBatch], None] | None = None,
+) -> NDArray[np.float32]:
     """Render ``views`` of ``model`` batch by batch and classify each batch as it comes.
 
     Parameters
@@ -277,9 +292,16 @@ class ViewClassifier:
             views = classifier.classify(ModelSource("mug.obj"), "efficientnet_lite0", ViewSphere())
     """
 
-    def __init__(self, store: StoreInput | None = None, *, renderer: Renderer | None = None,
-                 weights: Mapping[str, str | os.PathLike[str]] | None = None, runtime: str = DEFAULT_RUNTIME,
-                 batch_size: int = DEFAULT_BATCH_SIZE, progress: ProgressCallback | None = None) -> None:
+    def __init__(
+        self,
+        store: StoreInput | None = None,
+        *,
+        renderer: Renderer | None = None,
+        weights: Mapping[str, str | os.PathLike[str]] | None = None,
+        runtime: str = DEFAULT_RUNTIME,
+        batch_size: int = DEFAULT_BATCH_SIZE,
+        progress: ProgressCallback | None = None,
+    ) -> None:
         self._stack = ExitStack()
         self.store: ResultStore | None = None
         if store is not None:
@@ -351,9 +373,18 @@ class ViewClassifier:
 
     # -- the classification --------------------------------------------------------------------
 
-    def classify(self, source: ModelSource | ModelInput, network: str | Network, sphere: ViewSphere | None = None,
-                 render: RenderSettings | None = None, *, stage: str = STAGE, out_dir: str | os.PathLike[str] | None = None,
-                 save_views: bool = False, on_render: Callable[[RenderBatch], None] | None = None) -> ClassifiedViews:
+    def classify(
+        self,
+        source: ModelSource | ModelInput,
+        network: str | Network,
+        sphere: ViewSphere | None = None,
+        render: RenderSettings | None = None,
+        *,
+        stage: str = STAGE,
+        out_dir: str | os.PathLike[str] | None = None,
+        save_views: bool = False,
+        on_render: Callable[[RenderBatch], None] | None = None,
+    ) -> ClassifiedViews:
         """Every view of ``source`` classified by ``network``: read from the store, or rendered and classified.
 
         Parameters
@@ -387,18 +418,27 @@ class ViewClassifier:
             return ClassifiedViews(source, hit[1], sphere, render, key, hit[0], False, self._thumbnail_file(key))
         checkpoint = Path(out_dir) / f".checkpoint-{key[:16]}.npz" if out_dir is not None else None
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
-        predictions, thumbs, timings = self._compute(source, network, sphere.views(), render, stage=stage,
-                                                     checkpoint=checkpoint, views_dir=views_dir, on_render=on_render)
+        predictions, thumbs, timings = self._compute(
+            source, network, sphere.views(), render, stage=stage, checkpoint=checkpoint, views_dir=views_dir, on_render=on_render
+        )
         run = self._keep(source, name, self.weights_id(network), predictions, key, settings, thumbs, timings)
         if checkpoint is not None:
             checkpoint.unlink(missing_ok=True)
         thumbnail_file = self._thumbnail_file(key) if run is not None else None
         return ClassifiedViews(source, predictions, sphere, render, key, run, True, thumbnail_file, timings)
 
-    def _compute(self, source: ModelSource, network: str | Network, views: Sequence[View], render: RenderSettings, *,
-                 stage: str, checkpoint: Path | None, views_dir: Path | None,
-                 on_render: Callable[[RenderBatch], None] | None,
-                 ) -> tuple[Predictions, list[NDArray[np.uint8]], dict[str, float]]:
+    def _compute(
+        self,
+        source: ModelSource,
+        network: str | Network,
+        views: Sequence[View],
+        render: RenderSettings,
+        *,
+        stage: str,
+        checkpoint: Path | None,
+        views_dir: Path | None,
+        on_render: Callable[[RenderBatch], None] | None,
+    ) -> tuple[Predictions, list[NDArray[np.uint8]], dict[str, float]]:
         """Build the network, load the model, render and classify ``views``: (predictions, thumbnails, timings)."""
         clock, timings = time.perf_counter(), {}  # seconds per step
         net = self.network(network)
@@ -416,13 +456,31 @@ class ViewClassifier:
                 on_render(batch)
 
         clock = time.perf_counter()
-        probabilities = render_and_classify(model, net, views, render, renderer=self.renderer(), batch_size=self.batch_size,
-                                            checkpoint=checkpoint, progress=self.stage_progress(stage), on_render=each_batch)
+        probabilities = render_and_classify(
+            model,
+            net,
+            views,
+            render,
+            renderer=self.renderer(),
+            batch_size=self.batch_size,
+            checkpoint=checkpoint,
+            progress=self.stage_progress(stage),
+            on_render=each_batch,
+        )
         timings["render_classify_s"] = time.perf_counter() - clock
         return Predictions.from_views(probabilities, net, views), thumbs, timings
 
-    def _keep(self, source: ModelSource, network: str, weights_id: str, predictions: Predictions, key: str,
-              settings: dict[str, Any], thumbs: list[NDArray[np.uint8]], timings: dict[str, float]) -> RunRecord | None:
+    def _keep(
+        self,
+        source: ModelSource,
+        network: str,
+        weights_id: str,
+        predictions: Predictions,
+        key: str,
+        settings: dict[str, Any],
+        thumbs: list[NDArray[np.uint8]],
+        timings: dict[str, float],
+    ) -> RunRecord | None:
         """Store fresh predictions (and a full set of thumbnails) under ``key``; None without a store."""
         if self.store is None:
             return None
@@ -430,9 +488,18 @@ class ViewClassifier:
             self.store.put_thumbnails(key, np.concatenate(thumbs))
         p, labels = predictions.probabilities, predictions.labels
         result = {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": source.summary()}
-        return self.store.put_predictions(key, predictions, kind="views", model_path=source.name, model_sha256=source.sha256,
-                                          settings=settings, network=network, weights_id=weights_id,
-                                          duration_s=sum(timings.values()), result=result)
+        return self.store.put_predictions(
+            key,
+            predictions,
+            kind="views",
+            model_path=source.name,
+            model_sha256=source.sha256,
+            settings=settings,
+            network=network,
+            weights_id=weights_id,
+            duration_s=sum(timings.values()),
+            result=result,
+        )
 
     def _thumbnail_file(self, key: str) -> Path | None:
         return self.store.thumbnails_path(key) if self.store is not None else None
@@ -441,4 +508,3 @@ class ViewClassifier:
         """Render the views again only to write them as PNG files (a store hit with ``save_views``)."""
         for batch in self.renderer().iter_batches(source.load(), sphere.views(), render, batch_size=self.batch_size):
             save_views(batch.views, batch.images, folder)
-

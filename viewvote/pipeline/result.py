@@ -55,10 +55,17 @@ class ClassificationResult:
     run: RunRecord | None = None
 
     @classmethod
-    def from_predictions(cls, predictions: Predictions, target: str | Sequence[str] | None = None, *,
-                         model: dict[str, object] | None = None, views: dict[str, object] | None = None,
-                         render: dict[str, object] | None = None, timings: dict[str, float] | None = None,
-                         run: RunRecord | None = None) -> ClassificationResult:
+    def from_predictions(
+        cls,
+        predictions: Predictions,
+        target: str | Sequence[str] | None = None,
+        *,
+        model: dict[str, object] | None = None,
+        views: dict[str, object] | None = None,
+        render: dict[str, object] | None = None,
+        timings: dict[str, float] | None = None,
+        run: RunRecord | None = None,
+    ) -> ClassificationResult:
         """Aggregate ``predictions`` (:func:`viewvote.aggregate.aggregate_all`) into a result.
 
         Parameters
@@ -70,9 +77,17 @@ class ClassificationResult:
         model, views, render, timings, run : optional
             As the attributes (empty when not given).
         """
-        return cls(predictions=predictions, network=predictions.network, weights_id=predictions.weights_id,
-                   model=model or {}, views=views or {}, render=render or {}, timings=timings or {}, run=run,
-                   **aggregate_all(predictions, target))
+        return cls(
+            predictions=predictions,
+            network=predictions.network,
+            weights_id=predictions.weights_id,
+            model=model or {},
+            views=views or {},
+            render=render or {},
+            timings=timings or {},
+            run=run,
+            **aggregate_all(predictions, target),
+        )
 
     @property
     def n_views(self) -> int:
@@ -86,9 +101,11 @@ class ClassificationResult:
     def summary(self) -> str:
         """The few lines ``viewvote classify`` prints: the labels, the vote histogram's top 5, the target."""
         n, votes = self.n_views, self.votes
-        lines = [f"label: {self.majority.label}  (most common labeling: {votes.get(self.majority.label, 0)}/{n} views)",
-                 f"soft vote: {self.soft.label} (mean p={self.soft.score:.3f})   log vote: {self.log.label}",
-                 "top-5 of the vote histogram:"]
+        lines = [
+            f"label: {self.majority.label}  (most common labeling: {votes.get(self.majority.label, 0)}/{n} views)",
+            f"soft vote: {self.soft.label} (mean p={self.soft.score:.3f})   log vote: {self.log.label}",
+            "top-5 of the vote histogram:",
+        ]
         lines += [f"  {count:5d}  {100 * count / n:5.1f}%  {label}" for label, count in list(votes.items())[:5]]
         if self.target is not None:
             rings = "  ".join(f"{polar}:{100 * share:.0f}%" for polar, share in self.target.top1_share_by_polar.items())

@@ -24,8 +24,9 @@ def open3d() -> Any:
     return o3d
 
 
-def to_o3d(points: NDArray[np.floating], colors: NDArray[np.uint8] | None = None,
-           normals: NDArray[np.floating] | None = None) -> Any:
+def to_o3d(
+    points: NDArray[np.floating], colors: NDArray[np.uint8] | None = None, normals: NDArray[np.floating] | None = None
+) -> Any:
     """An ``open3d.geometry.PointCloud`` from points (N, 3), RGB(A) uint8 colours (N, 3|4) and normals (N, 3)."""
     o3d = open3d()
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))

@@ -33,7 +33,8 @@ class RegistrationError(ReconstructionError):
         The minimal fitness required.
     """
 
-    def __init__(self, message: str, scan: str = "", target: str = "", fitness: float = float("nan"),
-                 threshold: float = float("nan")) -> None:
+    def __init__(
+        self, message: str, scan: str = "", target: str = "", fitness: float = float("nan"), threshold: float = float("nan")
+    ) -> None:
         super().__init__(message)
         self.scan, self.target, self.fitness, self.threshold = scan, target, fitness, threshold

@@ -25,8 +25,11 @@ from .settings import ReconstructSettings
 from .simulate import ScanSettings, simulate_scans
 
 
-def simulate_scans_to_dir(mesh_path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
-                          settings: ScanSettings | None = None) -> str:
+def simulate_scans_to_dir(
+    mesh_path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    out_dir: str | os.PathLike[str],
+    settings: ScanSettings | None = None,
+) -> str:
     """Simulate turntable scans of a mesh file and write them to ``out_dir``; returns the printable summary.
 
     Parameters
@@ -47,19 +50,29 @@ def simulate_scans_to_dir(mesh_path: str | os.PathLike[str] | Sequence[str | os.
     scan_set = simulate_scans(mesh_path, settings)
     empty = [s.name for s in scan_set if len(s) == 0]
     if len(empty) == len(scan_set):
-        raise ScanError(f"{mesh_path}: no scan saw the object (camera elevation {settings.elevation:g} deg, table cut "
-                        f"{settings.table_cut:g} m)")
+        raise ScanError(
+            f"{mesh_path}: no scan saw the object (camera elevation {settings.elevation:g} deg, table cut "
+            f"{settings.table_cut:g} m)"
+        )
     paths = write_scans(scan_set, out_dir)
     sizes = [len(s) for s in scan_set]
-    return (f"wrote {len(paths)} scans to {out_dir} ({min(sizes)}..{max(sizes)} points each, {settings.size} px depth, "
-            f"elevation {settings.elevation:g} deg, step {settings.step:g} deg, noise {settings.noise * 1000:g} mm, "
-            f"outliers {settings.outliers:.1%}) and {Path(out_dir) / 'poses.json'} in {time.perf_counter() - t:.1f} s")
+    return (
+        f"wrote {len(paths)} scans to {out_dir} ({min(sizes)}..{max(sizes)} points each, {settings.size} px depth, "
+        f"elevation {settings.elevation:g} deg, step {settings.step:g} deg, noise {settings.noise * 1000:g} mm, "
+        f"outliers {settings.outliers:.1%}) and {Path(out_dir) / 'poses.json'} in {time.perf_counter() - t:.1f} s"
+    )
 
 
-def reconstruct_files(scan_paths: Sequence[str | os.PathLike[str]], output: str | os.PathLike[str],
-                      settings: ReconstructSettings | None = None, *, calibration: str | os.PathLike[str] | None = None,
-                      report_path: str | os.PathLike[str] | None = None, progress: ProgressCallback | None = None,
-                      **options: Any) -> ReconstructionReport:
+def reconstruct_files(
+    scan_paths: Sequence[str | os.PathLike[str]],
+    output: str | os.PathLike[str],
+    settings: ReconstructSettings | None = None,
+    *,
+    calibration: str | os.PathLike[str] | None = None,
+    report_path: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> ReconstructionReport:
     """Scan files (or one folder) -> mesh file; returns the report (``.text()`` prints it).
 
     Parameters

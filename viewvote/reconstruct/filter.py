@@ -105,8 +105,9 @@ def consistent_masks(clouds: Sequence[NDArray[np.floating]], radius: float, min_
     return [s >= min_scans for s in cross_scan_support(clouds, radius)]
 
 
-def voxel_fuse(points: NDArray[np.floating], colors: NDArray[np.uint8], voxel: float, labels: NDArray[np.integer] | None = None
-               ) -> tuple[NDArray[np.float64], NDArray[np.uint8], NDArray[np.int64] | None]:
+def voxel_fuse(
+    points: NDArray[np.floating], colors: NDArray[np.uint8], voxel: float, labels: NDArray[np.integer] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.uint8], NDArray[np.int64] | None]:
     """Average points and colours in cubic voxels of side ``voxel`` (metres).
 
     Parameters

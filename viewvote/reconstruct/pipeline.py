@@ -135,24 +135,34 @@ class ReconstructionReport:
     def text(self) -> str:
         """A printable summary."""
         s = self.stages
-        lines = [f"reconstructed {len(self.scans)} scans ({self.mode}); up: {self.up}",
-                 (f"points: {s.input} input -> {s.downsampled} used -> {s.statistical} after statistical filter -> "
-                  f"{s.consistent} confirmed by other scans -> {s.fused} fused -> {s.radius} after radius filter")]
+        lines = [
+            f"reconstructed {len(self.scans)} scans ({self.mode}); up: {self.up}",
+            (
+                f"points: {s.input} input -> {s.downsampled} used -> {s.statistical} after statistical filter -> "
+                f"{s.consistent} confirmed by other scans -> {s.fused} fused -> {s.radius} after radius filter"
+            ),
+        ]
         fit = [scan["fitness"] for scan in self.scans if scan["fitness"] is not None]
         rmse = [scan["rmse_m"] for scan in self.scans if scan["rmse_m"] is not None]
         if fit:
             loops = sum(p["kind"] == "loop" and p["accepted"] for p in self.pairs)
-            lines.append(f"registration: fitness min {min(fit):.3f} / mean {np.mean(fit):.3f}, inlier RMSE max "
-                         f"{max(rmse) * 1000:.3g} mm; {loops} loop closures")
+            lines.append(
+                f"registration: fitness min {min(fit):.3f} / mean {np.mean(fit):.3f}, inlier RMSE max "
+                f"{max(rmse) * 1000:.3g} mm; {loops} loop closures"
+            )
         for scan in self.scans:
             f = "-" if scan["fitness"] is None else f"{scan['fitness']:.3f}"
             r = "-" if scan["rmse_m"] is None else f"{scan['rmse_m'] * 1000:.3g} mm"
-            lines.append(f"  {scan['name']}: {scan['points']} points, {scan['used']} used, {scan['consistent']} kept; "
-                         f"fitness {f}, RMSE {r}")
+            lines.append(
+                f"  {scan['name']}: {scan['points']} points, {scan['used']} used, {scan['consistent']} kept; "
+                f"fitness {f}, RMSE {r}"
+            )
         m = self.mesh
         if m:
-            lines.append(f"mesh ({m['method']}): {m['vertices']} vertices, {m['faces']} faces, "
-                         f"extent {' x '.join(f'{e * 1000:.0f}' for e in m['extent_m'])} mm")
+            lines.append(
+                f"mesh ({m['method']}): {m['vertices']} vertices, {m['faces']} faces, "
+                f"extent {' x '.join(f'{e * 1000:.0f}' for e in m['extent_m'])} mm"
+            )
         lines.append("time: " + ", ".join(f"{k[:-2]} {v:.2f} s" for k, v in self.timings.items()))
         lines += [f"note: {n}" for n in self.notes]
         if self.output:
@@ -200,8 +210,10 @@ def check_scan(scan: Scan, min_points: int = MIN_POINTS) -> None:
     if s[1] <= FLATNESS * s[0]:
         raise ScanError(f"scan {scan.name!r} is degenerate: its points are collinear (spread ratio {s[1] / s[0]:.2g})")
     if s[2] <= FLATNESS * s[0]:
-        raise ScanError(f"scan {scan.name!r} is degenerate: its points are planar (thickness ratio {s[2] / s[0]:.2g}); "
-                        "a flat patch cannot be registered")
+        raise ScanError(
+            f"scan {scan.name!r} is degenerate: its points are planar (thickness ratio {s[2] / s[0]:.2g}); "
+            "a flat patch cannot be registered"
+        )
 
 
 def prepare_scan(scan: Scan, max_points: int, notes: list[str]) -> Scan:
@@ -215,14 +227,20 @@ def prepare_scan(scan: Scan, max_points: int, notes: list[str]) -> Scan:
     if len(scan) > max_points:
         rgba = np.hstack([scan.colors[:, :3], np.full((len(scan), 1), 255, np.uint8)])
         small, side = voxel_downsample(PointCloud(scan.points.astype(np.float32), rgba), max_points)
-        notes.append(f"{scan.name}: {len(scan)} points voxel-downsampled to {len(small)} (voxel {side * 1000:.3g} mm; "
-                     f"limit max_points_per_scan={max_points})")
+        notes.append(
+            f"{scan.name}: {len(scan)} points voxel-downsampled to {len(small)} (voxel {side * 1000:.3g} mm; "
+            f"limit max_points_per_scan={max_points})"
+        )
         warnings.warn(notes[-1], ReconstructionNoteWarning, stacklevel=4)
-        scan = Scan(small.points.astype(np.float64), small.colors[:, :3].copy(), scan.name, scan.pose, scan.table_angle,
-                    scan.true_table_angle)
+        scan = Scan(
+            small.points.astype(np.float64),
+            small.colors[:, :3].copy(),
+            scan.name,
+            scan.pose,
+            scan.table_angle,
+            scan.true_table_angle,
+        )
     return scan
-
-
 
 
 def load_scans(scans: ScanInput) -> list[Scan]:
@@ -238,8 +256,9 @@ def load_scans(scans: ScanInput) -> list[Scan]:
         raise ScanError("no scans given")
     names = [s.name for s in scan_list]
     if len(set(names)) != len(names):
-        scan_list = [Scan(s.points, s.colors, f"{i}:{s.name}", s.pose, s.table_angle, s.true_table_angle)
-                     for i, s in enumerate(scan_list)]
+        scan_list = [
+            Scan(s.points, s.colors, f"{i}:{s.name}", s.pose, s.table_angle, s.true_table_angle) for i, s in enumerate(scan_list)
+        ]
     return scan_list
 
 
@@ -334,8 +353,10 @@ def fuse_scans(scans: Sequence[Scan], poses: Sequence[NDArray[np.float64]], scal
     consistent = [p[k] for p, k in zip(moved, keep, strict=True)]
     count = sum(len(p) for p in consistent)
     if count < MIN_POINTS:
-        raise ReconstructionError(f"only {count} points are confirmed by {scales.support} other scans "
-                                  f"(radius {scales.radius * 1000:.3g} mm); the scans do not agree")
+        raise ReconstructionError(
+            f"only {count} points are confirmed by {scales.support} other scans "
+            f"(radius {scales.radius * 1000:.3g} mm); the scans do not agree"
+        )
     labels = np.concatenate([np.full(len(p), i) for i, p in enumerate(consistent)])
     colors = np.vstack([s.colors[k] for s, k in zip(scans, keep, strict=True)])
     points, point_colors, point_labels = voxel_fuse(np.vstack(consistent), colors, scales.fuse, labels)
@@ -348,12 +369,18 @@ def fuse_scans(scans: Sequence[Scan], poses: Sequence[NDArray[np.float64]], scal
     return FusedCloud(points, point_colors, point_labels, normals, keep, count, fused)
 
 
-def mesh_surface(cloud: FusedCloud, settings: ReconstructSettings,
-                 scales: Scales) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.uint8]]:
+def mesh_surface(
+    cloud: FusedCloud, settings: ReconstructSettings, scales: Scales
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.uint8]]:
     """The surface of the fused cloud: vertices (V, 3) metres, faces (F, 3), vertex colours (V, 3) uint8."""
     if settings.method == "poisson":
-        vertices, faces = poisson_mesh(cloud.points, cloud.normals, depth=settings.poisson_depth,
-                                       density_quantile=settings.density_quantile, trim_distance=scales.trim)
+        vertices, faces = poisson_mesh(
+            cloud.points,
+            cloud.normals,
+            depth=settings.poisson_depth,
+            density_quantile=settings.density_quantile,
+            trim_distance=scales.trim,
+        )
     else:
         vertices, faces = ball_pivot_mesh(cloud.points, cloud.normals, point_spacing(cloud.points))
     if len(faces) == 0:
@@ -361,8 +388,13 @@ def mesh_surface(cloud: FusedCloud, settings: ReconstructSettings,
     return vertices, faces, transfer_colors(vertices, cloud.points, cloud.colors)
 
 
-def to_output_frame(registration: Registration, cloud: FusedCloud, vertices: NDArray[np.float64], faces: NDArray[np.int64],
-                    vertex_colors: NDArray[np.uint8]) -> tuple[NDArray[np.float64], str, Any, PointCloud]:
+def to_output_frame(
+    registration: Registration,
+    cloud: FusedCloud,
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    vertex_colors: NDArray[np.uint8],
+) -> tuple[NDArray[np.float64], str, Any, PointCloud]:
     """Turn the result upright (:func:`~viewvote.reconstruct.turntable.table_frame`).
 
     Returns
@@ -379,8 +411,9 @@ def to_output_frame(registration: Registration, cloud: FusedCloud, vertices: NDA
     axis = point = None
     if registration.table_axis is not None:
         axis, point = registration.table_axis, registration.table_point
-    frame, up_how = table_frame(registration.poses, cloud.points, axis, point,
-                                source=f"table axis of the {registration.mode} registration")
+    frame, up_how = table_frame(
+        registration.poses, cloud.points, axis, point, source=f"table axis of the {registration.mode} registration"
+    )
     mesh = to_trimesh(transform_points(vertices, frame), faces, vertex_colors)
     rgba = np.hstack([cloud.colors, np.full((len(cloud.points), 1), 255, np.uint8)])
     normals = (cloud.normals @ frame[:3, :3].T).astype(np.float32)
@@ -388,31 +421,68 @@ def to_output_frame(registration: Registration, cloud: FusedCloud, vertices: NDA
     return frame, up_how, mesh, out
 
 
-def _scan_rows(scans: Sequence[Scan], input_counts: Sequence[int], masks: Sequence[NDArray[np.bool_]], cloud: FusedCloud,
-               registration: Registration) -> list[dict[str, object]]:
+def _scan_rows(
+    scans: Sequence[Scan],
+    input_counts: Sequence[int],
+    masks: Sequence[NDArray[np.bool_]],
+    cloud: FusedCloud,
+    registration: Registration,
+) -> list[dict[str, object]]:
     odometry = {p.source: p for p in registration.pairs if p.kind == "odometry"}
     rows: list[dict[str, object]] = []
     for i, s in enumerate(scans):
         pair = odometry.get(i)
-        rows.append({"name": s.name, "points": int(input_counts[i]), "used": len(s), "statistical": int(masks[i].sum()),
-                     "consistent": int(cloud.keep[i].sum()), "fitness": None if pair is None else pair.fitness,
-                     "rmse_m": None if pair is None else pair.rmse})
+        rows.append(
+            {
+                "name": s.name,
+                "points": int(input_counts[i]),
+                "used": len(s),
+                "statistical": int(masks[i].sum()),
+                "consistent": int(cloud.keep[i].sum()),
+                "fitness": None if pair is None else pair.fitness,
+                "rmse_m": None if pair is None else pair.rmse,
+            }
+        )
     return rows
 
 
 def _pair_rows(registration: Registration, names: Sequence[str]) -> list[dict[str, object]]:
-    return [{"source": names[p.source], "target": names[p.target], "kind": p.kind, "method": p.method, "fitness": p.fitness,
-             "rmse_m": p.rmse, "accepted": p.accepted} for p in registration.pairs]
+    return [
+        {
+            "source": names[p.source],
+            "target": names[p.target],
+            "kind": p.kind,
+            "method": p.method,
+            "fitness": p.fitness,
+            "rmse_m": p.rmse,
+            "accepted": p.accepted,
+        }
+        for p in registration.pairs
+    ]
 
 
 def _settings_record(settings: ReconstructSettings, scales: Scales, angles: list[float] | None) -> dict[str, object]:
     s = settings
-    return {"turntable_step_deg": s.turntable_step_deg, "table_angles_deg": angles, "voxel_m": scales.voxel,
-            "fuse_voxel_m": scales.fuse, "turntable": s.turntable, "min_fitness": s.min_fitness, "min_support": scales.support,
-            "consistency_radius_m": scales.radius, "statistical_k": s.statistical_k, "statistical_std": s.statistical_std,
-            "method": s.method, "poisson_depth": s.poisson_depth, "density_quantile": s.density_quantile,
-            "trim_distance_m": scales.trim, "orient": s.orient, "max_points_per_scan": s.max_points_per_scan,
-            "loop_closures": s.loop_closures, "table_axis_given": s.table_axis is not None}
+    return {
+        "turntable_step_deg": s.turntable_step_deg,
+        "table_angles_deg": angles,
+        "voxel_m": scales.voxel,
+        "fuse_voxel_m": scales.fuse,
+        "turntable": s.turntable,
+        "min_fitness": s.min_fitness,
+        "min_support": scales.support,
+        "consistency_radius_m": scales.radius,
+        "statistical_k": s.statistical_k,
+        "statistical_std": s.statistical_std,
+        "method": s.method,
+        "poisson_depth": s.poisson_depth,
+        "density_quantile": s.density_quantile,
+        "trim_distance_m": scales.trim,
+        "orient": s.orient,
+        "max_points_per_scan": s.max_points_per_scan,
+        "loop_closures": s.loop_closures,
+        "table_axis_given": s.table_axis is not None,
+    }
 
 
 class _Clock:
@@ -435,8 +505,13 @@ def _check_output(output: str | os.PathLike[str] | None) -> None:
         raise SettingsError(f"{output}: unsupported mesh format {Path(output).suffix or '(none)'}; use .ply or .obj")
 
 
-def reconstruct_scans(scans: ScanInput, settings: ReconstructSettings | None = None, *,
-                      output: str | os.PathLike[str] | None = None, progress: ProgressCallback | None = None) -> Reconstruction:
+def reconstruct_scans(
+    scans: ScanInput,
+    settings: ReconstructSettings | None = None,
+    *,
+    output: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> Reconstruction:
     """Reconstruct a coloured mesh from turntable scans (see the module docstring for the steps).
 
     Parameters
@@ -487,11 +562,22 @@ def reconstruct_scans(scans: ScanInput, settings: ReconstructSettings | None = N
     out_poses = [frame @ p for p in registration.poses]
     report = ReconstructionReport(
         scans=_scan_rows(scan_list, input_counts, masks, cloud, registration),
-        pairs=_pair_rows(registration, [s.name for s in scan_list]), stages=stages, mode=registration.mode, up=up_how,
+        pairs=_pair_rows(registration, [s.name for s in scan_list]),
+        stages=stages,
+        mode=registration.mode,
+        up=up_how,
         settings=_settings_record(settings, scales, angles),
-        mesh={"method": settings.method, "vertices": len(mesh.vertices), "faces": len(mesh.faces), "area_m2": float(mesh.area),
-              "extent_m": [float(e) for e in mesh.extents]},
-        frame=frame.tolist(), poses=[p.tolist() for p in out_poses], notes=notes)
+        mesh={
+            "method": settings.method,
+            "vertices": len(mesh.vertices),
+            "faces": len(mesh.faces),
+            "area_m2": float(mesh.area),
+            "extent_m": [float(e) for e in mesh.extents],
+        },
+        frame=frame.tolist(),
+        poses=[p.tolist() for p in out_poses],
+        notes=notes,
+    )
     if output is not None:
         clock.restart()
         report.output = str(write_mesh(mesh, output))
@@ -500,14 +586,21 @@ def reconstruct_scans(scans: ScanInput, settings: ReconstructSettings | None = N
     return Reconstruction(mesh, out_cloud, out_poses, frame, registration, report)
 
 
-def reconstruct(scans: ScanInput, settings: ReconstructSettings | None = None, *, output: str | os.PathLike[str] | None = None,
-                progress: ProgressCallback | None = None, **options: Any) -> tuple[Any, ReconstructionReport]:
+def reconstruct(
+    scans: ScanInput,
+    settings: ReconstructSettings | None = None,
+    *,
+    output: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> tuple[Any, ReconstructionReport]:
     """:func:`reconstruct_scans`, returning only ``(mesh, report)``.
 
     The mesh is a ``trimesh.Trimesh`` (upright, metres, vertex colours;
     :func:`~viewvote.reconstruct.surface.mesh_to_model` makes it a Model3D). ``options`` change
     fields of ``settings`` (default :class:`ReconstructSettings`), e.g. ``turntable_step_deg=24``.
     """
-    result = reconstruct_scans(scans, (settings or ReconstructSettings()).with_changes(**options), output=output,
-                               progress=progress)
+    result = reconstruct_scans(
+        scans, (settings or ReconstructSettings()).with_changes(**options), output=output, progress=progress
+    )
     return result.mesh, result.report

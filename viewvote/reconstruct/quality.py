@@ -83,7 +83,7 @@ def chamfer_distance(a: object, b: object, *, squared: bool = False, n: int = DE
     pa, pb = as_points(a, n, seed), as_points(b, n, seed + 1)
     da, db = nearest_distances(pa, pb), nearest_distances(pb, pa)
     if squared:
-        da, db = da ** 2, db ** 2
+        da, db = da**2, db**2
     return float((da.mean() + db.mean()) / 2)
 
 
@@ -143,22 +143,35 @@ class SurfaceMetrics:
 
     def text(self, unit: str = "mm", factor: float = 1000.0) -> str:
         """One line, distances in ``unit`` (``factor`` per input unit)."""
-        return (f"chamfer {self.chamfer * factor:.3g} {unit} (accuracy {self.accuracy * factor:.3g}, completeness "
-                f"{self.completeness * factor:.3g}), F@{self.tau * factor:.3g}{unit} {self.fscore:.3f} "
-                f"(precision {self.precision:.3f}, recall {self.recall:.3f}), Hausdorff {self.hausdorff * factor:.3g} {unit}")
+        return (
+            f"chamfer {self.chamfer * factor:.3g} {unit} (accuracy {self.accuracy * factor:.3g}, completeness "
+            f"{self.completeness * factor:.3g}), F@{self.tau * factor:.3g}{unit} {self.fscore:.3f} "
+            f"(precision {self.precision:.3f}, recall {self.recall:.3f}), Hausdorff {self.hausdorff * factor:.3g} {unit}"
+        )
 
 
-def surface_metrics(reconstruction: object, ground_truth: object, tau: float, *, n: int = DEFAULT_SAMPLES,
-                    seed: int = 0) -> SurfaceMetrics:
+def surface_metrics(
+    reconstruction: object, ground_truth: object, tau: float, *, n: int = DEFAULT_SAMPLES, seed: int = 0
+) -> SurfaceMetrics:
     """All of :class:`SurfaceMetrics` with one pair of KD-tree queries."""
     if not tau > 0:
         raise SettingsError(f"F-score tolerance must be positive, got {tau}")
     pa, pb = as_points(reconstruction, n, seed), as_points(ground_truth, n, seed + 1)
     da, db = nearest_distances(pa, pb), nearest_distances(pb, pa)
     precision, recall = float((da <= tau).mean()), float((db <= tau).mean())
-    return SurfaceMetrics(float((da.mean() + db.mean()) / 2), float(((da ** 2).mean() + (db ** 2).mean()) / 2),
-                          float(da.mean()), float(db.mean()), float(max(da.max(), db.max())), float(tau), precision, recall,
-                          _f(precision, recall), len(pa), len(pb))
+    return SurfaceMetrics(
+        float((da.mean() + db.mean()) / 2),
+        float(((da**2).mean() + (db**2).mean()) / 2),
+        float(da.mean()),
+        float(db.mean()),
+        float(max(da.max(), db.max())),
+        float(tau),
+        precision,
+        recall,
+        _f(precision, recall),
+        len(pa),
+        len(pb),
+    )
 
 
 def rotation_angle_deg(rotation: NDArray[np.float64]) -> float:
@@ -199,14 +212,21 @@ class PoseErrors:
         return float("nan") if self.displacement is None else float(self.displacement.max())
 
     def to_dict(self) -> dict[str, object]:
-        return {"rotation_deg": self.rotation_deg.tolist(), "translation_m": self.translation.tolist(),
-                "displacement_m": None if self.displacement is None else self.displacement.tolist(),
-                "max_rotation_deg": self.max_rotation_deg, "max_translation_m": self.max_translation,
-                "max_displacement_m": self.max_displacement}
+        return {
+            "rotation_deg": self.rotation_deg.tolist(),
+            "translation_m": self.translation.tolist(),
+            "displacement_m": None if self.displacement is None else self.displacement.tolist(),
+            "max_rotation_deg": self.max_rotation_deg,
+            "max_translation_m": self.max_translation,
+            "max_displacement_m": self.max_displacement,
+        }
 
 
-def relative_pose_errors(estimated: Sequence[NDArray[np.float64]], truth: Sequence[NDArray[np.float64]],
-                         points: Sequence[NDArray[np.floating]] | None = None) -> PoseErrors:
+def relative_pose_errors(
+    estimated: Sequence[NDArray[np.float64]],
+    truth: Sequence[NDArray[np.float64]],
+    points: Sequence[NDArray[np.floating]] | None = None,
+) -> PoseErrors:
     """Compare poses (camera i -> any common frame, 4x4 each) up to the choice of that frame.
 
     Both sets are expressed relative to their first pose, ``E_0^-1 E_i`` and ``T_0^-1 T_i`` (scan i

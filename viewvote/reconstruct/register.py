@@ -117,18 +117,26 @@ class PairResult:
     accepted: bool = True
 
 
-def global_registration(source: Any, target: Any, source_features: Any, target_features: Any, voxel: float,
-                        seed: int = 0) -> NDArray[np.float64]:
+def global_registration(
+    source: Any, target: Any, source_features: Any, target_features: Any, voxel: float, seed: int = 0
+) -> NDArray[np.float64]:
     """RANSAC over FPFH matches (mutual filter, edge-length and distance checks); ``T[target <- source]`` (4, 4)."""
     o3d = open3d()
     reg = o3d.pipelines.registration
     o3d.utility.random.seed(seed)
     distance = 1.5 * voxel
     result = reg.registration_ransac_based_on_feature_matching(
-        source, target, source_features, target_features, True, distance,
-        reg.TransformationEstimationPointToPoint(False), 3,
+        source,
+        target,
+        source_features,
+        target_features,
+        True,
+        distance,
+        reg.TransformationEstimationPointToPoint(False),
+        3,
         [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(distance)],
-        reg.RANSACConvergenceCriteria(100_000, 0.999))
+        reg.RANSACConvergenceCriteria(100_000, 0.999),
+    )
     return np.asarray(result.transformation, np.float64).copy()
 
 
@@ -139,8 +147,9 @@ median / max rotation error 0.12 / 0.25 deg at 0.999, 0.46 / 1.2 deg at Open3D's
 20 deg slide for pure point-to-plane ICP where the handle is out of view."""
 
 
-def refine(source: tuple[Any, Any], target: tuple[Any, Any], init: NDArray[np.float64], voxel: float,
-           color: bool = False) -> PairFit:
+def refine(
+    source: tuple[Any, Any], target: tuple[Any, Any], init: NDArray[np.float64], voxel: float, color: bool = False
+) -> PairFit:
     """ICP of (coarse, fine) cloud pairs from an initial ``T[target <- source]``.
 
     Two stages: a correspondence distance of 4 voxels on the coarse clouds (2 voxels), then 1.5 voxels
@@ -156,8 +165,11 @@ def refine(source: tuple[Any, Any], target: tuple[Any, Any], init: NDArray[np.fl
     o3d = open3d()
     reg = o3d.pipelines.registration
     criteria = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=50)
-    estimation = (reg.TransformationEstimationForColoredICP(lambda_geometric=COLORED_ICP_GEOMETRIC_WEIGHT) if color
-                  else reg.TransformationEstimationPointToPlane())
+    estimation = (
+        reg.TransformationEstimationForColoredICP(lambda_geometric=COLORED_ICP_GEOMETRIC_WEIGHT)
+        if color
+        else reg.TransformationEstimationPointToPlane()
+    )
     transform = np.asarray(init, np.float64)
     # coloured ICP on the fine clouds only: the coarse clouds' averaged colours are too blurred to hold a slide
     stages = ((1, 4.0 * voxel), (1, 1.5 * voxel)) if color else ((0, 4.0 * voxel), (1, 1.5 * voxel))
@@ -259,8 +271,14 @@ class PairRegistration:
         for i in (source, target):
             if i not in self.features:
                 self.features[i] = fpfh(self.levels[i][0], 2 * self.voxel)
-        return global_registration(self.levels[source][0], self.levels[target][0], self.features[source],
-                                   self.features[target], 2 * self.voxel, self.settings.seed + source)
+        return global_registration(
+            self.levels[source][0],
+            self.levels[target][0],
+            self.features[source],
+            self.features[target],
+            2 * self.voxel,
+            self.settings.seed + source,
+        )
 
     def check(self, source: int, target: int, fitness: float) -> None:
         """Raise :class:`RegistrationError` when neighbouring scans do not overlap enough."""
@@ -269,7 +287,12 @@ class PairRegistration:
             raise RegistrationError(
                 f"scan {self.names[source]!r} does not overlap scan {self.names[target]!r}: registration fitness {fitness:.3f} "
                 f"is below {threshold:g} (share of points within {1.5 * self.voxel * 1000:.3g} mm after ICP); the scans do "
-                "not show the same object from neighbouring angles", self.names[source], self.names[target], fitness, threshold)
+                "not show the same object from neighbouring angles",
+                self.names[source],
+                self.names[target],
+                fitness,
+                threshold,
+            )
 
     def register(self, source: int, target: int, init: NDArray[np.float64], method: str, anchored: bool) -> PairFit:
         """ICP from ``init``; with ``anchored`` (a turntable prior) a result far from it is replaced by the best turn."""
@@ -277,8 +300,9 @@ class PairRegistration:
         transform, fitness, rmse, info, kind = refine(src, dst, init, self.voxel, self.color)
         tolerance = self.settings.prior_tolerance_deg
         if anchored and self.axis is not None and self.point is not None and rotation_deviation_deg(init, transform) > tolerance:
-            transform = search_turn(src, dst, self.axis, self.point, signed_angle_about(init, self.axis), 2 * tolerance,
-                                    self.voxel, self.color)
+            transform = search_turn(
+                src, dst, self.axis, self.point, signed_angle_about(init, self.axis), 2 * tolerance, self.voxel, self.color
+            )
             fitness, rmse = evaluate_pair(src[1], dst[1], transform, self.voxel)
             info = information_matrix(src[1], dst[1], transform, self.voxel)
             kind = f"turn (ICP left the prior by > {tolerance:g} deg)"
@@ -291,8 +315,9 @@ def information_matrix(source: Any, target: Any, transform: NDArray[np.float64],
     return np.asarray(reg.get_information_matrix_from_point_clouds(source, target, 1.5 * voxel, transform))
 
 
-def coarse_alignment(pairs: PairRegistration, angles: list[float] | None,
-                     progress: ProgressCallback | None = None) -> tuple[str, dict[tuple[int, int], PairFit], list[str]]:
+def coarse_alignment(
+    pairs: PairRegistration, angles: list[float] | None, progress: ProgressCallback | None = None
+) -> tuple[str, dict[tuple[int, int], PairFit], list[str]]:
     """Find the table axis (given, or estimated from global registrations of neighbouring pairs).
 
     Sets ``pairs.axis`` and ``pairs.point`` when an axis is known or estimated.
@@ -319,18 +344,23 @@ def coarse_alignment(pairs: PairRegistration, angles: list[float] | None,
         if not good:
             k, v = max(free.items(), key=lambda kv: kv[1][1])
             pairs.check(*k, v[1])
-        pairs.axis, pairs.point, used = estimate_table_axis([v[0] for _, v in good],
-                                                            [angles[k[0]] - angles[k[1]] for k, _ in good])
+        pairs.axis, pairs.point, used = estimate_table_axis(
+            [v[0] for _, v in good], [angles[k[0]] - angles[k[1]] for k, _ in good]
+        )
         return "turntable (estimated axis)", free, [f"table axis estimated from {used} of {n - 1} neighbouring pairs"]
     if settings.turntable and good:
         pairs.axis, pairs.point, used = estimate_table_axis([v[0] for _, v in good], None)
-        return ("turntable (unknown angles)", free,
-                [f"table axis estimated from {used} of {n - 1} neighbouring pairs (unknown angles)"])
+        return (
+            "turntable (unknown angles)",
+            free,
+            [f"table axis estimated from {used} of {n - 1} neighbouring pairs (unknown angles)"],
+        )
     return "global (unknown angles)", free, []
 
 
-def _odometry_pair(pairs: PairRegistration, angles: list[float] | None, free: dict[tuple[int, int], PairFit],
-                   s: int, t: int) -> PairFit:
+def _odometry_pair(
+    pairs: PairRegistration, angles: list[float] | None, free: dict[tuple[int, int], PairFit], s: int, t: int
+) -> PairFit:
     axis, point = pairs.axis, pairs.point
     if angles is not None and axis is not None and point is not None:  # known angles: ICP from the turntable prior
         result = pairs.register(s, t, rotation_about_axis(axis, point, -(angles[s] - angles[t])), "turntable", True)
@@ -345,8 +375,12 @@ def _odometry_pair(pairs: PairRegistration, angles: list[float] | None, free: di
     return transform, fitness, rmse, info, f"fpfh+ransac+{kind}"
 
 
-def odometry(pairs: PairRegistration, angles: list[float] | None, free: dict[tuple[int, int], PairFit],
-             progress: ProgressCallback | None = None) -> tuple[list[NDArray[np.float64]], list[PairResult]]:
+def odometry(
+    pairs: PairRegistration,
+    angles: list[float] | None,
+    free: dict[tuple[int, int], PairFit],
+    progress: ProgressCallback | None = None,
+) -> tuple[list[NDArray[np.float64]], list[PairResult]]:
     """Register every scan onto the previous one; the initial poses (scan i -> scan 0) and the odometry pairs.
 
     With known angles the poses are the table's turns; otherwise they are chained from the pairs.
@@ -366,8 +400,9 @@ def odometry(pairs: PairRegistration, angles: list[float] | None, free: dict[tup
     return poses, results
 
 
-def loop_closures(pairs: PairRegistration, poses: Sequence[NDArray[np.float64]],
-                  anchored: bool) -> tuple[list[PairResult], list[str]]:
+def loop_closures(
+    pairs: PairRegistration, poses: Sequence[NDArray[np.float64]], anchored: bool
+) -> tuple[list[PairResult], list[str]]:
     """ICP on ``i -> i + 2`` and last -> first from the chained poses; those below ``min_fitness`` are not accepted."""
     n, threshold = len(poses), pairs.settings.min_fitness
     loops = [(i + 2, i) for i in range(n - 2)] + ([(n - 1, 0)] if n >= 4 else []) if n >= 3 else []
@@ -377,8 +412,9 @@ def loop_closures(pairs: PairRegistration, poses: Sequence[NDArray[np.float64]],
         transform, fitness, rmse, info, method = pairs.register(source, target, init, "chained", anchored)
         accepted = fitness >= threshold
         if not accepted:
-            notes.append(f"loop closure {pairs.names[source]} -> {pairs.names[target]} dropped (fitness {fitness:.3f} < "
-                         f"{threshold:g})")
+            notes.append(
+                f"loop closure {pairs.names[source]} -> {pairs.names[target]} dropped (fitness {fitness:.3f} < {threshold:g})"
+            )
         results.append(PairResult(source, target, transform, fitness, rmse, "loop", method, info, accepted))
     return results, notes
 
@@ -391,19 +427,23 @@ def optimise_poses(poses: Sequence[NDArray[np.float64]], pairs: Sequence[PairRes
         graph.nodes.append(reg.PoseGraphNode(pose))
     for pair in pairs:
         if pair.accepted:
-            graph.edges.append(reg.PoseGraphEdge(pair.source, pair.target, pair.transformation, pair.information,
-                                                 uncertain=pair.kind == "loop"))
+            graph.edges.append(
+                reg.PoseGraphEdge(pair.source, pair.target, pair.transformation, pair.information, uncertain=pair.kind == "loop")
+            )
     if any(p.kind == "loop" and p.accepted for p in pairs):
-        option = reg.GlobalOptimizationOption(max_correspondence_distance=1.5 * voxel, edge_prune_threshold=0.25,
-                                              preference_loop_closure=1.0, reference_node=0)
-        reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(),
-                                option)
+        option = reg.GlobalOptimizationOption(
+            max_correspondence_distance=1.5 * voxel, edge_prune_threshold=0.25, preference_loop_closure=1.0, reference_node=0
+        )
+        reg.global_optimization(
+            graph, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option
+        )
     reference = np.linalg.inv(np.asarray(graph.nodes[0].pose))
     return [reference @ np.asarray(node.pose, np.float64) for node in graph.nodes]
 
 
-def register_scans(scans: Sequence[Scan], settings: RegistrationSettings | None = None, *,
-                   progress: ProgressCallback | None = None) -> Registration:
+def register_scans(
+    scans: Sequence[Scan], settings: RegistrationSettings | None = None, *, progress: ProgressCallback | None = None
+) -> Registration:
     """Register turntable scans (in table order) into scan 0's camera frame.
 
     Steps: :meth:`PairRegistration.of` (both scales), :func:`coarse_alignment` (the table axis),

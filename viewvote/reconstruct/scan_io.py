@@ -31,8 +31,9 @@ POSES_FILE = "poses.json"
 """The index of a scan folder."""
 
 
-def ply_bytes(points: NDArray[np.floating], colors: NDArray[np.uint8] | None = None,
-              normals: NDArray[np.floating] | None = None) -> bytes:
+def ply_bytes(
+    points: NDArray[np.floating], colors: NDArray[np.uint8] | None = None, normals: NDArray[np.floating] | None = None
+) -> bytes:
     """A binary little-endian PLY point cloud: float32 x y z, optional nx ny nz, optional uchar rgb."""
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if normals is not None:
@@ -54,8 +55,13 @@ def _write_bytes(data: bytes, f: IO[bytes]) -> None:
     f.write(data)
 
 
-def write_scans(scans: ScanSet | Sequence[Scan], directory: str | os.PathLike[str], *,
-                intrinsics: Intrinsics | None = None, settings: ScanSettings | None = None) -> list[Path]:
+def write_scans(
+    scans: ScanSet | Sequence[Scan],
+    directory: str | os.PathLike[str],
+    *,
+    intrinsics: Intrinsics | None = None,
+    settings: ScanSettings | None = None,
+) -> list[Path]:
     """Write one PLY per scan (``<name>.ply``, points in its camera frame, metres, RGB) and ``poses.json``.
 
     Every file is written atomically; ``poses.json`` comes last, so a folder with it is complete.
@@ -81,10 +87,12 @@ def write_scans(scans: ScanSet | Sequence[Scan], directory: str | os.PathLike[st
         data = ply_bytes(scan.points, scan.colors, scan.normals)
         write_atomic(path, partial(_write_bytes, data))
         paths.append(path)
-    meta: dict[str, object] = {"format": SCAN_FORMAT, "units": "metres",
-                               "camera_frame": "OpenCV: x right, y down, z forward (optical axis)",
-                               "pose": "camera -> object frame (4x4, row-major); object frame: model up on +Z, "
-                                       "bounding-box centre at the origin"}
+    meta: dict[str, object] = {
+        "format": SCAN_FORMAT,
+        "units": "metres",
+        "camera_frame": "OpenCV: x right, y down, z forward (optical axis)",
+        "pose": "camera -> object frame (4x4, row-major); object frame: model up on +Z, bounding-box centre at the origin",
+    }
     if isinstance(scans, ScanSet):
         intrinsics = intrinsics or scans.intrinsics
         settings = settings or scans.settings
@@ -95,10 +103,17 @@ def write_scans(scans: ScanSet | Sequence[Scan], directory: str | os.PathLike[st
     if settings is not None:
         meta["settings"] = settings.to_dict()
         meta["turntable_step_deg"] = settings.step
-    meta["scans"] = [{"file": p.name, "name": s.name, "n_points": len(s), "table_angle_deg": s.table_angle,
-                      "true_table_angle_deg": s.true_table_angle,
-                      "pose": None if s.pose is None else np.asarray(s.pose).tolist()}
-                     for p, s in zip(paths, scan_list, strict=True)]
+    meta["scans"] = [
+        {
+            "file": p.name,
+            "name": s.name,
+            "n_points": len(s),
+            "table_angle_deg": s.table_angle,
+            "true_table_angle_deg": s.true_table_angle,
+            "pose": None if s.pose is None else np.asarray(s.pose).tolist(),
+        }
+        for p, s in zip(paths, scan_list, strict=True)
+    ]
     write_json_atomic(out / POSES_FILE, meta)
     return paths
 
@@ -134,9 +149,18 @@ def read_scans(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]])
         entry = metas[folder].get(path.name, {})
         cloud = read_point_cloud(path)
         pose = entry.get("pose")
-        scans.append(Scan(cloud.points.astype(np.float64), cloud.colors[:, :3].copy(), path.stem,
-                          None if pose is None else np.asarray(pose, np.float64), entry.get("table_angle_deg"),
-                          entry.get("true_table_angle_deg"), None, cloud.normals))
+        scans.append(
+            Scan(
+                cloud.points.astype(np.float64),
+                cloud.colors[:, :3].copy(),
+                path.stem,
+                None if pose is None else np.asarray(pose, np.float64),
+                entry.get("table_angle_deg"),
+                entry.get("true_table_angle_deg"),
+                None,
+                cloud.normals,
+            )
+        )
     return scans
 
 

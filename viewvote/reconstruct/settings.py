@@ -82,21 +82,29 @@ class RegistrationSettings:
         Seed of the RANSAC of global registration.
     """
 
-    turntable_step_deg: float | None = setting(None, "table angle between consecutive scans, degrees; omit when unknown",
-                                               metavar="DEG", flag="--turntable-step")
+    turntable_step_deg: float | None = setting(
+        None, "table angle between consecutive scans, degrees; omit when unknown", metavar="DEG", flag="--turntable-step"
+    )
     table_angles_deg: tuple[float, ...] | None = setting(None, "the table angle of every scan, degrees", cli=False)
-    table_axis: tuple[float, float, float] | None = setting(None, "the table's up axis in the camera frame (calibration)",
-                                                            cli=False)
-    table_point: tuple[float, float, float] | None = setting(None, "a point of the table axis in the camera frame, metres",
-                                                             cli=False)
-    turntable: bool = setting(True, "the scans were taken on a rotary table; turn off for hand-held scans (global "
-                              "registration only, experimental)", flag="--no-turntable")
-    voxel_size: float | None = setting(None, "registration voxel, metres (default: 1/100 of the scans' median diagonal)",
-                                       metavar="M", gt=0)
+    table_axis: tuple[float, float, float] | None = setting(
+        None, "the table's up axis in the camera frame (calibration)", cli=False
+    )
+    table_point: tuple[float, float, float] | None = setting(
+        None, "a point of the table axis in the camera frame, metres", cli=False
+    )
+    turntable: bool = setting(
+        True,
+        "the scans were taken on a rotary table; turn off for hand-held scans (global registration only, experimental)",
+        flag="--no-turntable",
+    )
+    voxel_size: float | None = setting(
+        None, "registration voxel, metres (default: 1/100 of the scans' median diagonal)", metavar="M", gt=0
+    )
     min_fitness: float = setting(0.3, "registration fitness below this is a failure", ge=0, le=1)
     loop_closures: bool = setting(True, "add loop closures (scan i -> i + 2, last -> first) to the pose graph", cli=False)
-    prior_tolerance_deg: float = setting(5.0, "ICP turns farther from the turntable prior than this (degrees) are "
-                                         "replaced by a turn search", cli=False, gt=0)
+    prior_tolerance_deg: float = setting(
+        5.0, "ICP turns farther from the turntable prior than this (degrees) are replaced by a turn search", cli=False, gt=0
+    )
     seed: int = setting(0, "seed of the global registration's RANSAC", cli=False)
 
     def __post_init__(self) -> None:
@@ -171,22 +179,25 @@ class ReconstructSettings(RegistrationSettings):
         Poisson vertices farther than this from the fused points are trimmed, metres (None: 2 voxels).
     """
 
-    max_points_per_scan: int = setting(DEFAULT_MAX_POINTS_PER_SCAN, "larger scans are voxel-downsampled first",
-                                       ge=MIN_POINTS)
+    max_points_per_scan: int = setting(DEFAULT_MAX_POINTS_PER_SCAN, "larger scans are voxel-downsampled first", ge=MIN_POINTS)
     statistical_k: int = setting(20, "neighbours of the per-scan statistical outlier filter", cli=False, ge=1)
     statistical_std: float = setting(2.5, "standard deviations of the per-scan statistical outlier filter", cli=False, gt=0)
-    min_support: int | None = setting(None, "keep points confirmed by K other scans (default 2, or 1 with fewer than 4 "
-                                      "scans; 0: keep all)", metavar="K", ge=0)
-    consistency_radius: float | None = setting(None, "how near a confirming point must be, metres (default: the voxel)",
-                                               cli=False, gt=0)
+    min_support: int | None = setting(
+        None, "keep points confirmed by K other scans (default 2, or 1 with fewer than 4 scans; 0: keep all)", metavar="K", ge=0
+    )
+    consistency_radius: float | None = setting(
+        None, "how near a confirming point must be, metres (default: the voxel)", cli=False, gt=0
+    )
     fuse_voxel: float | None = setting(None, "voxel of the fused cloud, metres (default: the voxel)", cli=False, gt=0)
-    orient: str = setting("cameras", "normal orientation: towards each point's camera, or consistent over tangent planes",
-                          choices=ORIENTATIONS)
+    orient: str = setting(
+        "cameras", "normal orientation: towards each point's camera, or consistent over tangent planes", choices=ORIENTATIONS
+    )
     method: str = setting("poisson", "surface method", choices=METHODS)
     poisson_depth: int = setting(8, "Poisson octree depth", flag="--depth", ge=1, le=12)
     density_quantile: float = setting(0.02, "Poisson vertices below this density quantile are trimmed", cli=False, ge=0, lt=1)
-    trim_distance: float | None = setting(None, "Poisson vertices farther than this from the points are trimmed, metres "
-                                          "(default: 2 voxels)", cli=False, gt=0)
+    trim_distance: float | None = setting(
+        None, "Poisson vertices farther than this from the points are trimmed, metres (default: 2 voxels)", cli=False, gt=0
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -221,8 +221,10 @@ def ground_truth_mesh(model: Model3D, unit: float = 1.0) -> object:
     """
     import trimesh
 
-    meshes = [trimesh.Trimesh(p.vertices.astype(np.float64) * (unit / model.scale), p.faces.astype(np.int64), process=False)
-              for p in model.parts]
+    meshes = [
+        trimesh.Trimesh(p.vertices.astype(np.float64) * (unit / model.scale), p.faces.astype(np.int64), process=False)
+        for p in model.parts
+    ]
     if not meshes:
         raise ModelLoadError(f"{', '.join(model.source) or 'model'}: has no mesh parts")
     return trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
@@ -304,8 +306,12 @@ def _table_part(model: Model3D, offset_normalised: NDArray[np.float64]) -> MeshP
     return MeshPart(verts, normals, faces, base_color=np.array([0.35, 0.35, 0.38, 1.0], np.float32), name="turntable")
 
 
-def simulate_scans(model: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D,
-                   settings: ScanSettings | None = None, *, renderer: Renderer | None = None) -> ScanSet:
+def simulate_scans(
+    model: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | Model3D,
+    settings: ScanSettings | None = None,
+    *,
+    renderer: Renderer | None = None,
+) -> ScanSet:
     """Synthesise turntable scans of a mesh.
 
     Parameters
@@ -334,10 +340,18 @@ def simulate_scans(model: str | os.PathLike[str] | Sequence[str | os.PathLike[st
 
     vertices = mesh.all_vertices().astype(np.float64) * metres
     table_z = float(vertices[:, 2].min())  # object frame, metres
-    scene = Model3D(list(mesh.parts) + ([_table_part(mesh, -offset / metres)] if settings.table else []), [], mesh.source,
-                    mesh.sha256, mesh.up, mesh.scale, mesh.offset)
-    render = RenderSettings(size=settings.size, fov=settings.fov, msaa=0, projection="perspective", fill=settings.fill,
-                            ambient=settings.ambient)
+    scene = Model3D(
+        list(mesh.parts) + ([_table_part(mesh, -offset / metres)] if settings.table else []),
+        [],
+        mesh.source,
+        mesh.sha256,
+        mesh.up,
+        mesh.scale,
+        mesh.offset,
+    )
+    render = RenderSettings(
+        size=settings.size, fov=settings.fov, msaa=0, projection="perspective", fill=settings.fill, ambient=settings.ambient
+    )
     intrinsics = Intrinsics.from_projection(perspective(settings.fov, 1.0, 1.0, 2.0), settings.size, settings.size)
 
     nominal = settings.nominal_angles()
@@ -353,17 +367,44 @@ def simulate_scans(model: str | os.PathLike[str] | Sequence[str | os.PathLike[st
             for image, depth_n in zip(batch.images, batch.depths, strict=True):
                 i = len(scans)
                 rng = np.random.default_rng([settings.seed, i])
-                scans.append(_scan_from_render(image, depth_n * metres, intrinsics, poses[i], table_z, settings, rng,
-                                               f"scan_{i:03d}", float(nominal[i]), float(true_angles[i])))
+                scans.append(
+                    _scan_from_render(
+                        image,
+                        depth_n * metres,
+                        intrinsics,
+                        poses[i],
+                        table_z,
+                        settings,
+                        rng,
+                        f"scan_{i:03d}",
+                        float(nominal[i]),
+                        float(true_angles[i]),
+                    )
+                )
     room_cam = np.linalg.inv(cam_room)
-    return ScanSet(scans, intrinsics, settings, np.asarray(room_cam[:3, :3] @ [0.0, 0.0, 1.0], np.float64),
-                   np.asarray(room_cam[:3, 3], np.float64).copy(),
-                   cam_room, mesh)
+    return ScanSet(
+        scans,
+        intrinsics,
+        settings,
+        np.asarray(room_cam[:3, :3] @ [0.0, 0.0, 1.0], np.float64),
+        np.asarray(room_cam[:3, 3], np.float64).copy(),
+        cam_room,
+        mesh,
+    )
 
 
-def _scan_from_render(image: NDArray[np.uint8], depth: NDArray[np.float32], intrinsics: Intrinsics, pose: NDArray[np.float64],
-                      table_z: float, settings: ScanSettings, rng: np.random.Generator, name: str, nominal: float,
-                      true_angle: float) -> Scan:
+def _scan_from_render(
+    image: NDArray[np.uint8],
+    depth: NDArray[np.float32],
+    intrinsics: Intrinsics,
+    pose: NDArray[np.float64],
+    table_z: float,
+    settings: ScanSettings,
+    rng: np.random.Generator,
+    name: str,
+    nominal: float,
+    true_angle: float,
+) -> Scan:
     """Noise, outliers, back-projection and the table cut of one rendered depth image (metres)."""
     depth = depth.astype(np.float64)
     valid = np.isfinite(depth)

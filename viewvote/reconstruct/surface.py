@@ -35,8 +35,15 @@ from .errors import ReconstructionError
 from .settings import MESH_FORMATS, ORIENTATIONS
 
 
-def estimate_normals(points: NDArray[np.floating], radius: float, *, cameras: NDArray[np.float64] | None = None,
-                     labels: NDArray[np.integer] | None = None, orient: str = "cameras", k: int = 30) -> NDArray[np.float64]:
+def estimate_normals(
+    points: NDArray[np.floating],
+    radius: float,
+    *,
+    cameras: NDArray[np.float64] | None = None,
+    labels: NDArray[np.integer] | None = None,
+    orient: str = "cameras",
+    k: int = 30,
+) -> NDArray[np.float64]:
     """Unit normals (N, 3) of a fused cloud, consistently oriented.
 
     Parameters
@@ -90,9 +97,15 @@ def clean_mesh(mesh: Any, min_component: float = 0.02) -> Any:
     return mesh
 
 
-def poisson_mesh(points: NDArray[np.floating], normals: NDArray[np.floating], *, depth: int = 8,
-                 density_quantile: float = 0.02, trim_distance: float | None = None,
-                 min_component: float = 0.02) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def poisson_mesh(
+    points: NDArray[np.floating],
+    normals: NDArray[np.floating],
+    *,
+    depth: int = 8,
+    density_quantile: float = 0.02,
+    trim_distance: float | None = None,
+    min_component: float = 0.02,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Screened Poisson surface of an oriented cloud, trimmed.
 
     Parameters
@@ -131,9 +144,14 @@ def poisson_mesh(points: NDArray[np.floating], normals: NDArray[np.floating], *,
     return np.asarray(mesh.vertices, np.float64).copy(), np.asarray(mesh.triangles, np.int64).copy()
 
 
-def ball_pivot_mesh(points: NDArray[np.floating], normals: NDArray[np.floating], spacing: float, *,
-                    radii_factors: tuple[float, ...] = (1.0, 2.0, 4.0),
-                    min_component: float = 0.02) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def ball_pivot_mesh(
+    points: NDArray[np.floating],
+    normals: NDArray[np.floating],
+    spacing: float,
+    *,
+    radii_factors: tuple[float, ...] = (1.0, 2.0, 4.0),
+    min_component: float = 0.02,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Ball-pivoting surface through the points, with ball radii ``spacing * radii_factors`` (metres)."""
     if not spacing > 0:
         raise SettingsError(f"ball pivoting needs a positive point spacing, got {spacing}")
@@ -145,8 +163,9 @@ def ball_pivot_mesh(points: NDArray[np.floating], normals: NDArray[np.floating],
     return np.asarray(mesh.vertices, np.float64).copy(), np.asarray(mesh.triangles, np.int64).copy()
 
 
-def transfer_colors(vertices: NDArray[np.floating], points: NDArray[np.floating], colors: NDArray[np.uint8],
-                    k: int = 4) -> NDArray[np.uint8]:
+def transfer_colors(
+    vertices: NDArray[np.floating], points: NDArray[np.floating], colors: NDArray[np.uint8], k: int = 4
+) -> NDArray[np.uint8]:
     """Vertex colours (V, 3) uint8: inverse-distance-weighted mean of the ``k`` nearest points' colours."""
     from scipy.spatial import cKDTree
 
@@ -209,8 +228,12 @@ def mesh_to_model(mesh: Any, name: str = "reconstruction") -> Model3D:
     return normalise(Model3D([part], [], (name,), _hash(vertices, faces), "z"))
 
 
-def cloud_to_model(points: NDArray[np.floating], colors: NDArray[np.uint8], normals: NDArray[np.floating] | None = None,
-                   name: str = "fused cloud") -> Model3D:
+def cloud_to_model(
+    points: NDArray[np.floating],
+    colors: NDArray[np.uint8],
+    normals: NDArray[np.floating] | None = None,
+    name: str = "fused cloud",
+) -> Model3D:
     """A normalised :class:`~viewvote.model.model3d.Model3D` holding one point cloud (rendered as splats)."""
     pts = np.asarray(points, np.float32)
     if len(pts) == 0:

@@ -16,8 +16,9 @@ from numpy.typing import NDArray
 
 from .errors import RegistrationError
 
-CostLevel = tuple[NDArray[np.float64], NDArray[np.float64] | None, Any, NDArray[np.float64], NDArray[np.float64],
-                  NDArray[np.float64] | None]
+CostLevel = tuple[
+    NDArray[np.float64], NDArray[np.float64] | None, Any, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None
+]
 """A source cloud's points and colours, the target's k-d tree, points, normals and colours (:func:`search_turn`)."""
 
 
@@ -33,8 +34,9 @@ def rotation_about_axis(axis: NDArray[np.float64], point: NDArray[np.float64], a
     return m
 
 
-def turntable_poses(angles_deg: Sequence[float], axis: NDArray[np.float64],
-                    point: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+def turntable_poses(
+    angles_deg: Sequence[float], axis: NDArray[np.float64], point: NDArray[np.float64]
+) -> list[NDArray[np.float64]]:
     """Poses (scan i -> scan 0, 4x4) of scans taken at table angles ``angles_deg`` (counter-clockwise about ``axis``).
 
     The object turned by ``angle_i - angle_0``; in the fixed camera's frame scan ``i`` is brought back
@@ -64,8 +66,9 @@ def screw_axis(transform: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDA
     return axis, point, angle
 
 
-def estimate_table_axis(pair_motions: Sequence[NDArray[np.float64]], steps_deg: Sequence[float] | None,
-                        tolerance_deg: float = 4.0) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+def estimate_table_axis(
+    pair_motions: Sequence[NDArray[np.float64]], steps_deg: Sequence[float] | None, tolerance_deg: float = 4.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
     """Table axis (camera frame) from the relative motions of neighbouring scans.
 
     Parameters
@@ -131,7 +134,7 @@ def fit_table_axis(poses: Sequence[NDArray[np.float64]]) -> tuple[NDArray[np.flo
     xy = np.stack([(centres - mean) @ e1, (centres - mean) @ e2], 1)
     # algebraic circle fit: x^2 + y^2 + D x + E y + F = 0
     a = np.c_[xy, np.ones(len(xy))]
-    b = -(xy ** 2).sum(axis=1)
+    b = -(xy**2).sum(axis=1)
     (d, e, f), *_ = np.linalg.lstsq(a, b, rcond=None)
     c2 = np.array([-d / 2, -e / 2])
     radius_sq = c2 @ c2 - f
@@ -140,13 +143,18 @@ def fit_table_axis(poses: Sequence[NDArray[np.float64]]) -> tuple[NDArray[np.flo
     radius = math.sqrt(radius_sq)
     radial = np.linalg.norm(xy - c2, axis=1) - radius
     off_plane = (centres - mean) @ normal
-    residual = math.sqrt(float(np.mean(radial ** 2 + off_plane ** 2))) / radius
+    residual = math.sqrt(float(np.mean(radial**2 + off_plane**2))) / radius
     return normal, mean + c2[0] * e1 + c2[1] * e2, residual
 
 
-def table_frame(poses: Sequence[NDArray[np.float64]], points: NDArray[np.float64], axis: NDArray[np.float64] | None = None,
-                point: NDArray[np.float64] | None = None, max_residual: float = 0.05,
-                source: str = "given table axis") -> tuple[NDArray[np.float64], str]:
+def table_frame(
+    poses: Sequence[NDArray[np.float64]],
+    points: NDArray[np.float64],
+    axis: NDArray[np.float64] | None = None,
+    point: NDArray[np.float64] | None = None,
+    max_residual: float = 0.05,
+    source: str = "given table axis",
+) -> tuple[NDArray[np.float64], str]:
     """An upright frame for the fused scans: the transform (4, 4) scan-0 camera frame -> output frame.
 
     The output frame's +Z is the table axis pointing up (the cameras look down on the object), its
@@ -216,7 +224,7 @@ def _axis_cost(level: CostLevel, transform: NDArray[np.float64], tau: float) -> 
     j = idx[ok]
     e = (np.einsum("ij,ij->i", moved[ok] - target_points[j], target_normals[j]) / tau) ** 2
     if colors is not None and target_colors is not None:
-        e = e + np.sum((colors[ok] - target_colors[j]) ** 2, axis=1) / 60.0 ** 2
+        e = e + np.sum((colors[ok] - target_colors[j]) ** 2, axis=1) / 60.0**2
     cost[ok] = np.minimum(e, 1.0)
     return float(cost.mean())
 
@@ -230,9 +238,17 @@ def _cost_level(source: Any, target: Any, color: bool) -> CostLevel:
     return np.asarray(source.points), colors, cKDTree(tp), tp, np.asarray(target.normals), target_colors
 
 
-def search_turn(source: tuple[Any, Any], target: tuple[Any, Any], axis: NDArray[np.float64],
-                point: NDArray[np.float64], angle_deg: float, search_deg: float, voxel: float,
-                color: bool = False, step_deg: float = 0.5) -> NDArray[np.float64]:
+def search_turn(
+    source: tuple[Any, Any],
+    target: tuple[Any, Any],
+    axis: NDArray[np.float64],
+    point: NDArray[np.float64],
+    angle_deg: float,
+    search_deg: float,
+    voxel: float,
+    color: bool = False,
+    step_deg: float = 0.5,
+) -> NDArray[np.float64]:
     """Best turn about the table axis: ``T[target <- source]`` restricted to rotations about the line (axis, point).
 
     A grid over ``angle_deg +- search_deg`` (``step_deg`` steps, coarse clouds), then a golden-section

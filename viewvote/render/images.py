@@ -38,14 +38,15 @@ def view_filename(view: View) -> str:
 def save_views(views: Sequence[View], images: NDArray[np.uint8], folder: str | os.PathLike[str]) -> None:
     """Write every view's image as ``folder/<view_filename>``."""
     os.makedirs(folder, exist_ok=True)
-    for view, image in zip(views, images):
+    for view, image in zip(views, images, strict=True):
         data = encode_png(image)
         with atomic_path(os.path.join(folder, view_filename(view))) as tmp:  # renamed into place; no fsync per view
             tmp.write_bytes(data)
 
 
-def contact_sheet(images: NDArray[np.uint8], columns: int | None = None, labels: Sequence[str] | None = None,
-                  tile: int | None = None) -> NDArray[np.uint8]:
+def contact_sheet(
+    images: NDArray[np.uint8], columns: int | None = None, labels: Sequence[str] | None = None, tile: int | None = None
+) -> NDArray[np.uint8]:
     """Tile images (N, H, W, 3) uint8 into one (rows*h, columns*w, 3) uint8 sheet.
 
     Parameters

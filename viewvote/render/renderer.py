@@ -9,7 +9,6 @@ number of views.
 from __future__ import annotations
 
 import importlib.util
-import math
 import threading
 import weakref
 from collections.abc import Iterator, Sequence
@@ -20,11 +19,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from ..errors import RenderError, SettingsError
 from ..model.model3d import Model3D
 from ..settings import DEFAULT_IMAGE_SIZE, LIGHTS, PROJECTIONS, setting
 from ..views import View
+from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
 
 SPLAT_SPACING_FACTOR = 2.5  # default splat radius / median point spacing
@@ -75,8 +74,9 @@ class RenderSettings:
     crop_margin: float = setting(0.05, "border around the silhouette box, share of its half-side", app=False)
     light: str = setting("headlight", "light following the camera, or from above", choices=LIGHTS)
     ambient: float = setting(0.35, "ambient share of the light", app=False)
-    background: tuple[int, int, int] = setting((255, 255, 255), "background colour, RGB 0..255", metavar="R,G,B", ge=0, le=255,
-                                               app=False)
+    background: tuple[int, int, int] = setting(
+        (255, 255, 255), "background colour, RGB 0..255", metavar="R,G,B", ge=0, le=255, app=False
+    )
     msaa: int = setting(4, "multisample anti-aliasing samples, 0 = off", ge=0, le=16)
     point_radius: float | None = setting(None, "point-cloud splat radius in model radii (default: from the spacing)", app=False)
     point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", app=False)
@@ -273,8 +273,9 @@ class Renderer:
             resolve = ctx.framebuffer(ctx.renderbuffer((size, size), 4), ctx.depth_renderbuffer((size, size)))
             if msaa > 0:
                 samples = min(msaa, ctx.max_samples)
-                draw = ctx.framebuffer(ctx.renderbuffer((size, size), 4, samples=samples),
-                                       ctx.depth_renderbuffer((size, size), samples=samples))
+                draw = ctx.framebuffer(
+                    ctx.renderbuffer((size, size), 4, samples=samples), ctx.depth_renderbuffer((size, size), samples=samples)
+                )
             else:
                 draw = None
             self._targets[key] = (resolve, draw)
@@ -321,13 +322,18 @@ class Renderer:
         for part in model.parts:
             n = len(part.vertices)
             uv = part.uv if part.uv is not None else np.zeros((n, 2), np.float32)
-            colors = (part.vertex_colors.astype(np.float32) / 255.0 if part.vertex_colors is not None
-                      else np.ones((n, 4), np.float32))
+            colors = (
+                part.vertex_colors.astype(np.float32) / 255.0 if part.vertex_colors is not None else np.ones((n, 4), np.float32)
+            )
             data = np.hstack([part.vertices, part.normals, uv, colors]).astype(np.float32)
             vbo = ctx.buffer(data.tobytes())
             ibo = ctx.buffer(part.faces.astype(np.uint32).tobytes())
-            vao = ctx.vertex_array(self.program, [(vbo, "3f 3f 2f 4f", "in_position", "in_normal", "in_uv", "in_color")],
-                                   index_buffer=ibo, index_element_size=4)
+            vao = ctx.vertex_array(
+                self.program,
+                [(vbo, "3f 3f 2f 4f", "in_position", "in_normal", "in_uv", "in_color")],
+                index_buffer=ibo,
+                index_element_size=4,
+            )
             texture = None
             if part.texture is not None and part.uv is not None:
                 image = np.ascontiguousarray(np.flipud(part.texture))  # GL's first row is v = 0
@@ -339,8 +345,15 @@ class Renderer:
             uploaded.append((vao, (vbo, ibo), texture, part.base_color, texture is not None))
         return uploaded
 
-    def iter_batches(self, model: Model3D, views: Sequence[View], settings: RenderSettings | None = None,
-                     batch_size: int = 64, depth: bool = False, mask: bool = False) -> Iterator[RenderBatch]:
+    def iter_batches(
+        self,
+        model: Model3D,
+        views: Sequence[View],
+        settings: RenderSettings | None = None,
+        batch_size: int = 64,
+        depth: bool = False,
+        mask: bool = False,
+    ) -> Iterator[RenderBatch]:
         """Render ``views`` of ``model`` and yield them ``batch_size`` at a time.
 
         Parameters
@@ -369,7 +382,7 @@ class Renderer:
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE)
         for start in range(0, len(views), batch_size):
-            chunk = list(views[start:start + batch_size])
+            chunk = list(views[start : start + batch_size])
             images = np.empty((len(chunk), size, size, 3), np.uint8)
             masks = np.empty((len(chunk), size, size), bool) if mask else None
             depths = np.empty((len(chunk), size, size), np.float32) if depth else None
@@ -402,12 +415,19 @@ class Renderer:
                 if depths is not None:
                     if depth_target is not resolve:
                         self._draw(depth_target, parts, background, settings)
-                    z = np.frombuffer(depth_target.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(size, size)[::-1]
+                    z = np.frombuffer(depth_target.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(size, size)[
+                        ::-1
+                    ]
                     depths[i] = linear_depth(z, proj)
             yield RenderBatch(chunk, images, masks, depths, distances)
 
-    def _draw(self, fbo: Any, parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]],
-              background: tuple[float, ...], settings: RenderSettings) -> None:
+    def _draw(
+        self,
+        fbo: Any,
+        parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]],
+        background: tuple[float, ...],
+        settings: RenderSettings,
+    ) -> None:
         fbo.use()
         fbo.clear(*background, 0.0, depth=1.0)
         for vao, _, texture, base_color, textured in parts:
@@ -441,8 +461,15 @@ def linear_depth(z_window: NDArray[np.float32], proj: NDArray[np.float64]) -> ND
     return out
 
 
-def render_views(model: Model3D, views: Sequence[View], settings: RenderSettings | None = None, *,
-                 depth: bool = False, mask: bool = False, renderer: Renderer | None = None) -> RenderBatch:
+def render_views(
+    model: Model3D,
+    views: Sequence[View],
+    settings: RenderSettings | None = None,
+    *,
+    depth: bool = False,
+    mask: bool = False,
+    renderer: Renderer | None = None,
+) -> RenderBatch:
     """Render all ``views`` of ``model`` into one :class:`RenderBatch`.
 
     For many views or large images prefer :meth:`Renderer.iter_batches`, which keeps memory

@@ -120,13 +120,15 @@ class AccuracyCurveDisplay(_Display):
     figure_, ax_ : Figure, Axes
     """
 
-    def __init__(self, thresholds: NDArray[np.float64], accuracy: NDArray[np.float64], best: BestThreshold,
-                 name: str = "") -> None:
+    def __init__(
+        self, thresholds: NDArray[np.float64], accuracy: NDArray[np.float64], best: BestThreshold, name: str = ""
+    ) -> None:
         self.thresholds, self.accuracy, self.best, self.name = thresholds, accuracy, best, name
 
     @classmethod
-    def from_sweep(cls, sweep: ThresholdSweep, best: BestThreshold | None = None, name: str = "", *,
-                   ax: Axes | None = None) -> AccuracyCurveDisplay:
+    def from_sweep(
+        cls, sweep: ThresholdSweep, best: BestThreshold | None = None, name: str = "", *, ax: Axes | None = None
+    ) -> AccuracyCurveDisplay:
         """Plot the accuracy of ``sweep``.
 
         Parameters
@@ -148,10 +150,15 @@ class AccuracyCurveDisplay(_Display):
         t, acc = self.best.threshold, self.best.accuracy
         (self.best_marker_,) = ax.plot([t], [acc], "o", color="C3", label="maximum")
         right = t > 0.6  # keep the text inside the axes
-        self.annotation_ = ax.annotate(f"threshold {t:.3f}\naccuracy {acc:.1%}", (t, acc), xytext=(-14 if right else 14, -34),
-                                       textcoords="offset points", ha="right" if right else "left",
-                                       bbox={"boxstyle": "round", "fc": "white", "alpha": 0.85},
-                                       arrowprops={"arrowstyle": "->", "color": "C3"})
+        self.annotation_ = ax.annotate(
+            f"threshold {t:.3f}\naccuracy {acc:.1%}",
+            (t, acc),
+            xytext=(-14 if right else 14, -34),
+            textcoords="offset points",
+            ha="right" if right else "left",
+            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.85},
+            arrowprops={"arrowstyle": "->", "color": "C3"},
+        )
         _threshold_axes(ax, self.thresholds, "accuracy", self.name)
         return self
 
@@ -176,13 +183,15 @@ class RatesCurveDisplay(_Display):
     figure_, ax_ : Figure, Axes
     """
 
-    def __init__(self, thresholds: NDArray[np.float64], rates: dict[str, NDArray[np.float64]], best: BestThreshold,
-                 name: str = "") -> None:
+    def __init__(
+        self, thresholds: NDArray[np.float64], rates: dict[str, NDArray[np.float64]], best: BestThreshold, name: str = ""
+    ) -> None:
         self.thresholds, self.rates, self.best, self.name = thresholds, rates, best, name
 
     @classmethod
-    def from_sweep(cls, sweep: ThresholdSweep, best: BestThreshold | None = None, name: str = "", *,
-                   ax: Axes | None = None) -> RatesCurveDisplay:
+    def from_sweep(
+        cls, sweep: ThresholdSweep, best: BestThreshold | None = None, name: str = "", *, ax: Axes | None = None
+    ) -> RatesCurveDisplay:
         """Plot the four rates of ``sweep``; ``best`` defaults to :func:`~viewvote.evaluate.sweep.best_threshold`."""
         rates = {label: getattr(sweep, attr) for label, attr in RATES}
         return cls(sweep.thresholds, rates, best or best_threshold(sweep), name).plot(ax)
@@ -190,10 +199,12 @@ class RatesCurveDisplay(_Display):
     def plot(self, ax: Axes | None = None) -> RatesCurveDisplay:
         """Draw into ``ax`` (default: a new figure); returns self."""
         ax = self._axes(ax)
-        self.lines_ = {label: ax.plot(self.thresholds, y, drawstyle="steps-pre", label=label)[0]
-                       for label, y in self.rates.items()}
-        self.best_line_ = ax.axvline(self.best.threshold, color="0.3", linestyle="--",
-                                     label=f"best threshold {self.best.threshold:.3f}")
+        self.lines_ = {
+            label: ax.plot(self.thresholds, y, drawstyle="steps-pre", label=label)[0] for label, y in self.rates.items()
+        }
+        self.best_line_ = ax.axvline(
+            self.best.threshold, color="0.3", linestyle="--", label=f"best threshold {self.best.threshold:.3f}"
+        )
         _threshold_axes(ax, self.thresholds, "rate", self.name)
         ax.legend(loc="best")
         return self
@@ -238,15 +249,34 @@ class ViewSphereHeatmap(_Display):
     figure_, ax_ : Figure, Axes
     """
 
-    def __init__(self, grid: NDArray[np.float64], azimuths: NDArray[np.float64], polars: NDArray[np.float64],
-                 title: str = "", vmin: float = 0.0, vmax: float = 1.0, cmap: str = "viridis") -> None:
+    def __init__(
+        self,
+        grid: NDArray[np.float64],
+        azimuths: NDArray[np.float64],
+        polars: NDArray[np.float64],
+        title: str = "",
+        vmin: float = 0.0,
+        vmax: float = 1.0,
+        cmap: str = "viridis",
+    ) -> None:
         self.grid, self.azimuths, self.polars = grid, azimuths, polars
         self.title, self.vmin, self.vmax, self.cmap = title, vmin, vmax, cmap
 
     @classmethod
-    def from_predictions(cls, azimuth_index: ArrayLike, polar_index: ArrayLike, values: ArrayLike,
-                         azimuths: ArrayLike, polars: ArrayLike, title: str = "", vmin: float = 0.0, vmax: float = 1.0,
-                         cmap: str = "viridis", *, ax: Axes | None = None) -> ViewSphereHeatmap:
+    def from_predictions(
+        cls,
+        azimuth_index: ArrayLike,
+        polar_index: ArrayLike,
+        values: ArrayLike,
+        azimuths: ArrayLike,
+        polars: ArrayLike,
+        title: str = "",
+        vmin: float = 0.0,
+        vmax: float = 1.0,
+        cmap: str = "viridis",
+        *,
+        ax: Axes | None = None,
+    ) -> ViewSphereHeatmap:
         """Place one value per view on the grid and plot it.
 
         Parameters
@@ -270,13 +300,13 @@ class ViewSphereHeatmap(_Display):
             Arrays of different lengths, indices outside the grid, or two views in one cell.
         """
         az, po = np.asarray(azimuths, np.float64), np.asarray(polars, np.float64)
-        grid = _grid_of(np.asarray(polar_index), np.asarray(azimuth_index), np.asarray(values, np.float64),
-                        (po.size, az.size))
+        grid = _grid_of(np.asarray(polar_index), np.asarray(azimuth_index), np.asarray(values, np.float64), (po.size, az.size))
         return cls(grid, az, po, title, vmin, vmax, cmap).plot(ax)
 
     @classmethod
-    def from_scores(cls, predictions: Predictions, values: ArrayLike, *, ax: Axes | None = None,
-                    **style: Unpack[HeatmapStyle]) -> ViewSphereHeatmap:
+    def from_scores(
+        cls, predictions: Predictions, values: ArrayLike, *, ax: Axes | None = None, **style: Unpack[HeatmapStyle]
+    ) -> ViewSphereHeatmap:
         """Plot ``values`` (N,) of the views in ``predictions``, on the grid of their angles.
 
         The columns are the sorted distinct azimuths of ``predictions``, the rows its sorted
@@ -298,8 +328,15 @@ class ViewSphereHeatmap(_Display):
         """Draw into ``ax`` (default: a new figure); returns self."""
         ax = self._axes(ax, figsize=(10.0, 3.0))
         cmap = colormaps[self.cmap].with_extremes(bad="0.85")
-        self.image_ = ax.imshow(np.ma.masked_invalid(self.grid), cmap=cmap, vmin=self.vmin, vmax=self.vmax,
-                                aspect="auto", interpolation="nearest", origin="upper")
+        self.image_ = ax.imshow(
+            np.ma.masked_invalid(self.grid),
+            cmap=cmap,
+            vmin=self.vmin,
+            vmax=self.vmax,
+            aspect="auto",
+            interpolation="nearest",
+            origin="upper",
+        )
         self.colorbar_ = self.figure_.colorbar(self.image_, ax=ax)
         step = max(1, int(np.ceil(self.azimuths.size / _MAX_AZIMUTH_TICKS)))
         columns = np.arange(0, self.azimuths.size, step)
@@ -312,12 +349,14 @@ class ViewSphereHeatmap(_Display):
         return self
 
 
-def _grid_of(rows: NDArray[np.integer], columns: NDArray[np.integer], values: NDArray[np.float64],
-             shape: tuple[int, int]) -> NDArray[np.float64]:
+def _grid_of(
+    rows: NDArray[np.integer], columns: NDArray[np.integer], values: NDArray[np.float64], shape: tuple[int, int]
+) -> NDArray[np.float64]:
     """(P, A) float64 grid with ``values`` (N,) at ``(rows, columns)`` (N,); NaN elsewhere."""
     if not rows.shape == columns.shape == values.shape or rows.ndim != 1:
-        raise SettingsError(f"indices and values must be 1-D of one length, got shapes {rows.shape}, "
-                         f"{columns.shape}, {values.shape}")
+        raise SettingsError(
+            f"indices and values must be 1-D of one length, got shapes {rows.shape}, {columns.shape}, {values.shape}"
+        )
     if rows.size and (rows.min() < 0 or rows.max() >= shape[0] or columns.min() < 0 or columns.max() >= shape[1]):
         raise SettingsError(f"view indices outside the {shape[0]} x {shape[1]} polar x azimuth grid")
     cells = rows.astype(np.int64) * shape[1] + columns
@@ -333,8 +372,9 @@ def _square_tile(image: NDArray[np.uint8], side: int) -> NDArray[np.uint8]:
     return np.asarray(ImageOps.fit(Image.fromarray(np.ascontiguousarray(image)), (side, side), Image.Resampling.LANCZOS))
 
 
-def _ranked(scores: ArrayLike, names: Sequence[str], n_items: int, k: int, highest: bool,
-            what: tuple[str, str]) -> tuple[NDArray[np.int64], list[str]]:
+def _ranked(
+    scores: ArrayLike, names: Sequence[str], n_items: int, k: int, highest: bool, what: tuple[str, str]
+) -> tuple[NDArray[np.int64], list[str]]:
     """Indices (k,) of the ``k`` lowest (or highest) ``scores`` (N,), in that order, and their captions.
 
     Ties keep the input order; a caption is ``"<score> <name>"``. ``what`` names a name and an
@@ -351,8 +391,9 @@ def _ranked(scores: ArrayLike, names: Sequence[str], n_items: int, k: int, highe
     return order, [f"{s[i]:.3g} {names[i]}" for i in order]
 
 
-def worst_views_sheet(images: NDArray[np.uint8], scores: ArrayLike, labels: Sequence[str], k: int = 24,
-                      tile: int | None = None) -> NDArray[np.uint8]:
+def worst_views_sheet(
+    images: NDArray[np.uint8], scores: ArrayLike, labels: Sequence[str], k: int = 24, tile: int | None = None
+) -> NDArray[np.uint8]:
     """Contact sheet of the ``k`` views with the lowest target score, lowest first.
 
     Parameters
@@ -377,8 +418,9 @@ def worst_views_sheet(images: NDArray[np.uint8], scores: ArrayLike, labels: Sequ
     return contact_sheet(np.asarray(images)[order], labels=captions, tile=tile)
 
 
-def fooling_negatives_sheet(images: Sequence[NDArray[np.uint8]], scores: ArrayLike, names: Sequence[str],
-                            k: int = 24, tile: int = 160) -> NDArray[np.uint8]:
+def fooling_negatives_sheet(
+    images: Sequence[NDArray[np.uint8]], scores: ArrayLike, names: Sequence[str], k: int = 24, tile: int = 160
+) -> NDArray[np.uint8]:
     """Contact sheet of the ``k`` negatives with the highest target score, highest first.
 
     Parameters

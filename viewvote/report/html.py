@@ -28,8 +28,12 @@ from typing import Any, Protocol, runtime_checkable
 from .._files import write_atomic
 from ..errors import ImageDecodeError
 
-_MAGIC = ((b"\x89PNG\r\n\x1a\n", "image/png"), (b"\xff\xd8\xff", "image/jpeg"), (b"GIF87a", "image/gif"),
-          (b"GIF89a", "image/gif"))
+_MAGIC = (
+    (b"\x89PNG\r\n\x1a\n", "image/png"),
+    (b"\xff\xd8\xff", "image/jpeg"),
+    (b"GIF87a", "image/gif"),
+    (b"GIF89a", "image/gif"),
+)
 
 _CSS = """
 :root { color-scheme: light; }
@@ -139,8 +143,11 @@ def table_html(rows: Sequence[Mapping[str, Any]], float_format: str = "{:.4g}") 
             cls = ' class="num"' if _is_number(value) else ""
             cells.append(f"<td{cls}>{_esc(format_cell(value, float_format))}</td>")
         body.append(f"<tr>{''.join(cells)}</tr>")
-    return (f'<div class="table-wrap"><table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n'
-            + "\n".join(body) + "\n</tbody></table></div>")
+    return (
+        f'<div class="table-wrap"><table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n'
+        + "\n".join(body)
+        + "\n</tbody></table></div>"
+    )
 
 
 def _image_bytes(image: ImageSource) -> tuple[bytes, str]:
@@ -172,8 +179,10 @@ def image_data_uri(image: ImageSource) -> str:
 def _figures_html(images: Sequence[tuple[str, ImageSource]]) -> str:
     if not images:
         return ""
-    figures = [f'<figure><img src="{image_data_uri(image)}" alt="{_esc(caption)}">'
-               f"<figcaption>{_esc(caption)}</figcaption></figure>" for caption, image in images]
+    figures = [
+        f'<figure><img src="{image_data_uri(image)}" alt="{_esc(caption)}"><figcaption>{_esc(caption)}</figcaption></figure>'
+        for caption, image in images
+    ]
     return '<div class="figures">\n' + "\n".join(figures) + "\n</div>"
 
 
@@ -184,8 +193,12 @@ def _paragraphs(text: str) -> str:
 
 def section_html(section: ReportSection, anchor: str, float_format: str = "{:.4g}") -> str:
     """One ``<section>`` with ``id=anchor``: heading, text, table, figures."""
-    parts = [f"<h2>{_esc(section.title)}</h2>", _paragraphs(section.text),
-             table_html(section.rows, float_format), _figures_html(section.images)]
+    parts = [
+        f"<h2>{_esc(section.title)}</h2>",
+        _paragraphs(section.text),
+        table_html(section.rows, float_format),
+        _figures_html(section.images),
+    ]
     return f'<section id="{_esc(anchor)}">\n' + "\n".join(p for p in parts if p) + "\n</section>"
 
 
@@ -207,8 +220,9 @@ def _generator() -> str:
 # The report
 
 
-def render_html(sections: Sequence[ReportSection], title: str = "viewvote report", *, float_format: str = "{:.4g}",
-                created: str | None = None) -> str:
+def render_html(
+    sections: Sequence[ReportSection], title: str = "viewvote report", *, float_format: str = "{:.4g}", created: str | None = None
+) -> str:
     """The complete HTML document (see :func:`build_html_report`)."""
     created = created or datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     body = "\n".join(section_html(s, f"section-{i}", float_format) for i, s in enumerate(sections, 1))
@@ -233,8 +247,13 @@ def render_html(sections: Sequence[ReportSection], title: str = "viewvote report
 """
 
 
-def build_html_report(sections: Sequence[ReportSection], out_path: str | os.PathLike[str],
-                      title: str = "viewvote report", *, float_format: str = "{:.4g}") -> Path:
+def build_html_report(
+    sections: Sequence[ReportSection],
+    out_path: str | os.PathLike[str],
+    title: str = "viewvote report",
+    *,
+    float_format: str = "{:.4g}",
+) -> Path:
     """Write a self-contained HTML report.
 
     Parameters

@@ -43,10 +43,16 @@ def _sphere_maps(e: NetworkEvaluation, name: str) -> list[Figure]:
         return []
     accepted = (e.view_scores >= e.best.threshold).astype(float)
     return [
-        ("sphere_score", "Target score of every view (rows: polar angle, columns: azimuth)",
-         ViewSphereHeatmap.from_scores(p, e.view_scores, title=f"{name}: target score per view")),
-        ("sphere_correct", f"Views accepted at the best threshold {e.best.threshold:.3g}",
-         ViewSphereHeatmap.from_scores(p, accepted, title=f"{name}: accepted at {e.best.threshold:.3g}", cmap="RdYlGn")),
+        (
+            "sphere_score",
+            "Target score of every view (rows: polar angle, columns: azimuth)",
+            ViewSphereHeatmap.from_scores(p, e.view_scores, title=f"{name}: target score per view"),
+        ),
+        (
+            "sphere_correct",
+            f"Views accepted at the best threshold {e.best.threshold:.3g}",
+            ViewSphereHeatmap.from_scores(p, accepted, title=f"{name}: accepted at {e.best.threshold:.3g}", cmap="RdYlGn"),
+        ),
     ]
 
 
@@ -61,7 +67,7 @@ def _fooling_negatives(e: NetworkEvaluation) -> tuple[list[NDArray[np.uint8]], l
         pictures = negative_images_of(source)
         if pictures is not None:
             images += pictures
-            scores += [float(s) for s in e.negative_scores[offset:offset + n]]
+            scores += [float(s) for s in e.negative_scores[offset : offset + n]]
             stem = Path(source.name).stem
             names += [Path(x).name for x in source.paths] if source.paths else [f"{stem} #{i}" for i in range(n)]
         offset += n
@@ -72,19 +78,31 @@ def figures_of(e: NetworkEvaluation) -> list[Figure]:
     """The paper's Fig. 10 and 11, view-sphere heatmaps, worst views and fooling negatives."""
     name = f"{e.display_name}: {e.target}"
     figures: list[Figure] = [
-        ("accuracy", "Accuracy against the acceptance threshold (paper Fig. 10)",
-         AccuracyCurveDisplay.from_sweep(e.summary.sweep, e.best, name)),
-        ("rates", "TPR, FPR, TNR and FNR against the threshold (paper Fig. 11)",
-         RatesCurveDisplay.from_sweep(e.summary.sweep, e.best, name)),
+        (
+            "accuracy",
+            "Accuracy against the acceptance threshold (paper Fig. 10)",
+            AccuracyCurveDisplay.from_sweep(e.summary.sweep, e.best, name),
+        ),
+        (
+            "rates",
+            "TPR, FPR, TNR and FNR against the threshold (paper Fig. 11)",
+            RatesCurveDisplay.from_sweep(e.summary.sweep, e.best, name),
+        ),
         *_sphere_maps(e, name),
     ]
     if e.views.thumbnails is not None:
-        figures.append(("worst_views", "Views with the lowest target score (score, top-1 label)",
-                        worst_views_sheet(e.views.thumbnails, e.view_scores, e.views.predictions.top1_labels())))
+        figures.append(
+            (
+                "worst_views",
+                "Views with the lowest target score (score, top-1 label)",
+                worst_views_sheet(e.views.thumbnails, e.view_scores, e.views.predictions.top1_labels()),
+            )
+        )
     images, scores, names = _fooling_negatives(e)
     if images:
-        figures.append(("fooling_negatives", "Negatives with the highest target score",
-                        fooling_negatives_sheet(images, scores, names)))
+        figures.append(
+            ("fooling_negatives", "Negatives with the highest target score", fooling_negatives_sheet(images, scores, names))
+        )
     return figures
 
 
@@ -133,21 +151,37 @@ def _image(figure: Any) -> Any:
 def report_sections(evaluation: Evaluation) -> list[ReportSection]:
     """Sections of the HTML report of one evaluation: the table, then each network's figures."""
     e = evaluation
-    text = (f"Model: {e.model}\nTarget: {e.target}\nMost successful network: {e.best_network}\n\n"
-            f"Overall success = maximal accuracy over thresholds; view success = TPR at that threshold. "
-            f"Intervals: 95 % bootstrap, views resampled in azimuth blocks, negatives independently.")
+    text = (
+        f"Model: {e.model}\nTarget: {e.target}\nMost successful network: {e.best_network}\n\n"
+        f"Overall success = maximal accuracy over thresholds; view success = TPR at that threshold. "
+        f"Intervals: 95 % bootstrap, views resampled in azimuth blocks, negatives independently."
+    )
     if e.failed_negatives:
         text += f"\n\n{len(e.failed_negatives)} negative file(s) did not decode: " + ", ".join(p for p, _ in e.failed_negatives)
     sections = [ReportSection(f"Evaluation {e.id or ''}".strip(), text=text, rows=[r.to_dict() for r in e.table])]
     for n in e.networks:
         images = [(caption, _image(figure)) for _, caption, figure in figures_of(n)]
         summary = n.summary
-        rows = [{"TP": summary.best.counts.tp, "FN": summary.best.counts.fn, "TN": summary.best.counts.tn,
-                 "FP": summary.best.counts.fp, "ROC AUC": summary.roc_auc, "PR AUC": summary.pr_auc,
-                 "balanced accuracy": summary.balanced_accuracy, "Youden threshold": summary.youden_threshold}]
-        sections.append(ReportSection(f"{n.display_name} ({n.network})",
-                                      text=f"{len(n.view_scores)} views, {len(n.negative_scores)} negatives; "
-                                           f"most common labeling: {n.labeling}", rows=rows, images=images))
+        rows = [
+            {
+                "TP": summary.best.counts.tp,
+                "FN": summary.best.counts.fn,
+                "TN": summary.best.counts.tn,
+                "FP": summary.best.counts.fp,
+                "ROC AUC": summary.roc_auc,
+                "PR AUC": summary.pr_auc,
+                "balanced accuracy": summary.balanced_accuracy,
+                "Youden threshold": summary.youden_threshold,
+            }
+        ]
+        sections.append(
+            ReportSection(
+                f"{n.display_name} ({n.network})",
+                text=f"{len(n.view_scores)} views, {len(n.negative_scores)} negatives; most common labeling: {n.labeling}",
+                rows=rows,
+                images=images,
+            )
+        )
     return sections
 
 
@@ -159,8 +193,9 @@ def _display_name(network: str) -> str:
         return network
 
 
-def classification_sections(sets: Sequence[ImageSet], target: str | None,
-                            names: Callable[[str], str] = str) -> list[ReportSection]:
+def classification_sections(
+    sets: Sequence[ImageSet], target: str | None, names: Callable[[str], str] = str
+) -> list[ReportSection]:
     """Report sections of a classification: labels, vote counts and the labelled views.
 
     Parameters
@@ -177,9 +212,11 @@ def classification_sections(sets: Sequence[ImageSet], target: str | None,
         p = image_set.predictions
         network = image_set.run.network or p.network
         agg = aggregate_all(p, target or None)
-        text = (f"Model: {names(image_set.name)}\n{len(p)} views\n"
-                f"Most common labeling: {agg['majority'].label}; soft vote: {agg['soft'].label}; "
-                f"log vote: {agg['log'].label}")
+        text = (
+            f"Model: {names(image_set.name)}\n{len(p)} views\n"
+            f"Most common labeling: {agg['majority'].label}; soft vote: {agg['soft'].label}; "
+            f"log vote: {agg['log'].label}"
+        )
         if agg["target"]:
             t = agg["target"]
             text += f"\nTarget {t.name!r}: top-1 in {100 * t.top1_share:.1f}% of views, mean score {t.mean_score:.3f}"

@@ -46,17 +46,56 @@ from .validate import (
     validation_images,
 )
 
-__all__ = ["AUTO_BATCH", "BF16_TOLERANCE", "BUILD_COUNTS", "FORMAT_VERSION", "FP32_TOLERANCE", "MAX_CHUNK",
-           "MAX_COMPILED_BATCHES", "ONNX_OPSET", "RUNTIMES", "ArtifactKey", "ArtifactValidationError", "OnnxRunner",
-           "OpenVinoRunner", "RuntimeUnavailableError", "auto_candidates", "available_runtimes", "build_onnx_runner",
-           "build_openvino_runner", "build_runner", "cache_root", "compare", "convert_openvino", "cpu_supports_bf16",
-           "ensure_validated", "export_onnx", "load_or_build", "machine_id", "make_runner", "normalise_runtime", "num_threads",
-           "onnx_session", "pick_runtime", "softmax", "state_dict_sha256", "time_runner", "torch_reference", "validate",
-           "validation_images"]
+__all__ = [
+    "AUTO_BATCH",
+    "BF16_TOLERANCE",
+    "BUILD_COUNTS",
+    "FORMAT_VERSION",
+    "FP32_TOLERANCE",
+    "MAX_CHUNK",
+    "MAX_COMPILED_BATCHES",
+    "ONNX_OPSET",
+    "RUNTIMES",
+    "ArtifactKey",
+    "ArtifactValidationError",
+    "OnnxRunner",
+    "OpenVinoRunner",
+    "RuntimeUnavailableError",
+    "auto_candidates",
+    "available_runtimes",
+    "build_onnx_runner",
+    "build_openvino_runner",
+    "build_runner",
+    "cache_root",
+    "compare",
+    "convert_openvino",
+    "cpu_supports_bf16",
+    "ensure_validated",
+    "export_onnx",
+    "load_or_build",
+    "machine_id",
+    "make_runner",
+    "normalise_runtime",
+    "num_threads",
+    "onnx_session",
+    "pick_runtime",
+    "softmax",
+    "state_dict_sha256",
+    "time_runner",
+    "torch_reference",
+    "validate",
+    "validation_images",
+]
 
 
-def make_runner(module: Any, spec: NetworkSpec, runtime: str = DEFAULT_RUNTIME, device: str = "cpu", *,
-                cache_dir: str | os.PathLike[str] | None = None) -> Runner:
+def make_runner(
+    module: Any,
+    spec: NetworkSpec,
+    runtime: str = DEFAULT_RUNTIME,
+    device: str = "cpu",
+    *,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> Runner:
     """Wrap ``module`` (a torch classifier returning logits) for ``runtime``.
 
     Parameters

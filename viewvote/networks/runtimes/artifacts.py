@@ -122,8 +122,15 @@ class ArtifactKey:
     def for_module(cls, module: Any, spec: NetworkSpec, runtime: str) -> ArtifactKey:
         size = spec.preprocessing.input_size
         architecture = f"{type(module).__module__}.{type(module).__qualname__}"
-        return cls(spec.name, architecture, spec.weights_id, state_dict_sha256(module), (size, size, 3), runtime,
-                   tuple(sorted(library_versions(runtime).items())))
+        return cls(
+            spec.name,
+            architecture,
+            spec.weights_id,
+            state_dict_sha256(module),
+            (size, size, 3),
+            runtime,
+            tuple(sorted(library_versions(runtime).items())),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -143,8 +150,9 @@ def safe_name(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
-def load_or_build(key: ArtifactKey, root: Path, files: tuple[str, ...], build: Callable[[Path], str],
-                  load: Callable[[Path], Any]) -> tuple[Any, dict[str, Any]]:
+def load_or_build(
+    key: ArtifactKey, root: Path, files: tuple[str, ...], build: Callable[[Path], str], load: Callable[[Path], Any]
+) -> tuple[Any, dict[str, Any]]:
     """Load the cached artifact of ``key``, or (re)build it when missing, partial or corrupt.
 
     Parameters
@@ -182,9 +190,14 @@ def load_or_build(key: ArtifactKey, root: Path, files: tuple[str, ...], build: C
         folder.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         exporter = build(folder)
-        meta = {"key": key.to_dict(), "digest": key.digest, "exporter": exporter,
-                "build_s": round(time.perf_counter() - start, 3), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "files": {name: file_sha256(folder / name) for name in files}}
+        meta = {
+            "key": key.to_dict(),
+            "digest": key.digest,
+            "exporter": exporter,
+            "build_s": round(time.perf_counter() - start, 3),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "files": {name: file_sha256(folder / name) for name in files},
+        }
         meta["sha256"] = _combined_sha(meta["files"])
         write_json_atomic(folder / "meta.json", meta)  # last: the artifact is complete once this exists
     logger.info("%s: built the %s artifact in %.1f s (%s) at %s", key.network, key.runtime, meta["build_s"], exporter, folder)
@@ -266,4 +279,3 @@ def example_input(module: Any, size: int) -> Any:
 
     param = next(iter(module.parameters()), None)
     return torch.zeros(2, 3, size, size, device=param.device if param is not None else "cpu")
-

@@ -113,8 +113,15 @@ def pick_runtime(module: Any, spec: NetworkSpec, device: str = "cpu", root: Path
     root = root or cache_root()
     candidates = auto_candidates(device)
     size = spec.preprocessing.input_size
-    ident = {"network": spec.name, "input_shape": [size, size, 3], "machine": machine_id(device),
-             "device": device.split(":")[0], "candidates": candidates, "batch": AUTO_BATCH, "format_version": FORMAT_VERSION}
+    ident = {
+        "network": spec.name,
+        "input_shape": [size, size, 3],
+        "machine": machine_id(device),
+        "device": device.split(":")[0],
+        "candidates": candidates,
+        "batch": AUTO_BATCH,
+        "format_version": FORMAT_VERSION,
+    }
     digest = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:20]
     path = root / "auto" / f"{safe_name(spec.name)}-{size}-{digest}.json"
     record = read_json(path) or {}
@@ -123,19 +130,27 @@ def pick_runtime(module: Any, spec: NetworkSpec, device: str = "cpu", root: Path
         try:
             runner = _candidate_runner(record["choice"], module, spec, device, root)
         except Exception as exc:  # e.g. other weights whose export fails validation: measure again
-            logger.warning("auto: the remembered choice %s does not build for %s (%s); measuring again",
-                           record["choice"], spec.name, exc)
+            logger.warning(
+                "auto: the remembered choice %s does not build for %s (%s); measuring again", record["choice"], spec.name, exc
+            )
     if runner is None:
         runner, record = _measure(module, spec, device, root, candidates, ident)
         write_json_atomic(path, record)
-    logger.info("auto runtime for %s on %s: %s (images/s at batch %d: %s)", spec.name, ident["machine"], record["choice"],
-                AUTO_BATCH, record["images_per_s"])
+    logger.info(
+        "auto runtime for %s on %s: %s (images/s at batch %d: %s)",
+        spec.name,
+        ident["machine"],
+        record["choice"],
+        AUTO_BATCH,
+        record["images_per_s"],
+    )
     runner.auto = record
     return runner
 
 
-def _measure(module: Any, spec: NetworkSpec, device: str, root: Path, candidates: list[str],
-             ident: dict[str, Any]) -> tuple[BuiltRunner, dict[str, Any]]:
+def _measure(
+    module: Any, spec: NetworkSpec, device: str, root: Path, candidates: list[str], ident: dict[str, Any]
+) -> tuple[BuiltRunner, dict[str, Any]]:
     """Build and time every candidate; the fastest runner and the record of all speeds."""
     BUILD_COUNTS["auto_measure"] += 1
     best: tuple[float, str, BuiltRunner] | None = None
@@ -154,6 +169,11 @@ def _measure(module: Any, spec: NetworkSpec, device: str, root: Path, candidates
         if best is None or speeds[name] > best[0]:
             best = (speeds[name], name, runner)
     assert best is not None  # torch always builds
-    record = {**ident, "choice": best[1], "images_per_s": speeds, "failures": failures,
-              "measured": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    record = {
+        **ident,
+        "choice": best[1],
+        "images_per_s": speeds,
+        "failures": failures,
+        "measured": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
     return best[2], record

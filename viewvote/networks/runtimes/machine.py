@@ -40,8 +40,10 @@ def require_runtime(family_name: str) -> None:
     """Raise :class:`RuntimeUnavailableError` naming the missing modules and the install line."""
     missing = missing_modules(family_name)
     if missing:
-        raise RuntimeUnavailableError(f"runtime {family_name!r} needs {', '.join(missing)}, which "
-                                      f"{'is' if len(missing) == 1 else 'are'} not installed: {hint(family_name)}")
+        raise RuntimeUnavailableError(
+            f"runtime {family_name!r} needs {', '.join(missing)}, which "
+            f"{'is' if len(missing) == 1 else 'are'} not installed: {hint(family_name)}"
+        )
 
 
 def num_threads() -> int:

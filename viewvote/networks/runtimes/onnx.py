@@ -109,15 +109,25 @@ def export_onnx(module: Any, size: int, path: Path) -> str:
     common: dict[str, Any] = {"input_names": ["input"], "output_names": ["logits"], "opset_version": ONNX_OPSET, "verbose": False}
     try:
         with quiet_exporters():
-            torch.onnx.export(module, (example,), str(path), dynamo=True, external_data=False,
-                              dynamic_shapes=({0: torch.export.Dim("batch", min=1)},), **common)
+            torch.onnx.export(
+                module,
+                (example,),
+                str(path),
+                dynamo=True,
+                external_data=False,
+                dynamic_shapes=({0: torch.export.Dim("batch", min=1)},),
+                **common,
+            )
         return "dynamo"
     except Exception as exc:  # e.g. data-dependent control flow, or onnxscript missing
-        logger.warning("torch.export-based ONNX export failed (%s); using the TorchScript exporter",
-                       str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        logger.warning(
+            "torch.export-based ONNX export failed (%s); using the TorchScript exporter",
+            str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
+        )
     with quiet_exporters():
-        torch.onnx.export(module, (example,), str(path), dynamo=False,
-                          dynamic_axes={"input": {0: "batch"}, "logits": {0: "batch"}}, **common)
+        torch.onnx.export(
+            module, (example,), str(path), dynamo=False, dynamic_axes={"input": {0: "batch"}, "logits": {0: "batch"}}, **common
+        )
     return "torchscript"
 
 
@@ -142,8 +152,9 @@ def onnx_session(path: Path, device: str = "cpu", threads: int | None = None) ->
             # no TF32: the artifact is validated against fp32 at 1e-4 (older releases lack the option)
             for cuda_options in ({"device_id": index, "use_tf32": 0}, {"device_id": index}):
                 try:
-                    return ort.InferenceSession(str(path), options,
-                                                providers=[("CUDAExecutionProvider", cuda_options), "CPUExecutionProvider"])
+                    return ort.InferenceSession(
+                        str(path), options, providers=[("CUDAExecutionProvider", cuda_options), "CPUExecutionProvider"]
+                    )
                 except Exception as exc:  # an unknown option or a broken CUDA install
                     error = exc
             logger.warning("ONNX Runtime's CUDA provider failed (%s); running on the CPU", error)
@@ -162,8 +173,9 @@ def build_onnx_runner(module: Any, spec: NetworkSpec, device: str = "cpu", root:
             exporter = export_onnx(module, size, tmp)
         return exporter
 
-    session, meta = load_or_build(key, root or cache_root(), ("model.onnx",), build,
-                                  lambda folder: onnx_session(folder / "model.onnx", device))
+    session, meta = load_or_build(
+        key, root or cache_root(), ("model.onnx",), build, lambda folder: onnx_session(folder / "model.onnx", device)
+    )
     runner = OnnxRunner(session, spec.preprocessing, key.folder(root or cache_root()) / "model.onnx")
     target = "cuda" if runner.providers[0] == "CUDAExecutionProvider" else "cpu"
     runner.validation = ensure_validated(runner, module, spec, key.folder(root or cache_root()), meta, "fp32", target)

@@ -76,8 +76,7 @@ class OpenVinoRunner:
         Default :func:`num_threads`; 1 runs every batch as one request.
     """
 
-    def __init__(self, model: Any, preprocessing: Preprocessing, precision: str, path: Path,
-                 streams: int | None = None) -> None:
+    def __init__(self, model: Any, preprocessing: Preprocessing, precision: str, path: Path, streams: int | None = None) -> None:
         self.model = model
         self.preprocessing = preprocessing
         self.precision = precision
@@ -91,8 +90,10 @@ class OpenVinoRunner:
 
     def config(self, streams: int) -> dict[str, Any]:
         """The CPU plugin's properties for ``streams`` concurrent streams."""
-        config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
-                                  "INFERENCE_NUM_THREADS": num_threads()}
+        config: dict[str, Any] = {
+            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
+            "INFERENCE_NUM_THREADS": num_threads(),
+        }
         if streams > 1:
             config["NUM_STREAMS"] = streams
         else:
@@ -111,8 +112,12 @@ class OpenVinoRunner:
         model = self.model.clone()
         model.reshape([chunk, 3, size, size])
         compiled = openvino_core().compile_model(model, "CPU", self.config(streams))
-        entry = _Compiled(chunk, streams, compiled.create_infer_request() if streams == 1 else None,
-                          openvino.AsyncInferQueue(compiled, streams) if streams > 1 else None)
+        entry = _Compiled(
+            chunk,
+            streams,
+            compiled.create_infer_request() if streams == 1 else None,
+            openvino.AsyncInferQueue(compiled, streams) if streams > 1 else None,
+        )
         self._compiled[batch] = entry
         while len(self._compiled) > MAX_COMPILED_BATCHES:
             self._compiled.popitem(last=False)
@@ -124,7 +129,6 @@ class OpenVinoRunner:
             entry = self._get(len(x))
             logits = entry.run(x)
         return softmax(logits)
-
 
 
 @dataclass
@@ -143,8 +147,9 @@ class _Compiled:
             return np.array(self.request.get_output_tensor(0).data, np.float32, copy=True)
         n = len(x)
         requests = -(-n // self.chunk)
-        padded = x if n == self.chunk * requests else np.concatenate(
-            [x, np.zeros((self.chunk * requests - n, *x.shape[1:]), x.dtype)])
+        padded = (
+            x if n == self.chunk * requests else np.concatenate([x, np.zeros((self.chunk * requests - n, *x.shape[1:]), x.dtype)])
+        )
         outputs: list[Any] = [None] * requests
 
         def done(request: Any, index: int) -> None:
@@ -152,7 +157,7 @@ class _Compiled:
 
         self.queue.set_callback(done)
         for i in range(requests):
-            self.queue.start_async({0: padded[i * self.chunk:(i + 1) * self.chunk]}, userdata=i, share_inputs=True)
+            self.queue.start_async({0: padded[i * self.chunk : (i + 1) * self.chunk]}, userdata=i, share_inputs=True)
         self.queue.wait_all()
         return np.concatenate(outputs)[:n]
 
@@ -202,4 +207,3 @@ def build_openvino_runner(module: Any, spec: NetworkSpec, precision: str = "fp32
     runner = OpenVinoRunner(model, spec.preprocessing, precision, key.folder(root) / "model.xml")
     runner.validation = ensure_validated(runner, module, spec, key.folder(root), meta, precision, "cpu")
     return runner
-

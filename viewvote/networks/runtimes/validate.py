@@ -32,10 +32,8 @@ BF16_TOLERANCE = 0.1
 """Likewise for bf16 inference (it changed 2% of the top-1 labels of real rendered views here)."""
 
 
-
 class ArtifactValidationError(ViewvoteError):
     """An exported or compiled model disagrees with torch eager beyond the tolerance."""
-
 
 
 def validation_images(size: int, n: int = 4, seed: int = 0) -> NDArray[np.uint8]:
@@ -82,8 +80,13 @@ def compare(reference: NDArray[np.float32], candidate: NDArray[np.float32], tole
     decisive = (two[:, 1] - two[:, 0]) > 2 * tolerance
     max_diff = float(np.abs(reference.astype(np.float64) - candidate).max())
     agree = top_ref == top_cand
-    return {"n": len(reference), "top1_agreement": float(agree.mean()), "max_abs_prob_diff": max_diff,
-            "tolerance": tolerance, "passed": bool(max_diff <= tolerance and agree[decisive].all())}
+    return {
+        "n": len(reference),
+        "top1_agreement": float(agree.mean()),
+        "max_abs_prob_diff": max_diff,
+        "tolerance": tolerance,
+        "passed": bool(max_diff <= tolerance and agree[decisive].all()),
+    }
 
 
 def validate(runner: Runner, module: Any, spec: NetworkSpec, precision: str) -> dict[str, Any]:
@@ -96,8 +99,9 @@ def validate(runner: Runner, module: Any, spec: NetworkSpec, precision: str) -> 
     return compare(np.concatenate([reference, reference[:1]]), candidate, tolerance)
 
 
-def ensure_validated(runner: Runner, module: Any, spec: NetworkSpec, folder: Path, meta: dict[str, Any], precision: str,
-                     target: str) -> dict[str, Any]:
+def ensure_validated(
+    runner: Runner, module: Any, spec: NetworkSpec, folder: Path, meta: dict[str, Any], precision: str, target: str
+) -> dict[str, Any]:
     """The artifact's validation record for ``precision`` on ``target``, validating now if there is none.
 
     Raises
@@ -109,18 +113,33 @@ def ensure_validated(runner: Runner, module: Any, spec: NetworkSpec, folder: Pat
     record = read_json(path)
     if not (record and record.get("artifact_sha256") == meta["sha256"] and record.get("passed")):
         start = time.perf_counter()
-        record = {"network": spec.name, "runtime": meta["key"]["runtime"], "precision": precision, "target": target,
-                  "artifact_sha256": meta["sha256"], **validate(runner, module, spec, precision),
-                  "seconds": 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        record = {
+            "network": spec.name,
+            "runtime": meta["key"]["runtime"],
+            "precision": precision,
+            "target": target,
+            "artifact_sha256": meta["sha256"],
+            **validate(runner, module, spec, precision),
+            "seconds": 0.0,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
         record["seconds"] = round(time.perf_counter() - start, 3)
         write_json_atomic(path, record)
         log = logger.info if record["passed"] else logger.error
-        log("%s %s %s on %s vs torch eager: top-1 agreement %.3f, max abs probability difference %.2e (tolerance %.0e)",
-            spec.name, record["runtime"], precision, target, record["top1_agreement"], record["max_abs_prob_diff"],
-            record["tolerance"])
+        log(
+            "%s %s %s on %s vs torch eager: top-1 agreement %.3f, max abs probability difference %.2e (tolerance %.0e)",
+            spec.name,
+            record["runtime"],
+            precision,
+            target,
+            record["top1_agreement"],
+            record["max_abs_prob_diff"],
+            record["tolerance"],
+        )
     if not record["passed"]:
         raise ArtifactValidationError(
             f"{spec.name}: the {record['runtime']} {precision} model disagrees with torch eager "
             f"(top-1 agreement {record['top1_agreement']:.3f}, max abs probability difference "
-            f"{record['max_abs_prob_diff']:.2e} > tolerance {record['tolerance']:.0e}); see {path}; use the torch runtime")
+            f"{record['max_abs_prob_diff']:.2e} > tolerance {record['tolerance']:.0e}); see {path}; use the torch runtime"
+        )
     return record

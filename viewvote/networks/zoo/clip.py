@@ -104,14 +104,45 @@ class ClipEntry:
 
 
 CLIP_MODELS: tuple[ClipEntry, ...] = (
-    ClipEntry("clip_vit_b32", "CLIP ViT-B/32", "ViT-B-32", "openai", "timm/vit_base_patch32_clip_224.openai",
-              151_277_313, "OpenAI WIT-400M", quick_gelu=True),
-    ClipEntry("clip_vit_b32_laion2b", "CLIP ViT-B/32 (LAION-2B)", "ViT-B-32", "laion2b_s34b_b79k",
-              "laion/CLIP-ViT-B-32-laion2B-s34B-b79K", 151_277_313, "LAION-2B"),
-    ClipEntry("clip_vit_b16", "CLIP ViT-B/16", "ViT-B-16", "openai", "timm/vit_base_patch16_clip_224.openai",
-              149_620_737, "OpenAI WIT-400M", quick_gelu=True),
-    ClipEntry("clip_vit_l14", "CLIP ViT-L/14", "ViT-L-14", "openai", "timm/vit_large_patch14_clip_224.openai",
-              427_616_513, "OpenAI WIT-400M", quick_gelu=True),
+    ClipEntry(
+        "clip_vit_b32",
+        "CLIP ViT-B/32",
+        "ViT-B-32",
+        "openai",
+        "timm/vit_base_patch32_clip_224.openai",
+        151_277_313,
+        "OpenAI WIT-400M",
+        quick_gelu=True,
+    ),
+    ClipEntry(
+        "clip_vit_b32_laion2b",
+        "CLIP ViT-B/32 (LAION-2B)",
+        "ViT-B-32",
+        "laion2b_s34b_b79k",
+        "laion/CLIP-ViT-B-32-laion2B-s34B-b79K",
+        151_277_313,
+        "LAION-2B",
+    ),
+    ClipEntry(
+        "clip_vit_b16",
+        "CLIP ViT-B/16",
+        "ViT-B-16",
+        "openai",
+        "timm/vit_base_patch16_clip_224.openai",
+        149_620_737,
+        "OpenAI WIT-400M",
+        quick_gelu=True,
+    ),
+    ClipEntry(
+        "clip_vit_l14",
+        "CLIP ViT-L/14",
+        "ViT-L-14",
+        "openai",
+        "timm/vit_large_patch14_clip_224.openai",
+        427_616_513,
+        "OpenAI WIT-400M",
+        quick_gelu=True,
+    ),
 )
 
 
@@ -198,8 +229,16 @@ class ClipRunner:
 
     runtime = "torch"
 
-    def __init__(self, model: Any, tokenizer: Any, labels: Sequence[str], templates: Sequence[str],
-                 preprocessing: Preprocessing, device: str = "cpu", batch_size: int = 256) -> None:
+    def __init__(
+        self,
+        model: Any,
+        tokenizer: Any,
+        labels: Sequence[str],
+        templates: Sequence[str],
+        preprocessing: Preprocessing,
+        device: str = "cpu",
+        batch_size: int = 256,
+    ) -> None:
         self.module = model.eval().to(device)
         self.tokenizer = tokenizer
         self.labels = tuple(labels)
@@ -220,7 +259,7 @@ class ClipRunner:
         chunks = []
         with torch.inference_mode():
             for start in range(0, len(texts), batch_size):
-                tokens = self.tokenizer(list(texts[start:start + batch_size])).to(self.device)
+                tokens = self.tokenizer(list(texts[start : start + batch_size])).to(self.device)
                 chunks.append(torch.nn.functional.normalize(self.module.encode_text(tokens).float(), dim=-1))
         return torch.cat(chunks)
 
@@ -258,8 +297,12 @@ def import_open_clip() -> Any:
 
 def weights_source(entry: ClipEntry) -> HfHubWeights:
     """Where open_clip gets the weights of ``entry``: its hub repository (safetensors preferred)."""
-    return HfHubWeights(network=entry.name, repo_id=entry.repo_id,
-                        file_names=("open_clip_model.safetensors", "open_clip_pytorch_model.bin"), library="open_clip")
+    return HfHubWeights(
+        network=entry.name,
+        repo_id=entry.repo_id,
+        file_names=("open_clip_model.safetensors", "open_clip_pytorch_model.bin"),
+        library="open_clip",
+    )
 
 
 def build_clip_model(entry: ClipEntry, weights_path: str | None = None, device: str = "cpu") -> Any:
@@ -272,8 +315,13 @@ def build_clip_model(entry: ClipEntry, weights_path: str | None = None, device: 
     """
     open_clip = import_open_clip()
     try:
-        model = open_clip.create_model(entry.architecture, pretrained=weights_path, force_quick_gelu=entry.quick_gelu,
-                                       device=device, require_pretrained=weights_path is not None)
+        model = open_clip.create_model(
+            entry.architecture,
+            pretrained=weights_path,
+            force_quick_gelu=entry.quick_gelu,
+            device=device,
+            require_pretrained=weights_path is not None,
+        )
     except Exception as exc:  # unreadable file, or a state dict of another architecture
         if weights_path is None:
             raise
@@ -282,9 +330,17 @@ def build_clip_model(entry: ClipEntry, weights_path: str | None = None, device: 
     return model.eval()
 
 
-def _build(entry: ClipEntry, source: HfHubWeights, weights_path: str | None, *,
-           labels: str | Sequence[str] | None = None, templates: Sequence[str] = DEFAULT_TEMPLATES,
-           random_weights: bool = False, device: str | None = None, batch_size: int = 256) -> ClipRunner:
+def _build(
+    entry: ClipEntry,
+    source: HfHubWeights,
+    weights_path: str | None,
+    *,
+    labels: str | Sequence[str] | None = None,
+    templates: Sequence[str] = DEFAULT_TEMPLATES,
+    random_weights: bool = False,
+    device: str | None = None,
+    batch_size: int = 256,
+) -> ClipRunner:
     """``NetworkSpec.build`` of a CLIP entry: a :class:`ClipRunner` over ``labels``."""
     check_weights_options(weights_path, random_weights, entry.name)
     names, templates = normalise_labels(labels), check_templates(templates)
@@ -292,18 +348,28 @@ def _build(entry: ClipEntry, source: HfHubWeights, weights_path: str | None, *,
     path = None if random_weights else resolve_weights(source, weights_path)
     device = device or default_device()
     model = build_clip_model(entry, None if path is None else str(path), device)
-    return ClipRunner(model, open_clip.get_tokenizer(entry.architecture), names, templates, entry.preprocessing(),
-                      device, batch_size)
+    return ClipRunner(
+        model, open_clip.get_tokenizer(entry.architecture), names, templates, entry.preprocessing(), device, batch_size
+    )
 
 
 def spec_of(entry: ClipEntry) -> NetworkSpec:
     """The registry entry of ``entry`` (extra ``'clip'``; ImageNet-1k names unless labels are given)."""
     source = weights_source(entry)
     return NetworkSpec(
-        name=entry.name, display_name=entry.display_name, source=f"open_clip {entry.architecture} ({entry.tag})",
-        preprocessing=entry.preprocessing(), classes=IMAGENET_1K, num_classes=1000, num_params=entry.num_params,
-        dataset=entry.dataset, weights=Weights(f"{entry.repo_id}:{entry.architecture}:{entry.tag}", source),
-        build=partial(_build, entry, source), kind="zero-shot", extra="clip")
+        name=entry.name,
+        display_name=entry.display_name,
+        source=f"open_clip {entry.architecture} ({entry.tag})",
+        preprocessing=entry.preprocessing(),
+        classes=IMAGENET_1K,
+        num_classes=1000,
+        num_params=entry.num_params,
+        dataset=entry.dataset,
+        weights=Weights(f"{entry.repo_id}:{entry.architecture}:{entry.tag}", source),
+        build=partial(_build, entry, source),
+        kind="zero-shot",
+        extra="clip",
+    )
 
 
 register_networks(spec_of(entry) for entry in CLIP_MODELS)

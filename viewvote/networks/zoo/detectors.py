@@ -188,8 +188,7 @@ RCNN_DETECTORS: tuple[RcnnEntry, ...] = (
 )
 
 
-def build_rcnn_architecture(entry: RcnnEntry, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
-                            max_detections: int = 100) -> Any:
+def build_rcnn_architecture(entry: RcnnEntry, score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_detections: int = 100) -> Any:
     """The R-CNN as torchvision builds it for its COCO weights (frozen batch norm), randomly initialised.
 
     Parameters
@@ -213,8 +212,9 @@ def build_rcnn_architecture(entry: RcnnEntry, score_threshold: float = DEFAULT_S
 
     backbone = resnet_fpn_backbone(backbone_name="resnet50", weights=None, norm_layer=FrozenBatchNorm2d, trainable_layers=3)
     model_class = getattr(detection, entry.model_class)
-    return model_class(backbone, num_classes=len(coco_91_categories()), box_score_thresh=score_threshold,
-                       box_detections_per_img=max_detections).eval()
+    return model_class(
+        backbone, num_classes=len(coco_91_categories()), box_score_thresh=score_threshold, box_detections_per_img=max_detections
+    ).eval()
 
 
 def _to_detections(output: dict[str, Any], keep_masks: bool) -> Detections:
@@ -224,8 +224,12 @@ def _to_detections(output: dict[str, Any], keep_masks: bool) -> Detections:
     masks = None
     if keep_masks and "masks" in output:
         masks = (output["masks"][:, 0] >= 0.5).cpu().numpy()[keep]
-    return Detections(boxes=output["boxes"].float().cpu().numpy()[keep], labels=labels[keep],
-                      scores=output["scores"].float().cpu().numpy()[keep], masks=masks)
+    return Detections(
+        boxes=output["boxes"].float().cpu().numpy()[keep],
+        labels=labels[keep],
+        scores=output["scores"].float().cpu().numpy()[keep],
+        masks=masks,
+    )
 
 
 class TorchvisionDetectorRunner:
@@ -264,9 +268,17 @@ class TorchvisionDetectorRunner:
         return _class_score_rows(self.last_detections, len(coco_labels()))
 
 
-def _build_rcnn(entry: RcnnEntry, source: TorchHubWeights, weights_path: str | None, *, random_weights: bool = False,
-                score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_detections: int = 100, device: str | None = None,
-                keep_masks: bool = True) -> TorchvisionDetectorRunner:
+def _build_rcnn(
+    entry: RcnnEntry,
+    source: TorchHubWeights,
+    weights_path: str | None,
+    *,
+    random_weights: bool = False,
+    score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+    max_detections: int = 100,
+    device: str | None = None,
+    keep_masks: bool = True,
+) -> TorchvisionDetectorRunner:
     """``NetworkSpec.build`` of a torchvision detector: a :class:`TorchvisionDetectorRunner`."""
     from torchvision.models.detection._utils import overwrite_eps
 
@@ -286,10 +298,18 @@ def rcnn_spec(entry: RcnnEntry) -> NetworkSpec:
         raise ViewvoteError(f"{weights}: its categories are not torchvision's COCO list")
     source = TorchHubWeights(network=entry.name, url=weights.url)
     return NetworkSpec(
-        name=entry.name, display_name=entry.display_name, source="torchvision",
-        preprocessing=Preprocessing(800, crop_pct=1.0, interpolation="bilinear"), classes=COCO, num_classes=len(coco_labels()),
-        num_params=int(weights.meta["num_params"]), dataset="COCO 2017", weights=Weights(source.file_name, source),
-        build=partial(_build_rcnn, entry, source), kind="detector")
+        name=entry.name,
+        display_name=entry.display_name,
+        source="torchvision",
+        preprocessing=Preprocessing(800, crop_pct=1.0, interpolation="bilinear"),
+        classes=COCO,
+        num_classes=len(coco_labels()),
+        num_params=int(weights.meta["num_params"]),
+        dataset="COCO 2017",
+        weights=Weights(source.file_name, source),
+        build=partial(_build_rcnn, entry, source),
+        kind="detector",
+    )
 
 
 # ---------------------------------------------------------------- Ultralytics YOLO
@@ -339,8 +359,12 @@ def _yolo_to_detections(result: Any, keep_masks: bool) -> Detections:
     masks = None
     if keep_masks and getattr(result, "masks", None) is not None:
         masks = (result.masks.data >= 0.5).cpu().numpy()
-    return Detections(boxes=boxes.xyxy.float().cpu().numpy(), labels=boxes.cls.cpu().numpy().astype(np.int64),
-                      scores=boxes.conf.float().cpu().numpy(), masks=masks)
+    return Detections(
+        boxes=boxes.xyxy.float().cpu().numpy(),
+        labels=boxes.cls.cpu().numpy().astype(np.int64),
+        scores=boxes.conf.float().cpu().numpy(),
+        masks=masks,
+    )
 
 
 class YoloRunner:
@@ -369,8 +393,15 @@ class YoloRunner:
 
     runtime = "ultralytics"
 
-    def __init__(self, model: Any, image_size: int = 640, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
-                 device: str = "cpu", keep_masks: bool = True, max_detections: int = 300) -> None:
+    def __init__(
+        self,
+        model: Any,
+        image_size: int = 640,
+        score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+        device: str = "cpu",
+        keep_masks: bool = True,
+        max_detections: int = 300,
+    ) -> None:
         self.model = model
         self.max_detections = max_detections
         self.image_size = image_size
@@ -386,8 +417,18 @@ class YoloRunner:
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(B, S, S, 3) uint8 RGB -> (B, 80) float32 best confidence per COCO class."""
         bgr = [np.ascontiguousarray(im[..., ::-1]) for im in images]  # Ultralytics reads numpy arrays as BGR
-        results = self.model.predict(bgr, imgsz=self.image_size, conf=self.score_threshold, device=self.device,
-                                     max_det=self.max_detections, verbose=False) if bgr else []
+        results = (
+            self.model.predict(
+                bgr,
+                imgsz=self.image_size,
+                conf=self.score_threshold,
+                device=self.device,
+                max_det=self.max_detections,
+                verbose=False,
+            )
+            if bgr
+            else []
+        )
         self.last_detections = [_yolo_to_detections(r, self.keep_masks) for r in results]
         return _class_score_rows(self.last_detections, len(coco_labels()))
 
@@ -412,26 +453,48 @@ def load_yolo(entry: YoloEntry, path: str | None) -> Any:
     return model
 
 
-def _build_yolo(entry: YoloEntry, source: TorchHubWeights, weights_path: str | None, *, random_weights: bool = False,
-                score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_detections: int = 300, device: str | None = None,
-                keep_masks: bool = True) -> YoloRunner:
+def _build_yolo(
+    entry: YoloEntry,
+    source: TorchHubWeights,
+    weights_path: str | None,
+    *,
+    random_weights: bool = False,
+    score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+    max_detections: int = 300,
+    device: str | None = None,
+    keep_masks: bool = True,
+) -> YoloRunner:
     """``NetworkSpec.build`` of a YOLO entry: a :class:`YoloRunner`."""
     check_weights_options(weights_path, random_weights, entry.name)
     import_yolo()
     path = None if random_weights else resolve_weights(source, weights_path)
-    return YoloRunner(load_yolo(entry, None if path is None else str(path)), 640, score_threshold,
-                      device or default_device(), keep_masks, max_detections)
+    return YoloRunner(
+        load_yolo(entry, None if path is None else str(path)),
+        640,
+        score_threshold,
+        device or default_device(),
+        keep_masks,
+        max_detections,
+    )
 
 
 def yolo_spec(entry: YoloEntry) -> NetworkSpec:
     """The registry entry of an Ultralytics model (extra ``'yolo'``)."""
     source = yolo_source(entry)
     return NetworkSpec(
-        name=entry.name, display_name=entry.display_name, source="ultralytics (AGPL-3.0)",
+        name=entry.name,
+        display_name=entry.display_name,
+        source="ultralytics (AGPL-3.0)",
         preprocessing=Preprocessing(640, crop_pct=1.0, interpolation="bilinear", mean=(0.0, 0.0, 0.0), std=(1.0, 1.0, 1.0)),
-        classes=COCO, num_classes=len(coco_labels()), num_params=entry.num_params, dataset="COCO 2017",
-        weights=Weights(entry.weights_file, source, licence=YOLO_LICENCE), build=partial(_build_yolo, entry, source),
-        kind="detector", extra="yolo")
+        classes=COCO,
+        num_classes=len(coco_labels()),
+        num_params=entry.num_params,
+        dataset="COCO 2017",
+        weights=Weights(entry.weights_file, source, licence=YOLO_LICENCE),
+        build=partial(_build_yolo, entry, source),
+        kind="detector",
+        extra="yolo",
+    )
 
 
 register_networks([*map(rcnn_spec, RCNN_DETECTORS), *map(yolo_spec, YOLO_DETECTORS)])

@@ -34,8 +34,9 @@ def weights_of(name: str) -> Weights:
 def _weights_file(name: str, weights: Weights) -> str:
     """The path of the weights file of variant ``name`` inside its package."""
     if weights.module is None or not available(weights.module):
-        raise WeightsUnavailableError(f"weights {weights.id} are missing: {weights.hint} (or give the path of such a "
-                                      "state dict as the weights file)")
+        raise WeightsUnavailableError(
+            f"weights {weights.id} are missing: {weights.hint} (or give the path of such a state dict as the weights file)"
+        )
     module = importlib.import_module(weights.module)
     return getattr(module, f"EfficientnetLite{name[-1]}ModelFile").get_model_file_path()
 
@@ -65,10 +66,17 @@ def spec_of(name: str) -> NetworkSpec:
     size, params, _ = _VARIANTS[name]
     weights = weights_of(name)
     return NetworkSpec(
-        name=name, display_name=f"EfficientNet-Lite{name[-1]}", source="efficientnet-lite-pytorch",
+        name=name,
+        display_name=f"EfficientNet-Lite{name[-1]}",
+        source="efficientnet-lite-pytorch",
         preprocessing=Preprocessing(size, crop_pct=0.875, interpolation="bicubic", mean=(0.5, 0.5, 0.5), std=(0.5, 0.5, 0.5)),
-        classes=IMAGENET_1K, num_classes=1000, num_params=params, dataset="ImageNet-1k", weights=weights,
-        build=partial(_build, name, weights))
+        classes=IMAGENET_1K,
+        num_classes=1000,
+        num_params=params,
+        dataset="ImageNet-1k",
+        weights=weights,
+        build=partial(_build, name, weights),
+    )
 
 
 register_networks(spec_of(name) for name in _VARIANTS)

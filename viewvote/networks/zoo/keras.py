@@ -120,15 +120,19 @@ class KerasWeights(WeightsSource):
     def download(self) -> Path:
         keras = import_keras()
         try:
-            path = keras.utils.get_file(self.file_name, self.url, cache_subdir="models",
-                                        cache_dir=os.fspath(self.cache_dir().parent), file_hash=self.file_hash)
+            path = keras.utils.get_file(
+                self.file_name,
+                self.url,
+                cache_subdir="models",
+                cache_dir=os.fspath(self.cache_dir().parent),
+                file_hash=self.file_hash,
+            )
         except Exception as exc:  # URL fetch failure, hash mismatch, file system
             raise self.unavailable(f"download failed: {type(exc).__name__}: {exc}") from exc
         return Path(path)
 
     def where_to_copy(self) -> str:
         return "copy it there (keras.applications puts it there itself)"
-
 
 
 @dataclass(frozen=True)
@@ -166,8 +170,17 @@ _BASE = "https://storage.googleapis.com/tensorflow/keras-applications/"
 _T = "_weights_tf_dim_ordering_tf_kernels.h5"
 
 
-def _entry(application: str, module: str, mode: str, size: int, params: int, file: str, folder: str,
-           file_hash: str | None = None, remote: str | None = None) -> KerasEntry:
+def _entry(
+    application: str,
+    module: str,
+    mode: str,
+    size: int,
+    params: int,
+    file: str,
+    folder: str,
+    file_hash: str | None = None,
+    remote: str | None = None,
+) -> KerasEntry:
     weights = KerasWeights(f"keras_{application.lower()}", f"{_BASE}{folder}/{remote or file}", file, file_hash)
     return KerasEntry(application, module, mode, size, params, weights)
 
@@ -182,22 +195,59 @@ KERAS_NETWORKS: tuple[KerasEntry, ...] = (
     _entry("ResNet50V2", "resnet_v2", "tf", 224, 25_613_800, "resnet50v2" + _T, "resnet", "3ef43a0b657b3be2300d5770ece849e0"),
     _entry("ResNet101V2", "resnet_v2", "tf", 224, 44_675_560, "resnet101v2" + _T, "resnet", "6343647c601c52e1368623803854d971"),
     _entry("ResNet152V2", "resnet_v2", "tf", 224, 60_380_648, "resnet152v2" + _T, "resnet", "a49b44d1979771252814e80f8ec446f9"),
-    _entry("InceptionV3", "inception_v3", "tf", 299, 23_851_784, "inception_v3" + _T, "inception_v3",
-           "9a0d58056eeedaa3f26cb7ebd46da564"),
-    _entry("InceptionResNetV2", "inception_resnet_v2", "tf", 299, 55_873_736, "inception_resnet_v2" + _T, "inception_resnet_v2",
-           "e693bd0210a403b3192acc6073ad2e96"),
+    _entry(
+        "InceptionV3",
+        "inception_v3",
+        "tf",
+        299,
+        23_851_784,
+        "inception_v3" + _T,
+        "inception_v3",
+        "9a0d58056eeedaa3f26cb7ebd46da564",
+    ),
+    _entry(
+        "InceptionResNetV2",
+        "inception_resnet_v2",
+        "tf",
+        299,
+        55_873_736,
+        "inception_resnet_v2" + _T,
+        "inception_resnet_v2",
+        "e693bd0210a403b3192acc6073ad2e96",
+    ),
     _entry("MobileNet", "mobilenet", "tf", 224, 4_253_864, "mobilenet_1_0_224_tf.h5", "mobilenet"),
     _entry("MobileNetV2", "mobilenet_v2", "tf", 224, 3_538_984, "mobilenet_v2" + _T[:-3] + "_1.0_224.h5", "mobilenet_v2"),
-    _entry("DenseNet121", "densenet", "torch", 224, 8_062_504, "densenet121" + _T, "densenet",
-           "9d60b8095a5708f2dcce2bca79d332c7"),
-    _entry("DenseNet169", "densenet", "torch", 224, 14_307_880, "densenet169" + _T, "densenet",
-           "d699b8f76981ab1b30698df4c175e90b"),
-    _entry("DenseNet201", "densenet", "torch", 224, 20_242_984, "densenet201" + _T, "densenet",
-           "1ceb130c1ea1b78c3bf6114dbdfd8807"),
-    _entry("NASNetMobile", "nasnet", "tf", 224, 5_326_716, "nasnet_mobile.h5", "nasnet", "020fb642bf7360b370c678b08e0adf61",
-           remote="NASNet-mobile.h5"),
-    _entry("NASNetLarge", "nasnet", "tf", 331, 88_949_818, "nasnet_large.h5", "nasnet", "11577c9a518f0070763c2b964a382f17",
-           remote="NASNet-large.h5"),
+    _entry(
+        "DenseNet121", "densenet", "torch", 224, 8_062_504, "densenet121" + _T, "densenet", "9d60b8095a5708f2dcce2bca79d332c7"
+    ),
+    _entry(
+        "DenseNet169", "densenet", "torch", 224, 14_307_880, "densenet169" + _T, "densenet", "d699b8f76981ab1b30698df4c175e90b"
+    ),
+    _entry(
+        "DenseNet201", "densenet", "torch", 224, 20_242_984, "densenet201" + _T, "densenet", "1ceb130c1ea1b78c3bf6114dbdfd8807"
+    ),
+    _entry(
+        "NASNetMobile",
+        "nasnet",
+        "tf",
+        224,
+        5_326_716,
+        "nasnet_mobile.h5",
+        "nasnet",
+        "020fb642bf7360b370c678b08e0adf61",
+        remote="NASNet-mobile.h5",
+    ),
+    _entry(
+        "NASNetLarge",
+        "nasnet",
+        "tf",
+        331,
+        88_949_818,
+        "nasnet_large.h5",
+        "nasnet",
+        "11577c9a518f0070763c2b964a382f17",
+        remote="NASNet-large.h5",
+    ),
 )
 
 
@@ -266,14 +316,18 @@ def import_keras() -> Any:
     """
     backend = os.environ.get("KERAS_BACKEND", "").strip()
     if "keras" not in sys.modules and backend not in ("", "torch"):
-        raise ViewvoteError(f"KERAS_BACKEND={backend!r}: viewvote's Keras networks run on the torch backend; "
-                            "unset KERAS_BACKEND or set it to 'torch'")
+        raise ViewvoteError(
+            f"KERAS_BACKEND={backend!r}: viewvote's Keras networks run on the torch backend; "
+            "unset KERAS_BACKEND or set it to 'torch'"
+        )
     os.environ.setdefault("KERAS_BACKEND", "torch")
     keras = require("keras", "keras", "Keras networks")
     active = keras.backend.backend()
     if active != "torch":
-        raise ViewvoteError(f"keras was already imported with the {active!r} backend; viewvote's Keras networks "
-                            "need KERAS_BACKEND=torch set before keras is first imported")
+        raise ViewvoteError(
+            f"keras was already imported with the {active!r} backend; viewvote's Keras networks "
+            "need KERAS_BACKEND=torch set before keras is first imported"
+        )
     return keras
 
 
@@ -370,10 +424,18 @@ def _build(entry: KerasEntry, weights_path: str | None, *, random_weights: bool 
 def spec_of(entry: KerasEntry) -> NetworkSpec:
     """The registry entry of ``entry`` (extra ``'keras'``)."""
     return NetworkSpec(
-        name=entry.name, display_name=entry.application, source=f"keras.applications.{entry.module}",
-        preprocessing=spec_preprocessing(entry), classes=IMAGENET_1K, num_classes=1000, num_params=entry.num_params,
-        dataset="ImageNet-1k", weights=Weights(entry.weights.file_name, entry.weights), build=partial(_build, entry),
-        extra="keras")
+        name=entry.name,
+        display_name=entry.application,
+        source=f"keras.applications.{entry.module}",
+        preprocessing=spec_preprocessing(entry),
+        classes=IMAGENET_1K,
+        num_classes=1000,
+        num_params=entry.num_params,
+        dataset="ImageNet-1k",
+        weights=Weights(entry.weights.file_name, entry.weights),
+        build=partial(_build, entry),
+        extra="keras",
+    )
 
 
 register_networks(spec_of(entry) for entry in KERAS_NETWORKS)

@@ -53,8 +53,9 @@ class TimmEntry:
 TIMM_MODELS: dict[str, TimmEntry] = {
     "resnetv2_50x1_bit.goog_in21k": TimmEntry("BiT-M R50x1 (ImageNet-21k)", IMAGENET_21K, "ImageNet-21k", 68_256_659),
     "convnext_tiny.fb_in22k": TimmEntry("ConvNeXt-T (ImageNet-22k)", IMAGENET_22K, "ImageNet-22k", 44_615_857),
-    "convnext_tiny.fb_in22k_ft_in1k": TimmEntry("ConvNeXt-T (22k, fine-tuned 1k)", IMAGENET_1K,
-                                                "ImageNet-22k, fine-tuned on ImageNet-1k", 28_589_128),
+    "convnext_tiny.fb_in22k_ft_in1k": TimmEntry(
+        "ConvNeXt-T (22k, fine-tuned 1k)", IMAGENET_1K, "ImageNet-22k, fine-tuned on ImageNet-1k", 28_589_128
+    ),
     "deit_small_patch16_224.fb_in1k": TimmEntry("DeiT-S", IMAGENET_1K, "ImageNet-1k", 22_050_664),
 }
 
@@ -87,8 +88,13 @@ def preprocessing_of(cfg: dict[str, Any]) -> Preprocessing:
     if config.get("crop_mode", "center") != "center" or height != width:
         raise ViewvoteError(f"{cfg.get('architecture')}: only square centre crops are supported, got {config}")
     resize = math.floor(height / config["crop_pct"])
-    pre = Preprocessing(height, crop_pct=height / resize, interpolation=config["interpolation"],
-                        mean=tuple(config["mean"]), std=tuple(config["std"]))
+    pre = Preprocessing(
+        height,
+        crop_pct=height / resize,
+        interpolation=config["interpolation"],
+        mean=tuple(config["mean"]),
+        std=tuple(config["std"]),
+    )
     if pre.resize_size != resize:
         raise ViewvoteError(f"{cfg.get('architecture')}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
     return pre
@@ -129,9 +135,17 @@ def spec_of(name: str, entry: TimmEntry) -> NetworkSpec:
         raise ViewvoteError(f"{name}: {cfg['num_classes']} classes, but {entry.classes.name} has {len(entry.classes.labels)}")
     source = hub_source(name, cfg)
     return NetworkSpec(
-        name=name, display_name=entry.display_name, source="timm", preprocessing=preprocessing_of(cfg), classes=entry.classes,
-        num_classes=cfg["num_classes"], num_params=entry.num_params, dataset=entry.dataset,
-        weights=Weights(source.repo_id, source), build=partial(_build, name, source))
+        name=name,
+        display_name=entry.display_name,
+        source="timm",
+        preprocessing=preprocessing_of(cfg),
+        classes=entry.classes,
+        num_classes=cfg["num_classes"],
+        num_params=entry.num_params,
+        dataset=entry.dataset,
+        weights=Weights(source.repo_id, source),
+        build=partial(_build, name, source),
+    )
 
 
 if available("timm"):  # timm is a core dependency; without it these entries are just absent

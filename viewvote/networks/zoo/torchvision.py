@@ -77,8 +77,9 @@ def preprocessing_of(weights: Any) -> Preprocessing:
     transform = weights.transforms()
     (resize,), (crop,) = transform.resize_size, transform.crop_size
     interpolation = transform.interpolation.value
-    pre = Preprocessing(crop, crop_pct=crop / resize, interpolation=interpolation,
-                        mean=tuple(transform.mean), std=tuple(transform.std))
+    pre = Preprocessing(
+        crop, crop_pct=crop / resize, interpolation=interpolation, mean=tuple(transform.mean), std=tuple(transform.std)
+    )
     if pre.resize_size != resize:
         raise ViewvoteError(f"{weights}: resize {resize} is not reproduced by crop_pct {pre.crop_pct}")
     return pre
@@ -109,8 +110,7 @@ def build_architecture(name: str, weights: Any) -> Any:
     return get_model(name, weights=None, **kwargs)
 
 
-def _build(name: str, weights: Any, source: TorchHubWeights, weights_path: str | None, *,
-           random_weights: bool = False) -> Any:
+def _build(name: str, weights: Any, source: TorchHubWeights, weights_path: str | None, *, random_weights: bool = False) -> Any:
     """``NetworkSpec.build`` of a torchvision entry: the module in eval mode, with its weights unless random."""
     check_weights_options(weights_path, random_weights, name)
     path = None if random_weights else resolve_weights(source, weights_path)  # fail before building
@@ -128,9 +128,17 @@ def spec_of(name: str, display_name: str) -> NetworkSpec:
         raise ViewvoteError(f"{weights}: its categories are not the imagenet-1k label set")
     source = TorchHubWeights(network=name, url=weights.url)
     return NetworkSpec(
-        name=name, display_name=display_name, source="torchvision", preprocessing=preprocessing_of(weights),
-        classes=IMAGENET_1K, num_classes=len(weights.meta["categories"]), num_params=int(weights.meta["num_params"]),
-        dataset="ImageNet-1k", weights=Weights(source.file_name, source), build=partial(_build, name, weights, source))
+        name=name,
+        display_name=display_name,
+        source="torchvision",
+        preprocessing=preprocessing_of(weights),
+        classes=IMAGENET_1K,
+        num_classes=len(weights.meta["categories"]),
+        num_params=int(weights.meta["num_params"]),
+        dataset="ImageNet-1k",
+        weights=Weights(source.file_name, source),
+        build=partial(_build, name, weights, source),
+    )
 
 
 register_networks(spec_of(name, display_name) for name, display_name in TORCHVISION_MODELS.items())

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from viewvote.errors import SettingsError
 from viewvote.render.camera import crop_to_box, distance_for_fill, frustum, look_at, orthographic, perspective
 
 
@@ -46,7 +47,7 @@ def test_orthographic_matches_hand_derived_glortho():
 
 @pytest.mark.parametrize("bad", [(1, 1, 0, 1, 1, 2), (0, 1, 0, 1, 0, 2), (0, 1, 0, 1, 3, 2)])
 def test_frustum_rejects_degenerate_volumes(bad):
-    with pytest.raises(ValueError):
+    with pytest.raises(SettingsError):
         frustum(*bad)
 
 
@@ -68,7 +69,7 @@ def test_distance_for_fill_makes_the_sphere_tangent_to_the_fill_window():
     # the tangent cone's half angle asin(r/d) must project to fill * tan(fovy/2)
     assert math.tan(math.asin(r / d)) == pytest.approx(fill * math.tan(math.radians(fovy / 2)))
     assert distance_for_fill(r, 0.5, fovy) > d
-    with pytest.raises(ValueError):
+    with pytest.raises(SettingsError):
         distance_for_fill(r, 0.0, fovy)
 
 

@@ -33,6 +33,7 @@ from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
 from .reconstruct.settings import ReconstructSettings
 from .reconstruct.simulate import ScanSettings
 from .render import RenderSettings, contact_sheet, save_views, write_png
+from .report import build_html_report, report_sections, write_evaluation
 from .settings import (
     DEFAULT_BATCH_SIZE,
     DEFAULT_BOOTSTRAP,
@@ -302,8 +303,6 @@ def cmd_networks(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .report import write_evaluation  # matplotlib
-
     progress = _Progress(args.quiet)
     try:
         evaluation = evaluate_model(
@@ -357,9 +356,6 @@ def cmd_runs(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report.html import build_html_report  # matplotlib
-    from .report.sections import report_sections
-
     with ResultStore(args.store) as store:
         sections = []
         for run_id in args.runs:

@@ -32,6 +32,7 @@ import numpy as np
 
 from .._files import write_atomic, write_json_atomic
 from ..errors import ViewvoteError
+from ..evaluate.negatives import write_negative_folder
 from ..model.examples import EXAMPLES
 from ..model.model3d import Model3D, load_model, missing_textures
 from ..settings import UP_AXES
@@ -357,8 +358,6 @@ class Library:
 
     def bundled_negatives(self) -> NegativeSet:
         """The photos shipped inside installed packages, written to disk once."""
-        from ..evaluate.negatives import write_negative_folder
-
         entry = NegativeSet(BUNDLED_NEGATIVES, "Bundled photos", "bundled", self.negatives_dir / BUNDLED_NEGATIVES)
         with self._lock:
             if not entry.files():

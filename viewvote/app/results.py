@@ -32,6 +32,7 @@ from ..evaluate.table import to_csv
 from ..networks import get_network_spec, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
 from ..render import RenderSettings, encode_png
+from ..report import classification_sections, render_html, report_sections
 from ..settings import DEFAULT_STORE, ProgressCallback
 from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
@@ -327,9 +328,6 @@ class Results:
 
     def report_html(self, ref: dict[str, Any]) -> str:
         """The self-contained HTML report (:mod:`viewvote.report.html`)."""
-        from ..report.html import render_html
-        from ..report.sections import classification_sections, report_sections
-
         with self._store() as store:
             if ref["kind"] == "evaluation":
                 evaluation = load_evaluation(store, ref["id"], ref.get("n_boot"))

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..networks import get_network_spec, resolve_target
+from ..networks.registry import describe
 from ..render import Renderer, encode_png, render_views
 from ..settings import DEFAULT_IMAGE_SIZE
 from ..store import ResultStore
@@ -35,8 +36,6 @@ MAX_PREVIEW_SIZE = 512
 @lru_cache(maxsize=1)
 def network_table() -> tuple[dict[str, Any], ...]:
     """:func:`viewvote.networks.registry.describe` of every network (computed once: it imports every zoo)."""
-    from ..networks.registry import describe
-
     rows = describe()
     order = {"present": 0, "would download": 1}
     return tuple(sorted(rows, key=lambda r: (order.get(str(r["availability"]), 2), r["name"])))

@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import SettingsError
+
 
 def frustum(left: float, right: float, bottom: float, top: float, near: float, far: float) -> NDArray[np.float64]:
     """Perspective projection of ``glFrustum``.
@@ -34,9 +36,9 @@ def frustum(left: float, right: float, bottom: float, top: float, near: float, f
     (4, 4) float64
     """
     if not 0 < near < far:
-        raise ValueError(f"frustum needs 0 < near < far, got near={near}, far={far}")
+        raise SettingsError(f"frustum needs 0 < near < far, got near={near}, far={far}")
     if right == left or top == bottom:
-        raise ValueError("frustum needs left != right and bottom != top")
+        raise SettingsError("frustum needs left != right and bottom != top")
     m = np.zeros((4, 4))
     m[0, 0] = 2 * near / (right - left)
     m[0, 2] = (right + left) / (right - left)
@@ -66,7 +68,7 @@ def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> NDAr
     ``h = near * tan(fovy / 2)`` and ``w = aspect * h``.
     """
     if not 0 < fovy_deg < 180:
-        raise ValueError(f"field of view must be in (0, 180) degrees, got {fovy_deg}")
+        raise SettingsError(f"field of view must be in (0, 180) degrees, got {fovy_deg}")
     half_height = near * math.tan(math.radians(fovy_deg) / 2)
     half_width = aspect * half_height
     return frustum(-half_width, half_width, -half_height, half_height, near, far)
@@ -87,7 +89,7 @@ def orthographic(left: float, right: float, bottom: float, top: float, near: flo
     (4, 4) float64
     """
     if right == left or top == bottom or far == near:
-        raise ValueError("orthographic needs left != right, bottom != top and near != far")
+        raise SettingsError("orthographic needs left != right, bottom != top and near != far")
     m = np.eye(4)
     m[0, 0] = 2 / (right - left)
     m[1, 1] = 2 / (top - bottom)
@@ -118,7 +120,7 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike) -> NDArray[np.floa
     right = np.cross(forward, np.asarray(up, dtype=np.float64))
     norm = np.linalg.norm(right)
     if norm < 1e-12:
-        raise ValueError("look_at: the up vector is parallel to the viewing direction")
+        raise SettingsError("look_at: the up vector is parallel to the viewing direction")
     right /= norm
     true_up = np.cross(right, forward)
     m = np.eye(4)
@@ -144,7 +146,7 @@ def distance_for_fill(radius: float, fill: float, fovy_deg: float) -> float:
         Vertical field of view, degrees.
     """
     if not 0 < fill <= 1:
-        raise ValueError(f"fill fraction must be in (0, 1], got {fill}")
+        raise SettingsError(f"fill fraction must be in (0, 1], got {fill}")
     return radius / math.sin(math.atan(fill * math.tan(math.radians(fovy_deg) / 2)))
 
 

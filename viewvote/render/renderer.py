@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ..errors import RenderError, SettingsError
 from ..model.model3d import Model3D
+from ..model.pointcloud import point_spacing
 from ..settings import DEFAULT_IMAGE_SIZE, LIGHTS, PROJECTIONS, setting
 from ..views import View
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
@@ -304,8 +305,6 @@ class Renderer:
 
     def _upload_clouds(self, model: Model3D) -> list[tuple[Any, Any, bool, float]]:
         """One VAO per point cloud: (vao, vbo, has normals, median point spacing)."""
-        from ..model.pointcloud import point_spacing
-
         uploaded = []
         for cloud in model.clouds:
             n = len(cloud)
@@ -475,13 +474,8 @@ def render_views(
     For many views or large images prefer :meth:`Renderer.iter_batches`, which keeps memory
     bounded. A temporary :class:`Renderer` is created when none is given.
     """
-    own = renderer is None
-    renderer = renderer or Renderer()
-    try:
-        batches = list(renderer.iter_batches(model, views, settings, batch_size=max(1, len(views)), depth=depth, mask=mask))
-    finally:
-        if own:
-            renderer.release()
+    with borrowed_renderer(renderer) as gl:
+        batches = list(gl.iter_batches(model, views, settings, batch_size=max(1, len(views)), depth=depth, mask=mask))
     if not batches:
         size = (settings or RenderSettings()).size or DEFAULT_IMAGE_SIZE
         return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))

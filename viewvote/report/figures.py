@@ -21,14 +21,9 @@ import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TypedDict, Unpack
+from typing import TYPE_CHECKING, TypedDict, Unpack
 
 import numpy as np
-from matplotlib import colormaps
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.ticker import PercentFormatter
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageOps
 
@@ -37,6 +32,10 @@ from ..classify import Predictions
 from ..errors import SettingsError
 from ..evaluate.sweep import BestThreshold, ThresholdSweep, best_threshold
 from ..render import contact_sheet
+
+if TYPE_CHECKING:  # matplotlib itself is imported where a figure is drawn: importing viewvote stays light
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 _DPI = 150
 _MAX_AZIMUTH_TICKS = 12
@@ -52,6 +51,9 @@ class _Display(ABC):
 
     def _axes(self, ax: Axes | None, figsize: tuple[float, float] = (6.0, 4.0)) -> Axes:
         """Use ``ax`` or a new figure's single axes; set ``figure_`` and ``ax_``."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
         if ax is None:
             figure = Figure(figsize=figsize, layout="constrained")
             FigureCanvasAgg(figure)
@@ -86,6 +88,8 @@ class _Display(ABC):
 
 def _threshold_axes(ax: Axes, thresholds: NDArray[np.float64], ylabel: str, name: str) -> None:
     """Limits, labels and grid shared by the curves against the threshold."""
+    from matplotlib.ticker import PercentFormatter
+
     ax.set_xlim(0.0, max(1.0, float(thresholds.max())))
     ax.set_ylim(0.0, 1.02)
     ax.yaxis.set_major_formatter(PercentFormatter(xmax=1.0))
@@ -326,6 +330,8 @@ class ViewSphereHeatmap(_Display):
 
     def plot(self, ax: Axes | None = None) -> ViewSphereHeatmap:
         """Draw into ``ax`` (default: a new figure); returns self."""
+        from matplotlib import colormaps
+
         ax = self._axes(ax, figsize=(10.0, 3.0))
         cmap = colormaps[self.cmap].with_extremes(bad="0.85")
         self.image_ = ax.imshow(

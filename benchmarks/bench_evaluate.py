@@ -10,19 +10,18 @@ Needs the test extra (the mug and the duck): ``pip install -e '.[test]'``.
 
 from __future__ import annotations
 
+import importlib.util
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import importlib.util
-
 from viewvote import Renderer
 from viewvote.evaluate import NegativeModel, evaluate_model, write_negative_folder
+from viewvote.settings import use_passive_openmp
 from viewvote.store import ResultStore
+
+use_passive_openmp()  # before torch is imported (the networks import it when first loaded)
 
 RESULTS = Path(__file__).parent / "results"
 NETWORKS = ["efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]

@@ -39,11 +39,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import numpy as np
-import torch
 
+from viewvote import settings
 from viewvote.networks import (
     IMAGENET_1K,
     NetworkSpec,
@@ -53,10 +51,13 @@ from viewvote.networks import (
     runtimes,
 )
 
+settings.use_passive_openmp()  # before torch is imported (viewvote.networks does not import it)
+
+import torch  # noqa: E402  (after the OpenMP wait policy is set)
+
 RESULTS = Path(__file__).parent / "results"
-RUNTIMES = ("torch", "onnx", "openvino", "openvino-bf16")
+RUNTIMES = tuple(r for r in settings.RUNTIMES if r != "auto")
 BATCHES = (1, 8, 32)
-IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
 
 
 @dataclass(frozen=True)
@@ -84,9 +85,8 @@ def torchvision_spec(name: str, size: int, crop_pct: float = 0.875) -> NetworkSp
         name=f"bench_{name}",
         display_name=name,
         source="torchvision (random weights)",
-        preprocessing=Preprocessing(size, crop_pct, "bilinear", IMAGENET_MEAN, IMAGENET_STD),
+        preprocessing=Preprocessing(size, crop_pct, "bilinear"),
         classes=IMAGENET_1K,
-        num_classes=1000,
         num_params=0,
         dataset="none",
         weights=Weights("random-seed0"),

@@ -14,11 +14,11 @@ import platform
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-
 from viewvote import Renderer, RenderSettings, ViewSphere, classify_model, get_network, load_model
 from viewvote.model.examples import get_example
+from viewvote.settings import use_passive_openmp
+
+use_passive_openmp()  # before torch is imported (the networks import it when first loaded)
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -21,8 +21,6 @@ import platform
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import numpy as np
 import trimesh
 from incomplete_scans import format_incomplete, incomplete_scan_experiment
@@ -34,6 +32,9 @@ from viewvote.model.pointcloud import PointCloud
 from viewvote.reconstruct import ReconstructSettings, ScanSettings, reconstruct_scans, simulate_scans
 from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
 from viewvote.reconstruct.scans import transform_points
+from viewvote.settings import DEFAULT_NETWORK, use_passive_openmp
+
+use_passive_openmp()  # before torch is imported (the networks import it when first loaded)
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -62,7 +63,7 @@ def bench_reconstruction(path: Path, renderer: Renderer, size: int) -> list[dict
         simulate_s = time.perf_counter() - t
         options = ReconstructSettings(turntable_step_deg=settings.step if known else None)
         if calibrated:
-            options = options.with_changes(table_axis=scans.table_axis, table_point=scans.table_point)
+            options = options.with_changes(**scans.calibration())
         t = time.perf_counter()
         result = reconstruct_scans(list(scans), options)
         seconds = time.perf_counter() - t
@@ -159,7 +160,7 @@ def main() -> None:
             result = incomplete_scan_experiment(
                 path,
                 "coffee mug, cup",
-                network=get_network("efficientnet_lite0"),
+                network=get_network(DEFAULT_NETWORK),
                 renderer=renderer,
                 scan=ScanSettings(size=args.size, noise=0.0005, seed=1),
                 views=sphere,

@@ -23,7 +23,7 @@ from viewvote.model.model3d import Model3D
 from viewvote.networks import Network
 from viewvote.reconstruct import ReconstructSettings, ScanSettings, mesh_to_model, reconstruct_scans, simulate_scans
 from viewvote.render.renderer import borrowed_renderer
-from viewvote.settings import DEFAULT_NETWORK
+from viewvote.settings import DEFAULT_NETWORK, DEFAULT_UP
 
 
 def _reconstruct_variants(
@@ -42,7 +42,7 @@ def _reconstruct_variants(
         scan_set = simulate_scans(model, settings, renderer=renderer)
         chosen = reconstruct.with_changes(turntable_step_deg=settings.step)
         if use_calibration:
-            chosen = chosen.with_changes(table_axis=scan_set.table_axis, table_point=scan_set.table_point)
+            chosen = chosen.with_changes(**scan_set.calibration())
         result = reconstruct_scans(list(scan_set), chosen)
         models[variant] = mesh_to_model(result.mesh, f"{name} ({variant})")
         recon[variant] = {
@@ -60,7 +60,7 @@ def incomplete_scan_experiment(
     target: str | Sequence[str],
     *,
     network: Network | str = DEFAULT_NETWORK,
-    up: str = "z",
+    up: str = DEFAULT_UP,
     scan: ScanSettings | None = None,
     cut_fraction: float = 0.5,
     views: ViewSphere | None = None,

@@ -7,14 +7,16 @@ import os
 from collections.abc import Generator
 from pathlib import Path
 
-# torch's OpenMP threads spin-wait by default, which made inference up to 20x slower on a busy
-# machine; the CLI sets this for its own process, a library user (here: pytest) sets it itself.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import numpy as np
 import pytest
 
 from viewvote.model.examples import get_example
+from viewvote.settings import use_passive_openmp
+
+# torch's OpenMP threads spin-wait by default, which made inference up to 20x slower on a busy
+# machine; the CLI sets this for its own process, a library user (here: pytest) sets it itself
+# before anything imports torch (importing viewvote does not).
+use_passive_openmp()
 
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 """Under CI=true every optional extra is installed (the [test] extra), so a skip is a broken install."""

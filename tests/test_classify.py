@@ -9,8 +9,13 @@ def test_classify_batches_keeps_view_angles(renderer, lite0, frypan):
     views = ViewSphere(azimuth_step=90).views()  # 4 x 7 = 28
     batches = renderer.iter_batches(frypan, views, RenderSettings(size=224), batch_size=10)
     seen = []
-    preds = classify_batches(lite0, batches, batch_size=8, on_batch=seen.append)
+    classified = []
+    preds = classify_batches(
+        lite0, batches, batch_size=8, on_batch=seen.append, on_classified=lambda b, p: classified.append((len(b), p))
+    )
     assert preds.probabilities.shape == (28, 1000) and sum(seen) == 28
+    assert [n for n, _ in classified] == [10, 10, 8]  # once per render batch, with its scores
+    np.testing.assert_array_equal(np.concatenate([p for _, p in classified]), preds.probabilities)
     np.testing.assert_array_equal(preds.polar, [v.polar for v in views])
     np.testing.assert_array_equal(preds.azimuth_index, [v.azimuth_index for v in views])
     side = preds.polar == 60

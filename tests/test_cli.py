@@ -108,7 +108,7 @@ def test_networks_lists_the_registry():
 
 
 def test_evaluate_runs_and_report(mug_path, tmp_path):
-    from viewvote.evaluate.negatives import write_negative_folder
+    from viewvote.negatives import write_negative_folder
 
     negatives = write_negative_folder(tmp_path / "negatives")
     (negatives / "broken.jpg").write_bytes(b"\xff\xd8\xff truncated")

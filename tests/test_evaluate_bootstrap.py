@@ -157,6 +157,7 @@ def test_interval_contains_point_estimate() -> None:
     assert result.threshold == best.threshold
     assert result.block_size == 5 and result.n_azimuth == 60
     assert result.n_valid == 1000 == result.n_boot
+    assert bootstrap_interval(pos, neg, az, n_boot=1000, seed=0, best=best) == result  # the known best: the same
 
 
 def test_interval_to_dict_is_the_stored_json() -> None:

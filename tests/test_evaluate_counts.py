@@ -8,7 +8,7 @@ from score_data import DATASETS, sk_counts
 from sklearn.metrics import balanced_accuracy_score
 
 from viewvote.errors import SettingsError
-from viewvote.evaluate.counts import RATES, Counts, balanced_accuracy, confusion_at
+from viewvote.evaluate.counts import Counts, balanced_accuracy, confusion_at
 from viewvote.evaluate.metrics import pr_auc, roc_auc, summarize
 from viewvote.evaluate.sweep import sweep_exact, sweep_grid
 
@@ -56,9 +56,7 @@ def test_counts_rates() -> None:
 
 def test_rates_are_the_quotients_of_counts() -> None:
     c = Counts(tp=3, fn=1, tn=5, fp=3)
-    for name, (numerator, denominator) in RATES.items():
-        assert getattr(c, name) == getattr(c, numerator) / getattr(c, denominator)
-    assert (c.accuracy, c.tpr, c.fnr, c.tnr, c.fpr) == (8 / 12, 0.75, 0.25, 5 / 8, 3 / 8)
+    assert (c.accuracy, c.tpr, c.fnr, c.tnr, c.fpr) == (8 / 12, 3 / 4, 1 / 4, 5 / 8, 3 / 8)
     assert "Eq. 4" in (Counts.tpr.__doc__ or "")
 
 

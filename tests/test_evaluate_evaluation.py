@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from viewvote import RenderSettings, UnknownNameError, ViewSphere, ViewvoteError, classify_model
-from viewvote.errors import ImageDecodeError
+from viewvote.errors import ImageDecodeError, ModelLoadError
 from viewvote.evaluate.evaluation import NegativeModel, evaluate_model, evaluation_from_store
-from viewvote.evaluate.negatives import write_negative_folder
+from viewvote.negatives import write_negative_folder
 from viewvote.report import write_evaluation
 from viewvote.store import ResultStore, UnknownRunError
 
@@ -131,6 +131,19 @@ def test_bad_inputs(evaluated, mug_path, tmp_path, photo_folder):
         evaluate_model(mug_path, "coffee mug", views=SPHERE, store=store)
     with pytest.raises(UnknownRunError, match="unknown run id"):
         evaluation_from_store(store, "0000deadbeef")
+    before = store.counters()
+    with pytest.raises(ModelLoadError, match="no such file"):  # before the mug's views are rendered or read
+        evaluate_model(mug_path, "coffee mug", negative_models=[str(tmp_path / "gone.obj")], views=SPHERE, store=store)
+    assert store.counters() == before
+
+
+def test_negative_models_parse_their_up_axis():
+    assert NegativeModel.parse("duck.obj@y") == NegativeModel("duck.obj", "y")
+    assert NegativeModel.parse("a@b.obj@-z") == NegativeModel("a@b.obj", "-z")
+    assert NegativeModel.parse("duck.obj") == NegativeModel("duck.obj")
+    assert NegativeModel.parse("@y") == NegativeModel("@y")
+    with pytest.raises(ViewvoteError, match="unknown up axis"):
+        NegativeModel("duck.obj", "w")
 
 
 def test_classify_and_evaluate_share_the_stored_views(mug_path, lite0, photo_folder, renderer, tmp_path):

@@ -15,18 +15,12 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from viewvote import UnknownNameError, list_networks
+from viewvote import UnknownNameError
 from viewvote._extras import available
-from viewvote.networks import get_network_spec, imagenet_1k_labels, wordnet
-from viewvote.networks.labels import (
-    LABEL_SETS,
-    describe_target,
-    imagenet_1k_wnids,
-    label_set_of,
-    resolve_target,
-    unique_labels,
-)
-from viewvote.networks.zoo.clip import normalise_labels
+from viewvote.networks import IMAGENET_1K, get_network_spec, imagenet_1k_labels, resolve_target, wordnet
+from viewvote.networks import labels as label_rules
+from viewvote.networks.labels import base_label, describe_target, imagenet_1k_wnids, label_set_of, unique_labels
+from viewvote.networks.registry import label_sets
 
 if TYPE_CHECKING:
     from nltk.corpus.reader.wordnet import Synset
@@ -48,12 +42,20 @@ def classes(target, labels, **kwargs) -> set[str]:
 
 def test_wnids_are_in_torchvision_index_order(labels):
     wnids = imagenet_1k_wnids()
-    assert len(wnids) == len(set(wnids)) == 1000 and LABEL_SETS["imagenet-1k"].wnids() == wnids
+    assert len(wnids) == len(set(wnids)) == 1000 and IMAGENET_1K.wnids is not None and IMAGENET_1K.wnids() == wnids
     assert wnids[0] == "n01440764" and wnids[labels.index("coffee mug")] == "n03063599"
     assert all(wordnet.synset_of_wnid(w) is not None for w in wnids)  # all are WordNet 3.0 noun synsets
     assert wordnet.synset_of_wnid(wnids[labels.index("ice bear")]).name() == "ice_bear.n.01"
     assert wordnet.synset_of_wnid(wnids[labels.index("golden retriever")]).name() == "golden_retriever.n.01"
-    assert label_set_of(labels) == "imagenet-1k" and label_set_of(["cup", "bottle"]) is None
+    known = label_sets().values()
+    assert label_set_of(labels, known) is IMAGENET_1K and label_set_of(["cup", "bottle"], known) is None
+
+
+def test_the_label_functions_match_exactly_without_a_label_set(labels):
+    assert label_rules.resolve_target("dog", labels, IMAGENET_1K) == resolve_target("dog", labels)  # found by its labels
+    with pytest.raises(UnknownNameError):
+        label_rules.resolve_target("dog", labels)  # no label set: no WNIDs, exact class names only
+    assert label_rules.resolve_target("cup", labels) == [labels.index("cup")]
 
 
 def test_reads_the_debian_database_with_nltk(labels):
@@ -70,7 +72,7 @@ def test_reads_the_debian_database_with_nltk(labels):
 
 
 def test_apple_is_granny_smith(labels):
-    d = describe_target("apple", labels)
+    d = describe_target("apple", labels, IMAGENET_1K)
     assert d["classes"] == ["Granny Smith"] and d["label_set"] == "imagenet-1k"
     assert d["matches"][0]["how"] == "hyponym" and d["matches"][0]["via"].startswith("apple.n.01")
 
@@ -106,7 +108,7 @@ def test_wnid_targets(labels):
     mug, cup = labels.index("coffee mug"), labels.index("cup")
     assert resolve_target("n03063599", labels) == resolve_target("N03063599 ", labels) == [mug]
     assert resolve_target("n03063599, n07930864", labels) == sorted([mug, cup])
-    assert describe_target(["n03063599"], labels)["matches"][0]["how"] == "wnid"
+    assert describe_target(["n03063599"], labels, IMAGENET_1K)["matches"][0]["how"] == "wnid"
 
 
 def test_several_targets_mix_kinds(labels):
@@ -139,7 +141,7 @@ def test_unknown_names_suggest_classes_and_wordnet_words(labels):
 
 
 def test_describe_target_says_how_each_class_matched(labels):
-    d = describe_target("bear, cup, polar bear", labels)
+    d = describe_target("bear, cup, polar bear", labels, IMAGENET_1K)
     assert d["target"] == "bear, cup, polar bear" and set(d["classes"]) == BEARS | {"cup"}
     assert d["indices"] == resolve_target("bear, cup, polar bear", labels)
     how = {(m["name"], m["label"]): m["how"] for m in d["matches"]}
@@ -151,7 +153,7 @@ def test_describe_target_says_how_each_class_matched(labels):
 
 def test_without_wordnet_exact_names_still_work(labels, tmp_path, monkeypatch):
     monkeypatch.setenv("WNSEARCHDIR", str(tmp_path))  # a folder without the database
-    assert not wordnet.wordnet_available()
+    assert wordnet.missing_reason() is not None
     assert resolve_target("coffee mug, cup", labels) == sorted([labels.index("coffee mug"), labels.index("cup")])
     assert resolve_target("n03063599", labels) == [labels.index("coffee mug")]  # class WNIDs need no WordNet
     with pytest.raises(wordnet.WordNetUnavailableError, match="apt-get install wordnet-base") as info:
@@ -203,19 +205,18 @@ def misnamed(labels: Sequence[str], index: Sequence[Synset]) -> list[tuple[int, 
     """
     bad = []
     for i, (label, synset) in enumerate(zip(labels, index, strict=True)):
-        name = " ".join(re.sub(r" \[\d+\]$", "", label).replace("_", " ").split()).lower()
+        name = " ".join(base_label(label).replace("_", " ").split()).lower()
         lemmas = {lemma.lower() for lemma in wordnet.lemma_names(synset)}
         if not any(name == lemma or name.startswith(lemma + " ") for lemma in lemmas):
             bad.append((i, label, synset.name()))
     return bad
 
 
-def test_imagenet_1k_outputs_line_up_with_the_sorted_ilsvrc_synsets(labels):
+def test_imagenet_1k_labels_are_the_sorted_ilsvrc_synsets(labels):
     index = ilsvrc_class_index()
     assert [wordnet.wnid_of(s) for s in index] == list(imagenet_1k_wnids())  # viewvote's WNIDs (timm), index by index
-    specs = [get_network_spec(name) for name in list_networks()]
-    imagenet = [s for s in specs if s.label_set == "imagenet-1k"]
-    families = {
+    assert misnamed(labels, index) == []  # torchvision's names, index by index
+    families = (  # one network of each family with ImageNet-1k outputs: all share the one label set
         "keras_resnet50",
         "keras_nasnetlarge",
         "clip_vit_b32",
@@ -223,10 +224,7 @@ def test_imagenet_1k_outputs_line_up_with_the_sorted_ilsvrc_synsets(labels):
         "inception_v3",
         "efficientnet_lite0",
         "deit_small_patch16_224.fb_in1k",
-    }
-    assert families <= {s.name for s in imagenet}
-    for spec in imagenet:
-        assert misnamed(spec.labels, index) == [], spec.name
-    assert misnamed(normalise_labels(None), index) == []  # what a CLIP network prompts without labels of its own
+    )
+    assert all(get_network_spec(name).classes is IMAGENET_1K for name in families)
     shifted = [*labels[1:], labels[0]]
     assert len(misnamed(shifted, index)) > 990  # an index off by one is caught

@@ -6,6 +6,14 @@ import numpy as np
 import pytest
 
 from viewvote import ClassificationResult, RenderSettings, UnknownNameError, ViewSphere, classify_model
+from viewvote.model import model3d
+from viewvote.model.pointcloud import DEFAULT_MAX_POINTS
+from viewvote.networks import get_network_spec
+from viewvote.networks.registry import weights_id_for
+from viewvote.pipeline import ModelSource, ViewClassifier
+from viewvote.pipeline import classifier as classifier_module
+from viewvote.pipeline.classifier import views_key
+from viewvote.render.images import view_filename
 from viewvote.store import ResultStore
 
 
@@ -86,12 +94,16 @@ def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_p
         thumbs = store.get_thumbnails(first.run.cache_key)
         assert thumbs is not None and thumbs.shape == (28, 112, 112, 3)
 
-        rendered = []
+        rendered, loaded = [], []
+        load_model = classifier_module.load_model
+        monkeypatch.setattr(classifier_module, "load_model", lambda *a, **k: loaded.append(a) or load_model(*a, **k))
         second = classify_model(
             mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, on_render=rendered.append
         )
         assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 1}
         assert rendered == [] and second.run == first.run  # read back: no GL context, no rendering
+        assert loaded == []  # nor is the mesh loaded: the model summary comes from the stored run
+        monkeypatch.setattr(classifier_module, "load_model", load_model)
         np.testing.assert_array_equal(second.predictions.probabilities, first.predictions.probabilities)
         np.testing.assert_array_equal(second.predictions.polar, first.predictions.polar)
         assert second.to_dict()["model"] == first.to_dict()["model"]
@@ -111,3 +123,48 @@ def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_p
     plain = classify_model(mug_path, lite0, sphere, settings, renderer=renderer)  # no store: nothing written
     assert plain.run is None and list((tmp_path / "empty").iterdir()) == []
     np.testing.assert_allclose(plain.predictions.probabilities, first.predictions.probabilities, atol=1e-6)
+
+
+def test_saved_views_are_written_on_a_miss_and_on_a_store_hit(mug_path, lite0, renderer, tmp_path):
+    sphere, settings = ViewSphere(azimuth_step=120), RenderSettings(size=64)  # 3 x 7 = 21 views
+    names = {view_filename(v) for v in sphere.views()}
+    with ResultStore(tmp_path / "viewvote.db") as store:
+        for out, hits in ((tmp_path / "miss", 0), (tmp_path / "hit", 1)):
+            classify_model(mug_path, lite0, sphere, settings, out_dir=out, save_views=True, store=store, renderer=renderer)
+            assert store.counters()["cache_hits"] == hits and store.counters()["renders"] == 1
+            written = list((out / "views").glob("*.png"))
+            assert len(written) == 21 and {p.name for p in written} == names
+
+
+def test_a_store_miss_hashes_the_model_files_once(mug_path, lite0, renderer, tmp_path, monkeypatch):
+    hashed = []
+    file_hash = model3d._file_hash
+    monkeypatch.setattr(model3d, "_file_hash", lambda paths: hashed.append(paths) or file_hash(paths))
+    with ResultStore(tmp_path / "viewvote.db") as store:
+        result = classify_model(mug_path, lite0, ViewSphere(azimuth_step=180, polar_step=90), store=store, renderer=renderer)
+    assert len(hashed) == 1 and result.model["sha256"] == model3d.model_sha256(mug_path)
+
+
+def test_max_points_enters_the_views_key_only_when_not_the_default(mug_path):
+    sphere, settings = ViewSphere(), RenderSettings(size=224)
+    default, default_settings = views_key(ModelSource(mug_path), sphere, settings, "efficientnet_lite0", "w")
+    same, _ = views_key(ModelSource(mug_path, max_points=DEFAULT_MAX_POINTS), sphere, settings, "efficientnet_lite0", "w")
+    fewer, fewer_settings = views_key(ModelSource(mug_path, max_points=1000), sphere, settings, "efficientnet_lite0", "w")
+    assert "max_points" not in default_settings and same == default
+    assert fewer_settings["max_points"] == 1000 and fewer != default
+
+
+def test_weights_ids_of_names_are_those_of_the_built_networks(lite0, tmp_path, monkeypatch):
+    classifier = ViewClassifier()
+    assert classifier.weights_id("efficientnet_lite0") == lite0.weights_id == get_network_spec("efficientnet_lite0").weights_id
+    spec = get_network_spec("efficientnet_lite0")
+    assert ViewClassifier(runtime="openvino-bf16").weights_id(spec.name) == weights_id_for(spec, None, "openvino-bf16")
+    assert weights_id_for(spec, None, "openvino-bf16") == f"{spec.weights_id}@openvino-bf16"
+    weights = tmp_path / "w.pth"
+    weights.write_bytes(b"weights")
+    reads = []
+    rule = classifier_module.weights_id_for
+    monkeypatch.setattr(classifier_module, "weights_id_for", lambda *a, **k: reads.append(a) or rule(*a, **k))
+    with_file = ViewClassifier(weights={spec.name: weights})
+    first, second = with_file.weights_id(spec.name), with_file.weights_id(spec.name)
+    assert first == second and first.startswith("file:w.pth:") and len(reads) == 1  # hashed once per name

@@ -241,7 +241,7 @@ def test_files_in_files_out_and_both_surface_methods(pan_small, frypan_path, tmp
     assert model.n_faces == report.mesh["faces"] and model.parts[0].vertex_colors is not None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pan.ply", "report.json", "scans"]  # no temporary files left
     mesh, bp_report = reconstruct(
-        list(pan_small), turntable_step_deg=45.0, method="ball-pivoting", output=tmp_path / "pan_bp.obj"
+        list(pan_small), ReconstructSettings(turntable_step_deg=45.0, method="ball-pivoting"), output=tmp_path / "pan_bp.obj"
     )
     assert bp_report.mesh["method"] == "ball-pivoting" and len(mesh.faces) > 1000
     obj = load_model(tmp_path / "pan_bp.obj")
@@ -313,8 +313,10 @@ def test_huge_scans_are_voxel_downsampled_with_a_note(pan_small):
     big = scans[2]
     dense = np.repeat(big.points, 12, axis=0) + rng.normal(0, 0.0002, (len(big) * 12, 3))
     scans[2] = Scan(dense, np.repeat(big.colors, 12, axis=0), big.name)
-    with pytest.warns(ReconstructionNoteWarning, match="voxel-downsampled"):
+    with pytest.warns(ReconstructionNoteWarning, match="voxel-downsampled") as caught:
         result = reconstruct_scans(scans, ReconstructSettings(turntable_step_deg=45.0, max_points_per_scan=20_000))
+    notes = [w for w in caught if issubclass(w.category, ReconstructionNoteWarning)]
+    assert [w.filename for w in notes] == [__file__]  # the warning names the caller's line
     row = result.report.scans[2]
     assert row["points"] == len(dense) and row["used"] <= 20_000
     assert any("max_points_per_scan=20000" in n for n in result.report.notes)
@@ -332,19 +334,35 @@ def test_missing_open3d_gives_one_line_error(monkeypatch, mug_set, tmp_path):
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"method": "marching-cubes"}, "unknown surface method"),
-        ({"orient": "north"}, "unknown normal orientation"),
-        ({"max_points_per_scan": 10}, "at least 100"),
+        ({"method": "marching-cubes"}, "ReconstructSettings.method must be one of poisson, ball-pivoting, got 'marching-cubes'"),
+        ({"orient": "north"}, "ReconstructSettings.orient must be one of cameras, tangent-plane"),
+        ({"max_points_per_scan": 10}, "ReconstructSettings.max_points_per_scan must be >= 100, got 10"),
+        ({"min_fitness": 5}, "ReconstructSettings.min_fitness must be <= 1, got 5"),
+        ({"poisson_depth": 40}, "ReconstructSettings.poisson_depth must be <= 12, got 40"),
+        ({"consistency_radius": -1}, "ReconstructSettings.consistency_radius must be > 0, got -1"),
+        ({"density_quantile": 1.0}, "ReconstructSettings.density_quantile must be < 1, got 1.0"),
+        ({"prior_tolerance_deg": 0.0}, "ReconstructSettings.prior_tolerance_deg must be > 0"),
+        ({"fuse_voxel": 0.0}, "ReconstructSettings.fuse_voxel must be > 0"),
         ({"turntable_step_deg": 24.0, "table_angles_deg": [0, 24]}, "not both"),
         ({"turntable_step_deg": 360.0}, "within \\(0, 360\\)"),
         ({"table_axis": (0, 0, 1)}, "both table_axis and table_point"),
         ({"table_axis": (0, 0), "table_point": (0, 0, 0)}, "3 finite numbers"),
-        ({"voxel_size": -0.001}, "positive"),
+        ({"voxel_size": -0.001}, "ReconstructSettings.voxel_size must be > 0, got -0.001"),
     ],
 )
 def test_settings_refuse_bad_values(options, message):
     with pytest.raises(SettingsError, match=message):
         ReconstructSettings(**options)
+
+
+def test_reconstruction_refuses_settings_of_another_type(tmp_path):
+    step = json.loads("24.0")  # the old API's positional step, as a caller without type checks passes it
+    for call in (reconstruct_scans, reconstruct):
+        with pytest.raises(SettingsError, match=r"settings must be a ReconstructSettings, got float 24\.0"):
+            call([], step)
+    with pytest.raises(SettingsError, match="got float"):
+        reconstruct_files([], tmp_path / "out.ply", step)
+    assert not list(tmp_path.iterdir())
 
 
 def test_settings_turn_sequences_into_tuples_and_know_the_angles():
@@ -358,7 +376,6 @@ def test_settings_turn_sequences_into_tuples_and_know_the_angles():
     assert settings.with_changes(method="ball-pivoting").method == "ball-pivoting"
     with pytest.raises(SettingsError, match="unknown ReconstructSettings field"):
         settings.with_changes(depth=9)
-    json.dumps(settings.to_dict())
 
 
 # ----------------------------------------------------------------------------- pure geometry and filters

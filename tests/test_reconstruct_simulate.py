@@ -171,6 +171,10 @@ def test_bad_settings_and_files_fail_with_one_line_errors(mug, tmp_path):
     ):
         with pytest.raises(SettingsError):
             ScanSettings(**bad)
+    with pytest.raises(SettingsError, match=r"^ScanSettings\.n_scans must be >= 1, got 0$"):
+        ScanSettings(n_scans=0)
+    with pytest.raises(SettingsError, match=r"^ScanSettings\.up must be one of x, y, z, -x, -y, -z, got 'w'$"):
+        ScanSettings(up="w")
     with pytest.raises(SettingsError, match="no scans"):
         write_scans([], tmp_path / "none")
     with pytest.raises(SettingsError, match="unique"):

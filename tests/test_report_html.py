@@ -161,13 +161,13 @@ def test_table_html() -> None:
 
 def test_written_atomically(tmp_path: Path, figure_file: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     calls = []
-    real = report.write_atomic
+    real = report.write_bytes_atomic
 
-    def spy(path, write):
+    def spy(path, data):
         calls.append(Path(path))
-        real(path, write)
+        real(path, data)
 
-    monkeypatch.setattr(report, "write_atomic", spy)
+    monkeypatch.setattr(report, "write_bytes_atomic", spy)
     out = tmp_path / "site" / "report.html"
     assert build_html_report(sections(figure_file), out) == out
     assert calls == [out]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,8 @@ from PIL import Image
 from viewvote.classify import Predictions
 from viewvote.evaluate.evaluation import Evaluation, ImageSet, evaluate_network
 from viewvote.evaluate.table import comparison_table
-from viewvote.networks import get_network_spec
+from viewvote.networks import display_name, get_network_spec
+from viewvote.pipeline import ClassificationResult
 from viewvote.report import ReportSection, classification_sections, figures_of, render_html, report_sections, write_evaluation
 from viewvote.store import RunRecord
 
@@ -106,6 +108,12 @@ def test_report_sections_of_an_evaluation(evaluation: Evaluation) -> None:
     table, network = report_sections(evaluation)
     assert table.title == "Evaluation ev1"
     assert "Most successful network: efficientnet_lite0" in table.text and "bad.jpg" in table.text
+    assert "Intervals: 95 % bootstrap" in table.text  # the intervals' own confidence
+    (e,) = evaluation.networks
+    assert e.interval is not None
+    narrower = replace(evaluation, networks=[replace(e, interval=replace(e.interval, confidence=0.9))])
+    assert "Intervals: 90 % bootstrap" in report_sections(narrower)[0].text
+    assert "Intervals" not in report_sections(replace(evaluation, networks=[replace(e, interval=None)]))[0].text
     assert list(table.rows) == [r.to_dict() for r in evaluation.table]
     assert table.rows[0]["overall_success_pct"] == pytest.approx(100 * evaluation.table[0].overall_success)
     assert network.title == "EfficientNet-Lite0 (efficientnet_lite0)"
@@ -156,11 +164,9 @@ def test_classification_sections(evaluation: Evaluation) -> None:
     (section,) = classification_sections([views], "coffee mug", names=lambda path: f"<{path}>")
     assert isinstance(section, ReportSection)
     assert section.title == "EfficientNet-Lite0 (efficientnet_lite0)"
-    lines = section.text.splitlines()
-    assert lines[:2] == ["Model: <mug.obj>", f"{N_AZ * N_POLAR} views"]
-    hit = np.mean(np.asarray(views.predictions.top1_labels()) == "coffee mug")
-    mean = float(views.predictions.probabilities[:, views.predictions.labels.index("coffee mug")].mean())
-    assert lines[3] == f"Target 'coffee mug': top-1 in {100 * hit:.1f}% of views, mean score {mean:.3f}"
+    result = ClassificationResult.from_predictions(views.predictions, "coffee mug")
+    assert section.text == "Model: <mug.obj>\n" + result.summary()
+    assert result.target is not None and result.target.text() in section.text.splitlines()
     votes = {row["label"]: row["views"] for row in section.rows}
     assert sum(votes.values()) == N_AZ * N_POLAR and set(votes) <= {"coffee mug", "wok"}
     ((caption, sheet),) = section.images
@@ -169,5 +175,7 @@ def test_classification_sections(evaluation: Evaluation) -> None:
     assert _png_size(sheet) == (columns * THUMB, int(np.ceil(N_AZ * N_POLAR / columns)) * THUMB)
     assert base64.b64encode(sheet).decode() in render_html([section])
 
+    assert display_name("no-longer-registered") == "no-longer-registered"
     (untargeted,) = classification_sections([views], None)
-    assert len(untargeted.text.splitlines()) == 3 and untargeted.text.startswith("Model: mug.obj")
+    assert untargeted.text == "Model: mug.obj\n" + ClassificationResult.from_predictions(views.predictions).summary()
+    assert "target" not in untargeted.text

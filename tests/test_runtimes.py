@@ -19,7 +19,7 @@ import torch
 import viewvote
 import viewvote.model.examples
 from viewvote import SettingsError, get_network
-from viewvote.networks import IMAGENET_1K, NetworkSpec, Preprocessing, Weights, runtimes
+from viewvote.networks import LabelSet, NetworkSpec, Preprocessing, Weights, runtimes
 from viewvote.networks.runtimes import (
     ArtifactKey,
     ArtifactValidationError,
@@ -80,14 +80,21 @@ class Tiny(torch.nn.Module):
         return y
 
 
+def tiny_labels() -> tuple[str, ...]:
+    return tuple(f"class {i}" for i in range(10))
+
+
+TINY_CLASSES = LabelSet("tiny-10", tiny_labels)
+"""The 10 outputs of :class:`Tiny`."""
+
+
 def tiny_spec(weights_id: str = "tiny-v1") -> NetworkSpec:
     return NetworkSpec(
         "tiny_test_net",
         "Tiny",
         "tests",
         Preprocessing(32),
-        IMAGENET_1K,
-        10,
+        TINY_CLASSES,
         0,
         "none",
         Weights(weights_id),

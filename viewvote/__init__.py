@@ -20,7 +20,7 @@ its environment, or call :func:`viewvote.settings.use_passive_openmp` before tor
 
 from __future__ import annotations
 
-from .aggregate import Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
+from .aggregate import TargetSummary, Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
 from .classify import Predictions, classify_batches, classify_images
 from .errors import (
     ImageDecodeError,
@@ -34,7 +34,7 @@ from .errors import (
 from .evaluate import Evaluation, evaluate_model
 from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
 from .networks import get_network, list_networks
-from .pipeline import ClassificationResult, TargetSummary, classify_model, render_model
+from .pipeline import ClassificationResult, classify_model, render_model
 from .render import Renderer, RenderSettings, render_views
 from .views import View, ViewSphere
 

@@ -23,6 +23,10 @@ EXTRAS: dict[str, tuple[str, ...]] = {
 }
 """Extra name (``pyproject.toml``) -> the modules it provides."""
 
+OPTIONAL_MODULES = frozenset({"onnxscript"})
+"""Modules of an extra that its features can do without: onnxscript (torch's newer ONNX exporter;
+without it the export falls back to the older one)."""
+
 
 class MissingExtraError(ViewvoteError):
     """An optional dependency that is not installed (or does not import)."""
@@ -37,8 +41,8 @@ def available(module: str) -> bool:
 
 
 def missing_modules(extra: str) -> list[str]:
-    """The modules of ``extra`` (a key of :data:`EXTRAS`) that are not installed."""
-    return [m for m in EXTRAS[extra] if not available(m)]
+    """The modules of ``extra`` (a key of :data:`EXTRAS`) that are not installed, :data:`OPTIONAL_MODULES` aside."""
+    return [m for m in EXTRAS[extra] if m not in OPTIONAL_MODULES and not available(m)]
 
 
 def hint(extra: str) -> str:

@@ -1,14 +1,20 @@
-"""Atomic file writes: a reader never sees a half-written result."""
+"""Atomic file writes (a reader never sees a half-written result), and file contents' SHA-256."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hashlib import _Hash
+
+_CHUNK = 1 << 20  # bytes read at a time while hashing
 
 
 @contextmanager
@@ -50,8 +56,7 @@ def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], Any]
 
 def write_json_atomic(path: str | os.PathLike[str], data: Any) -> None:
     """Write ``data`` as indented UTF-8 JSON, atomically."""
-    text = json.dumps(data, indent=2, ensure_ascii=False) + "\n"
-    write_atomic(path, lambda f: f.write(text.encode("utf-8")))
+    write_bytes_atomic(path, (json.dumps(data, indent=2, ensure_ascii=False) + "\n").encode("utf-8"))
 
 
 def write_npz_atomic(path: str | os.PathLike[str], **arrays: Any) -> None:
@@ -59,3 +64,21 @@ def write_npz_atomic(path: str | os.PathLike[str], **arrays: Any) -> None:
     import numpy as np
 
     write_atomic(path, lambda f: np.savez_compressed(f, **arrays))
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path``, atomically (:func:`write_atomic`)."""
+    write_atomic(path, lambda f: f.write(data))
+
+
+def hash_file(digest: _Hash, path: str | os.PathLike[str]) -> _Hash:
+    """Feed the contents of ``path`` into ``digest``, a chunk at a time; return ``digest``."""
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(_CHUNK), b""):
+            digest.update(chunk)
+    return digest
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The SHA-256 of the contents of ``path``, as 64 hex digits."""
+    return hash_file(hashlib.sha256(), path).hexdigest()

@@ -120,6 +120,8 @@ def classify_batches(
     batches: Iterable[RenderBatch],
     batch_size: int = DEFAULT_BATCH_SIZE,
     on_batch: Callable[[int], None] | None = None,
+    *,
+    on_classified: Callable[[RenderBatch, NDArray[np.float32]], None] | None = None,
 ) -> Predictions:
     """Run ``network`` over rendered view batches.
 
@@ -133,6 +135,8 @@ def classify_batches(
         Images per forward pass.
     on_batch : callable, optional
         Called with the number of views finished in each step (for progress bars).
+    on_classified : callable, optional
+        Called with every render batch and its (b, C) scores once it is classified (checkpoints).
 
     Returns
     -------
@@ -141,11 +145,15 @@ def classify_batches(
     probs: list[NDArray[np.float32]] = []
     views: list[View] = []
     for batch in batches:
+        scores: list[NDArray[np.float32]] = []
         for p in network.iter_proba(batch.images, batch_size):
-            probs.append(p)
+            scores.append(p)
             if on_batch is not None:
                 on_batch(len(p))
+        probs += scores
         views += batch.views
+        if on_classified is not None:
+            on_classified(batch, np.concatenate(scores) if scores else np.zeros((0, len(network.labels)), np.float32))
     probabilities = np.concatenate(probs) if probs else np.zeros((0, len(network.labels)), np.float32)
     return Predictions.from_views(probabilities, network, views)
 

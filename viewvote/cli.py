@@ -22,7 +22,7 @@ from . import __version__
 from ._files import write_json_atomic
 from .app import serve
 from .app.uploads import MiB, UploadLimits
-from .errors import ViewvoteError
+from .errors import SettingsError, ViewvoteError
 from .evaluate.evaluation import evaluate_model, evaluation_from_store
 from .model.examples import get_example
 from .model.model3d import load_model
@@ -39,7 +39,6 @@ from .settings import (
     DEFAULT_BOOTSTRAP,
     DEFAULT_GRID_STEP,
     DEFAULT_HOST,
-    DEFAULT_IMAGE_SIZE,
     DEFAULT_NETWORK,
     DEFAULT_PORT,
     DEFAULT_RUNTIME,
@@ -104,6 +103,7 @@ def add_settings_options(p: argparse.ArgumentParser, cls: type, title: str) -> N
         if kind is bool:
             group.add_argument(_flag(f), dest=f.name, action="store_false" if f.default else "store_true", help=opt.help)
         elif kind is tuple:
+            _tuple_items(f, hints[f.name])
             group.add_argument(
                 _flag(f), dest=f.name, default=_text(f.default), metavar=opt.metavar, help=_help(opt.help, f.default)
             )
@@ -120,13 +120,22 @@ def add_settings_options(p: argparse.ArgumentParser, cls: type, title: str) -> N
             )
 
 
+def _tuple_items(f: Any, hint: Any) -> tuple[type, ...]:
+    """The item types of a fixed-size tuple field (``tuple[int, int, int]``); other shapes are not CLI options."""
+    items = typing.get_args(hint)
+    if typing.get_origin(hint) is not tuple or not items or Ellipsis in items:
+        raise SettingsError(f"setting {f.name}: the CLI takes fixed-size tuples such as tuple[int, int, int], not {hint}")
+    return items
+
+
 def _parse_tuple(f: Any, hint: Any, text: str) -> tuple[Any, ...]:
     """``'255,255,255'`` -> (255, 255, 255) for a tuple field, or a one-line error naming the option."""
-    item = typing.get_args(hint)[0]
-    n, opt = len(f.default), option_of(f)
+    items, opt = _tuple_items(f, hint), option_of(f)
+    n, item = len(items), items[0]
+    parts = text.split(",")
     try:
-        values = tuple(item(v) for v in text.split(","))
-    except ValueError:
+        values = tuple(t(v) for t, v in zip(items, parts, strict=True))
+    except ValueError:  # a word that is not a number, or not n of them
         values = ()
     bounds = (opt.ge, opt.le)
     if len(values) != n or (None not in bounds and not all(bounds[0] <= v <= bounds[1] for v in values)):
@@ -150,7 +159,7 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that loads, views and renders a model."""
     p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
     group = p.add_argument_group("model")
-    add_up_option(group)
+    group.add_argument("--up", default=DEFAULT_UP, choices=UP_AXES, help=_help("the file's up axis", DEFAULT_UP))
     group.add_argument(
         "--max-points",
         type=int,
@@ -159,10 +168,6 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     )
     add_settings_options(p, ViewSphere, "view sphere")
     add_settings_options(p, RenderSettings, "rendering")
-
-
-def add_up_option(p: Any, help: str = "the file's up axis") -> None:
-    p.add_argument("--up", default=DEFAULT_UP, choices=UP_AXES, help=_help(help, DEFAULT_UP))
 
 
 def add_store_option(p: argparse.ArgumentParser, help: str = "result store", default: str | None = DEFAULT_STORE) -> None:
@@ -225,7 +230,8 @@ def cmd_classify(args: argparse.Namespace) -> int:
     progress = _Progress(args.quiet)
     try:
         result = classify_model(
-            _load(args),
+            args.model,
+            max_points=args.max_points,
             network=args.network,
             weights=args.weights,
             runtime=args.runtime,
@@ -249,17 +255,15 @@ def cmd_classify(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     progress = _Progress(args.quiet)
-    settings = render_settings_from_args(args)
-    size = settings.size or DEFAULT_IMAGE_SIZE
-    settings = settings.with_size(size)
+    settings, sphere = render_settings_from_args(args), sphere_from_args(args)
+    columns = args.sheet_columns or (len(sphere.azimuths) if sphere.layout == "grid" else None)
     try:
-        batch = render_model(_load(args), sphere_from_args(args), settings, progress=progress)
+        batch = render_model(_load(args), sphere, settings, progress=progress)
     finally:
         progress.close()
     out = Path(args.out)
-    (out / "views").mkdir(parents=True, exist_ok=True)
     save_views(batch.views, batch.images, out / "views")
-    write_png(out / "contact_sheet.png", contact_sheet(batch.images, columns=args.sheet_columns, tile=min(size, 128)))
+    write_png(out / "contact_sheet.png", contact_sheet(batch.images, columns=columns, tile=min(settings.image_size, 128)))
     write_json_atomic(out / "views.json", [{"index": v.index, "azimuth": v.azimuth, "polar": v.polar} for v in batch.views])
     print(f"wrote {len(batch)} views to {out / 'views'} and {out / 'contact_sheet.png'}")
     return 0
@@ -325,9 +329,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if evaluation.failed_negatives:
         print(f"{PROG}: warning: {len(evaluation.failed_negatives)} negative file(s) skipped", file=sys.stderr)
     print(evaluation.markdown())
-    best = evaluation.networks[[e.network for e in evaluation.networks].index(evaluation.best_network)]
+    best = evaluation.get(evaluation.best_network)
     print(
-        f"most successful network: {evaluation.best_network} (overall success {100 * best.row.overall_success:.1f}% "
+        f"most successful network: {evaluation.best_network} (overall success {best.row.overall_success:.1%} "
         f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)"
     )
     print(f"stored as evaluation {evaluation.id} in {args.store}")
@@ -548,8 +552,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     warnings.showwarning = _show_warning  # one line per warning, no source echo
     try:
-        if getattr(args, "sheet_columns", 0) is None and args.command == "render":
-            args.sheet_columns = len(sphere_from_args(args).azimuths) if args.layout == "grid" else None
         return args.func(args)
     except ViewvoteError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)

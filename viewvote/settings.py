@@ -10,17 +10,21 @@ or in its dataclass, never a copy in a third place.
 from __future__ import annotations
 
 import dataclasses
+import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 from .errors import SettingsError
 
-UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
+"""The type of an up axis (the app validates against it)."""
+
+UP_AXES: tuple[UpAxis, ...] = get_args(UpAxis)
 """The axes a model file may call 'up' (turned onto +Z when loading)."""
 
-DEFAULT_UP = "z"
+DEFAULT_UP: UpAxis = "z"
 """The up axis of a model file when none is named."""
 
 LAYOUTS = ("grid", "fibonacci")
@@ -52,6 +56,9 @@ DEFAULT_IMAGE_SIZE = 224
 
 DEFAULT_BATCH_SIZE = 32
 """Views per render batch and forward pass."""
+
+DEFAULT_RENDER_BATCH = 64
+"""Views per batch when rendering alone (no network to feed)."""
 
 DEFAULT_GRID_STEP = 0.04
 """Threshold step of the evaluation's plots (the paper's grid 0, 0.04, ..., 1)."""
@@ -147,3 +154,27 @@ def use_passive_openmp() -> None:
     ``OMP_WAIT_POLICY=PASSIVE`` in the environment, or call this before importing torch).
     """
     os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
+
+
+def check_options(obj: Any) -> None:
+    """Check every field of settings dataclass ``obj`` against its :class:`Option`'s choices and bounds.
+
+    None values are skipped (they mean "not given"); the bounds of a tuple field hold for each of
+    its items. Raises :class:`SettingsError` naming the first field out of bounds and the bound.
+    """
+    for f in dataclasses.fields(obj):
+        opt, value = option_of(f), getattr(obj, f.name)
+        if value is None:
+            continue
+        name = f"{type(obj).__name__}.{f.name}"
+        if opt.choices is not None and value not in opt.choices:
+            raise SettingsError(f"{name} must be one of {', '.join(opt.choices)}, got {value!r}")
+        for bound, holds, sign in (
+            (opt.ge, operator.ge, ">="),
+            (opt.gt, operator.gt, ">"),
+            (opt.le, operator.le, "<="),
+            (opt.lt, operator.lt, "<"),
+        ):
+            items = value if isinstance(value, tuple) else (value,)
+            if bound is not None and not all(holds(v, bound) for v in items):
+                raise SettingsError(f"{name} must be {sign} {bound:g}, got {value!r}")

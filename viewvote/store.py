@@ -42,7 +42,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ._files import write_npz_atomic
+from ._files import file_sha256, write_npz_atomic
 from .classify import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
 from .settings import DEFAULT_STORE
@@ -261,11 +261,7 @@ def files_sha256(paths: Iterable[str | os.PathLike[str]]) -> str:
     """
     outer = hashlib.sha256()
     for path in paths:
-        inner = hashlib.sha256()
-        with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                inner.update(chunk)
-        outer.update(inner.digest())
+        outer.update(bytes.fromhex(file_sha256(path)))
     return outer.hexdigest()
 
 

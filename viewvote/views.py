@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SettingsError
-from .settings import LAYOUTS, setting
+from .settings import LAYOUTS, check_options, setting
 
 GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
 
@@ -148,10 +148,9 @@ class ViewSphere:
     def __post_init__(self) -> None:
         if not 0 <= self.min_polar <= self.max_polar <= 180:
             raise SettingsError(f"polar range must satisfy 0 <= min <= max <= 180, got {self.min_polar}..{self.max_polar}")
-        if self.layout not in LAYOUTS:
-            raise SettingsError(f"unknown view layout {self.layout!r}; use one of {', '.join(map(repr, LAYOUTS))}")
         if self.radius is not None and self.radius <= 1.0:
             raise SettingsError(f"camera radius {self.radius} is inside the object's unit sphere")
+        check_options(self)  # the choices and bounds declared on the fields above
 
     @property
     def azimuths(self) -> list[float]:

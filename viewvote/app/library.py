@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from .._files import write_atomic, write_json_atomic
+from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ViewvoteError
-from ..evaluate.negatives import write_negative_folder
 from ..model.examples import EXAMPLES
 from ..model.model3d import Model3D, load_model, missing_textures
+from ..negatives import write_negative_folder
 from ..settings import UP_AXES
 from .uploads import (
     UploadError,
@@ -316,7 +316,7 @@ class Library:
         if not target.is_file():
             model = self.load(entry, up)
             data = model_glb(model)
-            write_atomic(target, lambda f: f.write(data))
+            write_bytes_atomic(target, data)
         return target
 
     def id_for_path(self, path: str) -> str | None:

@@ -27,13 +27,13 @@ import numpy as np
 from ..aggregate import aggregate_all
 from ..errors import ViewvoteError
 from ..evaluate.evaluation import Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluation_from_store
-from ..evaluate.negatives import list_negative_files, read_rgb
 from ..evaluate.table import to_csv
-from ..networks import get_network_spec, resolve_target
+from ..negatives import list_negative_files, read_rgb
+from ..networks import display_name, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
 from ..render import RenderSettings, encode_png
 from ..report import classification_sections, render_html, report_sections
-from ..settings import DEFAULT_STORE, ProgressCallback
+from ..settings import ProgressCallback
 from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
 
@@ -58,10 +58,10 @@ class JobPayload:
     render: RenderSettings
     networks: tuple[str, ...]
     target: str | None
-    negative_folders: tuple[str, ...] = ()
-    negative_models: tuple[tuple[str, str], ...] = ()
-    n_boot: int = 200
-    store_path: str = DEFAULT_STORE
+    negative_folders: tuple[str, ...]
+    negative_models: tuple[tuple[str, str], ...]
+    n_boot: int
+    store_path: str
 
     @property
     def is_evaluation(self) -> bool:
@@ -150,7 +150,7 @@ def network_block(
     classes = resolve_target(target, p.labels) if target else []
     block: dict[str, Any] = {
         "network": network,
-        "display_name": _display_name(network),
+        "display_name": display_name(network),
         "weights": p.weights_id,
         "views_run": image_set.run.id,
         "n_views": len(p),
@@ -175,13 +175,6 @@ def network_block(
             ],
         }
     return block
-
-
-def _display_name(network: str) -> str:
-    try:
-        return get_network_spec(network).display_name
-    except ViewvoteError:
-        return network
 
 
 def _negative_items(e: NetworkEvaluation, names: Names) -> list[dict[str, Any]]:

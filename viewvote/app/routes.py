@@ -19,16 +19,16 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from ..errors import UnknownNameError, ViewvoteError
-from ..networks import get_network_spec, resolve_target, wordnet
+from ..networks import get_network_spec, wordnet
 from ..networks import labels as label_module
 from ..render import RenderSettings
-from ..settings import DEFAULT_UP, LIGHTS, PROJECTIONS, UP_AXES
+from ..settings import DEFAULT_UP, LAYOUTS, LIGHTS, PROJECTIONS, UP_AXES, UpAxis
 from ..store import ResultStore
 from ..views import ViewSphere
 from .jobs import FINISHED, Job
 from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
-from .schemas import JobRequest, PreviewRequest, UpAxis, ViewsRequest
+from .schemas import JobRequest, PreviewRequest, ViewParams, ViewsRequest
 from .state import DOWNLOADS, AppState, cameras, network_table
 from .uploads import UploadError, receive_to_file
 
@@ -67,10 +67,18 @@ def _add_page_routes(app: FastAPI) -> None:
             {
                 "version": __version__,
                 "up_axes": list(UP_AXES),
+                "layouts": list(LAYOUTS),
                 "projections": list(PROJECTIONS),
                 "lights": list(LIGHTS),
                 "views": ViewSphere().to_dict(),
                 "render": RenderSettings().to_dict(),
+                "defaults": {  # what a new job starts with: the request models' own defaults
+                    "views": ViewParams().model_dump(),
+                    "up": DEFAULT_UP,
+                    "bootstrap": JobRequest.model_fields["bootstrap"].default,
+                    "networks": JobRequest.model_fields["networks"].get_default(call_default_factory=True),
+                    "preview_count": PreviewRequest.model_fields["count"].default,
+                },
                 "limits": {
                     "max_upload_bytes": limits.upload.max_upload_bytes,
                     "max_views": limits.max_views,
@@ -152,7 +160,7 @@ def _add_network_routes(app: FastAPI) -> None:
     @app.get("/api/networks/{name}/labels")
     def labels(name: str) -> dict[str, Any]:
         spec = _spec_or_404(name)
-        hierarchy = label_module.has_wnids(spec.label_set) and wordnet.missing_reason() is None
+        hierarchy = spec.classes.wnids is not None and wordnet.missing_reason() is None
         return {"network": spec.name, "label_set": spec.label_set, "labels": list(spec.labels), "hierarchy": hierarchy}
 
     @app.get("/api/targets")
@@ -161,14 +169,10 @@ def _add_network_routes(app: FastAPI) -> None:
         spec = _spec_or_404(network)
         if len(target) > 500:
             raise UploadError("target too long (limit 500 characters)")
-        describe = getattr(label_module, "describe_target", None)
         try:
-            if describe is not None:
-                return clean({"ok": True, **describe(target, spec.labels, spec.label_set)})
-            indices = resolve_target(target, spec.labels)
+            return clean({"ok": True, **label_module.describe_target(target, spec.labels, spec.classes)})
         except ViewvoteError as exc:  # an answer, not a failure: the page shows it while typing
             return {"ok": False, "target": target, "error": str(exc)}
-        return {"ok": True, "target": target, "indices": indices, "classes": [spec.labels[i] for i in indices], "matches": []}
 
 
 def _spec_or_404(name: str) -> Any:

@@ -16,14 +16,9 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from ..render import RenderSettings
-from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UP_AXES, option_of, settings_fields
+from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UpAxis, option_of, settings_fields
 from ..views import ViewSphere
 from .uploads import UploadError, UploadLimits
-
-if TYPE_CHECKING:  # mypy: a str; pydantic (at run time): exactly the axes of UP_AXES
-    UpAxis = str
-else:
-    UpAxis = Literal[UP_AXES]
 
 
 @dataclass(frozen=True)

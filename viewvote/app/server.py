@@ -36,6 +36,7 @@ from .routes import install_routes
 from .schemas import AppLimits
 from .security import LOOPBACK_NAMES, GuardMiddleware, install_error_handlers, is_loopback
 from .state import AppState, network_table
+from .uploads import MiB
 
 __all__ = ["AppLimits", "AppState", "GuardMiddleware", "create_app", "is_loopback", "serve"]
 
@@ -152,7 +153,7 @@ def serve(
     if max_upload_mb is not None:
         if not max_upload_mb > 0:
             raise ViewvoteError(f"the upload limit must be positive, got {max_upload_mb} MiB")
-        limits = replace(limits, upload=replace(limits.upload, max_upload_bytes=int(max_upload_mb * (1 << 20))))
+        limits = replace(limits, upload=replace(limits.upload, max_upload_bytes=int(max_upload_mb * MiB)))
 
     loopback = is_loopback(host)
     if not loopback:

@@ -19,7 +19,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from ..networks import get_network_spec, resolve_target
 from ..networks.registry import describe
 from ..render import Renderer, encode_png, render_views
-from ..settings import DEFAULT_IMAGE_SIZE
 from ..store import ResultStore
 from ..views import ViewSphere
 from .jobs import DONE, Job, JobQueue
@@ -74,7 +73,7 @@ class AppState:
         entry = self.library.get_model(request.model)
         sphere = request.views.sphere(self.limits.max_views)
         settings = request.render.settings(self.limits.max_image_size)
-        settings = settings.with_size(min(settings.size or DEFAULT_IMAGE_SIZE, MAX_PREVIEW_SIZE))
+        settings = settings.with_size(min(settings.image_size, MAX_PREVIEW_SIZE))
         views = sphere.views()
         chosen = [views[i] for i in _pick(len(views), min(request.count, self.limits.max_preview_views))]
         images: list[dict[str, Any]] = []
@@ -103,7 +102,7 @@ class AppState:
             raise UploadError("an evaluation against negatives needs a target class: the class the object is")
         if target is not None:
             for spec in specs:
-                resolve_target(target, spec.labels, spec.label_set)
+                resolve_target(target, spec.labels, spec.classes)
         folders = []
         for set_id in dict.fromkeys(request.negatives):
             negative_set = self.library.get_negative_set(set_id)

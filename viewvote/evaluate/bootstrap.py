@@ -60,7 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import SettingsError
 from ..settings import DEFAULT_BOOTSTRAP
 from .counts import score_pair
-from .sweep import best_threshold, exact_thresholds, sweep_exact
+from .sweep import BestThreshold, best_threshold, exact_thresholds, sweep_exact
 
 __all__ = [
     "BootstrapInterval",
@@ -488,6 +488,7 @@ def bootstrap_interval(
     confidence: float = 0.95,
     seed: int = 0,
     n_azimuth: int | None = None,
+    best: BestThreshold | None = None,
 ) -> BootstrapInterval:
     """Percentile intervals for the overall success rate and the TPR at the best threshold.
 
@@ -500,6 +501,9 @@ def bootstrap_interval(
     ----------
     confidence : float
         In ``(0, 1)``.
+    best : BestThreshold, optional
+        The best threshold of these scores when already known
+        (``summarize(scores_pos, scores_neg).best``); computed from them otherwise.
 
     Returns
     -------
@@ -513,7 +517,8 @@ def bootstrap_interval(
     idx, a = _as_azimuth_index(view_azimuth_index, n_azimuth)
     size = _block_size(block_size, a)
     success, tpr = bootstrap_replicates(pos, neg, idx, n_boot=n_boot, block_size=size, seed=seed, n_azimuth=a)
-    best = best_threshold(sweep_exact(pos, neg))
+    if best is None:
+        best = best_threshold(sweep_exact(pos, neg))
     return BootstrapInterval(
         success_rate=Interval.of(success, best.accuracy, conf),
         tpr_at_best=Interval.of(tpr, best.tpr, conf),

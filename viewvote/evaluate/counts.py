@@ -28,7 +28,6 @@ object in :mod:`viewvote.evaluate.metrics`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,7 +43,7 @@ RATES: dict[str, tuple[str, str]] = {
     "tnr": ("tn", "n_neg"),
     "fpr": ("fp", "n_neg"),
 }
-"""Rate name -> (numerator, denominator): Eqs. 3-7 as names of counts."""
+"""Rate name -> (numerator, denominator): Eqs. 3-7 as names of counts (the sweep computes its rate arrays from them)."""
 
 
 # ---------------------------------------------------------------------------
@@ -130,29 +129,6 @@ def count_at_or_above(sorted_scores: NDArray[np.float64], thresholds: NDArray[np
 # ---------------------------------------------------------------------------
 
 
-class _Rate:
-    """A read-only rate of :class:`Counts`: the quotient of two of its counts (see :data:`RATES`)."""
-
-    def __init__(self, doc: str) -> None:
-        self.__doc__ = doc
-        self.name = ""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    @overload
-    def __get__(self, counts: None, owner: type | None = None) -> _Rate: ...
-
-    @overload
-    def __get__(self, counts: Counts, owner: type | None = None) -> float: ...
-
-    def __get__(self, counts: Counts | None, owner: type | None = None) -> float | _Rate:
-        if counts is None:
-            return self
-        numerator, denominator = RATES[self.name]
-        return int(getattr(counts, numerator)) / int(getattr(counts, denominator))
-
-
 @dataclass(frozen=True)
 class Counts:
     """Confusion counts at one threshold, and the rates of Eqs. 3-7 (fractions) computed from them.
@@ -174,12 +150,6 @@ class Counts:
     tn: int
     fp: int
 
-    accuracy = _Rate("Eq. 3: ``(TP + TN) / (TP + TN + FP + FN)``.")
-    tpr = _Rate("Eq. 4: ``TP / (TP + FN)``.")
-    fnr = _Rate("Eq. 5: ``FN / (TP + FN)``.")
-    tnr = _Rate("Eq. 6: ``TN / (TN + FP)``.")
-    fpr = _Rate("Eq. 7: ``FP / (TN + FP)``.")
-
     @property
     def n_pos(self) -> int:
         return self.tp + self.fn
@@ -195,6 +165,31 @@ class Counts:
     @property
     def correct(self) -> int:
         return self.tp + self.tn
+
+    @property
+    def accuracy(self) -> float:
+        """Eq. 3: ``(TP + TN) / (TP + TN + FP + FN)``."""
+        return int(self.correct) / int(self.total)
+
+    @property
+    def tpr(self) -> float:
+        """Eq. 4: ``TP / (TP + FN)``."""
+        return int(self.tp) / int(self.n_pos)
+
+    @property
+    def fnr(self) -> float:
+        """Eq. 5: ``FN / (TP + FN)``."""
+        return int(self.fn) / int(self.n_pos)
+
+    @property
+    def tnr(self) -> float:
+        """Eq. 6: ``TN / (TN + FP)``."""
+        return int(self.tn) / int(self.n_neg)
+
+    @property
+    def fpr(self) -> float:
+        """Eq. 7: ``FP / (TN + FP)``."""
+        return int(self.fp) / int(self.n_neg)
 
     @property
     def balanced_accuracy(self) -> float:

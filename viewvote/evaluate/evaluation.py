@@ -18,23 +18,21 @@ so either finds the views the other classified.
 from __future__ import annotations
 
 import os
-import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property, partial
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import write_atomic, write_json_atomic
+from .._files import write_bytes_atomic, write_json_atomic
 from ..aggregate import majority_vote, vote_counts
-from ..classify import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
-from ..networks import get_network_spec, resolve_target
-from ..pipeline import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
+from ..negatives import list_negative_files, read_rgb
+from ..networks import display_name, get_network_spec, resolve_target
+from ..pipeline import ImageSet, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from ..render import Renderer, RenderSettings
 from ..settings import (
     DEFAULT_BOOTSTRAP,
@@ -46,11 +44,10 @@ from ..settings import (
     UP_AXES,
     ProgressCallback,
 )
-from ..store import ResultStore, RunRecord, cache_key, files_sha256, read_thumbnails
+from ..store import ResultStore
 from ..views import ViewSphere
 from .bootstrap import BootstrapInterval, bootstrap_interval
 from .metrics import ScoreSummary, summarize
-from .negatives import NegativeImages, list_negative_files, load_negative_images, read_rgb
 from .sweep import BestThreshold, ThresholdSweep, sweep_grid
 from .table import Row, comparison_table, row_from_best, to_csv, to_json, to_markdown
 
@@ -65,67 +62,14 @@ class NegativeModel:
     @classmethod
     def parse(cls, text: str) -> NegativeModel:
         """``'duck.obj'`` or ``'duck.obj@y'`` (a path with its up axis)."""
-        match = re.fullmatch(r"(.+)@(-?[xyz])", text)
-        if match:
-            return cls(match.group(1), match.group(2))
+        path, _, up = text.rpartition("@")
+        if path and up in UP_AXES:
+            return cls(path, up)
         return cls(text)
 
     def __post_init__(self) -> None:
         if self.up not in UP_AXES:
             raise SettingsError(f"negative model {self.path}: unknown up axis {self.up!r}")
-
-
-@dataclass
-class ImageSet:
-    """Classified images of one source: the object's views, a negative model's views or photos.
-
-    Attributes
-    ----------
-    name : str
-        The model file or the negative folder.
-    predictions : Predictions
-    run : RunRecord
-        Where the store keeps them.
-    computed : bool
-        True when this evaluation rendered/classified them, False when read from the store.
-    thumbnail_file : Path or None
-        Where small copies of rendered views are kept (see :attr:`thumbnails`).
-    paths : list of str
-        Image files of a photo set.
-    failed : list of (path, reason)
-        Files of a photo set that do not decode.
-    """
-
-    name: str
-    predictions: Predictions
-    run: RunRecord
-    computed: bool
-    thumbnail_file: Path | None = None
-    paths: list[str] = field(default_factory=list)
-    failed: list[tuple[str, str]] = field(default_factory=list)
-
-    @classmethod
-    def of_views(cls, views: ClassifiedViews) -> ImageSet:
-        """The image set of a model's views classified through a store (:class:`~viewvote.pipeline.ViewClassifier`)."""
-        return cls(views.source.name, views.predictions, views.stored_run, views.computed, views.thumbnail_file)
-
-    @classmethod
-    def from_record(cls, store: ResultStore, record: RunRecord) -> ImageSet:
-        """A stored views or negatives run read back (thumbnails of views, image paths of photos)."""
-        thumbnails = store.thumbnails_path(record.cache_key) if record.kind == "views" and record.cache_key else None
-        return cls(
-            record.model_path or "",
-            store.load_predictions(record),
-            record,
-            False,
-            thumbnails,
-            list((record.settings or {}).get("paths", [])),
-        )
-
-    @cached_property
-    def thumbnails(self) -> NDArray[np.uint8] | None:
-        """(N, t, t, 3) uint8 small copies of the rendered views, read on first use."""
-        return read_thumbnails(self.thumbnail_file)
 
 
 @dataclass
@@ -221,77 +165,11 @@ class Evaluation:
         out = Path(out_dir)
         written = []
         for name, text in (("table.md", self.markdown()), ("table.csv", to_csv(self.table)), ("table.json", to_json(self.table))):
-            write_atomic(out / name, partial(_write_bytes, data=text.encode("utf-8")))
+            write_bytes_atomic(out / name, text.encode("utf-8"))
             written.append(out / name)
         write_json_atomic(out / "evaluation.json", self.to_dict())
         written.append(out / "evaluation.json")
         return written
-
-
-def _write_bytes(f: IO[bytes], data: bytes) -> None:
-    f.write(data)
-
-
-# -- stored predictions of negative photos ------------------------------------------------------
-
-
-def classify_photos(
-    classifier: ViewClassifier,
-    source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-    network: str,
-    decoded: dict[str, NegativeImages] | None = None,
-) -> ImageSet:
-    """The predictions of a set of negative images, through the classifier's store (decoded and classified on a miss).
-
-    The set is identified by the bytes of its files; files that do not decode are kept in the
-    run's settings (``failed``) and reported again on a hit.
-
-    Parameters
-    ----------
-    classifier : ViewClassifier
-        Gives the store, the network and the progress callback.
-    source : folder or list of image files
-    network : str
-    decoded : dict, optional
-        Decoded sets by name, filled here: several networks decode a folder once.
-    """
-    store = classifier.result_store
-    files = list_negative_files(source)
-    name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
-    config = {"files": [f.name for f in files], "preprocessing": get_network_spec(network).preprocessing.to_dict()}
-    content, weights_id = files_sha256(files), classifier.weights_id(network)
-    key = cache_key("negatives", content, config, network, weights_id)
-    hit = store.get_predictions(key)
-    if hit is not None:
-        record, predictions = hit
-        stored = record.settings or {}
-        return ImageSet(
-            name,
-            predictions,
-            record,
-            False,
-            paths=list(stored.get("paths", [])),
-            failed=[(str(p), str(r)) for p, r in stored.get("failed", [])],
-        )
-    decoded = {} if decoded is None else decoded
-    negatives = decoded[name] = decoded.get(name) or load_negative_images(source)
-    start = time.perf_counter()
-    predictions = classify_images(classifier.network(network), negatives.images)
-    stage = classifier.stage_progress(f"{network}: negatives")
-    if stage:
-        stage("", len(negatives), len(negatives))
-    record = store.put_predictions(
-        key,
-        predictions,
-        kind="negatives",
-        model_path=name,
-        model_sha256=content,
-        settings={**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
-        network=network,
-        weights_id=weights_id,
-        duration_s=time.perf_counter() - start,
-    )
-    return ImageSet(name, predictions, record, True, paths=list(negatives.paths), failed=list(negatives.failed))
 
 
 # -- the evaluation ----------------------------------------------------------------------------
@@ -323,12 +201,11 @@ def evaluate_network(
     pos = p.target_score(classes)
     neg = np.concatenate([s.predictions.target_score(classes) for s in negatives])
     summary = summarize(pos, neg)
-    interval = bootstrap_interval(pos, neg, p.azimuth_index, n_boot=n_boot, seed=seed) if n_boot > 0 else None
+    interval = bootstrap_interval(pos, neg, p.azimuth_index, n_boot=n_boot, seed=seed, best=summary.best) if n_boot > 0 else None
     labeling = majority_vote(p.probabilities, p.labels).label
-    display = get_network_spec(network).display_name
     return NetworkEvaluation(
         network=network,
-        display_name=display,
+        display_name=display_name(network),
         target=target if isinstance(target, str) else ", ".join(target),
         target_classes=[p.labels[i] for i in classes],
         views=views,
@@ -400,18 +277,17 @@ def evaluate_model(
     source = ModelSource(model, up)
     sphere, settings = views or ViewSphere(), render or RenderSettings()
     with ViewClassifier(store, renderer=renderer, weights=weights, runtime=runtime, progress=progress) as classifier:
-        decoded: dict[str, NegativeImages] = {}
 
         def views_of(model_source: ModelSource, name: str) -> ImageSet:
             stage = job_stage(name, model_source)
-            return ImageSet.of_views(classifier.classify(model_source, name, sphere, settings, stage=stage))
+            return classifier.classify(model_source, name, sphere, settings, stage=stage).image_set()
 
         results = []
         for name in networks:
             object_views = views_of(source, name)
             negative_sets = [views_of(other, name) for other in others]
             if negatives is not None:
-                negative_sets.append(classify_photos(classifier, negatives, name, decoded))
+                negative_sets.append(classifier.classify_photos(negatives, name))
             results.append(
                 evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step, n_boot=n_boot, seed=seed)
             )
@@ -434,7 +310,10 @@ def _check_inputs(
         raise ViewvoteError("an evaluation needs negatives: a folder of negative images and/or negative models")
     if negatives is not None:
         list_negative_files(negatives)  # a missing or empty folder fails here
-    return [ModelSource(m.path, m.up) for m in parsed]
+    sources = [ModelSource(m.path, m.up) for m in parsed]
+    for other in sources:
+        _ = other.sha256  # a missing model file fails here, before any work (the hash is kept for its key)
+    return sources
 
 
 def _recorded(store: ResultStore, model: str, results: list[NetworkEvaluation], duration_s: float) -> Evaluation:

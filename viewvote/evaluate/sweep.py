@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import SettingsError
+from ..settings import DEFAULT_GRID_STEP
 from .counts import RATES, Counts, count_at_or_above, score_pair
 
 __all__ = [
@@ -178,7 +179,7 @@ def sweep_exact(scores_pos: ArrayLike, scores_neg: ArrayLike) -> ThresholdSweep:
     return _build_sweep(pos, neg, exact_thresholds(pos, neg))
 
 
-def grid_thresholds(step: float = 0.04) -> NDArray[np.float64]:
+def grid_thresholds(step: float = DEFAULT_GRID_STEP) -> NDArray[np.float64]:
     """The paper's threshold grid ``0, step, 2*step, ..., 1.0``.
 
     Values are rounded with ``np.round(..., 10)`` to avoid float drift
@@ -206,7 +207,7 @@ def grid_thresholds(step: float = 0.04) -> NDArray[np.float64]:
     return grid
 
 
-def sweep_grid(scores_pos: ArrayLike, scores_neg: ArrayLike, step: float = 0.04) -> ThresholdSweep:
+def sweep_grid(scores_pos: ArrayLike, scores_neg: ArrayLike, step: float = DEFAULT_GRID_STEP) -> ThresholdSweep:
     """Sweep on the paper's grid ``0, 0.04, ..., 1.0`` (26 points for 0.04).
 
     Parameters

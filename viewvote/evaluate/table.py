@@ -269,7 +269,7 @@ def to_markdown(rows: Sequence[Row], decimals: int = 1, threshold_digits: int = 
     headers = list(MARKDOWN_HEADERS)
     if with_ci:
         conf = _common_confidence(rows)
-        label = f"{100 * conf:g}% CI" if conf is not None else "CI"
+        label = f"{_pct(conf):g}% CI" if conf is not None else "CI"
         headers += [f"Overall success {label} (%)", f"View success {label} (%)"]
     lines = ["| " + " | ".join(headers) + " |"]
     lines.append("|" + "|".join(["---"] + ["---:"] * 3 + ["---"] + ["---:"] * (len(headers) - 5)) + "|")

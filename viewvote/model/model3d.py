@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     import trimesh
 
+from .._files import hash_file
 from ..errors import ModelLoadError, SettingsError
 from ..settings import DEFAULT_UP, UP_AXES
 from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
@@ -153,9 +154,7 @@ def rotation_to_z(up: str) -> NDArray[np.float64]:
 def _file_hash(paths: Sequence[Path]) -> str:
     digest = hashlib.sha256()
     for path in paths:
-        with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                digest.update(chunk)
+        hash_file(digest, path)
     return digest.hexdigest()
 
 
@@ -317,7 +316,10 @@ def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> 
 
 
 def load_model(
-    paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], up: str = DEFAULT_UP, max_points: int = DEFAULT_MAX_POINTS
+    paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    up: str = DEFAULT_UP,
+    max_points: int = DEFAULT_MAX_POINTS,
+    sha256: str | None = None,
 ) -> Model3D:
     """Load one model from one file, or from several files that are its parts.
 
@@ -333,6 +335,8 @@ def load_model(
     max_points : int
         Point clouds larger than this are voxel-downsampled to at most this many points (with
         a :class:`~viewvote.model.pointcloud.PointCloudNoteWarning`).
+    sha256 : str, optional
+        The files' :func:`model_sha256` when the caller has it already (it is not computed again).
 
     Returns
     -------
@@ -380,7 +384,8 @@ def load_model(
             if not np.isfinite(part.vertices).all():
                 raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
         parts.extend(file_parts)
-    return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), model_sha256(path_list), up))
+    digest = sha256 if sha256 is not None else model_sha256(path_list)
+    return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), digest, up))
 
 
 def _ply_has_no_faces(path: Path) -> bool:

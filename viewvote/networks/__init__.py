@@ -1,8 +1,19 @@
 """Pre-trained 2D networks: the registry, preprocessing, weights and label sets."""
 
-from .labels import IMAGENET_1K, LabelSet, imagenet_1k_labels, resolve_target
+from .labels import IMAGENET_1K, LabelSet, imagenet_1k_labels
 from .preprocess import Preprocessing
-from .registry import Network, describe, fetch, get_labels, get_network, get_network_spec, list_networks, register_network
+from .registry import (
+    Network,
+    describe,
+    display_name,
+    fetch,
+    get_labels,
+    get_network,
+    get_network_spec,
+    list_networks,
+    register_network,
+    resolve_target,
+)
 from .runners import Runner, TorchRunner
 from .spec import NetworkSpec
 from .weights import Weights
@@ -17,6 +28,7 @@ __all__ = [
     "TorchRunner",
     "Weights",
     "describe",
+    "display_name",
     "fetch",
     "get_labels",
     "get_network",

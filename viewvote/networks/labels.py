@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from typing import TYPE_CHECKING
@@ -43,6 +43,11 @@ HIERARCHY_PREFIX = "all:"
 """Prefix of a target name that asks for the classes below it too, even when it is a class."""
 
 _UNIQUE_SUFFIX = re.compile(r" \[\d+\]$")
+
+
+def base_label(label: str) -> str:
+    """A class name without the ``' [index]'`` that :func:`unique_labels` appends: ``'crane [134]'`` -> ``'crane'``."""
+    return _UNIQUE_SUFFIX.sub("", label)
 
 
 def unique_labels(names: Sequence[str]) -> tuple[str, ...]:
@@ -95,8 +100,9 @@ class LabelSet:
     """A named class list: what a network's output indices mean.
 
     Networks share label sets by value (:data:`IMAGENET_1K`, ``zoo.detectors.COCO``...); a
-    :class:`~viewvote.networks.spec.NetworkSpec` carries its own, and registering the network
-    records it in :data:`LABEL_SETS`.
+    :class:`~viewvote.networks.spec.NetworkSpec` carries its own (the registry's label sets are
+    those of its networks). Frozen and compared by name: the caches of the matching rules are
+    keyed by it.
 
     Attributes
     ----------
@@ -122,70 +128,28 @@ class LabelSet:
 IMAGENET_1K = LabelSet("imagenet-1k", imagenet_1k_labels, imagenet_1k_wnids)
 """The 1000 ILSVRC-2012 classes: torchvision's names, timm's WNIDs (sorted-WNID order)."""
 
-LABEL_SETS: dict[str, LabelSet] = {IMAGENET_1K.name: IMAGENET_1K}
-"""The label sets known so far: ImageNet-1k, and those of every registered network."""
 
+def label_set_of(labels: Sequence[str], known: Iterable[LabelSet]) -> LabelSet | None:
+    """The label set of ``known`` with WNIDs whose class names are ``labels``, or ``None``.
 
-def add_label_set(label_set: LabelSet) -> LabelSet:
-    """Record ``label_set`` in :data:`LABEL_SETS` (the registry does it for each network's).
-
-    Raises
-    ------
-    ViewvoteError
-        Another label set of the same name is recorded.
+    ``None`` when the labels carry no WNIDs (COCO, zero-shot prompts, an unknown list).
     """
-    known = LABEL_SETS.setdefault(label_set.name, label_set)
-    if known.load is not label_set.load or known.wnids is not label_set.wnids:
-        raise ViewvoteError(f"another label set is already called {label_set.name!r}")
-    return known
-
-
-def has_wnids(label_set: str | None) -> bool:
-    """Whether the label set named ``label_set`` is known and has WNIDs (hierarchy matching)."""
-    known = LABEL_SETS.get(label_set or "")
-    return known is not None and known.wnids is not None
-
-
-def _wnids(label_set: str) -> Sequence[str]:
-    """The WNIDs of a label set that :func:`has_wnids`."""
-    wnids = LABEL_SETS[label_set].wnids
-    assert wnids is not None
-    return wnids()
-
-
-def label_set_of(labels: Sequence[str], label_set: str | None = None) -> str | None:
-    """The label set with WNIDs that ``labels`` belong to, or ``None``.
-
-    Parameters
-    ----------
-    labels : sequence of str
-        The network's class names.
-    label_set : str, optional
-        The label set the caller knows (``NetworkSpec.label_set``). Without it the labels are
-        compared with every label set in :data:`LABEL_SETS` that has WNIDs.
-
-    Returns
-    -------
-    str or None
-        ``None`` when the labels carry no WNIDs (COCO, zero-shot prompts, an unknown list).
-    """
-    if label_set is not None:
-        return label_set if has_wnids(label_set) else None
     labels = tuple(labels)
-    for name, known in LABEL_SETS.items():
-        if known.wnids is not None:
+    for label_set in known:
+        if label_set.wnids is not None:
             try:
-                if known.labels == labels:
-                    return name
+                if label_set.labels == labels:
+                    return label_set
             except (ImportError, ViewvoteError):
                 continue
     return None
 
 
 @cache
-def _wnid_index(label_set: str) -> dict[str, int]:
+def _wnid_index(label_set: LabelSet) -> dict[str, int]:
     """WNID -> class index of a label set with WNIDs."""
-    return {wnid: i for i, wnid in enumerate(_wnids(label_set))}
+    assert label_set.wnids is not None
+    return {wnid: i for i, wnid in enumerate(label_set.wnids())}
 
 
 @dataclass(frozen=True)
@@ -205,7 +169,7 @@ class _Hierarchy:
 
 
 @cache
-def _hierarchy(label_set: str) -> _Hierarchy:
+def _hierarchy(label_set: LabelSet) -> _Hierarchy:
     """Build (once) the inverted hypernym index of a label set; reads WordNet."""
     memo: dict[str, frozenset[str]] = {}
     seen: dict[str, Synset] = {}
@@ -270,7 +234,7 @@ def _spaced(text: str) -> str:
 
 def _exact_classes(name: str, labels: Sequence[str]) -> list[int]:
     """Classes named ``name``: case-sensitive matches if any, else case-insensitive ones."""
-    forms = [(_spaced(label), _spaced(_UNIQUE_SUFFIX.sub("", label))) for label in labels]
+    forms = [(_spaced(label), _spaced(base_label(label))) for label in labels]
     key = _spaced(name)
     hits = [i for i, form in enumerate(forms) if key in form]
     if not hits:
@@ -319,16 +283,16 @@ def _synsets_of(name: str) -> list[Synset]:
     return wordnet.noun_synsets(name)
 
 
-def _synonyms(name: str, synsets: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
+def _synonyms(name: str, synsets: list[Synset], labels: Sequence[str], label_set: LabelSet, wnids: Sequence[str]) -> list[Match]:
     """Rule 3: the classes that are one of ``synsets``."""
-    wnids, index_of = _wnids(label_set), _wnid_index(label_set)
+    index_of = _wnid_index(label_set)
     hits = [(index_of[wordnet.wnid_of(s)], s) for s in synsets if wordnet.wnid_of(s) in index_of]
     return [Match(name, i, labels[i], "synonym", wordnet.synset_text(s), wnids[i]) for i, s in hits]
 
 
-def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: str) -> list[Match]:
+def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: LabelSet, wnids: Sequence[str]) -> list[Match]:
     """Rule 4: the classes strictly below any of the synsets ``roots``."""
-    wnids, below = _wnids(label_set), _hierarchy(label_set).below
+    below = _hierarchy(label_set).below
     return [
         Match(name, i, labels[i], "hyponym", wordnet.synset_text(s), wnids[i])
         for s in roots
@@ -337,9 +301,11 @@ def _hyponyms(name: str, roots: list[Synset], labels: Sequence[str], label_set: 
     ]
 
 
-def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label_set: str, everything: bool) -> list[Match]:
-    """Rules 2-4 for one name; with ``everything`` (``all:``) also the classes below ``exact`` ones."""
-    wnids, index_of = _wnids(label_set), _wnid_index(label_set)
+def _wordnet_matches(
+    name: str, exact: list[Match], labels: Sequence[str], label_set: LabelSet, wnids: Sequence[str], everything: bool
+) -> list[Match]:
+    """Rules 2-4 for one name (``wnids``: the label set's); with ``everything`` (``all:``) the classes below ``exact`` too."""
+    index_of = _wnid_index(label_set)
     found = list(exact)
     if wordnet.is_wnid(name) and name.lower() in index_of:
         i = index_of[name.lower()]
@@ -353,22 +319,22 @@ def _wordnet_matches(name: str, exact: list[Match], labels: Sequence[str], label
         raise error
     synsets = _synsets_of(name)
     if not wordnet.is_wnid(name):
-        found += _synonyms(name, synsets, labels, label_set)
+        found += _synonyms(name, synsets, labels, label_set, wnids)
     if everything or not found:
         roots = synsets + [s for m in found if (s := wordnet.synset_of_wnid(wnids[m.index])) is not None]
-        found += _hyponyms(name, roots, labels, label_set)
+        found += _hyponyms(name, roots, labels, label_set, wnids)
     if not found:
         raise _unknown_class(name, labels, label_set, synsets)
     return found
 
 
-def _unknown_class(name: str, labels: Sequence[str], label_set: str, synsets: list[Synset]) -> UnknownNameError:
+def _unknown_class(name: str, labels: Sequence[str], label_set: LabelSet, synsets: list[Synset]) -> UnknownNameError:
     """An unknown name, with the closest class names and WordNet words that lead to classes."""
     suggestions = closest_names(name, [*labels, *_hierarchy(label_set).words])
     hint = f"; did you mean {', '.join(repr(s) for s in suggestions)}?" if suggestions else ""
     if synsets:
         senses = ", ".join(wordnet.synset_text(s) for s in synsets[:3])
-        known = f" (WordNet knows it as {senses}, but no class of {label_set} is one)"
+        known = f" (WordNet knows it as {senses}, but no class of {label_set.name} is one)"
     else:
         known = " (no WordNet 3.0 noun synset has this WNID)" if wordnet.is_wnid(name) else ""
     return UnknownNameError(f"unknown class {name!r}{known}{hint}")
@@ -382,7 +348,7 @@ def _dedupe(matches: list[Match]) -> list[Match]:
     return list(first.values())
 
 
-def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -> list[Match]:
+def match_name(name: str, labels: Sequence[str], label_set: LabelSet | None = None) -> list[Match]:
     """Resolve one target name (see the module docstring for the rules).
 
     Parameters
@@ -391,8 +357,9 @@ def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -
         A class name, a WNID or a WordNet word, optionally prefixed ``all:``.
     labels : sequence of str
         The network's class names.
-    label_set : str, optional
-        The name of the label set with WNIDs ``labels`` are; found by comparing if not given.
+    label_set : LabelSet, optional
+        The label set ``labels`` are (``NetworkSpec.classes``); without one, or one without WNIDs,
+        only exact class names match.
 
     Raises
     ------
@@ -404,31 +371,30 @@ def match_name(name: str, labels: Sequence[str], label_set: str | None = None) -
     exact = [] if wordnet.is_wnid(name) else [Match(name, i, labels[i], "exact") for i in _exact_classes(name, labels)]
     if exact and not everything:
         return exact
-    label_set = label_set_of(labels, label_set)
     try:
-        wnids = _wnids(label_set) if label_set else ()
+        wnids = label_set.wnids() if label_set is not None and label_set.wnids is not None else ()
     except ViewvoteError as error:  # timm missing
         if exact:
             return exact
         raise wordnet.WordNetUnavailableError(
             f"unknown class {name!r}: it is not a class name, and {error}; exact class names work without it"
         ) from None
-    if label_set is None or len(wnids) != len(labels):  # no WNIDs, or labels that are not this set's
+    if label_set is None or label_set.wnids is None or len(wnids) != len(labels):  # no WNIDs, or labels not this set's
         if exact:
             return exact
         raise unknown_name("class", name, labels)
     exact = [Match(m.name, m.index, m.label, m.how, wnid=wnids[m.index]) for m in exact]
     return sorted(
-        _dedupe(_wordnet_matches(name, exact, labels, label_set, everything)), key=lambda m: (m.how != "exact", m.index)
+        _dedupe(_wordnet_matches(name, exact, labels, label_set, wnids, everything)), key=lambda m: (m.how != "exact", m.index)
     )
 
 
-def match_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> list[Match]:
+def match_target(target: str | Sequence[str], labels: Sequence[str], label_set: LabelSet | None = None) -> list[Match]:
     """All matches of all names of ``target``, in the order of the names."""
     return [m for name in _target_names(target, labels) for m in match_name(name, labels, label_set)]
 
 
-def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> list[int]:
+def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set: LabelSet | None = None) -> list[int]:
     """Class indices of one or more target names.
 
     Parameters
@@ -440,9 +406,10 @@ def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set
         (``'coffee mug, cup'``). The rules are in this module's docstring.
     labels : sequence of str
         The network's class names.
-    label_set : str, optional
-        The label set ``labels`` are (``NetworkSpec.label_set``); if not given, found by comparing
-        ``labels`` with the label sets of :data:`LABEL_SETS` that have WNIDs.
+    label_set : LabelSet, optional
+        The label set ``labels`` are (``NetworkSpec.classes``); rules 2-4 need one with WNIDs.
+        :func:`viewvote.networks.resolve_target` finds it among the registered networks' label sets
+        when the caller has only the class names.
 
     Returns
     -------
@@ -460,7 +427,7 @@ def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set
     return sorted({m.index for m in match_target(target, labels, label_set)})
 
 
-def describe_target(target: str | Sequence[str], labels: Sequence[str], label_set: str | None = None) -> dict[str, object]:
+def describe_target(target: str | Sequence[str], labels: Sequence[str], label_set: LabelSet | None = None) -> dict[str, object]:
     """What ``target`` resolves to and how each class was matched, for the CLI to print.
 
     Parameters
@@ -471,7 +438,7 @@ def describe_target(target: str | Sequence[str], labels: Sequence[str], label_se
     Returns
     -------
     dict
-        ``target`` (as given, a list joined by ", "), ``label_set`` (with WNIDs, else None),
+        ``target`` (as given, a list joined by ", "), ``label_set`` (its name if it has WNIDs, else None),
         ``indices`` and ``classes`` (sorted by index, as :func:`resolve_target`), and ``matches``:
         one dict per (name, class) with ``name``, ``index``, ``label``, ``how`` (exact / wnid /
         synonym / hyponym), ``via`` (the synset), ``wnid`` and ``text`` (one printable line).
@@ -480,7 +447,7 @@ def describe_target(target: str | Sequence[str], labels: Sequence[str], label_se
     indices = sorted({m.index for m in matches})
     return {
         "target": target if isinstance(target, str) else ", ".join(target),
-        "label_set": label_set_of(labels, label_set),
+        "label_set": label_set.name if label_set is not None and label_set.wnids is not None else None,
         "indices": indices,
         "classes": [labels[i] for i in indices],
         "matches": [{**asdict(m), "text": m.text} for m in matches],

@@ -13,19 +13,20 @@ import importlib
 import inspect
 import json
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._extras import available
+from .._files import file_sha256
 from ..errors import ViewvoteError, WeightsUnavailableError, unknown_name
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME
-from .labels import LABEL_SETS, add_label_set
+from .labels import IMAGENET_1K, LabelSet, label_set_of
+from .labels import resolve_target as resolve_in_label_set
 from .runners import Runner
-from .runtimes import make_runner
+from .runtimes import make_runner, num_threads
 from .spec import NetworkSpec
 from .weights import resolve_weights
 
@@ -42,7 +43,9 @@ def register_network(spec: NetworkSpec) -> NetworkSpec:
     """
     if spec.name in _REGISTRY:
         raise ViewvoteError(f"network {spec.name!r} is already registered")
-    add_label_set(spec.classes)
+    known = label_sets().get(spec.label_set, spec.classes)
+    if known.load is not spec.classes.load or known.wnids is not spec.classes.wnids:
+        raise ViewvoteError(f"another label set is already called {spec.label_set!r}")
     _REGISTRY[spec.name] = spec
     return spec
 
@@ -67,6 +70,14 @@ def get_network_spec(name: str) -> NetworkSpec:
     return _REGISTRY[key]
 
 
+def display_name(network: str) -> str:
+    """The network's display name, or ``network`` itself when it is not registered (any more)."""
+    try:
+        return get_network_spec(network).display_name
+    except ViewvoteError:
+        return network
+
+
 # Modules that register networks on import; a family is one module here.
 ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors", "clip")
 
@@ -74,8 +85,15 @@ ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors",
 def load_zoo() -> None:
     """Import every zoo module (each registers its networks, with their weights and label sets)."""
     for module in ZOO_MODULES:
-        if available(f"{__package__}.zoo.{module}"):
-            importlib.import_module(f"{__package__}.zoo.{module}")
+        importlib.import_module(f"{__package__}.zoo.{module}")
+
+
+def label_sets() -> dict[str, LabelSet]:
+    """Name -> label set: ImageNet-1k and those of the networks registered so far."""
+    known = {IMAGENET_1K.name: IMAGENET_1K}
+    for spec in _REGISTRY.values():
+        known.setdefault(spec.label_set, spec.classes)
+    return known
 
 
 def get_labels(label_set: str) -> tuple[str, ...]:
@@ -86,11 +104,21 @@ def get_labels(label_set: str) -> tuple[str, ...]:
     UnknownNameError
         No registered network has that label set (the message suggests close names).
     """
-    if label_set not in LABEL_SETS:  # the networks of the zoo bring theirs
+    if label_set not in label_sets():  # the networks of the zoo bring theirs
         load_zoo()
-    if label_set not in LABEL_SETS:
-        raise unknown_name("label set", label_set, LABEL_SETS)
-    return LABEL_SETS[label_set].labels
+    known = label_sets()
+    if label_set not in known:
+        raise unknown_name("label set", label_set, known)
+    return known[label_set].labels
+
+
+def resolve_target(target: str | Sequence[str], labels: Sequence[str], label_set: LabelSet | None = None) -> list[int]:
+    """Class indices of one or more target names (:func:`.labels.resolve_target`).
+
+    Without ``label_set`` (callers that hold only the class names, e.g. of stored predictions),
+    the label set is the one of :func:`label_sets` with WNIDs whose class names are ``labels``.
+    """
+    return resolve_in_label_set(target, labels, label_set or label_set_of(labels, label_sets().values()))
 
 
 def fetch(name: str) -> Path:
@@ -239,36 +267,62 @@ def get_network(
     if "device" in inspect.signature(spec.build).parameters:  # builders that return a ready runner
         options.setdefault("device", device)
     built = spec.build(None if weights is None else os.fspath(weights), **options)
-    weights_id = explicit_weights_id(weights) if weights is not None else spec.weights_id
-    if options.get("random_weights"):
-        weights_id = "random"
+    random_weights = bool(options.get("random_weights"))
     if isinstance(built, Runner):
         labels = getattr(built, "labels", None)
-        if spec.kind == "zero-shot" and labels is not None:  # the prompts are part of what was computed
-            prompts = json.dumps([list(labels), list(getattr(built, "templates", []))])
-            weights_id += ":labels-" + hashlib.sha256(prompts.encode()).hexdigest()[:16]
-        return Network(spec, built, labels, getattr(built, "runtime", "torch"), weights_id)
+        chosen_prompts = options.get("labels") is not None or options.get("templates") is not None
+        prompts = (labels, getattr(built, "templates", ())) if labels is not None and chosen_prompts else None
+        chosen = getattr(built, "runtime", "torch")
+        weights_id = weights_id_for(spec, weights, chosen, random_weights=random_weights, prompts=prompts)
+        return Network(spec, built, labels, chosen, weights_id)
     runner = make_runner(built, spec, runtime, device)
     chosen = getattr(runner, "runtime", runtime)
-    if "bf16" in chosen:  # reduced precision changes some labels: keep its results apart in caches
-        weights_id += f"@{chosen}"
-    return Network(spec, runner, runtime=chosen, weights_id=weights_id)
+    return Network(spec, runner, runtime=chosen, weights_id=weights_id_for(spec, weights, chosen, random_weights=random_weights))
+
+
+def weights_id_for(
+    spec: NetworkSpec,
+    weights: str | os.PathLike[str] | None = None,
+    runtime: str = DEFAULT_RUNTIME,
+    *,
+    random_weights: bool = False,
+    prompts: tuple[Sequence[str], Sequence[str]] | None = None,
+) -> str:
+    """The weights id under which a network's predictions are cached (the one rule; nothing is built).
+
+    Parameters
+    ----------
+    spec : NetworkSpec
+    weights : path, optional
+        A weights file instead of the network's default source (:func:`explicit_weights_id`).
+    runtime : str
+        The runtime that runs it: a bf16 one appends ``@<runtime>`` (reduced precision changes some
+        labels, so its results are kept apart).
+    random_weights : bool
+        Randomly initialised weights: ``'random'``.
+    prompts : (labels, templates), optional
+        The labels and prompt templates a zero-shot model was built with, when chosen at build
+        time: ``:labels-<hash>`` (the default prompts add nothing).
+    """
+    weights_id = "random" if random_weights else explicit_weights_id(weights) if weights is not None else spec.weights_id
+    if spec.kind == "zero-shot" and prompts is not None:  # the prompts are part of what was computed
+        text = json.dumps([list(prompts[0]), list(prompts[1])])
+        weights_id += ":labels-" + hashlib.sha256(text.encode()).hexdigest()[:16]
+    if "bf16" in runtime:
+        weights_id += f"@{runtime}"
+    return weights_id
 
 
 def explicit_weights_id(path: str | os.PathLike[str]) -> str:
     """``'file:<name>:<sha256 prefix>'`` of a weights file: caches keep results of other weights apart."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return f"file:{os.path.basename(os.fspath(path))}:{digest.hexdigest()[:16]}"
+    return f"file:{os.path.basename(os.fspath(path))}:{file_sha256(path)[:16]}"
 
 
 def _configure_threads() -> None:
     import torch
 
     if os.environ.get("VIEWVOTE_THREADS"):
-        torch.set_num_threads(int(os.environ["VIEWVOTE_THREADS"]))
+        torch.set_num_threads(num_threads())
 
 
 def describe(names: Iterable[str] | None = None) -> list[dict[str, object]]:

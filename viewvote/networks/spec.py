@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .._extras import hint, missing_modules
+from ..errors import SettingsError
+from ..settings import NETWORK_KINDS
 from .labels import LabelSet
 from .preprocess import Preprocessing
 from .weights import Weights
@@ -35,7 +37,6 @@ class NetworkSpec:
     classes : LabelSet
         What its output indices mean (:data:`~.labels.IMAGENET_1K`, ``COCO``...); for zero-shot
         models, the default labels.
-    num_classes : int
     num_params : int
         Parameter count.
     dataset : str
@@ -57,13 +58,16 @@ class NetworkSpec:
     source: str
     preprocessing: Preprocessing
     classes: LabelSet
-    num_classes: int
     num_params: int
     dataset: str
     weights: Weights
     build: Callable[..., Any] = field(repr=False, compare=False)
     kind: str = "classifier"
     extra: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in NETWORK_KINDS:
+            raise SettingsError(f"network {self.name}: unknown kind {self.kind!r}; use one of {', '.join(NETWORK_KINDS)}")
 
     @property
     def input_size(self) -> int:
@@ -79,6 +83,11 @@ class NetworkSpec:
     def labels(self) -> tuple[str, ...]:
         """Its class names in output order."""
         return self.classes.labels
+
+    @property
+    def num_classes(self) -> int:
+        """The number of its classes (of :attr:`labels`)."""
+        return len(self.labels)
 
     @property
     def weights_id(self) -> str:

@@ -433,7 +433,8 @@ class Weights:
     Attributes
     ----------
     id : str
-        Identifies the weights (file name, hub repository, tag): part of every cache key.
+        Identifies the weights (file name, hub repository, tag): part of every cache key; by
+        default the file name of ``source``.
     source : WeightsSource or None
         Where they are downloaded from and cached; None when viewvote does not download them.
     package : str or None
@@ -444,10 +445,16 @@ class Weights:
         empty otherwise.
     """
 
-    id: str
+    id: str = ""
     source: WeightsSource | None = None
     package: str | None = None
     licence: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.id:
+            if self.source is None:
+                raise SettingsError("weights need an id or a source to take it from")
+            object.__setattr__(self, "id", self.source.file_name)
 
     @property
     def module(self) -> str | None:

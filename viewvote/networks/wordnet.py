@@ -121,11 +121,6 @@ def missing_reason() -> str | None:
     return None
 
 
-def wordnet_available() -> bool:
-    """Whether WordNet can be read (without reading it)."""
-    return missing_reason() is None
-
-
 def get_wordnet() -> WordNetCorpusReader:
     """The cached nltk reader of the WordNet 3.0 database.
 
@@ -206,11 +201,6 @@ def noun_synsets(name: str) -> list[Synset]:
         if base:
             found = wn.synsets("_".join([*words[:-1], base]), "n")
     return found
-
-
-def ancestors(synset: Synset) -> list[Synset]:
-    """All hypernyms of ``synset``, transitively, instance hypernyms included."""
-    return list(synset.closure(lambda s: s.hypernyms() + s.instance_hypernyms()))
 
 
 def hypernym_wnids(synset: Synset, memo: dict[str, frozenset[str]], seen: dict[str, Synset]) -> frozenset[str]:

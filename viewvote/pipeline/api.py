@@ -16,10 +16,18 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import Network, resolve_target
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_IMAGE_SIZE, DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
+from ..settings import (
+    DEFAULT_BATCH_SIZE,
+    DEFAULT_NETWORK,
+    DEFAULT_RENDER_BATCH,
+    DEFAULT_RUNTIME,
+    DEFAULT_UP,
+    ProgressCallback,
+)
 from ..views import ViewSphere
 from .classifier import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier
 from .result import ClassificationResult
@@ -33,6 +41,7 @@ def classify_model(
     *,
     target: str | Sequence[str] | None = None,
     up: str = DEFAULT_UP,
+    max_points: int = DEFAULT_MAX_POINTS,
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     out_dir: str | os.PathLike[str] | None = None,
@@ -59,6 +68,9 @@ def classify_model(
         Checked before any rendering, so a typo fails fast.
     up : str
         The file's up axis (see :func:`viewvote.model.model3d.load_model`).
+    max_points : int
+        Point clouds larger than this are voxel-downsampled when loaded (files only; a Model3D
+        is used as it is).
     weights : path, optional
         Weights file for a network given by name.
     batch_size : int
@@ -88,7 +100,7 @@ def classify_model(
         With ``run``, the store's views run, when a store is given.
     """
     start = time.perf_counter()
-    source = ModelSource(model, up)
+    source = ModelSource(model, up, max_points)
     with ViewClassifier(
         store, renderer=renderer, weights=_weights_of(network, weights), runtime=runtime, batch_size=batch_size, progress=progress
     ) as classifier:
@@ -130,7 +142,7 @@ def render_model(
     render: RenderSettings | None = None,
     *,
     up: str = DEFAULT_UP,
-    batch_size: int = 64,
+    batch_size: int = DEFAULT_RENDER_BATCH,
     progress: ProgressCallback | None = None,
     renderer: Renderer | None = None,
 ) -> RenderBatch:
@@ -153,7 +165,7 @@ def render_model(
     """
     mesh = ModelSource(model, up).load()
     view_list = (views or ViewSphere()).views()
-    settings = render or RenderSettings()
+    settings = (render or RenderSettings()).sized()
     images: list[NDArray[np.uint8]] = []
     masks: list[NDArray[np.bool_]] = []
     with borrowed_renderer(renderer) as gl:
@@ -164,7 +176,7 @@ def render_model(
             done = sum(map(len, images))
             if progress:
                 progress("render", done, len(view_list))
-    size = settings.size or DEFAULT_IMAGE_SIZE
     if not images:
+        size = settings.image_size
         return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))
     return RenderBatch(view_list, np.concatenate(images), np.concatenate(masks))

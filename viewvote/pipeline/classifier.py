@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,16 +27,19 @@ from numpy.typing import NDArray
 
 from .._files import write_npz_atomic
 from ..aggregate import majority_vote, soft_vote
-from ..classify import Predictions
+from ..classify import Predictions, classify_batches, classify_images
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
+from ..model.pointcloud import DEFAULT_MAX_POINTS
+from ..negatives import NegativeImages, list_negative_files, load_negative_images
 from ..networks import Network, get_network, get_network_spec
-from ..networks.registry import explicit_weights_id
+from ..networks.registry import weights_id_for
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
-from ..store import ResultStore, RunRecord, cache_key, read_thumbnails
+from ..store import ResultStore, RunRecord, cache_key, files_sha256
 from ..views import View, ViewSphere
+from .images import ImageSet
 
 STAGE = "render+classify"
 """The progress stage of rendering and classifying views (counted in views)."""
@@ -59,10 +62,14 @@ class ModelSource:
     model : path, list of paths (parts of one model), or Model3D
     up : str
         The files' up axis (see :func:`viewvote.model.model3d.load_model`); a Model3D keeps its own.
+    max_points : int
+        Point clouds larger than this are voxel-downsampled when loaded (see
+        :func:`~viewvote.model.model3d.load_model`); part of the views' cache key when not the default.
     """
 
-    def __init__(self, model: ModelInput, up: str = DEFAULT_UP) -> None:
+    def __init__(self, model: ModelInput, up: str = DEFAULT_UP, max_points: int = DEFAULT_MAX_POINTS) -> None:
         self._sha256: str | None = None
+        self.max_points = max_points
         self.load_s = 0.0
         """Seconds loading the model took (0 for a Model3D given)."""
         if isinstance(model, Model3D):
@@ -93,7 +100,7 @@ class ModelSource:
         """The model (loaded on the first call, which :attr:`load_s` times)."""
         if self._model is None:
             start = time.perf_counter()
-            self._model = load_model(self.paths, up=self.up)
+            self._model = load_model(self.paths, up=self.up, max_points=self.max_points, sha256=self._sha256)
             self.load_s = time.perf_counter() - start
         return self._model
 
@@ -128,8 +135,6 @@ class ClassifiedViews:
     sphere : ViewSphere
     render : RenderSettings
         As rendered (the image size resolved).
-    key : str
-        The views' cache key (:func:`views_key`).
     run : RunRecord or None
         The store's views run (None without a store).
     computed : bool
@@ -144,7 +149,6 @@ class ClassifiedViews:
     predictions: Predictions
     sphere: ViewSphere
     render: RenderSettings
-    key: str
     run: RunRecord | None
     computed: bool
     thumbnail_file: Path | None = None
@@ -157,10 +161,9 @@ class ClassifiedViews:
             raise ViewvoteError(f"the views of {self.source.name} were classified without a result store")
         return self.run
 
-    @property
-    def thumbnails(self) -> NDArray[np.uint8] | None:
-        """(N, t, t, 3) uint8 small copies of the views, if the store keeps them."""
-        return read_thumbnails(self.thumbnail_file)
+    def image_set(self) -> ImageSet:
+        """These views as an :class:`ImageSet` (they must have been classified through a store)."""
+        return ImageSet(self.source.name, self.predictions, self.stored_run, self.computed, self.thumbnail_file)
 
     def model_summary(self) -> dict[str, object]:
         """The model's ``result.json`` summary: from the stored run when there, else from the loaded model."""
@@ -172,8 +175,7 @@ class ClassifiedViews:
 
 def resolve_render(render: RenderSettings | None, input_size: int) -> RenderSettings:
     """``render`` (default settings) with the image size set to the network's ``input_size`` when unset."""
-    settings = render or RenderSettings()
-    return settings if settings.size is not None else settings.with_size(input_size)
+    return (render or RenderSettings()).sized(input_size)
 
 
 def views_key(
@@ -195,9 +197,12 @@ def views_key(
     key : str
         64 hex characters (:func:`viewvote.store.cache_key`).
     settings : dict
-        ``{'views', 'render', 'up'}``: the run's ``settings``.
+        ``{'views', 'render', 'up'}``: the run's ``settings`` (and ``max_points`` when not the default,
+        so that the keys of default loads stay as they were).
     """
-    settings = {"views": sphere.to_dict(), "render": render.to_dict(), "up": source.up}
+    settings: dict[str, Any] = {"views": sphere.to_dict(), "render": render.to_dict(), "up": source.up}
+    if source.max_points != DEFAULT_MAX_POINTS:
+        settings["max_points"] = source.max_points
     return cache_key("views", source.sha256, settings, network, weights_id), settings
 
 
@@ -245,18 +250,24 @@ def render_and_classify(
         One row per view, in the order of ``views``.
     """
     done = read_checkpoint(checkpoint, len(network.labels))
-    chunks, finished = [done], len(done)
+    chunks = [done]
     if progress:
-        progress(STAGE, finished, len(views))
-    for batch in renderer.iter_batches(model, views[finished:], render, batch_size=batch_size):
-        if on_render is not None:
-            on_render(batch)
-        chunks += list(network.iter_proba(batch.images, batch_size))
-        finished += len(batch)
+        progress(STAGE, len(done), len(views))
+
+    def rendered() -> Iterator[RenderBatch]:
+        for batch in renderer.iter_batches(model, views[len(done) :], render, batch_size=batch_size):
+            if on_render is not None:
+                on_render(batch)
+            yield batch
+
+    def classified(_batch: RenderBatch, scores: NDArray[np.float32]) -> None:
+        chunks.append(scores)
         if checkpoint is not None:
             write_npz_atomic(checkpoint, probabilities=np.concatenate(chunks))
         if progress:
-            progress(STAGE, finished, len(views))
+            progress(STAGE, sum(map(len, chunks)), len(views))
+
+    classify_batches(network, rendered(), batch_size, on_classified=classified)
     return np.concatenate(chunks)
 
 
@@ -309,6 +320,9 @@ class ViewClassifier:
         self._given_renderer = renderer
         self._renderer: Renderer | None = None
         self._networks: dict[str, Network] = {}
+        self._weights_ids: dict[str, str] = {}
+        self._decoded: dict[str, NegativeImages] = {}
+        """Decoded negative photo sets by name: several networks decode a folder once."""
         self.weights = dict(weights or {})
         self.runtime = runtime
         self.batch_size = batch_size
@@ -351,12 +365,16 @@ class ViewClassifier:
         return network.input_size if isinstance(network, Network) else get_network_spec(network).input_size
 
     def weights_id(self, network: str | Network) -> str:
-        """The weights id under which the network's predictions are stored (a name's without building it)."""
+        """The weights id under which the network's predictions are stored (a name's without building it, once).
+
+        The rule is :func:`~viewvote.networks.registry.weights_id_for`, as :func:`~viewvote.networks.get_network`'s.
+        """
         if isinstance(network, Network):
             return network.weights_id
-        weights = self.weights.get(network)
-        weights_id = explicit_weights_id(weights) if weights else get_network_spec(network).weights_id
-        return weights_id + "@bf16" if "bf16" in self.runtime else weights_id
+        if network not in self._weights_ids:
+            weights = self.weights.get(network)
+            self._weights_ids[network] = weights_id_for(get_network_spec(network), weights or None, self.runtime)
+        return self._weights_ids[network]
 
     def renderer(self) -> Renderer:
         """The renderer (the given one, or one created now and released by :meth:`close`)."""
@@ -410,22 +428,98 @@ class ViewClassifier:
         sphere = sphere or ViewSphere()
         render = resolve_render(render, self.input_size(network))
         name = network.name if isinstance(network, Network) else network
-        key, settings = views_key(source, sphere, render, name, self.weights_id(network))
-        hit = self.store.get_predictions(key) if self.store is not None else None
-        if hit is not None:
-            if save_views and out_dir is not None:
-                self._write_views(source, sphere, render, Path(out_dir) / "views")
-            return ClassifiedViews(source, hit[1], sphere, render, key, hit[0], False, self._thumbnail_file(key))
+        weights_id = self.weights_id(network)
+        key, settings = views_key(source, sphere, render, name, weights_id)
         checkpoint = Path(out_dir) / f".checkpoint-{key[:16]}.npz" if out_dir is not None else None
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
-        predictions, thumbs, timings = self._compute(
-            source, network, sphere.views(), render, stage=stage, checkpoint=checkpoint, views_dir=views_dir, on_render=on_render
-        )
-        run = self._keep(source, name, self.weights_id(network), predictions, key, settings, thumbs, timings)
-        if checkpoint is not None:
+        timings: dict[str, float] = {}
+
+        def compute() -> tuple[Predictions, dict[str, Any]]:
+            views = sphere.views()
+            predictions, thumbs, steps = self._compute(
+                source, network, views, render, stage=stage, checkpoint=checkpoint, views_dir=views_dir, on_render=on_render
+            )
+            timings.update(steps)
+            if self.store is not None and thumbs and sum(map(len, thumbs)) == len(predictions):
+                self.store.put_thumbnails(key, np.concatenate(thumbs))  # a resumed run lacks the first views' thumbnails
+            p, labels = predictions.probabilities, predictions.labels
+            result = {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": source.summary()}
+            record = {
+                "kind": "views",
+                "model_path": source.name,
+                "model_sha256": source.sha256,
+                "settings": settings,
+                "network": name,
+                "weights_id": weights_id,
+                "duration_s": sum(timings.values()),
+                "result": result,
+            }
+            return predictions, record
+
+        predictions, run, computed = self._stored_or_computed(key, compute, self.store)
+        if computed and checkpoint is not None:
             checkpoint.unlink(missing_ok=True)
+        if not computed and views_dir is not None:
+            self._write_views(source, sphere, render, views_dir)
         thumbnail_file = self._thumbnail_file(key) if run is not None else None
-        return ClassifiedViews(source, predictions, sphere, render, key, run, True, thumbnail_file, timings)
+        return ClassifiedViews(source, predictions, sphere, render, run, computed, thumbnail_file, timings)
+
+    def classify_photos(self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: str) -> ImageSet:
+        """The predictions of a set of images (negative photos), through the store (decoded and classified on a miss).
+
+        The set is identified by the bytes of its files; files that do not decode are kept in the
+        run's settings (``failed``) and reported again on a hit. A set decoded for one network is
+        kept by this classifier for the next. Without a store it raises :class:`SettingsError`.
+
+        Parameters
+        ----------
+        source : folder or list of image files
+        network : str
+        """
+        store = self.result_store  # photos are classified only through a store
+        files = list_negative_files(source)
+        name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
+        config = {"files": [f.name for f in files], "preprocessing": get_network_spec(network).preprocessing.to_dict()}
+        content, weights_id = files_sha256(files), self.weights_id(network)
+        key = cache_key("negatives", content, config, network, weights_id)
+
+        def compute() -> tuple[Predictions, dict[str, Any]]:
+            negatives = self._decoded[name] = self._decoded.get(name) or load_negative_images(source)
+            start = time.perf_counter()
+            predictions = classify_images(self.network(network), negatives.images)
+            stage = self.stage_progress(f"{network}: negatives")
+            if stage:
+                stage("", len(negatives), len(negatives))
+            record = {
+                "kind": "negatives",
+                "model_path": name,
+                "model_sha256": content,
+                "settings": {**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
+                "network": network,
+                "weights_id": weights_id,
+                "duration_s": time.perf_counter() - start,
+            }
+            return predictions, record
+
+        predictions, run, computed = self._stored_or_computed(key, compute, store)
+        assert run is not None  # stored: there is a store
+        return ImageSet.of_photos(name, predictions, run, computed)
+
+    @staticmethod
+    def _stored_or_computed(
+        key: str, compute: Callable[[], tuple[Predictions, dict[str, Any]]], store: ResultStore | None
+    ) -> tuple[Predictions, RunRecord | None, bool]:
+        """``(predictions, run, computed)``: read from ``store`` under ``key``, else ``compute()``d and stored there.
+
+        ``compute`` returns the predictions and the run's fields (:meth:`ResultStore.put_predictions`'
+        keywords); without a store nothing is read or kept (``run`` is None).
+        """
+        hit = store.get_predictions(key) if store is not None else None
+        if hit is not None:
+            return hit[1], hit[0], False
+        predictions, record = compute()
+        run = store.put_predictions(key, predictions, **record) if store is not None else None
+        return predictions, run, True
 
     def _compute(
         self,
@@ -469,37 +563,6 @@ class ViewClassifier:
         )
         timings["render_classify_s"] = time.perf_counter() - clock
         return Predictions.from_views(probabilities, net, views), thumbs, timings
-
-    def _keep(
-        self,
-        source: ModelSource,
-        network: str,
-        weights_id: str,
-        predictions: Predictions,
-        key: str,
-        settings: dict[str, Any],
-        thumbs: list[NDArray[np.uint8]],
-        timings: dict[str, float],
-    ) -> RunRecord | None:
-        """Store fresh predictions (and a full set of thumbnails) under ``key``; None without a store."""
-        if self.store is None:
-            return None
-        if thumbs and sum(map(len, thumbs)) == len(predictions):  # a resumed run lacks the first views' thumbnails
-            self.store.put_thumbnails(key, np.concatenate(thumbs))
-        p, labels = predictions.probabilities, predictions.labels
-        result = {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": source.summary()}
-        return self.store.put_predictions(
-            key,
-            predictions,
-            kind="views",
-            model_path=source.name,
-            model_sha256=source.sha256,
-            settings=settings,
-            network=network,
-            weights_id=weights_id,
-            duration_s=sum(timings.values()),
-            result=result,
-        )
 
     def _thumbnail_file(self, key: str) -> Path | None:
         return self.store.thumbnails_path(key) if self.store is not None else None

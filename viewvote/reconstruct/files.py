@@ -13,7 +13,6 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from .._files import write_json_atomic
 from ..errors import SettingsError
@@ -21,7 +20,7 @@ from ..settings import ProgressCallback
 from .errors import ScanError
 from .pipeline import ReconstructionReport, reconstruct_scans
 from .scan_io import read_calibration, write_scans
-from .settings import ReconstructSettings
+from .settings import ReconstructSettings, as_reconstruct_settings
 from .simulate import ScanSettings, simulate_scans
 
 
@@ -71,7 +70,6 @@ def reconstruct_files(
     calibration: str | os.PathLike[str] | None = None,
     report_path: str | os.PathLike[str] | None = None,
     progress: ProgressCallback | None = None,
-    **options: Any,
 ) -> ReconstructionReport:
     """Scan files (or one folder) -> mesh file; returns the report (``.text()`` prints it).
 
@@ -89,17 +87,15 @@ def reconstruct_files(
         Also write the report as JSON.
     progress : callable, optional
         ``progress(stage, done, total)``.
-    options
-        Fields of ``settings`` to change, e.g. ``turntable_step_deg=24``.
     """
-    chosen = (settings or ReconstructSettings()).with_changes(**options)
+    chosen = as_reconstruct_settings(settings)
     if calibration is not None:
         folder = Path(calibration)
         folder = folder.parent if folder.is_file() else folder
         cal = read_calibration(folder)
         if not cal:
             raise SettingsError(f"{calibration}: holds no table calibration (poses.json with 'calibration')")
-        chosen = chosen.with_changes(table_axis=cal["table_axis"], table_point=cal["table_point"])
+        chosen = chosen.with_changes(**cal)
     paths = list(scan_paths)
     scans = paths[0] if len(paths) == 1 and Path(paths[0]).is_dir() else paths
     result = reconstruct_scans(scans, chosen, output=output, progress=progress)

@@ -52,7 +52,7 @@ from .filter import consistent_masks, radius_inliers, statistical_inliers, voxel
 from .register import Registration, auto_voxel, register_scans
 from .scan_io import read_scans
 from .scans import Scan, transform_points
-from .settings import MESH_FORMATS, MIN_POINTS, ReconstructSettings
+from .settings import MESH_FORMATS, MIN_POINTS, ReconstructSettings, as_reconstruct_settings
 from .surface import ball_pivot_mesh, estimate_normals, poisson_mesh, to_trimesh, transfer_colors, write_mesh
 from .turntable import table_frame
 
@@ -221,7 +221,6 @@ def prepare_scan(scan: Scan, max_points: int, notes: list[str]) -> Scan:
     finite = np.isfinite(scan.points).all(axis=1)
     if not finite.all():
         notes.append(f"{scan.name}: dropped {int((~finite).sum())} points with non-finite coordinates")
-        warnings.warn(notes[-1], ReconstructionNoteWarning, stacklevel=4)
         scan = Scan(scan.points[finite], scan.colors[finite], scan.name, scan.pose, scan.table_angle, scan.true_table_angle)
     check_scan(scan)
     if len(scan) > max_points:
@@ -231,7 +230,6 @@ def prepare_scan(scan: Scan, max_points: int, notes: list[str]) -> Scan:
             f"{scan.name}: {len(scan)} points voxel-downsampled to {len(small)} (voxel {side * 1000:.3g} mm; "
             f"limit max_points_per_scan={max_points})"
         )
-        warnings.warn(notes[-1], ReconstructionNoteWarning, stacklevel=4)
         scan = Scan(
             small.points.astype(np.float64),
             small.colors[:, :3].copy(),
@@ -290,13 +288,16 @@ class Scales:
     def of(cls, settings: ReconstructSettings, scans: Sequence[Scan]) -> Scales:
         """Resolve the settings' defaults (None) for these scans."""
         n = len(scans)
-        voxel = float(settings.voxel_size) if settings.voxel_size else auto_voxel(scans)
-        fuse = float(settings.fuse_voxel) if settings.fuse_voxel else voxel
-        if not voxel > 0 or not fuse > 0:
-            raise SettingsError(f"voxel sizes must be positive, got {voxel} and {fuse}")
+        if settings.voxel_size is not None:
+            voxel = float(settings.voxel_size)
+        else:
+            voxel = auto_voxel(scans)
+            if not voxel > 0:
+                raise SettingsError(f"the scans give no positive voxel size (got {voxel}); give voxel_size")
+        fuse = voxel if settings.fuse_voxel is None else float(settings.fuse_voxel)
         support = (2 if n >= 4 else min(1, n - 1)) if settings.min_support is None else int(settings.min_support)
-        radius = float(settings.consistency_radius) if settings.consistency_radius else voxel
-        trim = float(settings.trim_distance) if settings.trim_distance else 2.0 * voxel
+        radius = voxel if settings.consistency_radius is None else float(settings.consistency_radius)
+        trim = 2.0 * voxel if settings.trim_distance is None else float(settings.trim_distance)
         return cls(voxel, fuse, support, radius, trim)
 
 
@@ -533,7 +534,7 @@ def reconstruct_scans(
     ------
     ScanError, RegistrationError, ReconstructionError, SettingsError, ModelLoadError
     """
-    settings = settings or ReconstructSettings()
+    settings = as_reconstruct_settings(settings)
     clock = _Clock()
     _check_output(output)
     open3d()  # fail before any work when Open3D is missing
@@ -541,6 +542,8 @@ def reconstruct_scans(
     input_counts = [len(s) for s in loaded]
     notes: list[str] = []
     scan_list = [prepare_scan(s, settings.max_points_per_scan, notes) for s in loaded]
+    for note in notes:
+        warnings.warn(note, ReconstructionNoteWarning, stacklevel=2)
     angles = settings.table_angles(len(scan_list))
     scales = Scales.of(settings, scan_list)
     stages = StageCounts(input=sum(input_counts), downsampled=sum(len(s) for s in scan_list))
@@ -592,15 +595,11 @@ def reconstruct(
     *,
     output: str | os.PathLike[str] | None = None,
     progress: ProgressCallback | None = None,
-    **options: Any,
 ) -> tuple[Any, ReconstructionReport]:
     """:func:`reconstruct_scans`, returning only ``(mesh, report)``.
 
     The mesh is a ``trimesh.Trimesh`` (upright, metres, vertex colours;
-    :func:`~viewvote.reconstruct.surface.mesh_to_model` makes it a Model3D). ``options`` change
-    fields of ``settings`` (default :class:`ReconstructSettings`), e.g. ``turntable_step_deg=24``.
+    :func:`~viewvote.reconstruct.surface.mesh_to_model` makes it a Model3D).
     """
-    result = reconstruct_scans(
-        scans, (settings or ReconstructSettings()).with_changes(**options), output=output, progress=progress
-    )
+    result = reconstruct_scans(scans, settings, output=output, progress=progress)
     return result.mesh, result.report

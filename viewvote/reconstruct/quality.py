@@ -19,7 +19,6 @@ Also :func:`relative_pose_errors` for registration: the rotation (degrees) and t
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
@@ -27,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SettingsError
+from .turntable import rotation_angle_deg
 
 DEFAULT_SAMPLES = 100_000
 
@@ -172,12 +172,6 @@ def surface_metrics(
         len(pa),
         len(pb),
     )
-
-
-def rotation_angle_deg(rotation: NDArray[np.float64]) -> float:
-    """Angle of a rotation matrix (3, 3), degrees in [0, 180]."""
-    cos = (float(np.trace(rotation[:3, :3])) - 1) / 2
-    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
 
 
 @dataclass(frozen=True)

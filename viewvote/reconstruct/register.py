@@ -182,7 +182,7 @@ def refine(
         except RuntimeError:  # coloured ICP without any correspondence: the scans do not overlap
             return transform, 0.0, 0.0, np.eye(6), "colored-icp" if color else "icp"
         transform = np.asarray(result.transformation, np.float64).copy()
-    information = np.asarray(reg.get_information_matrix_from_point_clouds(source[1], target[1], 1.5 * voxel, transform))
+    information = information_matrix(source[1], target[1], transform, voxel)
     return transform, float(result.fitness), float(result.inlier_rmse), information, "colored-icp" if color else "icp"
 
 

@@ -11,14 +11,12 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
-from functools import partial
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import write_atomic, write_json_atomic
+from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ModelLoadError, SettingsError
 from ..model.pointcloud import read_point_cloud
 from .scans import Intrinsics, Scan
@@ -51,10 +49,6 @@ def ply_bytes(
     return header.encode("ascii") + table.tobytes()
 
 
-def _write_bytes(data: bytes, f: IO[bytes]) -> None:
-    f.write(data)
-
-
 def write_scans(
     scans: ScanSet | Sequence[Scan],
     directory: str | os.PathLike[str],
@@ -84,8 +78,7 @@ def write_scans(
     paths = []
     for scan in scan_list:
         path = out / f"{scan.name}.ply"
-        data = ply_bytes(scan.points, scan.colors, scan.normals)
-        write_atomic(path, partial(_write_bytes, data))
+        write_bytes_atomic(path, ply_bytes(scan.points, scan.colors, scan.normals))
         paths.append(path)
     meta: dict[str, object] = {
         "format": SCAN_FORMAT,

@@ -15,11 +15,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Self
 
 from ..errors import SettingsError
-from ..settings import setting
+from ..settings import check_options, setting
 
 METHODS = ("poisson", "ball-pivoting")
 """Surface methods: screened Poisson (trimmed), or ball pivoting (interpolates the points)."""
@@ -108,6 +108,7 @@ class RegistrationSettings:
     seed: int = setting(0, "seed of the global registration's RANSAC", cli=False)
 
     def __post_init__(self) -> None:
+        check_options(self)  # every field's choices and bounds, a subclass's fields too
         step, angles = self.turntable_step_deg, self.table_angles_deg
         if step is not None and angles is not None:
             raise SettingsError("give either turntable_step_deg or table_angles_deg, not both")
@@ -121,10 +122,6 @@ class RegistrationSettings:
             raise SettingsError("give both table_axis and table_point, or neither")
         if self.table_axis is not None and not any(self.table_axis):
             raise SettingsError("table_axis must not be the zero vector")
-        if self.voxel_size and not self.voxel_size > 0:
-            raise SettingsError(f"voxel sizes must be positive, got {self.voxel_size}")
-        if not self.prior_tolerance_deg > 0:
-            raise SettingsError(f"prior tolerance must be positive degrees, got {self.prior_tolerance_deg}")
 
     def table_angles(self, n: int) -> list[float] | None:
         """The nominal table angle (degrees) of each of ``n`` scans, or None when unknown."""
@@ -143,10 +140,6 @@ class RegistrationSettings:
         if unknown:
             raise SettingsError(f"unknown {type(self).__name__} field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
         return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, object]:
-        """Plain JSON types."""
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -199,13 +192,14 @@ class ReconstructSettings(RegistrationSettings):
         None, "Poisson vertices farther than this from the points are trimmed, metres (default: 2 voxels)", cli=False, gt=0
     )
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.method not in METHODS:
-            raise SettingsError(f"unknown surface method {self.method!r}; use one of {', '.join(METHODS)}")
-        if self.orient not in ORIENTATIONS:
-            raise SettingsError(f"unknown normal orientation {self.orient!r}; use one of {', '.join(ORIENTATIONS)}")
-        if self.max_points_per_scan < MIN_POINTS:
-            raise SettingsError(f"max_points_per_scan must be at least {MIN_POINTS}, got {self.max_points_per_scan}")
-        if self.fuse_voxel and not self.fuse_voxel > 0:
-            raise SettingsError(f"voxel sizes must be positive, got {self.fuse_voxel}")
+
+def as_reconstruct_settings(settings: object) -> ReconstructSettings:
+    """``settings``, or the defaults for None; anything else (e.g. a step in degrees) raises :class:`SettingsError`."""
+    if settings is None:
+        return ReconstructSettings()
+    if not isinstance(settings, ReconstructSettings):
+        raise SettingsError(
+            f"settings must be a ReconstructSettings, got {type(settings).__name__} {settings!r} "
+            "(e.g. ReconstructSettings(turntable_step_deg=24))"
+        )
+    return settings

@@ -48,7 +48,7 @@ from ..model.model3d import MeshPart, Model3D, load_model
 from ..render import Renderer, RenderSettings
 from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_UP, UP_AXES, setting
+from ..settings import DEFAULT_UP, UP_AXES, check_options, setting
 from ..views import View
 from .scans import Intrinsics, Scan, back_project, transform_points
 
@@ -121,30 +121,7 @@ class ScanSettings:
     seed: int = setting(0, "seed of the noise, outliers and jitter")
 
     def __post_init__(self) -> None:
-        if not 1 <= self.n_scans <= 3600:
-            raise SettingsError(f"number of scans must be within 1..3600, got {self.n_scans}")
-        if not 16 <= self.size <= 4096:
-            raise SettingsError(f"scan image size must be within 16..4096 pixels, got {self.size}")
-        if not 1 <= self.fov < 170:
-            raise SettingsError(f"scanner field of view must be within 1..170 degrees, got {self.fov}")
-        if not -90 < self.elevation < 90:
-            raise SettingsError(f"camera elevation must be within (-90, 90) degrees, got {self.elevation}")
-        if self.distance is not None and not self.distance > 0:
-            raise SettingsError(f"camera distance must be positive, got {self.distance}")
-        if not 0 < self.fill <= 1:
-            raise SettingsError(f"fill fraction must be in (0, 1], got {self.fill}")
-        if not self.noise >= 0:
-            raise SettingsError(f"depth noise must be >= 0 metres, got {self.noise}")
-        if not 0 <= self.outliers < 1:
-            raise SettingsError(f"outlier fraction must be in [0, 1), got {self.outliers}")
-        if not self.angle_jitter >= 0:
-            raise SettingsError(f"angle jitter must be >= 0 degrees, got {self.angle_jitter}")
-        if not self.unit > 0:
-            raise SettingsError(f"unit (metres per file unit) must be positive, got {self.unit}")
-        if not 0 <= self.ambient <= 1:
-            raise SettingsError(f"ambient must be in [0, 1], got {self.ambient}")
-        if not self.table_cut >= 0:
-            raise SettingsError(f"table cut height must be >= 0 metres, got {self.table_cut}")
+        check_options(self)
 
     @property
     def step(self) -> float:

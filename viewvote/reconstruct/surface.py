@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import write_atomic
+from .._files import write_bytes_atomic
 from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, normalise
 from ..model.pointcloud import PointCloud
@@ -203,8 +203,7 @@ def mesh_bytes(mesh: Any, suffix: str) -> bytes:
 def write_mesh(mesh: Any, path: str | os.PathLike[str]) -> Path:
     """Write a trimesh mesh atomically; the format follows the suffix (.ply, .obj, .glb, .stl, .off)."""
     target = Path(path)
-    data = mesh_bytes(mesh, target.suffix)  # encode first: a bad format writes nothing
-    write_atomic(target, lambda f: f.write(data))
+    write_bytes_atomic(target, mesh_bytes(mesh, target.suffix))  # encoded first: a bad format writes nothing
     return target
 
 

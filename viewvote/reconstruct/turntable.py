@@ -45,6 +45,12 @@ def turntable_poses(
     return [rotation_about_axis(axis, point, -(a - angles_deg[0])) for a in angles_deg]
 
 
+def rotation_angle_deg(rotation: NDArray[np.float64]) -> float:
+    """Angle of a rotation matrix (3, 3) (or of a rigid motion's, (4, 4)), degrees in [0, 180], from its trace."""
+    cos = (float(np.trace(rotation[:3, :3])) - 1) / 2
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+
+
 def screw_axis(transform: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Rotation axis of a rigid motion (4, 4).
 
@@ -55,7 +61,7 @@ def screw_axis(transform: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDA
     angle : float, degrees in [0, 180]
     """
     r, t = transform[:3, :3], transform[:3, 3]
-    angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(r)) - 1) / 2))))
+    angle = rotation_angle_deg(r)
     w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
     if np.linalg.norm(w) < 1e-12:  # no rotation, or a half turn: take the eigenvector of eigenvalue 1
         values, vectors = np.linalg.eigh((r + r.T) / 2)
@@ -200,8 +206,7 @@ def table_frame(
 
 def rotation_deviation_deg(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     """Angle (degrees) of the rotation between two rigid transforms (4, 4)."""
-    r = a[:3, :3].T @ b[:3, :3]
-    return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(r)) - 1) / 2))))
+    return rotation_angle_deg(a[:3, :3].T @ b[:3, :3])
 
 
 def signed_angle_about(transform: NDArray[np.float64], axis: NDArray[np.float64]) -> float:

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import atomic_path, write_atomic
+from .._files import atomic_path, write_bytes_atomic
 from ..errors import SettingsError
 from ..views import View
 
@@ -26,8 +26,7 @@ def encode_png(image: NDArray[np.uint8]) -> bytes:
 
 def write_png(path: str | os.PathLike[str], image: NDArray[np.uint8]) -> None:
     """Write ``image`` as a PNG file, atomically (a reader never sees half a file)."""
-    data = encode_png(image)
-    write_atomic(path, lambda f: f.write(data))
+    write_bytes_atomic(path, encode_png(image))
 
 
 def view_filename(view: View) -> str:

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import RenderError, SettingsError
+from ..errors import RenderError
 from ..model.model3d import Model3D
 from ..model.pointcloud import point_spacing
-from ..settings import DEFAULT_IMAGE_SIZE, LIGHTS, PROJECTIONS, setting
+from ..settings import DEFAULT_IMAGE_SIZE, DEFAULT_RENDER_BATCH, LIGHTS, PROJECTIONS, check_options, setting
 from ..views import View
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
@@ -72,39 +72,33 @@ class RenderSettings:
     fov: float = setting(30.0, "vertical field of view, degrees", metavar="DEG", gt=0, lt=180)
     fill: float = setting(0.9, "share of the frame the bounding sphere spans", gt=0, le=1)
     crop: bool = setting(False, "frame each view on the object's silhouette box")
-    crop_margin: float = setting(0.05, "border around the silhouette box, share of its half-side", app=False)
+    crop_margin: float = setting(0.05, "border around the silhouette box, share of its half-side", ge=0, app=False)
     light: str = setting("headlight", "light following the camera, or from above", choices=LIGHTS)
-    ambient: float = setting(0.35, "ambient share of the light", app=False)
+    ambient: float = setting(0.35, "ambient share of the light", ge=0, le=1, app=False)
     background: tuple[int, int, int] = setting(
         (255, 255, 255), "background colour, RGB 0..255", metavar="R,G,B", ge=0, le=255, app=False
     )
     msaa: int = setting(4, "multisample anti-aliasing samples, 0 = off", ge=0, le=16)
-    point_radius: float | None = setting(None, "point-cloud splat radius in model radii (default: from the spacing)", app=False)
-    point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", app=False)
+    point_radius: float | None = setting(
+        None, "point-cloud splat radius in model radii (default: from the spacing)", gt=0, app=False
+    )
+    point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", gt=0, app=False)
 
     def __post_init__(self) -> None:
-        if self.projection not in PROJECTIONS:
-            raise SettingsError(f"unknown projection {self.projection!r}; use one of {', '.join(PROJECTIONS)}")
-        if self.light not in LIGHTS:
-            raise SettingsError(f"unknown light {self.light!r}; use one of {', '.join(LIGHTS)}")
-        if self.size is not None and not 8 <= self.size <= 4096:
-            raise SettingsError(f"image size must be within 8..4096 pixels, got {self.size}")
-        if not 0 < self.fill <= 1:
-            raise SettingsError(f"fill fraction must be in (0, 1], got {self.fill}")
-        if not 0 <= self.ambient <= 1:
-            raise SettingsError(f"ambient must be in [0, 1], got {self.ambient}")
-        if self.crop_margin < 0:
-            raise SettingsError(f"crop margin must be >= 0, got {self.crop_margin}")
-        if self.msaa < 0:
-            raise SettingsError(f"msaa samples must be >= 0, got {self.msaa}")
-        if self.point_radius is not None and not self.point_radius > 0:
-            raise SettingsError(f"point radius must be positive, got {self.point_radius}")
-        if self.point_size is not None and not self.point_size > 0:
-            raise SettingsError(f"point size must be positive, got {self.point_size}")
+        check_options(self)  # the choices and bounds declared on the fields above
 
     def with_size(self, size: int) -> RenderSettings:
         """A copy with ``size`` set (used to default to the network's input size)."""
         return RenderSettings(**{**asdict(self), "size": size})
+
+    def sized(self, default: int = DEFAULT_IMAGE_SIZE) -> RenderSettings:
+        """These settings with an unset image size set to ``default`` (the network's input size, or 224)."""
+        return self if self.size is not None else self.with_size(default)
+
+    @property
+    def image_size(self) -> int:
+        """The image side, pixels: ``size``, or :data:`~viewvote.settings.DEFAULT_IMAGE_SIZE` when unset."""
+        return self.sized().size or DEFAULT_IMAGE_SIZE
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
@@ -349,7 +343,7 @@ class Renderer:
         model: Model3D,
         views: Sequence[View],
         settings: RenderSettings | None = None,
-        batch_size: int = 64,
+        batch_size: int = DEFAULT_RENDER_BATCH,
         depth: bool = False,
         mask: bool = False,
     ) -> Iterator[RenderBatch]:
@@ -370,8 +364,8 @@ class Renderer:
         ------
         RenderBatch
         """
-        settings = settings or RenderSettings()
-        size = settings.size or DEFAULT_IMAGE_SIZE
+        settings = (settings or RenderSettings()).sized()
+        size = settings.image_size
         ctx = self.ctx
         resolve, draw = self._target(size, settings.msaa)
         depth_target = self._target(size, 0)[0] if depth and draw is not None else resolve
@@ -477,7 +471,7 @@ def render_views(
     with borrowed_renderer(renderer) as gl:
         batches = list(gl.iter_batches(model, views, settings, batch_size=max(1, len(views)), depth=depth, mask=mask))
     if not batches:
-        size = (settings or RenderSettings()).size or DEFAULT_IMAGE_SIZE
+        size = (settings or RenderSettings()).image_size
         return RenderBatch([], np.zeros((0, size, size, 3), np.uint8))
     (batch,) = batches
     return batch

@@ -25,7 +25,7 @@ from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
-from .._files import write_atomic
+from .._files import write_bytes_atomic
 from ..errors import ImageDecodeError
 
 _MAGIC = (
@@ -277,5 +277,5 @@ def build_html_report(
     """
     document = render_html(sections, title, float_format=float_format).encode("utf-8")
     out = Path(out_path)
-    write_atomic(out, lambda f: f.write(document))
+    write_bytes_atomic(out, document)
     return out

@@ -22,10 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..aggregate import aggregate_all
-from ..errors import ViewvoteError
 from ..evaluate.evaluation import Evaluation, ImageSet, NetworkEvaluation, negative_images_of
-from ..networks import get_network_spec
+from ..networks import display_name
+from ..pipeline.result import ClassificationResult
 from ..render.images import contact_sheet, encode_png, write_png
 from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
 from .html import ReportSection
@@ -153,9 +152,12 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
     e = evaluation
     text = (
         f"Model: {e.model}\nTarget: {e.target}\nMost successful network: {e.best_network}\n\n"
-        f"Overall success = maximal accuracy over thresholds; view success = TPR at that threshold. "
-        f"Intervals: 95 % bootstrap, views resampled in azimuth blocks, negatives independently."
+        f"Overall success = maximal accuracy over thresholds; view success = TPR at that threshold."
     )
+    confidences = sorted({n.interval.confidence for n in e.networks if n.interval is not None})
+    if confidences:
+        percent = ", ".join(f"{100 * c:g}" for c in confidences)
+        text += f" Intervals: {percent} % bootstrap, views resampled in azimuth blocks, negatives independently."
     if e.failed_negatives:
         text += f"\n\n{len(e.failed_negatives)} negative file(s) did not decode: " + ", ".join(p for p, _ in e.failed_negatives)
     sections = [ReportSection(f"Evaluation {e.id or ''}".strip(), text=text, rows=[r.to_dict() for r in e.table])]
@@ -185,14 +187,6 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
     return sections
 
 
-def _display_name(network: str) -> str:
-    """The network's display name, or its name when it is not registered (any more)."""
-    try:
-        return get_network_spec(network).display_name
-    except ViewvoteError:
-        return network
-
-
 def classification_sections(
     sets: Sequence[ImageSet], target: str | None, names: Callable[[str], str] = str
 ) -> list[ReportSection]:
@@ -211,20 +205,13 @@ def classification_sections(
     for image_set in sets:
         p = image_set.predictions
         network = image_set.run.network or p.network
-        agg = aggregate_all(p, target or None)
-        text = (
-            f"Model: {names(image_set.name)}\n{len(p)} views\n"
-            f"Most common labeling: {agg['majority'].label}; soft vote: {agg['soft'].label}; "
-            f"log vote: {agg['log'].label}"
-        )
-        if agg["target"]:
-            t = agg["target"]
-            text += f"\nTarget {t.name!r}: top-1 in {100 * t.top1_share:.1f}% of views, mean score {t.mean_score:.3f}"
-        rows = [{"label": label, "views": count} for label, count in list(agg["votes"].items())[:15]]
+        result = ClassificationResult.from_predictions(p, target or None)
+        text = f"Model: {names(image_set.name)}\n{result.summary()}"
+        rows = [{"label": label, "views": count} for label, count in list(result.votes.items())[:15]]
         images: list[tuple[str, bytes]] = []
         thumbs = image_set.thumbnails
         if thumbs is not None and len(thumbs):
             sheet = contact_sheet(thumbs, labels=p.top1_labels())
             images.append(("Every view with its top-1 label", encode_png(sheet)))
-        sections.append(ReportSection(f"{_display_name(network)} ({network})", text=text, rows=rows, images=images))
+        sections.append(ReportSection(f"{display_name(network)} ({network})", text=text, rows=rows, images=images))
     return sections

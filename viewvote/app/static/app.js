@@ -5,7 +5,6 @@ import { Viewer } from './viewer.js';
 import { ThresholdChart } from './charts.js';
 
 const $ = (id) => document.getElementById(id);
-const PREVIEW_COUNT = 6;
 const BLUE = [0.2, 0.4, 0.8], ORANGE = [0.88, 0.48, 0.12], GREEN = [0.12, 0.6, 0.32], RED = [0.8, 0.16, 0.1];
 
 const state = {
@@ -249,7 +248,7 @@ async function renderPreview() {
   const seq = ++previewSeq;
   let request;
   try {
-    request = { model: state.model.id, up: $('up-select').value, views: viewParams(), render: renderParams(), count: PREVIEW_COUNT };
+    request = { model: state.model.id, up: $('up-select').value, views: viewParams(), render: renderParams(), count: state.config.defaults.preview_count };
   } catch (error) { setStatus('views-count', error.message, 'error'); return; }
   const strip = $('preview-strip');
   strip.setAttribute('aria-busy', 'true');
@@ -286,7 +285,7 @@ async function loadNetworks() {
   list.replaceChildren(...networks.map((n) => {
     const id = `net-${n.name.replace(/[^A-Za-z0-9_-]/g, '_')}`;
     return h('div', { class: 'net-row', 'data-name': `${n.name} ${n.display_name}`.toLowerCase() },
-      h('input', { type: 'checkbox', id, value: n.name, checked: n.name === 'efficientnet_lite0', onchange: onNetworksChanged }),
+      h('input', { type: 'checkbox', id, value: n.name, checked: state.config.defaults.networks.includes(n.name), onchange: onNetworksChanged }),
       h('label', { for: id }, n.display_name, ' ', h('span', { class: 'sub', text: `${n.name} · ${n.input_size} px · ${n.label_set}` })),
       availabilityBadge(n.availability));
   }));
@@ -398,7 +397,7 @@ function selectedNegatives() {
 function selectedNegativeModels() {
   return [...document.querySelectorAll('#negative-models input:checked')].map((c) => {
     const model = state.models.find((m) => m.id === c.value);
-    return { model: c.value, up: model?.up || 'z' };
+    return { model: c.value, up: model?.up || state.config.defaults.up };
   });
 }
 
@@ -764,7 +763,7 @@ async function renderSphere() {
   viewerNow.setCameras(v.direction, colorOf);
   viewerNow.resize();
   const modelId = state.result.model_id;
-  const up = b.up || state.models.find((m) => m.id === modelId)?.up || 'z';
+  const up = b.up || state.models.find((m) => m.id === modelId)?.up || state.config.defaults.up;
   if (modelId && state.sphereModelId !== `${modelId}@${up}`) {
     state.sphereModelId = `${modelId}@${up}`;
     try { await viewerNow.setModel(`/api/models/${encodeURIComponent(modelId)}/preview.glb?up=${encodeURIComponent(up)}`); } catch { /* the dots still show */ }
@@ -825,8 +824,10 @@ async function loadRuns() {
 
 let viewer;
 
-function fillSelect(id, values, selected) {
-  $(id).replaceChildren(...values.map((v) => h('option', { value: v, text: v, selected: v === selected })));
+const LAYOUT_NAMES = { grid: 'Azimuth × polar grid', fibonacci: 'Even (Fibonacci) sphere' };
+
+function fillSelect(id, values, selected, names = {}) {
+  $(id).replaceChildren(...values.map((v) => h('option', { value: v, text: names[v] ?? v, selected: v === selected })));
 }
 
 function bindEvents() {
@@ -876,6 +877,20 @@ function bindEvents() {
   $('refresh-runs').addEventListener('click', loadRuns);
 }
 
+// The form's starting values and bounds come from the server (the settings dataclasses), never from the page.
+function applyDefaults(config) {
+  const { defaults, render, limits } = config;
+  const views = defaults.views;
+  $('azimuth-step').value = views.azimuth_step;
+  $('polar-step').value = views.polar_step;
+  $('n-views').value = views.n_views;
+  $('n-views').max = limits.max_views;
+  $('max-polar').value = views.max_polar;
+  $('crop').checked = render.crop;
+  $('bootstrap').value = defaults.bootstrap;
+  $('bootstrap').max = limits.max_bootstrap;
+}
+
 async function start() {
   viewer = new Viewer($('viewer'));
   bindEvents();
@@ -885,7 +900,9 @@ async function start() {
     alertBox(error.message);
     return;
   }
-  fillSelect('up-select', state.config.up_axes, 'z');
+  fillSelect('layout', state.config.layouts, state.config.defaults.views.layout, LAYOUT_NAMES);
+  applyDefaults(state.config);
+  fillSelect('up-select', state.config.up_axes, state.config.defaults.up);
   fillSelect('projection', state.config.projections, state.config.render.projection);
   fillSelect('light', state.config.lights, state.config.render.light);
   $('image-size').max = state.config.limits.max_image_size;

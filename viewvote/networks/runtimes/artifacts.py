@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from ..._files import atomic_path, write_json_atomic
+from ..._files import atomic_path, file_sha256, write_json_atomic
 from ..spec import NetworkSpec
 
 logger = logging.getLogger(__name__)
@@ -56,14 +56,6 @@ def state_dict_sha256(module: Any) -> str:
         digest.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
         if t.numel():
             digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return digest.hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            digest.update(block)
     return digest.hexdigest()
 
 

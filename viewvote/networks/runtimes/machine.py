@@ -7,10 +7,7 @@ import os
 import platform
 from pathlib import Path
 
-from ..._extras import MissingExtraError, available, hint
-
-REQUIRED_MODULES: dict[str, tuple[str, ...]] = {"onnx": ("onnxruntime", "onnx"), "openvino": ("openvino",)}
-"""Runtime family -> the modules it cannot run without (the extra of the same name installs them)."""
+from ..._extras import MissingExtraError, hint, missing_modules
 
 MAX_CHUNK = 4
 """Most images per request when a CPU batch is split across cores (small chunks keep the
@@ -26,18 +23,16 @@ def family(runtime: str) -> str:
     return "openvino" if runtime.startswith("openvino") else runtime
 
 
-def missing_modules(family_name: str) -> list[str]:
-    """The modules of a runtime family (``'onnx'``, ``'openvino'``) that are not installed."""
-    return [m for m in REQUIRED_MODULES[family_name] if not available(m)]
-
-
 def runtime_installed(runtime: str) -> bool:
     """Whether ``runtime``'s packages are installed (``auto`` and ``torch`` always are)."""
     return runtime in ("auto", "torch") or not missing_modules(family(runtime))
 
 
 def require_runtime(family_name: str) -> None:
-    """Raise :class:`RuntimeUnavailableError` naming the missing modules and the install line."""
+    """Raise :class:`RuntimeUnavailableError` naming the missing modules and the install line.
+
+    A runtime family (``'onnx'``, ``'openvino'``) is installed by the extra of the same name.
+    """
     missing = missing_modules(family_name)
     if missing:
         raise RuntimeUnavailableError(

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..._files import atomic_path
+from ...settings import OMP_WAIT_POLICY
 from ..preprocess import Preprocessing
 from ..runners import softmax
 from ..spec import NetworkSpec
@@ -144,7 +145,7 @@ def onnx_session(path: Path, device: str = "cpu", threads: int | None = None) ->
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.log_severity_level = 3
-    if os.environ.get("OMP_WAIT_POLICY", "").upper() == "PASSIVE":  # as for torch: no spin-waiting on busy machines
+    if os.environ.get("OMP_WAIT_POLICY", "").upper() == OMP_WAIT_POLICY:  # as for torch: no spin-waiting on busy machines
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if device.startswith("cuda"):
         if "CUDAExecutionProvider" in ort.get_available_providers():

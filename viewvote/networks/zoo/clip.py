@@ -28,7 +28,6 @@ BPE vocabulary ships inside the open_clip package (works offline). Extra ``'clip
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -39,7 +38,7 @@ from numpy.typing import NDArray
 
 from ..._extras import require
 from ...errors import SettingsError, WeightsUnavailableError
-from ..labels import IMAGENET_1K
+from ..labels import IMAGENET_1K, base_label
 from ..preprocess import Preprocessing
 from ..registry import default_device, register_networks
 from ..spec import NetworkSpec
@@ -62,8 +61,6 @@ DEFAULT_TEMPLATES: tuple[str, ...] = (
     "a 3D model of a {}.",
     "a 3D rendering of a {}.",
 )
-
-_REPEAT_SUFFIX = re.compile(r" \[\d+\]$")
 
 
 @dataclass(frozen=True)
@@ -193,8 +190,7 @@ def check_templates(templates: Sequence[str]) -> tuple[str, ...]:
 
 def prompts_for(label: str, templates: Sequence[str]) -> list[str]:
     """The prompts of one label: each template with the label's name (an ``' [index]'`` suffix removed)."""
-    name = _REPEAT_SUFFIX.sub("", label)
-    return [template.format(name) for template in templates]
+    return [template.format(base_label(label)) for template in templates]
 
 
 # ---------------------------------------------------------------- runner
@@ -362,7 +358,6 @@ def spec_of(entry: ClipEntry) -> NetworkSpec:
         source=f"open_clip {entry.architecture} ({entry.tag})",
         preprocessing=entry.preprocessing(),
         classes=IMAGENET_1K,
-        num_classes=1000,
         num_params=entry.num_params,
         dataset=entry.dataset,
         weights=Weights(f"{entry.repo_id}:{entry.architecture}:{entry.tag}", source),

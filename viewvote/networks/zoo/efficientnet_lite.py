@@ -7,17 +7,17 @@ side to size / 0.875 (bicubic), centre crop, RGB / 255, then ``x * 2 - 1`` (mean
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 from functools import partial
 from typing import Any
 
-from ..._extras import available
 from ...errors import WeightsUnavailableError
 from ..labels import IMAGENET_1K
 from ..preprocess import Preprocessing
 from ..registry import register_networks
 from ..spec import NetworkSpec
-from ..weights import Weights
+from ..weights import Weights, load_weights
 
 _VARIANTS = {  # name: (input size, parameters, weights file)
     "efficientnet_lite0": (224, 4_652_008, "efficientnet-lite0-57934424.pth"),
@@ -33,32 +33,21 @@ def weights_of(name: str) -> Weights:
 
 def _weights_file(name: str, weights: Weights) -> str:
     """The path of the weights file of variant ``name`` inside its package."""
-    if weights.module is None or not available(weights.module):
-        raise WeightsUnavailableError(
-            f"weights {weights.id} are missing: {weights.hint} (or give the path of such a state dict as the weights file)"
-        )
-    module = importlib.import_module(weights.module)
-    return getattr(module, f"EfficientnetLite{name[-1]}ModelFile").get_model_file_path()
+    if weights.module is not None:
+        with contextlib.suppress(ImportError):
+            module = importlib.import_module(weights.module)
+            return getattr(module, f"EfficientnetLite{name[-1]}ModelFile").get_model_file_path()
+    raise WeightsUnavailableError(
+        f"weights {weights.id} are missing: {weights.hint} (or give the path of such a state dict as the weights file)"
+    )
 
 
 def _build(name: str, weights: Weights, weights_path: str | None, **options: Any) -> Any:
     """``NetworkSpec.build`` of an EfficientNet-Lite: the module in eval mode with its weights."""
-    import torch
     from efficientnet_lite_pytorch import EfficientNet
 
     path = weights_path or _weights_file(name, weights)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError as exc:
-        raise WeightsUnavailableError(f"{path}: weights file not found") from exc
-    except Exception as exc:
-        raise WeightsUnavailableError(f"{path}: not a readable PyTorch state dict ({exc})".splitlines()[0]) from exc
-    model = EfficientNet.from_name(name.replace("_", "-"))
-    try:
-        model.load_state_dict(state)
-    except RuntimeError as exc:
-        raise WeightsUnavailableError(f"{path}: does not match {name}'s architecture ({str(exc).splitlines()[0]})") from exc
-    return model.eval()
+    return load_weights(EfficientNet.from_name(name.replace("_", "-")), path, name).eval()
 
 
 def spec_of(name: str) -> NetworkSpec:
@@ -71,7 +60,6 @@ def spec_of(name: str) -> NetworkSpec:
         source="efficientnet-lite-pytorch",
         preprocessing=Preprocessing(size, crop_pct=0.875, interpolation="bicubic", mean=(0.5, 0.5, 0.5), std=(0.5, 0.5, 0.5)),
         classes=IMAGENET_1K,
-        num_classes=1000,
         num_params=params,
         dataset="ImageNet-1k",
         weights=weights,

@@ -7,7 +7,7 @@ Install with ``pip install 'viewvote[keras]'``.
 
 Registry names are ``keras_`` + the lower-case Keras name (``keras_resnet50``, ``keras_nasnetlarge``);
 the display names are the paper's (Table 1). The torchvision ports of some of these architectures
-are registered under plain names by ``torchvision_zoo``.
+are registered under plain names by ``zoo.torchvision``.
 
 Preprocessing
 -------------
@@ -163,7 +163,12 @@ class KerasEntry:
 
     @property
     def name(self) -> str:
-        return "keras_" + self.application.lower()
+        return registry_name(self.application)
+
+
+def registry_name(application: str) -> str:
+    """The registry name of a ``keras.applications`` constructor: ``'ResNet50'`` -> ``'keras_resnet50'``."""
+    return "keras_" + application.lower()
 
 
 _BASE = "https://storage.googleapis.com/tensorflow/keras-applications/"
@@ -181,7 +186,7 @@ def _entry(
     file_hash: str | None = None,
     remote: str | None = None,
 ) -> KerasEntry:
-    weights = KerasWeights(f"keras_{application.lower()}", f"{_BASE}{folder}/{remote or file}", file, file_hash)
+    weights = KerasWeights(registry_name(application), f"{_BASE}{folder}/{remote or file}", file, file_hash)
     return KerasEntry(application, module, mode, size, params, weights)
 
 
@@ -429,10 +434,9 @@ def spec_of(entry: KerasEntry) -> NetworkSpec:
         source=f"keras.applications.{entry.module}",
         preprocessing=spec_preprocessing(entry),
         classes=IMAGENET_1K,
-        num_classes=1000,
         num_params=entry.num_params,
         dataset="ImageNet-1k",
-        weights=Weights(entry.weights.file_name, entry.weights),
+        weights=Weights(source=entry.weights),
         build=partial(_build, entry),
         extra="keras",
     )

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-from ..._extras import available
 from ...errors import ViewvoteError
 from ..labels import IMAGENET_1K, LabelSet
 from ..preprocess import Preprocessing
@@ -140,7 +139,6 @@ def spec_of(name: str, entry: TimmEntry) -> NetworkSpec:
         source="timm",
         preprocessing=preprocessing_of(cfg),
         classes=entry.classes,
-        num_classes=cfg["num_classes"],
         num_params=entry.num_params,
         dataset=entry.dataset,
         weights=Weights(source.repo_id, source),
@@ -148,5 +146,4 @@ def spec_of(name: str, entry: TimmEntry) -> NetworkSpec:
     )
 
 
-if available("timm"):  # timm is a core dependency; without it these entries are just absent
-    register_networks(spec_of(name, entry) for name, entry in TIMM_MODELS.items())
+register_networks(spec_of(name, entry) for name, entry in TIMM_MODELS.items())

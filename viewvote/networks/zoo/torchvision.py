@@ -133,10 +133,9 @@ def spec_of(name: str, display_name: str) -> NetworkSpec:
         source="torchvision",
         preprocessing=preprocessing_of(weights),
         classes=IMAGENET_1K,
-        num_classes=len(weights.meta["categories"]),
         num_params=int(weights.meta["num_params"]),
         dataset="ImageNet-1k",
-        weights=Weights(source.file_name, source),
+        weights=Weights(source=source),
         build=partial(_build, name, weights, source),
     )
 

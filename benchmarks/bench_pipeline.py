@@ -1,8 +1,18 @@
-"""Benchmark of the pipeline: rendering views/s and end-to-end seconds for 420 views.
+"""Benchmark of the whole pipeline: 420 views of a real scan, the default command, the runtimes, 10,000 views.
 
-Run ``python benchmarks/bench_pipeline.py``; it writes ``benchmarks/results/pipeline.json``
-and prints a Markdown table. Everything is measured side by side in one run, so compare the
-ratios: absolute times on shared machines are noisy.
+Run ``python benchmarks/bench_pipeline.py``; it writes ``benchmarks/results/pipeline.json`` and
+prints a Markdown table. Everything is measured side by side in one run on the bundled scanned
+frying pan with EfficientNet-Lite0, so compare the ratios (absolute times on shared machines are
+noisy):
+
+- the naive per-view loop (render one view, save it as PNG, load it, predict it alone with torch eager);
+- ``viewvote classify`` with its defaults, as a command (wall time, and the in-process time it reports),
+  after its first use in a fresh artifact cache (which is timed too);
+- the time from the command's start to its first rendered view (start-up);
+- every runtime in process, and rendering overlapped with inference vs one after the other;
+- thread settings of the renderer (``LP_NUM_THREADS``) and the runtimes (``VIEWVOTE_THREADS``);
+- ``classify --layout fibonacci --n-views 10000 --out DIR``: throughput of the first and the last
+  1,000 views (from the checkpoint shards' times) and peak RSS.
 """
 
 from __future__ import annotations
@@ -11,113 +21,244 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from viewvote import Renderer, RenderSettings, ViewSphere, classify_model, get_network, load_model
+from viewvote._files import write_json_atomic
 from viewvote.model.examples import get_example
-from viewvote.settings import use_passive_openmp
+from viewvote.networks.runtimes import cpu_supports_bf16, machine_id
+from viewvote.pipeline.classifier import render_and_classify
+from viewvote.settings import DEFAULT_BATCH_SIZE, RUNTIMES, use_passive_openmp
 
-use_passive_openmp()  # before torch is imported (the networks import it when first loaded)
+use_passive_openmp()
 
 RESULTS = Path(__file__).parent / "results"
+EXAMPLE = get_example()
+COMMAND = [sys.executable, "-m", "viewvote", "classify", str(EXAMPLE.path), "--up", EXAMPLE.up, "-q"]
 
 
-def best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+def naive_loop(n_views: int) -> dict[str, Any]:
+    """Render one view, write it as PNG, read it back, predict it alone (torch eager): the per-view tool."""
+    from PIL import Image
+
+    from viewvote.render import write_png
+
+    start = time.perf_counter()
+    model = load_model(EXAMPLE.path, up=EXAMPLE.up)
+    net = get_network("efficientnet_lite0", runtime="torch")
+    votes: dict[str, int] = {}
+    with Renderer() as gl, tempfile.TemporaryDirectory() as folder:
+        for view in ViewSphere().views()[:n_views]:
+            (batch,) = gl.iter_batches(model, [view], RenderSettings(size=224), batch_size=1)
+            path = Path(folder) / f"{view.index:04d}.png"
+            write_png(path, batch.images[0])
+            image = np.asarray(Image.open(path).convert("RGB"))
+            label = net.labels[int(net.predict_proba(image[None], batch_size=1)[0].argmax())]
+            votes[label] = votes.get(label, 0) + 1
+    seconds = time.perf_counter() - start
+    return {"views": n_views, "seconds": seconds, "label": max(votes, key=votes.__getitem__)}
 
 
-def bench_render(renderer: Renderer, model, n_views: int, repeats: int) -> list[dict]:
-    views = ViewSphere().views()[:n_views]
+def run_measured(args: list[str], env: dict[str, str], on_poll: Any = None) -> tuple[float, float, str]:
+    """Run ``args``: (wall seconds, peak RSS in MB, stderr); ``on_poll()`` is called every 0.1 s meanwhile."""
+    with tempfile.TemporaryFile() as err:
+        start = time.perf_counter()
+        proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=err)
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if on_poll is not None:
+                on_poll()
+            if pid:
+                break
+            time.sleep(0.1)
+        wall = time.perf_counter() - start
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        stderr = err.read().decode(errors="replace")
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(args)} failed:\n{stderr}")
+    return wall, usage.ru_maxrss / 1024, stderr
+
+
+def command(extra: list[str], env: dict[str, str], out: Path) -> dict[str, Any]:
+    """``viewvote classify`` as a subprocess: wall seconds, the timings of its result.json, peak RSS."""
+    wall, rss, stderr = run_measured([*COMMAND, *extra, "--out", str(out)], env)
+    result = json.loads((out / "result.json").read_text())
+    return {
+        "wall_s": wall,
+        "in_process_s": result["timings"]["total_s"],
+        "first_view_s": result["timings"].get("first_view_s"),
+        "timings": result["timings"],
+        "peak_rss_mb": rss,
+        "label": result["labels"]["majority"],
+        "notices": [line for line in stderr.splitlines() if "(once)" in line],
+    }
+
+
+def runtimes_in_process(model: Any, renderer: Renderer, repeats: int) -> list[dict[str, Any]]:
+    """420 views classified in process with each runtime (the network built beforehand)."""
     rows = []
-    for size in (224, 640):
-        for msaa in (0, 4):
-            settings = RenderSettings(size=size, msaa=msaa)
-            list(renderer.iter_batches(model, views[:8], settings))  # warm-up: upload, shader compile
-            seconds = best_of(lambda s=settings: list(renderer.iter_batches(model, views, s, batch_size=64)), repeats)
-            rows.append(
-                {"size": size, "msaa": msaa, "views": len(views), "seconds": seconds, "views_per_s": len(views) / seconds}
-            )
+    for runtime in RUNTIMES:
+        net = get_network("efficientnet_lite0", runtime=runtime)
+        classify_model(model, net, ViewSphere(azimuth_step=90), renderer=renderer)  # warm-up: compile, upload
+        best = min((classify_model(model, net, renderer=renderer) for _ in range(repeats)), key=lambda r: r.timings["total_s"])
+        note = "bf16 unsupported on this CPU: runs fp32" if runtime == "openvino-bf16" and not cpu_supports_bf16() else ""
+        rows.append(
+            {
+                "runtime": runtime,
+                "runs": net.runtime,
+                "seconds": best.timings["total_s"],
+                "label": best.majority.label,
+                "note": note,
+            }
+        )
     return rows
 
 
-def bench_end_to_end(renderer: Renderer, path: Path, repeats: int) -> dict:
+def overlap(model: Any, renderer: Renderer, repeats: int) -> list[dict[str, Any]]:
+    """Rendering overlapped with inference (prefetch 2) vs one after the other (0), and the parts alone."""
     net = get_network("efficientnet_lite0")
-    classify_model(path, net, ViewSphere(azimuth_step=90), renderer=renderer)  # warm-up
-    timings = []
+    views, settings = ViewSphere().views(), RenderSettings(size=net.input_size)
+    render_and_classify(model, net, views[:32], settings, renderer=renderer)  # warm-up
+    rows = []
+    for prefetch in (0, 2):
+        for batch in (16, DEFAULT_BATCH_SIZE):
+            seconds = best_of(
+                lambda p=prefetch, b=batch: render_and_classify(
+                    model, net, views, settings, renderer=renderer, batch_size=b, prefetch=p
+                ),
+                repeats,
+            )
+            rows.append({"prefetch": prefetch, "batch": batch, "seconds": seconds})
+    render_s = best_of(lambda: list(renderer.iter_batches(model, views, settings, batch_size=DEFAULT_BATCH_SIZE)), repeats)
+    images = np.concatenate([b.images for b in renderer.iter_batches(model, views, settings, batch_size=DEFAULT_BATCH_SIZE)])
+    infer_s = best_of(lambda: net.predict_proba(images, DEFAULT_BATCH_SIZE), repeats)
+    rows.append({"part": "render only", "seconds": render_s})
+    rows.append({"part": f"inference only ({net.runtime})", "seconds": infer_s})
+    return rows
+
+
+def best_of(fn: Any, repeats: int) -> float:
+    times = []
     for _ in range(repeats):
-        result = classify_model(path, net, renderer=renderer)
-        timings.append(result.timings)
-    best = min(timings, key=lambda t: t["total_s"])
-    # the way a per-view tool calls the network: one image per forward pass
-    batch = next(renderer.iter_batches(load_model(path), ViewSphere().views()[:32], RenderSettings(size=224), batch_size=32))
-    t = time.perf_counter()
-    for image in batch.images:
-        net.predict_proba(image[None], batch_size=1)
-    per_image_s = (time.perf_counter() - t) / 32
-    t = time.perf_counter()
-    net.predict_proba(batch.images, batch_size=32)
-    batched_s = (time.perf_counter() - t) / 32
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def ten_thousand_views(env: dict[str, str], out: Path, n_views: int) -> dict[str, Any]:
+    """``classify --layout fibonacci --n-views N --out``: views/s of the first and last 1,000 from the shards' times."""
+    args = [*COMMAND, "--layout", "fibonacci", "--n-views", str(n_views), "--out", str(out)]
+    finished: dict[int, float] = {}  # first view of a shard -> when it was written (the checkpoint keeps every batch)
+
+    def poll() -> None:
+        for shard in out.glob(".checkpoint-*/*.npy"):
+            if int(shard.stem) not in finished:
+                try:
+                    finished[int(shard.stem)] = shard.stat().st_mtime
+                except FileNotFoundError:  # the run ended and removed its checkpoint
+                    return
+
+    wall, rss, _ = run_measured(args, env, poll)
+    starts = sorted(finished)
+    batch = starts[1] - starts[0]
+    times = np.array([finished[s] for s in starts])
+    done = np.array(starts) + batch  # views finished when each shard was written
+
+    def rate(lo: int, hi: int) -> float:
+        i, j = np.searchsorted(done, lo), np.searchsorted(done, hi)
+        j = min(j, len(done) - 1)
+        return float((done[j] - done[i]) / (times[j] - times[i]))
+
+    result = json.loads((out / "result.json").read_text())
     return {
-        "model": str(path),
-        "n_views": result.n_views,
-        "label": result.majority.label,
-        **best,
-        "inference_per_image_batch1_s": per_image_s,
-        "inference_per_image_batch32_s": batched_s,
-        "batch32_speedup": per_image_s / batched_s,
+        "views": n_views,
+        "wall_s": wall,
+        "first_1000_views_per_s": rate(batch, 1000),
+        "last_1000_views_per_s": rate(n_views - 1000, n_views),
+        "last_vs_first": rate(n_views - 1000, n_views) / rate(batch, 1000),
+        "peak_rss_mb": rss,
+        "label": result["labels"]["majority"],
+        "shards_seen": len(starts),
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--render-views", type=int, default=120)
+    parser.add_argument("--n-views-large", type=int, default=10_000)
+    parser.add_argument("--naive-views", type=int, default=420)
     args = parser.parse_args()
-    import moderngl
-    import torch
 
-    example = get_example()
-    model = load_model(example.path)
+    work = Path(tempfile.mkdtemp(prefix="viewvote-bench-"))
+    env = {**os.environ, "VIEWVOTE_CACHE": str(work / "cache")}  # a fresh artifact cache: the first use is measured
+    os.environ["VIEWVOTE_CACHE"] = env["VIEWVOTE_CACHE"]
+    report: dict[str, Any] = {"machine": {"cpu": machine_id(), "python": platform.python_version()}, "model": str(EXAMPLE.path)}
+
+    report["first_use"] = command([], env, work / "first")
+    report["default_command"] = [command([], env, work / f"default-{i}") for i in range(args.repeats)]
+    report["naive_loop"] = naive_loop(args.naive_views)
+    threads = {"LP_NUM_THREADS=1": {"LP_NUM_THREADS": "1"}, "VIEWVOTE_THREADS=1": {"VIEWVOTE_THREADS": "1"}}
+    report["threads"] = {name: command([], {**env, **extra}, work / name) for name, extra in threads.items()}
+    model = load_model(EXAMPLE.path, up=EXAMPLE.up)
     with Renderer() as renderer:
-        render_rows = bench_render(renderer, model, args.render_views, args.repeats)
-        e2e = bench_end_to_end(renderer, example.path, args.repeats)
-        gl = renderer.info
-    report = {
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "gl_renderer": gl["GL_RENDERER"],
-            "torch": torch.__version__,
-            "torch_threads": torch.get_num_threads(),
-            "moderngl": moderngl.__version__,
-        },
-        "model": {"path": str(example.path), "faces": model.n_faces},
-        "render": render_rows,
-        "end_to_end_420_views_lite0": e2e,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        report["runtimes"] = runtimes_in_process(model, renderer, args.repeats)
+        report["overlap"] = overlap(model, renderer, args.repeats)
+    report["large"] = ten_thousand_views(env, work / "large", args.n_views_large)
+    report["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+    best = min(report["default_command"], key=lambda r: r["wall_s"])
+    naive = report["naive_loop"]["seconds"] * 420 / args.naive_views
+    report["summary"] = {
+        "default_in_process_s": best["in_process_s"],
+        "default_command_s": best["wall_s"],
+        "first_view_s": best["first_view_s"],
+        "naive_loop_420_s": naive,
+        "speedup_in_process_vs_naive": naive / best["in_process_s"],
+        "speedup_command_vs_naive": naive / best["wall_s"],
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "pipeline.json").write_text(json.dumps(report, indent=2) + "\n")
-    base = {r["size"]: r["views_per_s"] for r in render_rows if r["msaa"] == 0}
-    print("| image | MSAA | views/s | vs. no MSAA |\n|---|---|---|---|")
-    for r in render_rows:
-        print(f"| {r['size']} px | {r['msaa'] or 'off'} | {r['views_per_s']:.0f} | {r['views_per_s'] / base[r['size']]:.2f}x |")
-    print(
-        f"\nend to end, 420 views, EfficientNet-Lite0: {e2e['total_s']:.1f} s "
-        f"(render+classify {e2e['render_classify_s']:.1f} s, load {e2e['load_s']:.2f} s, network {e2e['network_s']:.2f} s); "
-        f"label {e2e['label']!r}"
-    )
-    print(
-        f"inference per image: batch 1 {1000 * e2e['inference_per_image_batch1_s']:.1f} ms, "
-        f"batch 32 {1000 * e2e['inference_per_image_batch32_s']:.1f} ms ({e2e['batch32_speedup']:.2f}x)"
-    )
-    print(f"wrote {RESULTS / 'pipeline.json'}")
+    RESULTS.mkdir(exist_ok=True)
+    write_json_atomic(RESULTS / "pipeline.json", report)
+    print(markdown(report))
+
+
+def markdown(report: dict[str, Any]) -> str:
+    s = report["summary"]
+    lines = [
+        f"Machine: {report['machine']['cpu']}",
+        "",
+        "| what | seconds | vs. the naive loop |",
+        "|---|---|---|",
+        f"| naive per-view loop (render, PNG, load, predict alone; torch) | {s['naive_loop_420_s']:.1f} | 1x |",
+        f"| `viewvote classify` defaults, in process | {s['default_in_process_s']:.2f} | {s['speedup_in_process_vs_naive']:.1f}x |",
+        f"| `viewvote classify` defaults, whole command | {s['default_command_s']:.2f} | {s['speedup_command_vs_naive']:.1f}x |",
+        f"| start-up: command start to first rendered view | {s['first_view_s']:.2f} | |",
+        f"| first use in a fresh cache (prepares the runtimes) | {report['first_use']['wall_s']:.1f} | |",
+    ]
+    for row in report["runtimes"]:
+        lines.append(
+            f"| in process, `--runtime {row['runtime']}` (runs {row['runs']}) | {row['seconds']:.2f} | {s['naive_loop_420_s'] / row['seconds']:.1f}x |"
+        )
+    for row in report["overlap"]:
+        what = row.get("part") or f"render+classify, prefetch {row['prefetch']}, batch {row['batch']}"
+        lines.append(f"| {what} | {row['seconds']:.2f} | |")
+    for name, row in report["threads"].items():
+        lines.append(f"| command with {name} | {row['wall_s']:.2f} (in process {row['in_process_s']:.2f}) | |")
+    large = report["large"]
+    lines += [
+        "",
+        f"{large['views']} views (fibonacci, --out): {large['wall_s']:.0f} s, first 1,000 at {large['first_1000_views_per_s']:.0f} views/s, "
+        f"last 1,000 at {large['last_1000_views_per_s']:.0f} views/s ({large['last_vs_first']:.0%}), peak RSS {large['peak_rss_mb']:.0f} MB",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

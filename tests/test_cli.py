@@ -2,8 +2,11 @@
 
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -279,3 +282,47 @@ def test_the_cli_entry_point_sets_a_passive_omp_wait_policy():
     )
     assert _python(code).splitlines()[-1] == "PASSIVE"
     assert _python(code, OMP_WAIT_POLICY="ACTIVE").splitlines()[-1] == "ACTIVE"  # the user's own setting wins
+
+
+def test_a_run_killed_with_sigkill_resumes_to_the_same_bits(frypan_path, tmp_path):
+    """Kill ``classify --out`` mid-run (SIGKILL: no clean-up), run it again: the predictions equal an uninterrupted run's."""
+    args = ["classify", str(frypan_path), "--azimuth-step", "10", "--batch-size", "8", "-q"]  # 36 x 7 = 252 views
+    run(*args, "--out", str(tmp_path / "whole"))
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "viewvote", *args, "--out", str(out)], stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and len(list(out.glob(".checkpoint-*/*.npy"))) < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    shards = list(out.glob(".checkpoint-*/*.npy"))
+    assert proc.returncode == -signal.SIGKILL and not (out / "result.json").exists()
+    assert 3 <= len(shards) < 252 // 8  # killed part way, with whole shards written
+    run(*args, "--out", str(out))
+    with np.load(tmp_path / "whole" / "predictions.npz") as whole, np.load(out / "predictions.npz") as resumed:
+        assert set(whole.files) == set(resumed.files)
+        for name in whole.files:
+            np.testing.assert_array_equal(resumed[name], whole[name])
+    assert not list(out.glob(".checkpoint-*"))  # removed once the results are written
+
+
+def test_the_first_use_of_a_runtime_says_so_and_later_commands_reuse_it(frypan_path, tmp_path, monkeypatch):
+    """A fresh cache: the export is announced (even with -q) once; the next process finds it prepared, without torch."""
+    monkeypatch.setenv("VIEWVOTE_CACHE", str(tmp_path / "cache"))
+    sphere = ["--azimuth-step", "120", "--polar-step", "90"]
+    first = run("classify", str(frypan_path), "--runtime", "openvino", *sphere, "-q")
+    assert "preparing efficientnet_lite0 for OpenVINO (once) ..." in first.stderr
+    assert re.search(r"preparing efficientnet_lite0 for OpenVINO \(once\): done in [0-9.]+ s", first.stderr)
+    code = (
+        "import sys; from viewvote.cli import main; code = main(sys.argv[1:]); "
+        "print('torch imported' if 'torch' in sys.modules else 'no torch'); sys.exit(code)"
+    )
+    again = subprocess.run(
+        [sys.executable, "-c", code, "classify", str(frypan_path), "--runtime", "openvino", *sphere, "-q"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert again.returncode == 0, again.stderr
+    assert "preparing" not in again.stderr and "no torch" in again.stdout
+    assert again.stdout.splitlines()[0] == first.stdout.splitlines()[0]  # the same label line

@@ -228,3 +228,14 @@ def test_imagenet_1k_labels_are_the_sorted_ilsvrc_synsets(labels):
     assert all(get_network_spec(name).classes is IMAGENET_1K for name in families)
     shifted = [*labels[1:], labels[0]]
     assert len(misnamed(shifted, index)) > 990  # an index off by one is caught
+
+
+def test_imagenet_names_and_wnids_read_from_the_files_equal_the_libraries_lists():
+    """Read without importing torchvision or timm (start-up), they are exactly what those libraries give."""
+    from timm.data import ImageNetInfo
+    from torchvision.models._meta import _IMAGENET_CATEGORIES
+
+    from viewvote.networks.labels import imagenet_1k_labels, imagenet_1k_wnids, unique_labels
+
+    assert imagenet_1k_labels() == unique_labels(_IMAGENET_CATEGORIES)
+    assert list(imagenet_1k_wnids()) == list(ImageNetInfo("imagenet-1k").label_names())

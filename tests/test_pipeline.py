@@ -49,9 +49,10 @@ def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer
             mug_path, lite0, sphere, settings, out_dir=tmp_path, batch_size=16, progress=stop_after_two_batches, renderer=renderer
         )
     assert not (tmp_path / "result.json").exists()
-    (checkpoint,) = tmp_path.glob(".checkpoint-*.npz")
-    with np.load(checkpoint) as z:
-        assert len(z["probabilities"]) == 32
+    (checkpoint,) = tmp_path.glob(".checkpoint-*")
+    shards = sorted(checkpoint.iterdir())  # one append-only shard per batch, named by its first view
+    assert [p.name for p in shards] == ["000000000.npy", "000000016.npy"]
+    assert [np.load(p).shape for p in shards] == [(16, 1000), (16, 1000)]
 
     starts = []
     resumed = classify_model(
@@ -66,7 +67,7 @@ def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer
     )
     assert starts[0] == 32 and starts[-1] == 84
     fresh = classify_model(mug_path, lite0, sphere, settings, batch_size=16, renderer=renderer)
-    np.testing.assert_allclose(resumed.predictions.probabilities, fresh.predictions.probabilities, atol=1e-6)
+    np.testing.assert_array_equal(resumed.predictions.probabilities, fresh.predictions.probabilities)
     assert resumed.majority == fresh.majority
     assert not list(tmp_path.glob(".checkpoint-*"))
 

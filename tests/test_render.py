@@ -154,3 +154,29 @@ def test_releasing_another_renderer_keeps_this_one_working(renderer, frypan_path
         render_views(load_model(frypan_path), views, RenderSettings(size=64), renderer=other)
     after = render_views(load_model(frypan_path), views, RenderSettings(size=64), renderer=renderer).images
     assert np.array_equal(before, after)
+
+
+def test_culling_the_back_faces_of_a_closed_scan_leaves_its_views_as_they_were(frypan):
+    """The scanned pan is a closed surface: from outside, culling its back faces changes no visible pixel."""
+    from viewvote import Renderer
+
+    views = SPHERE_SMALL.views()  # from above, the side and below
+    with Renderer() as gl:
+        culled = np.concatenate([b.images for b in gl.iter_batches(frypan, views, RenderSettings(size=224))])
+        assert gl._closed == [True]  # found closed, so culled above
+        gl._closed = [False]  # the same uploaded model, drawn with every face
+        drawn = np.concatenate([b.images for b in gl.iter_batches(frypan, views, RenderSettings(size=224))])
+    differing = (culled != drawn).any(axis=-1)
+    assert differing.mean() < 1e-4  # a few pixels on shared edges, where rasterisation rounds differently
+    assert np.abs(culled.astype(int) - drawn.astype(int)).mean() < 0.01
+
+
+def test_an_open_box_shows_its_inside(renderer):
+    """A box without its top is not closed: looking in from above shows the floor's inside, lit."""
+    box = trimesh.creation.box()
+    top = box.face_normals[:, 2] > 0.5
+    part = MeshPart(box.vertices.astype(np.float32), box.vertex_normals.astype(np.float32), box.faces[~top].astype(np.uint32))
+    model = normalise(Model3D([part], source=("open box",)))
+    batch = render_views(model, ViewSphere(azimuth_step=180, polar_step=90).views()[:1], RenderSettings(size=64), mask=True)
+    assert batch.views[0].polar == 0  # looking straight down into the box
+    assert batch.masks[0][32, 32]  # the floor's inside is drawn, not culled away

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -19,6 +21,7 @@ import torch
 import viewvote
 import viewvote.model.examples
 from viewvote import SettingsError, get_network
+from viewvote._files import file_sha256
 from viewvote.networks import LabelSet, NetworkSpec, Preprocessing, Weights, runtimes
 from viewvote.networks.runtimes import (
     ArtifactKey,
@@ -26,6 +29,7 @@ from viewvote.networks.runtimes import (
     RuntimeUnavailableError,
     make_runner,
     normalise_runtime,
+    validation_images,
 )
 
 # --------------------------------------------------------------------------------------- fixtures
@@ -178,10 +182,38 @@ def test_a_second_build_loads_lite0_from_the_cache(onnx_net, openvino_net, caplo
         again = [get_network("efficientnet_lite0", runtime=r) for r in ("onnx", "openvino")]
     counts = runtimes.BUILD_COUNTS
     assert counts["onnx_export"] == before["onnx_export"] and counts["openvino_convert"] == before["openvino_convert"]
-    assert counts["validation"] == before["validation"] and counts["cache_hit"] == before["cache_hit"] + 2
-    assert "loaded the cached onnx artifact" in caplog.text and "loaded the cached openvino artifact" in caplog.text
+    assert counts["validation"] == before["validation"] and counts["prepared_hit"] == before["prepared_hit"] + 2
+    assert counts["cache_hit"] == before["cache_hit"]  # found through the index: no torch module built, no state hashed
+    assert "using the prepared onnx artifact" in caplog.text and "using the prepared openvino artifact" in caplog.text
     assert [n.runner.path for n in again] == list(mtimes)
     assert all(p.stat().st_mtime_ns == t for p, t in mtimes.items())
+
+    shutil.rmtree(Path(os.environ["VIEWVOTE_CACHE"]) / "runtimes" / "prepared")  # no index: the long way, to the same files
+    with caplog.at_level(logging.INFO, logger="viewvote.networks.runtimes"):
+        long_way = [get_network("efficientnet_lite0", runtime=r) for r in ("onnx", "openvino")]
+    assert counts["cache_hit"] == before["cache_hit"] + 2 and counts["validation"] == before["validation"]
+    assert "loaded the cached onnx artifact" in caplog.text and "loaded the cached openvino artifact" in caplog.text
+    assert [n.runner.path for n in long_way] == list(mtimes)
+    images = validation_images(224)
+    for fast, slow in zip(again, long_way, strict=True):
+        np.testing.assert_array_equal(fast.predict_proba(images), slow.predict_proba(images))
+
+
+def test_a_changed_artifact_is_not_used_through_the_index(onnx_net, caplog):
+    """The index points at an artifact whose file changed: the network is built the long way and the file rebuilt."""
+    get_network("efficientnet_lite0", runtime="onnx")  # writes the index record
+    path = onnx_net.runner.path
+    original = path.read_bytes()
+    try:
+        path.write_bytes(original[:-1] + bytes([original[-1] ^ 1]))
+        before = runtimes.BUILD_COUNTS.copy()
+        with caplog.at_level(logging.INFO, logger="viewvote.networks.runtimes"):
+            rebuilt = get_network("efficientnet_lite0", runtime="onnx")
+        assert runtimes.BUILD_COUNTS["prepared_hit"] == before["prepared_hit"]
+        assert runtimes.BUILD_COUNTS["rebuilt"] == before["rebuilt"] + 1 and "no longer matches" in caplog.text
+        assert rebuilt.runner.path == path and path.read_bytes() != original[:-1] + bytes([original[-1] ^ 1])
+    finally:
+        get_network("efficientnet_lite0", runtime="onnx")
 
 
 # --------------------------------------------------------------------------------------- caching (tiny net)
@@ -289,6 +321,25 @@ def test_auto_measures_once_and_remembers_its_choice(tmp_path):
     assert runtimes.BUILD_COUNTS["auto_measure"] == before + 1 and again.runtime == record["choice"]
     images = tiny_images()
     np.testing.assert_allclose(again.predict(images), runtimes.torch_reference(module, spec.preprocessing, images), atol=1e-5)
+
+
+def test_concurrent_processes_build_one_artifact_and_both_use_it(tmp_path):
+    """Two processes asking for the same OpenVINO model in a fresh cache at once: one converts, both get it whole."""
+    code = (
+        "import json, sys; from viewvote import get_network; from viewvote.networks import runtimes; "
+        "net = get_network('efficientnet_lite0', runtime='openvino', device='cpu'); "
+        "print(json.dumps({'converted': runtimes.BUILD_COUNTS['openvino_convert'], 'path': str(net.runner.path)}))"
+    )
+    env = {**os.environ, "VIEWVOTE_CACHE": str(tmp_path)}
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outputs = [json.loads(p.communicate(timeout=600)[0].strip().splitlines()[-1]) for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert sorted(o["converted"] for o in outputs) == [0, 1]  # the second waited on the lock, then loaded the first's
+    assert outputs[0]["path"] == outputs[1]["path"]
+    folder = Path(outputs[0]["path"]).parent
+    meta = json.loads((folder / "meta.json").read_text())
+    assert {name: file_sha256(folder / name) for name in meta["files"]} == meta["files"]
+    assert not list(folder.glob(".*tmp")) and not list(folder.glob(".build-*"))
 
 
 def test_state_hash_ignores_memory_layout_but_not_values():

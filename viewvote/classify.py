@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Sequence
+import queue
+import threading
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._files import write_npz_atomic
+from .errors import ViewvoteError
 from .networks import Network
 from .render import RenderBatch
-from .settings import DEFAULT_BATCH_SIZE
+from .settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH
 from .views import View
 
 
@@ -122,6 +125,7 @@ def classify_batches(
     on_batch: Callable[[int], None] | None = None,
     *,
     on_classified: Callable[[RenderBatch, NDArray[np.float32]], None] | None = None,
+    prefetch: int = DEFAULT_PREFETCH,
 ) -> Predictions:
     """Run ``network`` over rendered view batches.
 
@@ -129,14 +133,17 @@ def classify_batches(
     ----------
     network : Network
     batches : iterable of RenderBatch
-        E.g. :meth:`Renderer.iter_batches`; consumed lazily, so rendering and inference
-        interleave and memory stays bounded.
+        E.g. :meth:`Renderer.iter_batches`; consumed lazily in the calling thread (which owns
+        the OpenGL context), so memory stays bounded.
     batch_size : int
         Images per forward pass.
     on_batch : callable, optional
-        Called with the number of views finished in each step (for progress bars).
+        Called with the number of views finished in each batch (for progress bars).
     on_classified : callable, optional
         Called with every render batch and its (b, C) scores once it is classified (checkpoints).
+    prefetch : int
+        Rendered batches that may wait for inference (:func:`iter_scores`); 0 renders and
+        classifies one after the other.
 
     Returns
     -------
@@ -144,18 +151,120 @@ def classify_batches(
     """
     probs: list[NDArray[np.float32]] = []
     views: list[View] = []
-    for batch in batches:
-        scores: list[NDArray[np.float32]] = []
-        for p in network.iter_proba(batch.images, batch_size):
-            scores.append(p)
-            if on_batch is not None:
-                on_batch(len(p))
-        probs += scores
+    for batch, scores in iter_scores(network, batches, batch_size, prefetch):
+        probs.append(scores)
         views += batch.views
+        if on_batch is not None:
+            on_batch(len(scores))
         if on_classified is not None:
-            on_classified(batch, np.concatenate(scores) if scores else np.zeros((0, len(network.labels)), np.float32))
+            on_classified(batch, scores)
     probabilities = np.concatenate(probs) if probs else np.zeros((0, len(network.labels)), np.float32)
     return Predictions.from_views(probabilities, network, views)
+
+
+def iter_scores(
+    network: Network, batches: Iterable[RenderBatch], batch_size: int = DEFAULT_BATCH_SIZE, prefetch: int = DEFAULT_PREFETCH
+) -> Iterator[tuple[RenderBatch, NDArray[np.float32]]]:
+    """Yield each batch of ``batches`` with its (b, C) scores, in order, inferring while the next renders.
+
+    The batches are produced (rendered) in the calling thread, and put on a queue of at most
+    ``prefetch`` batches that one inference thread works through; the scores come back to the
+    calling thread, which gets them between two renders. So rendering and inference overlap,
+    everything the caller sees happens in its own thread, and at most ``prefetch + 2`` batches
+    are in memory. An exception in either thread stops both and is raised here.
+
+    Parameters
+    ----------
+    network : Network
+    batches : iterable of RenderBatch
+    batch_size : int
+        Images per forward pass.
+    prefetch : int
+        Queue length; 0: infer each batch in the calling thread as it comes (no thread).
+
+    Yields
+    ------
+    (RenderBatch, (b, C) float32)
+    """
+    if prefetch <= 0:
+        for batch in batches:
+            yield batch, _scores(network, batch, batch_size)
+        return
+    todo: queue.Queue[RenderBatch | None] = queue.Queue(maxsize=prefetch)
+    done: queue.Queue[tuple[RenderBatch, NDArray[np.float32] | BaseException]] = queue.Queue()
+
+    def infer() -> None:
+        while (batch := todo.get()) is not None:
+            try:
+                done.put((batch, _scores(network, batch, batch_size)))
+            except BaseException as exc:  # handed to the calling thread, which raises it
+                done.put((batch, exc))
+                return
+
+    worker = threading.Thread(target=infer, name="viewvote-inference", daemon=True)
+    worker.start()
+    pending = 0
+    try:
+        for batch in batches:
+            if not _put(todo, batch, worker):
+                break  # the worker stopped: its exception is waiting in ``done``
+            pending += 1
+            while not done.empty():
+                pending -= 1
+                yield _result(done.get())
+        while pending:
+            pending -= 1
+            yield _result(_get(done, worker))
+    finally:
+        _stop(todo, worker)
+
+
+def _scores(network: Network, batch: RenderBatch, batch_size: int) -> NDArray[np.float32]:
+    if not len(batch):
+        return np.zeros((0, len(network.labels)), np.float32)
+    return network.predict_proba(batch.images, batch_size)
+
+
+def _put(todo: queue.Queue[RenderBatch | None], batch: RenderBatch, worker: threading.Thread) -> bool:
+    """Queue ``batch`` for the worker, waiting while the queue is full; False if the worker has stopped."""
+    while worker.is_alive():
+        try:
+            todo.put(batch, timeout=0.1)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def _get(
+    done: queue.Queue[tuple[RenderBatch, NDArray[np.float32] | BaseException]], worker: threading.Thread
+) -> tuple[RenderBatch, NDArray[np.float32] | BaseException]:
+    """The next result, waiting for the worker (which always leaves one before it stops early)."""
+    while True:
+        try:
+            return done.get(timeout=0.1)
+        except queue.Empty:
+            if not worker.is_alive() and done.empty():
+                raise ViewvoteError("the inference thread stopped without a result") from None
+
+
+def _result(item: tuple[RenderBatch, NDArray[np.float32] | BaseException]) -> tuple[RenderBatch, NDArray[np.float32]]:
+    batch, scores = item
+    if isinstance(scores, BaseException):
+        raise scores
+    return batch, scores
+
+
+def _stop(todo: queue.Queue[RenderBatch | None], worker: threading.Thread) -> None:
+    """Tell the worker to stop after its current batch, dropping the queued ones, and wait for it."""
+    while True:
+        try:
+            todo.get_nowait()
+        except queue.Empty:
+            break
+    if worker.is_alive():
+        todo.put(None)
+        worker.join()
 
 
 def classify_images(

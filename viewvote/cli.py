@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import types
 import typing
 import warnings
@@ -45,6 +46,7 @@ from .settings import (
     DEFAULT_STORE,
     DEFAULT_UP,
     NETWORK_KINDS,
+    ONE_TIME_STAGE,
     RUNTIMES,
     UP_AXES,
     option_of,
@@ -210,8 +212,17 @@ class _Progress:
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
         self.bars: dict[str, Any] = {}
+        self.started: dict[str, float] = {}
 
     def __call__(self, stage: str, done: int, total: int) -> None:
+        if stage.endswith(ONE_TIME_STAGE):  # a one-time preparation: a line before and after, even with --quiet
+            if done == 0:
+                self.started[stage] = time.perf_counter()
+                print(f"{stage} ...", file=sys.stderr, flush=True)
+            else:
+                seconds = time.perf_counter() - self.started.pop(stage, time.perf_counter())
+                print(f"{stage}: done in {seconds:.1f} s", file=sys.stderr, flush=True)
+            return
         if self.quiet:
             return
         from tqdm import tqdm

@@ -42,8 +42,8 @@ RUNTIMES = ("auto", "torch", "onnx", "openvino", "openvino-bf16")
 NETWORK_KINDS = ("classifier", "detector", "zero-shot")
 """What a network does: label an image, find objects in it, or match it to text prompts."""
 
-DEFAULT_RUNTIME = "torch"
-"""The runtime used when none is named."""
+DEFAULT_RUNTIME = "auto"
+"""The runtime used when none is named: the fastest installed fp32 one, measured once per network and machine."""
 
 DEFAULT_NETWORK = "efficientnet_lite0"
 """The network used when none is named (real weights that install offline)."""
@@ -56,6 +56,9 @@ DEFAULT_IMAGE_SIZE = 224
 
 DEFAULT_BATCH_SIZE = 32
 """Views per render batch and forward pass."""
+
+DEFAULT_PREFETCH = 2
+"""Rendered batches that may wait for inference while the next one renders (0: no overlap)."""
 
 DEFAULT_RENDER_BATCH = 64
 """Views per batch when rendering alone (no network to feed)."""
@@ -77,6 +80,10 @@ OMP_WAIT_POLICY = "PASSIVE"
 
 ProgressCallback = Callable[[str, int, int], None]
 """``progress(stage, done, total)``: called as work advances; ``stage`` names it ('render', ...)."""
+
+ONE_TIME_STAGE = " (once)"
+"""The end of the progress stages of one-time work (preparing a network for a runtime): ``(stage, 0, 1)``
+when it starts, ``(stage, 1, 1)`` when it is done; the CLI prints them as lines."""
 
 
 @dataclass(frozen=True)

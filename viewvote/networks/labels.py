@@ -25,11 +25,15 @@ Rules 2-4 need the label set's WNIDs (:attr:`LabelSet.wnids`; ImageNet-1k's come
 
 from __future__ import annotations
 
+import ast
+import contextlib
+import importlib.util
 import re
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .._extras import available
@@ -60,9 +64,46 @@ def unique_labels(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(f"{name} [{i}]" if counts[name] > 1 else name for i, name in enumerate(names))
 
 
+def package_file(package: str, *parts: str) -> Path | None:
+    """A file inside an installed ``package``, found without importing it (None when absent)."""
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        return None
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        path = Path(folder).joinpath(*parts)
+        if path.is_file():
+            return path
+    return None
+
+
+def literal_assignment(path: Path, name: str) -> object:
+    """The value of the module-level assignment ``name = <literal>`` in the Python file ``path``.
+
+    Raises
+    ------
+    KeyError
+        The file assigns no literal to ``name``.
+    """
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise KeyError(f"{path} assigns no literal to {name}")
+
+
 @cache
 def imagenet_1k_labels() -> tuple[str, ...]:
-    """The 1000 ImageNet-1k class names in index order, as torchvision ships them."""
+    """The 1000 ImageNet-1k class names in index order, as torchvision ships them.
+
+    Read from torchvision's ``models/_meta.py`` without importing torchvision (which imports torch:
+    seconds of start-up for a network that runs on ONNX Runtime or OpenVINO).
+    """
+    source = package_file("torchvision", "models", "_meta.py")
+    if source is not None:
+        with contextlib.suppress(KeyError, SyntaxError, ValueError):
+            names = literal_assignment(source, "_IMAGENET_CATEGORIES")
+            if isinstance(names, list) and len(names) == 1000:
+                return unique_labels([str(n) for n in names])
     from torchvision.models._meta import _IMAGENET_CATEGORIES
 
     return unique_labels(_IMAGENET_CATEGORIES)
@@ -85,6 +126,9 @@ def timm_imagenet_wnids(subset: str = "imagenet-1k") -> tuple[str, ...]:
     """
     if not available("timm"):
         raise ViewvoteError(f"the WNIDs of {subset} come from timm, which is missing: pip install timm")
+    synsets = package_file("timm", "data", "_info", "imagenet_synsets.txt") if subset == "imagenet-1k" else None
+    if synsets is not None:  # the file ImageNetInfo reads, without importing timm (and torch)
+        return tuple(synsets.read_text(encoding="utf-8").split())
     from timm.data import ImageNetInfo
 
     return tuple(ImageNetInfo(subset).label_names())

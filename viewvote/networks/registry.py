@@ -22,11 +22,11 @@ from numpy.typing import NDArray
 
 from .._files import file_sha256
 from ..errors import ViewvoteError, WeightsUnavailableError, unknown_name
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, ProgressCallback
 from .labels import IMAGENET_1K, LabelSet, label_set_of
 from .labels import resolve_target as resolve_in_label_set
 from .runners import Runner
-from .runtimes import make_runner, num_threads
+from .runtimes import OnnxRunner, OpenVinoRunner, make_runner, num_threads, prepared_runner
 from .spec import NetworkSpec
 from .weights import resolve_weights
 
@@ -63,8 +63,9 @@ def list_networks() -> list[str]:
 
 def get_network_spec(name: str) -> NetworkSpec:
     """The spec of a registered network; unknown names get the closest suggestions."""
-    load_zoo()
     key = name.strip().lower().replace("-", "_")
+    if key not in _REGISTRY:
+        load_zoo(until=key)
     if key not in _REGISTRY:
         raise unknown_name("network", name, _REGISTRY)
     return _REGISTRY[key]
@@ -82,9 +83,18 @@ def display_name(network: str) -> str:
 ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors", "clip")
 
 
-def load_zoo() -> None:
-    """Import every zoo module (each registers its networks, with their weights and label sets)."""
+def load_zoo(until: str | None = None) -> None:
+    """Import the zoo modules (each registers its networks, with their weights and label sets).
+
+    Parameters
+    ----------
+    until : str, optional
+        Stop once this network is registered: the default EfficientNet-Lite comes first, so
+        asking for it does not import torchvision and timm (whose model tables take seconds).
+    """
     for module in ZOO_MODULES:
+        if until is not None and until in _REGISTRY:
+            return
         importlib.import_module(f"{__package__}.zoo.{module}")
 
 
@@ -148,8 +158,14 @@ def fetch(name: str) -> Path:
     return resolve_weights(spec.weights.source)
 
 
+NVIDIA_DEVICE_FILES = ("/dev/nvidiactl", "/proc/driver/nvidia/version")
+"""Files an NVIDIA driver creates: without any of them no CUDA device can exist, and torch is not imported to ask."""
+
+
 def default_device() -> str:
-    """``'cuda'`` when torch sees a GPU, else ``'cpu'``."""
+    """``'cuda'`` when torch sees a GPU, else ``'cpu'`` (without importing torch on machines with no NVIDIA driver)."""
+    if not any(os.path.exists(path) for path in NVIDIA_DEVICE_FILES):
+        return "cpu"
     import torch
 
     return "cuda" if torch.cuda.is_available() else "cpu"
@@ -171,6 +187,8 @@ class Network:
         The runtime that executes it.
     weights_id : str, optional
         Identifies the weights in caches; default the spec's (see :func:`explicit_weights_id`).
+    weights_path : str, optional
+        The weights file it was built with, when not the spec's own.
     """
 
     def __init__(
@@ -180,12 +198,15 @@ class Network:
         labels: tuple[str, ...] | None = None,
         runtime: str = DEFAULT_RUNTIME,
         weights_id: str | None = None,
+        weights_path: str | None = None,
     ) -> None:
         self.spec = spec
         self.runner = runner
         self.runtime = runtime
         self._labels = labels
         self.weights_id = weights_id or spec.weights_id
+        self.weights_path = weights_path
+        self._module: Any = None
 
     @property
     def name(self) -> str:
@@ -201,8 +222,14 @@ class Network:
 
     @property
     def module(self) -> Any:
-        """The torch module, for runners that have one (else None)."""
-        return getattr(self.runner, "module", None)
+        """The runner's model object (a torch module, a Keras model); for an exported runner (ONNX,
+        OpenVINO) the torch module it was exported from, built on first use."""
+        own = getattr(self.runner, "module", None)
+        if own is None and isinstance(self.runner, (OnnxRunner, OpenVinoRunner)):
+            if self._module is None:
+                self._module = self.spec.build(self.weights_path)
+            return self._module
+        return own
 
     def predict_proba(
         self, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = DEFAULT_BATCH_SIZE
@@ -237,9 +264,15 @@ def get_network(
     weights: str | os.PathLike[str] | None = None,
     device: str | None = None,
     runtime: str = DEFAULT_RUNTIME,
+    *,
+    progress: ProgressCallback | None = None,
     **options: Any,
 ) -> Network:
     """Build a registered network with its pre-trained weights.
+
+    A network exported and validated for an ONNX Runtime or OpenVINO runtime before (the
+    default ``auto`` picks the fastest such) is loaded from the artifact cache without building
+    the torch module (see :func:`~viewvote.networks.runtimes.prepared_runner`).
 
     Parameters
     ----------
@@ -251,6 +284,8 @@ def get_network(
         Torch device; default ``'cuda'`` when available, else ``'cpu'``.
     runtime : str
         Inference runtime (see :mod:`viewvote.networks.runtimes`).
+    progress : callable, optional
+        ``progress(stage, done, total)`` announces a one-time export of the network for its runtime.
     **options
         Passed to the network's builder (e.g. the labels of a zero-shot model).
 
@@ -261,9 +296,14 @@ def get_network(
     WeightsUnavailableError
         The weights are not on disk and cannot be downloaded.
     """
-    _configure_threads()
     spec = get_network_spec(name)
     device = device or default_device()
+    prepared = None if options else prepared_runner(spec, runtime, device, weights=weights)
+    if prepared is not None:
+        chosen = prepared.runtime
+        path = None if weights is None else os.fspath(weights)
+        return Network(spec, prepared, runtime=chosen, weights_id=weights_id_for(spec, weights, chosen), weights_path=path)
+    _configure_threads()
     if "device" in inspect.signature(spec.build).parameters:  # builders that return a ready runner
         options.setdefault("device", device)
     built = spec.build(None if weights is None else os.fspath(weights), **options)
@@ -275,9 +315,14 @@ def get_network(
         chosen = getattr(built, "runtime", "torch")
         weights_id = weights_id_for(spec, weights, chosen, random_weights=random_weights, prompts=prompts)
         return Network(spec, built, labels, chosen, weights_id)
-    runner = make_runner(built, spec, runtime, device)
+    runner = make_runner(built, spec, runtime, device, weights=weights, progress=progress)
     chosen = getattr(runner, "runtime", runtime)
-    return Network(spec, runner, runtime=chosen, weights_id=weights_id_for(spec, weights, chosen, random_weights=random_weights))
+    weights_id = weights_id_for(spec, weights, chosen, random_weights=random_weights)
+    network = Network(
+        spec, runner, runtime=chosen, weights_id=weights_id, weights_path=None if weights is None else os.fspath(weights)
+    )
+    network._module = built  # what an exported runner was made from (its random weights, say): not built again
+    return network
 
 
 def weights_id_for(

@@ -24,6 +24,11 @@ class Runner(Protocol):
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]: ...
 
 
+TORCH_CPU_CHUNK = 8
+"""Most images per torch forward pass on the CPU: EfficientNet-Lite0 ran at about 2x the images/s at
+batch 4-8 than at batch 32 here (activations that fit in cache), so larger batches are split."""
+
+
 class TorchRunner:
     """A torch classifier (logits out) in eval mode: normalise, channels-last, inference mode, softmax.
 
@@ -58,13 +63,18 @@ class TorchRunner:
         self.runtime = "torch"
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """(B, C) float32 probabilities; on the CPU in chunks of at most :data:`TORCH_CPU_CHUNK` images."""
         import torch
 
-        x = torch.from_numpy(self.preprocessing.normalise(images)).to(self.device)
-        x = x.contiguous(memory_format=torch.channels_last)
-        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16, enabled=self.half):
-            logits = self.module(x)
-        return torch.softmax(logits.float(), dim=1).cpu().numpy()
+        x = self.preprocessing.normalise(images)
+        chunk = TORCH_CPU_CHUNK if self.device == "cpu" else max(1, len(x))
+        scores = []
+        for start in range(0, len(x), chunk):
+            part = torch.from_numpy(x[start : start + chunk]).to(self.device).contiguous(memory_format=torch.channels_last)
+            with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16, enabled=self.half):
+                logits = self.module(part)
+            scores.append(torch.softmax(logits.float(), dim=1).cpu().numpy())
+        return np.concatenate(scores) if scores else np.zeros((0, 0), np.float32)
 
 
 def softmax(logits: NDArray[np.floating]) -> NDArray[np.float32]:

@@ -25,9 +25,9 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import write_npz_atomic
+from .._clock import process_age_s
 from ..aggregate import majority_vote, soft_vote
-from ..classify import Predictions, classify_batches, classify_images
+from ..classify import Predictions, classify_images, iter_scores
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
 from ..model.pointcloud import DEFAULT_MAX_POINTS
@@ -36,9 +36,10 @@ from ..networks import Network, get_network, get_network_spec
 from ..networks.registry import weights_id_for
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
 from ..store import ResultStore, RunRecord, cache_key, files_sha256
 from ..views import View, ViewSphere
+from .checkpoint import Checkpoint
 from .images import ImageSet
 
 STAGE = "render+classify"
@@ -142,7 +143,8 @@ class ClassifiedViews:
     thumbnail_file : Path or None
         The store's thumbnails of the views (None without a store).
     timings : dict
-        Seconds: ``network_s`` (building the network), ``load_s``, ``render_classify_s``.
+        Seconds: ``network_s`` (building the network), ``load_s``, ``render_classify_s``; ``first_view_s``:
+        from the start of the process to its first rendered views (Linux).
     """
 
     source: ModelSource
@@ -206,16 +208,6 @@ def views_key(
     return cache_key("views", source.sha256, settings, network, weights_id), settings
 
 
-def read_checkpoint(path: Path | None, n_classes: int) -> NDArray[np.float32]:
-    """(n, C) float32 probabilities of the first n views saved by an interrupted run (n = 0 if none)."""
-    if path is not None and path.is_file():
-        with np.load(path) as z:
-            probabilities = z["probabilities"]
-        if probabilities.ndim == 2 and probabilities.shape[1] == n_classes:
-            return probabilities
-    return np.zeros((0, n_classes), np.float32)
-
-
 def render_and_classify(
     model: Model3D,
     network: Network,
@@ -224,50 +216,54 @@ def render_and_classify(
     *,
     renderer: Renderer,
     batch_size: int = DEFAULT_BATCH_SIZE,
-    checkpoint: Path | None = None,
+    checkpoint: Checkpoint | None = None,
     progress: ProgressCallback | None = None,
     on_render: Callable[[RenderBatch], None] | None = None,
+    prefetch: int = DEFAULT_PREFETCH,
 ) -> NDArray[np.float32]:
-    """Render ``views`` of ``model`` batch by batch and classify each batch as it comes.
+    """Render ``views`` of ``model`` batch by batch in this thread while another classifies them.
 
     Parameters
     ----------
     model, network, views, render
         What to render with which settings, and the classifier.
     renderer : Renderer
+        Used from the calling thread only (it owns the OpenGL context).
     batch_size : int
         Views per render batch and forward pass.
-    checkpoint : path, optional
-        Resume from the probabilities saved there, and save them there after every batch.
+    checkpoint : Checkpoint, optional
+        Resume from the probabilities saved there, and append every batch's to it.
     progress : callable, optional
         ``progress('render+classify', done, total)``, before the first batch and after each.
     on_render : callable, optional
-        Called with every :class:`RenderBatch` before it is classified.
+        Called with every :class:`RenderBatch` as it is rendered, before it is classified.
+    prefetch : int
+        Rendered batches that may wait for inference (see :func:`viewvote.classify.iter_scores`).
 
     Returns
     -------
     (N, C) float32
         One row per view, in the order of ``views``.
     """
-    done = read_checkpoint(checkpoint, len(network.labels))
+    done = checkpoint.read()[: len(views)] if checkpoint is not None else np.zeros((0, len(network.labels)), np.float32)
     chunks = [done]
+    finished = len(done)
     if progress:
-        progress(STAGE, len(done), len(views))
+        progress(STAGE, finished, len(views))
 
     def rendered() -> Iterator[RenderBatch]:
-        for batch in renderer.iter_batches(model, views[len(done) :], render, batch_size=batch_size):
+        for batch in renderer.iter_batches(model, views[finished:], render, batch_size=batch_size):
             if on_render is not None:
                 on_render(batch)
             yield batch
 
-    def classified(_batch: RenderBatch, scores: NDArray[np.float32]) -> None:
-        chunks.append(scores)
+    for _batch, scores in iter_scores(network, rendered(), batch_size, prefetch):
         if checkpoint is not None:
-            write_npz_atomic(checkpoint, probabilities=np.concatenate(chunks))
+            checkpoint.append(finished, scores)
+        chunks.append(scores)
+        finished += len(scores)
         if progress:
-            progress(STAGE, sum(map(len, chunks)), len(views))
-
-    classify_batches(network, rendered(), batch_size, on_classified=classified)
+            progress(STAGE, finished, len(views))
     return np.concatenate(chunks)
 
 
@@ -353,7 +349,9 @@ class ViewClassifier:
         if isinstance(network, Network):
             return network
         if network not in self._networks:
-            self._networks[network] = get_network(network, weights=self.weights.get(network), runtime=self.runtime)
+            self._networks[network] = get_network(
+                network, weights=self.weights.get(network), runtime=self.runtime, progress=self.progress
+            )
         return self._networks[network]
 
     def labels(self, network: str | Network) -> tuple[str, ...]:
@@ -430,7 +428,7 @@ class ViewClassifier:
         name = network.name if isinstance(network, Network) else network
         weights_id = self.weights_id(network)
         key, settings = views_key(source, sphere, render, name, weights_id)
-        checkpoint = Path(out_dir) / f".checkpoint-{key[:16]}.npz" if out_dir is not None else None
+        checkpoint = Checkpoint(Path(out_dir) / f".checkpoint-{key[:16]}", len(self.labels(network))) if out_dir else None
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
         timings: dict[str, float] = {}
 
@@ -458,7 +456,7 @@ class ViewClassifier:
 
         predictions, run, computed = self._stored_or_computed(key, compute, self.store)
         if computed and checkpoint is not None:
-            checkpoint.unlink(missing_ok=True)
+            checkpoint.remove()
         if not computed and views_dir is not None:
             self._write_views(source, sphere, render, views_dir)
         thumbnail_file = self._thumbnail_file(key) if run is not None else None
@@ -529,7 +527,7 @@ class ViewClassifier:
         render: RenderSettings,
         *,
         stage: str,
-        checkpoint: Path | None,
+        checkpoint: Checkpoint | None,
         views_dir: Path | None,
         on_render: Callable[[RenderBatch], None] | None,
     ) -> tuple[Predictions, list[NDArray[np.uint8]], dict[str, float]]:
@@ -542,6 +540,8 @@ class ViewClassifier:
         thumbs: list[NDArray[np.uint8]] = []
 
         def each_batch(batch: RenderBatch) -> None:
+            if "first_view_s" not in timings and (age := process_age_s()) is not None:
+                timings["first_view_s"] = age  # from the start of the process (the command) to its first rendered views
             if views_dir is not None:
                 save_views(batch.views, batch.images, views_dir)
             if self.store is not None:

@@ -20,14 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import RenderError
-from ..model.model3d import Model3D
-from ..model.pointcloud import point_spacing
+from ..model.model3d import Model3D, is_closed_surface
 from ..settings import DEFAULT_IMAGE_SIZE, DEFAULT_RENDER_BATCH, LIGHTS, PROJECTIONS, check_options, setting
 from ..views import View
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
-from .shaders import MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
-
-SPLAT_SPACING_FACTOR = 2.5  # default splat radius / median point spacing
+from .shaders import LEGACY_POINT_FRAGMENT, LEGACY_POINT_VERTEX, MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
+from .splats import CloudSplats, Supersampler, supersampling
 
 
 @dataclass(frozen=True)
@@ -62,9 +60,16 @@ class RenderSettings:
     point_radius : float or None
         Splat radius of point clouds, normalised model units (the model fits the unit sphere);
         None: 2.5 x the cloud's median nearest-neighbour spacing, which closes the gaps of a
-        randomly sampled surface (1 x left holes that turned a mug into a 'vase').
+        randomly sampled surface (1 x left holes that turned a mug into a 'vase'). Where the
+        cloud is denser than the image, a view draws one point per cube of side ``h`` (at most
+        a pixel) with the radius raised to ``0.8 h`` where that is larger
+        (:mod:`~viewvote.render.splats`).
     point_size : float or None
         Fixed splat diameter in pixels (screen-space splats) instead of ``point_radius``.
+
+    A model of point clouds only is drawn without MSAA into a framebuffer ``ss`` times the
+    image side (``ss * ss >= msaa``) that is averaged down: the same edge smoothing, shaded
+    per sample, and about twice as fast as MSAA on llvmpipe.
     """
 
     size: int | None = setting(None, "image side, pixels (default: the network's input size)", metavar="PX", ge=8, le=4096)
@@ -231,9 +236,15 @@ class Renderer:
         self.point_program: Any = self.ctx.program(vertex_shader=POINT_VERTEX, fragment_shader=POINT_FRAGMENT)
         self.ctx.enable(self.ctx.PROGRAM_POINT_SIZE)
         self._targets: dict[tuple[int, int], tuple[Any, ...]] = {}
+        self._supersampler = Supersampler(self.ctx)
         self._model_ref: weakref.ref[Model3D] | None = None  # the last model uploaded, kept on the GPU
         self._parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]] = []
-        self._clouds: list[tuple[Any, Any, bool, float]] = []
+        self._closed: list[bool] = []  # per part: a closed surface, whose back faces are culled from outside
+        self._clouds: list[CloudSplats] = []
+        # True: draw clouds as before the level-of-detail path (every point, file order, per-fragment
+        # lighting, MSAA); set before the first render, for comparisons in tests and benchmarks.
+        self._legacy_splats = False
+        self._legacy_program: Any = None
 
     def __enter__(self) -> Renderer:
         return self
@@ -251,8 +262,11 @@ class Renderer:
                 if obj is not None:
                     obj.release()
         self._targets.clear()
+        self._supersampler.release()
         self.program.release()
         self.point_program.release()
+        if self._legacy_program is not None:
+            self._legacy_program.release()
         _release_context(self._backend)
         self.ctx = None
 
@@ -283,31 +297,31 @@ class Renderer:
                 b.release()
             if texture is not None:
                 texture.release()
-        for vao, vbo, _, _ in self._clouds:
-            vao.release()
-            vbo.release()
-        self._parts, self._clouds, self._model_ref = [], [], None
+        for cloud in self._clouds:
+            cloud.release()
+        self._parts, self._clouds, self._model_ref, self._closed = [], [], None, []
 
     def _model_on_gpu(self, model: Model3D) -> list[tuple[Any, Any, Any, NDArray[np.float32], bool]]:
         """Upload ``model`` unless it is the one uploaded last (rendering it again is common)."""
         if self._model_ref is None or self._model_ref() is not model:
             self._free_model()
             self._parts = self._upload(model)
+            self._closed = [is_closed_surface(part.vertices, part.faces) for part in model.parts]
             self._clouds = self._upload_clouds(model)
             self._model_ref = weakref.ref(model)
         return self._parts
 
-    def _upload_clouds(self, model: Model3D) -> list[tuple[Any, Any, bool, float]]:
-        """One VAO per point cloud: (vao, vbo, has normals, median point spacing)."""
-        uploaded = []
-        for cloud in model.clouds:
-            n = len(cloud)
-            normals = cloud.normals if cloud.normals is not None else np.zeros((n, 3), np.float32)
-            data = np.hstack([cloud.points, normals, cloud.colors.astype(np.float32) / 255.0]).astype(np.float32)
-            vbo = self.ctx.buffer(data.tobytes())
-            vao = self.ctx.vertex_array(self.point_program, [(vbo, "3f 3f 4f", "in_position", "in_normal", "in_color")])
-            uploaded.append((vao, vbo, cloud.normals is not None, point_spacing(cloud.points)))
-        return uploaded
+    def _splat_program(self) -> Any:
+        """The point-splat program in use (the legacy one when ``_legacy_splats``)."""
+        if not self._legacy_splats:
+            return self.point_program
+        if self._legacy_program is None:
+            self._legacy_program = self.ctx.program(vertex_shader=LEGACY_POINT_VERTEX, fragment_shader=LEGACY_POINT_FRAGMENT)
+        return self._legacy_program
+
+    def _upload_clouds(self, model: Model3D) -> list[CloudSplats]:
+        """The point clouds on the GPU (Morton-ordered, with levels of detail unless ``_legacy_splats``)."""
+        return [CloudSplats(self.ctx, self._splat_program(), cloud, lod=not self._legacy_splats) for cloud in model.clouds]
 
     def _upload(self, model: Model3D) -> list[tuple[Any, Any, Any, NDArray[np.float32], bool]]:
         ctx = self.ctx
@@ -372,6 +386,9 @@ class Renderer:
         hull = model.hull_vertices() if settings.crop else None
         background = tuple(c / 255.0 for c in settings.background)
         parts = self._model_on_gpu(model)
+        # point clouds alone: supersampled instead of multisampled (meshes keep MSAA)
+        max_side = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
+        ss = 1 if parts or self._legacy_splats else supersampling(min(settings.msaa, ctx.max_samples), size, max_side)
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE)
         for start in range(0, len(views), batch_size):
@@ -391,23 +408,27 @@ class Renderer:
                 mvp = proj @ view_m
                 light = np.array([0.0, 0.0, 1.0]) if settings.light == "headlight" else view_m[:3, :3] @ np.array([0.0, 0.0, 1.0])
                 light_dir = tuple(float(x) for x in light / np.linalg.norm(light))
-                for program in (self.program, self.point_program):
+                for program in (self.program, self._splat_program()):
                     program["u_mvp"].write(mvp.T.astype("f4").tobytes())
                     program["u_view"].write(view_m.T.astype("f4").tobytes())
                     program["u_light_dir"].value = light_dir
                     program["u_ambient"].value = settings.ambient
-                self.point_program["u_radius_scale"].value = float(proj[1, 1] * size / 2)
-                fbo = draw if draw is not None else resolve
-                self._draw(fbo, parts, background, settings)
-                if draw is not None:
-                    ctx.copy_framebuffer(resolve, draw)
+                cull = distance > 1.0
+                if ss > 1:
+                    self._draw(self._supersampler.target(size, ss), parts, background, settings, mvp=mvp, proj=proj, cull=cull)
+                    self._supersampler.resolve(resolve, size, ss)
+                else:
+                    fbo = draw if draw is not None else resolve
+                    self._draw(fbo, parts, background, settings, mvp=mvp, proj=proj, cull=cull)
+                    if draw is not None:
+                        ctx.copy_framebuffer(resolve, draw)
                 rgba = np.frombuffer(resolve.read(components=4, alignment=1), np.uint8).reshape(size, size, 4)[::-1]
                 images[i] = rgba[..., :3]
                 if masks is not None:
                     masks[i] = rgba[..., 3] >= 128
                 if depths is not None:
                     if depth_target is not resolve:
-                        self._draw(depth_target, parts, background, settings)
+                        self._draw(depth_target, parts, background, settings, mvp=mvp, proj=proj, cull=cull)
                     z = np.frombuffer(depth_target.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(size, size)[
                         ::-1
                     ]
@@ -420,21 +441,29 @@ class Renderer:
         parts: list[tuple[Any, Any, Any, NDArray[np.float32], bool]],
         background: tuple[float, ...],
         settings: RenderSettings,
+        *,
+        mvp: NDArray[np.float64],
+        proj: NDArray[np.float64],
+        cull: bool = False,
     ) -> None:
+        """Clear ``fbo`` and draw the uploaded model; ``cull``: the camera is outside the unit sphere."""
         fbo.use()
         fbo.clear(*background, 0.0, depth=1.0)
-        for vao, _, texture, base_color, textured in parts:
+        for (vao, _, texture, base_color, textured), closed in zip(parts, self._closed, strict=True):
+            # Culling a closed surface's back faces from outside it leaves the image as it is
+            # (each is behind a front face) and halves the triangles llvmpipe sets up.
+            if cull and closed:
+                self.ctx.enable(self.ctx.CULL_FACE)
+            else:
+                self.ctx.disable(self.ctx.CULL_FACE)
             self.program["u_base_color"].value = tuple(float(c) for c in base_color)
             self.program["u_use_texture"].value = textured
             if texture is not None:
                 texture.use(0)
                 self.program["u_texture"].value = 0
             vao.render()
-        for vao, _, has_normals, spacing in self._clouds:
-            self.point_program["u_has_normals"].value = has_normals
-            self.point_program["u_radius"].value = float(settings.point_radius or SPLAT_SPACING_FACTOR * spacing)
-            self.point_program["u_pixel_size"].value = float(settings.point_size or 0.0)
-            vao.render(mode=self.ctx.POINTS)
+        for cloud in self._clouds:
+            cloud.draw(mvp, proj, settings.image_size, fbo.size[1], settings.point_radius, settings.point_size)
 
 
 def linear_depth(z_window: NDArray[np.float32], proj: NDArray[np.float64]) -> NDArray[np.float32]:

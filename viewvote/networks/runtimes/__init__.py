@@ -27,14 +27,24 @@ from pathlib import Path
 from typing import Any
 
 from ...errors import SettingsError
-from ...settings import DEFAULT_RUNTIME, RUNTIMES
+from ...settings import DEFAULT_RUNTIME, RUNTIMES, ProgressCallback
 from ..runners import Runner, softmax
 from ..spec import NetworkSpec
-from .artifacts import BUILD_COUNTS, FORMAT_VERSION, ArtifactKey, cache_root, load_or_build, state_dict_sha256
-from .auto import AUTO_BATCH, auto_candidates, build_runner, pick_runtime, time_runner
+from .artifacts import (
+    BUILD_COUNTS,
+    BUILD_PROGRESS,
+    FORMAT_VERSION,
+    ArtifactKey,
+    build_notice,
+    cache_root,
+    load_or_build,
+    state_dict_sha256,
+)
+from .auto import AUTO_BATCH, auto_candidates, build_runner, pick_runtime, remembered_choice, time_runner
 from .machine import MAX_CHUNK, RuntimeUnavailableError, machine_id, num_threads, runtime_installed
 from .onnx import ONNX_OPSET, OnnxRunner, build_onnx_runner, export_onnx, onnx_session
 from .openvino import MAX_COMPILED_BATCHES, OpenVinoRunner, build_openvino_runner, convert_openvino, cpu_supports_bf16
+from .prepared import PreparedRunner, load_prepared, prepared_key, remember
 from .validate import (
     BF16_TOLERANCE,
     FP32_TOLERANCE,
@@ -50,6 +60,7 @@ __all__ = [
     "AUTO_BATCH",
     "BF16_TOLERANCE",
     "BUILD_COUNTS",
+    "BUILD_PROGRESS",
     "FORMAT_VERSION",
     "FP32_TOLERANCE",
     "MAX_CHUNK",
@@ -63,6 +74,7 @@ __all__ = [
     "RuntimeUnavailableError",
     "auto_candidates",
     "available_runtimes",
+    "build_notice",
     "build_onnx_runner",
     "build_openvino_runner",
     "build_runner",
@@ -79,6 +91,7 @@ __all__ = [
     "num_threads",
     "onnx_session",
     "pick_runtime",
+    "prepared_runner",
     "softmax",
     "state_dict_sha256",
     "time_runner",
@@ -95,6 +108,8 @@ def make_runner(
     device: str = "cpu",
     *,
     cache_dir: str | os.PathLike[str] | None = None,
+    weights: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
 ) -> Runner:
     """Wrap ``module`` (a torch classifier returning logits) for ``runtime``.
 
@@ -110,6 +125,11 @@ def make_runner(
         ``'cpu'`` or a CUDA device; OpenVINO always runs on the CPU.
     cache_dir : path, optional
         Artifact cache; default :func:`~.artifacts.cache_root`.
+    weights : path, optional
+        The weights file ``module`` was loaded from, when not the network's own: with it the
+        artifact is found again by :func:`prepared_runner`.
+    progress : callable, optional
+        Announces a one-time export or measurement (see :data:`~.artifacts.BUILD_PROGRESS`).
 
     Returns
     -------
@@ -129,9 +149,56 @@ def make_runner(
     name = normalise_runtime(runtime)
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     module = module.eval()
+    token = BUILD_PROGRESS.set(progress)
+    try:
+        runner: Runner = (
+            pick_runtime(module, spec, device, root) if name == "auto" else build_runner(name, module, spec, device, root)
+        )
+    finally:
+        BUILD_PROGRESS.reset(token)
+    chosen = getattr(runner, "runtime", name)
+    if chosen not in ("auto", "torch"):
+        remember(root, prepared_key(spec, weights, chosen, device), runner)
+    return runner
+
+
+def prepared_runner(
+    spec: NetworkSpec,
+    runtime: str = DEFAULT_RUNTIME,
+    device: str = "cpu",
+    *,
+    weights: str | os.PathLike[str] | None = None,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> PreparedRunner | None:
+    """The runner of an artifact built and validated before, loaded without torch; None when there is none.
+
+    For ``'auto'``, the runtime it chose before (when that is an exported one). See :mod:`.prepared`.
+
+    Parameters
+    ----------
+    spec : NetworkSpec
+    runtime : str
+        One of :data:`~viewvote.settings.RUNTIMES`.
+    device : str
+    weights : path, optional
+        The weights file the network is built with, when not its own.
+    cache_dir : path, optional
+        Artifact cache; default :func:`~.artifacts.cache_root`.
+    """
+    name = normalise_runtime(runtime)
+    root = Path(cache_dir) if cache_dir is not None else cache_root()
+    record: dict[str, Any] | None = None
     if name == "auto":
-        return pick_runtime(module, spec, device, root)
-    return build_runner(name, module, spec, device, root)
+        choice, record = remembered_choice(spec, device, root)
+        if choice is None:
+            return None
+        name = choice
+    if name == "torch" or not runtime_installed(name):
+        return None
+    runner = load_prepared(root, prepared_key(spec, weights, name, device), spec, device)
+    if runner is not None and record is not None:
+        runner.auto = record
+    return runner
 
 
 def normalise_runtime(runtime: str) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import contextvars
 import hashlib
 import json
 import logging
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ..._files import atomic_path, file_sha256, write_json_atomic
+from ...settings import ONE_TIME_STAGE, ProgressCallback
 from ..spec import NetworkSpec
 
 logger = logging.getLogger(__name__)
@@ -38,6 +40,26 @@ BUILD_COUNTS: collections.Counter[str] = collections.Counter()
 """How often this process exported (``'onnx_export'``), converted (``'openvino_convert'``),
 loaded from the cache (``'cache_hit'``), rebuilt a corrupt artifact (``'rebuilt'``),
 validated (``'validation'``) and timed runtimes (``'auto_measure'``)."""
+
+
+BUILD_PROGRESS: contextvars.ContextVar[ProgressCallback | None] = contextvars.ContextVar("viewvote_build_progress", default=None)
+"""Where the one-time preparation of an artifact is announced (``progress(stage, 0, 1)`` before,
+``(stage, 1, 1)`` after): set by :func:`~viewvote.networks.runtimes.make_runner` from its caller's
+progress callback, so the terminal says why the first use of a network takes seconds."""
+
+RUNTIME_NAMES = {"onnx": "ONNX Runtime", "openvino": "OpenVINO"}
+"""How the runtime families are named in messages."""
+
+
+@contextlib.contextmanager
+def build_notice(stage: str) -> Iterator[None]:
+    """Announce ``stage`` through :data:`BUILD_PROGRESS` (if set) while the block runs."""
+    progress = BUILD_PROGRESS.get()
+    if progress is not None:
+        progress(stage, 0, 1)
+    yield
+    if progress is not None:
+        progress(stage, 1, 1)
 
 
 def cache_root() -> Path:
@@ -166,7 +188,7 @@ def load_or_build(
     """
     folder = key.folder(root)
     with _build_lock(folder):  # another process building the same artifact: wait, then load its result
-        meta = _verified_meta(folder, key, files)
+        meta = verified_meta(folder, key, files)
         if meta is not None:
             try:
                 loaded = load(folder)
@@ -181,7 +203,8 @@ def load_or_build(
             _clear(folder)
         folder.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
-        exporter = build(folder)
+        with build_notice(f"preparing {key.network} for {RUNTIME_NAMES.get(key.runtime, key.runtime)}{ONE_TIME_STAGE}"):
+            exporter = build(folder)
         meta = {
             "key": key.to_dict(),
             "digest": key.digest,
@@ -217,21 +240,26 @@ def _combined_sha(files: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
 
 
-def _verified_meta(folder: Path, key: ArtifactKey, files: tuple[str, ...]) -> dict[str, Any] | None:
-    """The folder's metadata when it is complete and every file matches its recorded hash."""
+def verified_meta(folder: Path, key: ArtifactKey | None, files: tuple[str, ...]) -> dict[str, Any] | None:
+    """The folder's metadata when it is complete and every file matches its recorded hash.
+
+    With ``key``, the metadata must also be that key's (its digest); None skips that check (a
+    folder found through :mod:`.prepared`'s index, whose key was checked there).
+    """
+    what = key.runtime if key is not None else "runtime"
     meta = read_json(folder / "meta.json")
     if meta is None:
         if folder.exists() and any(folder.iterdir()):
-            logger.warning("incomplete cached %s artifact in %s (no readable meta.json); rebuilding", key.runtime, folder)
+            logger.warning("incomplete cached %s artifact in %s (no readable meta.json); rebuilding", what, folder)
         return None
     recorded = meta.get("files")
-    if meta.get("digest") != key.digest or not isinstance(recorded, dict) or set(recorded) != set(files):
-        logger.warning("cached %s artifact in %s does not match its key; rebuilding", key.runtime, folder)
+    if (key is not None and meta.get("digest") != key.digest) or not isinstance(recorded, dict) or set(recorded) != set(files):
+        logger.warning("cached %s artifact in %s does not match its key; rebuilding", what, folder)
         return None
     for name in files:
         path = folder / name
         if not path.is_file() or file_sha256(path) != recorded[name]:
-            logger.warning("cached %s artifact file %s is missing or corrupt; rebuilding", key.runtime, path)
+            logger.warning("cached %s artifact file %s is missing or corrupt; rebuilding", what, path)
             return None
     return meta
 

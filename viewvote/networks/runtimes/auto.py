@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 
 from ..._files import write_json_atomic
+from ...settings import ONE_TIME_STAGE
 from ..runners import Runner, TorchRunner
 from ..spec import NetworkSpec
-from .artifacts import BUILD_COUNTS, FORMAT_VERSION, cache_root, read_json, safe_name
+from .artifacts import BUILD_COUNTS, FORMAT_VERSION, build_notice, cache_root, read_json, safe_name
 from .machine import family, machine_id, require_runtime, runtime_installed
 from .onnx import OnnxRunner, build_onnx_runner
 from .openvino import OpenVinoRunner, build_openvino_runner
@@ -101,6 +102,36 @@ def time_runner(runner: Runner, size: int, batch: int = AUTO_BATCH, repeats: int
     return batch / best
 
 
+def auto_record_path(
+    spec: NetworkSpec, device: str, root: Path, candidates: list[str] | None = None
+) -> tuple[Path, dict[str, Any]]:
+    """Where ``auto`` keeps its measurement for ``spec`` on ``device``, and what it is keyed by.
+
+    Keyed by network, input size, :func:`machine_id`, device kind, the candidates
+    (:func:`auto_candidates` by default) and the batch timed.
+    """
+    size = spec.preprocessing.input_size
+    ident = {
+        "network": spec.name,
+        "input_shape": [size, size, 3],
+        "machine": machine_id(device),
+        "device": device.split(":")[0],
+        "candidates": auto_candidates(device) if candidates is None else candidates,
+        "batch": AUTO_BATCH,
+        "format_version": FORMAT_VERSION,
+    }
+    digest = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:20]
+    return root / "auto" / f"{safe_name(spec.name)}-{size}-{digest}.json", ident
+
+
+def remembered_choice(spec: NetworkSpec, device: str, root: Path) -> tuple[str | None, dict[str, Any]]:
+    """The runtime ``auto`` chose for ``spec`` on ``device`` before (None if never measured) and its record."""
+    path, _ = auto_record_path(spec, device, root)
+    record = read_json(path) or {}
+    choice = record.get("choice")
+    return (choice if choice in record.get("candidates", ()) else None), record
+
+
 def pick_runtime(module: Any, spec: NetworkSpec, device: str = "cpu", root: Path | None = None) -> BuiltRunner:
     """The runner of the fastest runtime in :func:`auto_candidates` for this network here.
 
@@ -112,18 +143,7 @@ def pick_runtime(module: Any, spec: NetworkSpec, device: str = "cpu", root: Path
     """
     root = root or cache_root()
     candidates = auto_candidates(device)
-    size = spec.preprocessing.input_size
-    ident = {
-        "network": spec.name,
-        "input_shape": [size, size, 3],
-        "machine": machine_id(device),
-        "device": device.split(":")[0],
-        "candidates": candidates,
-        "batch": AUTO_BATCH,
-        "format_version": FORMAT_VERSION,
-    }
-    digest = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:20]
-    path = root / "auto" / f"{safe_name(spec.name)}-{size}-{digest}.json"
+    path, ident = auto_record_path(spec, device, root, candidates)
     record = read_json(path) or {}
     runner: BuiltRunner | None = None
     if record.get("choice") in candidates:
@@ -134,7 +154,8 @@ def pick_runtime(module: Any, spec: NetworkSpec, device: str = "cpu", root: Path
                 "auto: the remembered choice %s does not build for %s (%s); measuring again", record["choice"], spec.name, exc
             )
     if runner is None:
-        runner, record = _measure(module, spec, device, root, candidates, ident)
+        with build_notice(f"measuring {', '.join(candidates)} on {spec.name} to pick the fastest{ONE_TIME_STAGE}"):
+            runner, record = _measure(module, spec, device, root, candidates, ident)
         write_json_atomic(path, record)
     logger.info(
         "auto runtime for %s on %s: %s (images/s at batch %d: %s)",

@@ -142,15 +142,17 @@ class _Compiled:
     queue: Any
 
     def run(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
-        if self.request is not None:
-            self.request.infer({0: x}, share_inputs=True)
-            return np.array(self.request.get_output_tensor(0).data, np.float32, copy=True)
         n = len(x)
         requests = -(-n // self.chunk)
         padded = (
             x if n == self.chunk * requests else np.concatenate([x, np.zeros((self.chunk * requests - n, *x.shape[1:]), x.dtype)])
         )
         outputs: list[Any] = [None] * requests
+        if self.request is not None:  # one stream: the chunks one after the other
+            for i in range(requests):
+                self.request.infer({0: padded[i * self.chunk : (i + 1) * self.chunk]}, share_inputs=True)
+                outputs[i] = np.array(self.request.get_output_tensor(0).data, np.float32, copy=True)
+            return np.concatenate(outputs)[:n]
 
         def done(request: Any, index: int) -> None:
             outputs[index] = np.array(request.get_output_tensor(0).data, np.float32, copy=True)
@@ -181,6 +183,21 @@ def convert_openvino(module: Any, size: int, folder: Path) -> str:
     return "openvino.convert_model (traced)"
 
 
+def read_openvino_model(folder: Path, size: int) -> Any:
+    """The IR in ``folder`` (``model.xml`` + ``model.bin``), checked to take (B, 3, size, size) input.
+
+    Raises
+    ------
+    ViewvoteError
+        Another input shape.
+    """
+    model = openvino_core().read_model(str(folder / "model.xml"), str(folder / "model.bin"))
+    shape = model.inputs[0].get_partial_shape()
+    if shape.rank.get_length() != 4 or list(shape)[1:] != [3, size, size]:
+        raise ViewvoteError(f"{folder / 'model.xml'}: unexpected input shape {shape}")
+    return model
+
+
 def build_openvino_runner(module: Any, spec: NetworkSpec, precision: str = "fp32", root: Path | None = None) -> OpenVinoRunner:
     """Convert (or load from the cache), validate and wrap ``module`` for OpenVINO on the CPU.
 
@@ -193,17 +210,10 @@ def build_openvino_runner(module: Any, spec: NetworkSpec, precision: str = "fp32
     key = ArtifactKey.for_module(module, spec, "openvino")
     size = spec.preprocessing.input_size
 
-    def load(folder: Path) -> Any:
-        model = openvino_core().read_model(str(folder / "model.xml"), str(folder / "model.bin"))
-        shape = model.inputs[0].get_partial_shape()
-        if shape.rank.get_length() != 4 or list(shape)[1:] != [3, size, size]:
-            raise ViewvoteError(f"unexpected input shape {shape}")
-        return model
-
     def build(folder: Path) -> str:
         return convert_openvino(module, size, folder)
 
-    model, meta = load_or_build(key, root, ("model.xml", "model.bin"), build, load)
+    model, meta = load_or_build(key, root, ("model.xml", "model.bin"), build, lambda folder: read_openvino_model(folder, size))
     runner = OpenVinoRunner(model, spec.preprocessing, precision, key.folder(root) / "model.xml")
     runner.validation = ensure_validated(runner, module, spec, key.folder(root), meta, precision, "cpu")
     return runner

@@ -36,7 +36,7 @@ def random_net() -> Callable[[str], Network]:
 
     def get(name: str) -> Network:
         if name not in built:
-            built[name] = get_network(name, random_weights=True, device="cpu")
+            built[name] = get_network(name, random_weights=True, device="cpu", runtime="torch")
         return built[name]
 
     return get
@@ -103,7 +103,7 @@ def test_weights_in_the_hub_cache_load_without_download(tmp_path, random_net):
     assert f"models--timm--{SMALL}" in str(info.value) and "\n" not in str(info.value)
     write_hf_snapshot(tmp_path / "hf", f"timm/{SMALL}", reference.state_dict())
     assert spec.availability() == "present"
-    loaded = get_network(SMALL, device="cpu").module
+    loaded = get_network(SMALL, device="cpu", runtime="torch").module
     np.testing.assert_array_equal(outputs(loaded, 224), outputs(reference, 224))
 
 
@@ -111,7 +111,7 @@ def test_21k_network_loads_an_explicit_file(tmp_path, random_net):
     reference = random_net(IN21K).module
     path = tmp_path / "bit.safetensors"
     save_file({k: v.contiguous() for k, v in reference.state_dict().items()}, path)
-    loaded = get_network(IN21K, weights=path, device="cpu").module
+    loaded = get_network(IN21K, weights=path, device="cpu", runtime="torch").module
     np.testing.assert_array_equal(outputs(loaded, 224), outputs(reference, 224))
 
 

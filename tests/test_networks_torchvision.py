@@ -78,7 +78,7 @@ def test_preprocessing_matches_the_weights_transforms(photos, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_builds_with_random_weights_and_maps_an_image_to_its_classes(name):
-    net = get_network(name, random_weights=True, device="cpu")
+    net = get_network(name, random_weights=True, device="cpu", runtime="torch")
     size = net.input_size
     assert not net.module.training
     assert sum(p.numel() for p in net.module.parameters()) == net.spec.num_params
@@ -104,7 +104,7 @@ def test_cached_checkpoint_loads_exactly_as_torchvision_loads_it(tmp_path, name)
     ``transform_input=True`` and the auxiliary head, as torchvision's builder sets them.
     """
     spec = get_network_spec(name)
-    state = get_network(name, random_weights=True, device="cpu").module.state_dict()
+    state = get_network(name, random_weights=True, device="cpu", runtime="torch").module.state_dict()
     if name.startswith("densenet"):
         state = legacy_densenet_keys(state)
         assert any(".norm.1." in k for k in state)
@@ -113,7 +113,7 @@ def test_cached_checkpoint_loads_exactly_as_torchvision_loads_it(tmp_path, name)
     torch.save(state, folder / spec.weights_id)
     assert spec.availability() == "present"
 
-    ours = get_network(name, device="cpu").module  # offline: only the cache can supply it
+    ours = get_network(name, device="cpu", runtime="torch").module  # offline: only the cache can supply it
     theirs = get_model(name, weights=get_model_weights(name).DEFAULT).eval()  # reads the same cached file
     x = torch.randn(2, 3, spec.input_size, spec.input_size, generator=torch.Generator().manual_seed(1))
     with torch.inference_mode():

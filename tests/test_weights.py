@@ -42,7 +42,7 @@ def isolated_caches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def random_model() -> torch.nn.Module:
-    return get_network(NAME, random_weights=True, device="cpu").module
+    return get_network(NAME, random_weights=True, device="cpu", runtime="torch").module
 
 
 @pytest.fixture(scope="module")
@@ -76,15 +76,15 @@ def test_explicit_file_gives_the_in_memory_outputs(tmp_path, random_model, input
         save_file({k: v.contiguous() for k, v in state.items()}, path)
     else:
         torch.save({"state_dict": state, "epoch": 3} if layout == "wrapped" else state, path)
-    loaded = get_network(NAME, weights=path, device="cpu").module
+    loaded = get_network(NAME, weights=path, device="cpu", runtime="torch").module
     np.testing.assert_array_equal(logits(loaded, inputs), logits(random_model, inputs))
 
 
 def test_explicit_file_wins_over_the_cache(tmp_path, random_model, inputs):
-    other = get_network(NAME, random_weights=True, device="cpu").module
+    other = get_network(NAME, random_weights=True, device="cpu", runtime="torch").module
     torch.save(other.state_dict(), checkpoints(tmp_path) / FILE)
     torch.save(random_model.state_dict(), tmp_path / "mine.pth")
-    loaded = get_network(NAME, weights=tmp_path / "mine.pth", device="cpu").module
+    loaded = get_network(NAME, weights=tmp_path / "mine.pth", device="cpu", runtime="torch").module
     np.testing.assert_array_equal(logits(loaded, inputs), logits(random_model, inputs))
 
 
@@ -112,7 +112,7 @@ def test_checkpoint_in_the_torch_cache_is_found_without_download(tmp_path, rando
     torch.save(random_model.state_dict(), checkpoints(tmp_path) / FILE)
     assert spec.availability() == "present"
     monkeypatch.setenv("VIEWVOTE_OFFLINE", "1")  # a download attempt would now raise
-    loaded = get_network(NAME, device="cpu").module
+    loaded = get_network(NAME, device="cpu", runtime="torch").module
     np.testing.assert_array_equal(logits(loaded, inputs), logits(random_model, inputs))
     assert fetch(NAME) == checkpoints(tmp_path) / FILE
 

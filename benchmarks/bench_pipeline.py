@@ -232,31 +232,30 @@ def main() -> None:
 
 def markdown(report: dict[str, Any]) -> str:
     s = report["summary"]
-    lines = [
-        f"Machine: {report['machine']['cpu']}",
-        "",
-        "| what | seconds | vs. the naive loop |",
-        "|---|---|---|",
-        f"| naive per-view loop (render, PNG, load, predict alone; torch) | {s['naive_loop_420_s']:.1f} | 1x |",
-        f"| `viewvote classify` defaults, in process | {s['default_in_process_s']:.2f} | {s['speedup_in_process_vs_naive']:.1f}x |",
-        f"| `viewvote classify` defaults, whole command | {s['default_command_s']:.2f} | {s['speedup_command_vs_naive']:.1f}x |",
-        f"| start-up: command start to first rendered view | {s['first_view_s']:.2f} | |",
-        f"| first use in a fresh cache (prepares the runtimes) | {report['first_use']['wall_s']:.1f} | |",
+    naive = s["naive_loop_420_s"]
+    rows = [
+        ("naive per-view loop (render, PNG, load, predict alone; torch)", naive, "1x"),
+        ("`viewvote classify` defaults, in process", s["default_in_process_s"], f"{s['speedup_in_process_vs_naive']:.1f}x"),
+        ("`viewvote classify` defaults, whole command", s["default_command_s"], f"{s['speedup_command_vs_naive']:.1f}x"),
+        ("start-up: command start to first rendered view", s["first_view_s"], ""),
+        ("first use in a fresh cache (prepares the runtimes)", report["first_use"]["wall_s"], ""),
     ]
     for row in report["runtimes"]:
-        lines.append(
-            f"| in process, `--runtime {row['runtime']}` (runs {row['runs']}) | {row['seconds']:.2f} | {s['naive_loop_420_s'] / row['seconds']:.1f}x |"
+        rows.append(
+            (f"in process, `--runtime {row['runtime']}` (runs {row['runs']})", row["seconds"], f"{naive / row['seconds']:.1f}x")
         )
     for row in report["overlap"]:
-        what = row.get("part") or f"render+classify, prefetch {row['prefetch']}, batch {row['batch']}"
-        lines.append(f"| {what} | {row['seconds']:.2f} | |")
+        rows.append((row.get("part") or f"render+classify, prefetch {row['prefetch']}, batch {row['batch']}", row["seconds"], ""))
     for name, row in report["threads"].items():
-        lines.append(f"| command with {name} | {row['wall_s']:.2f} (in process {row['in_process_s']:.2f}) | |")
+        rows.append((f"command with {name} (in process {row['in_process_s']:.2f} s)", row["wall_s"], ""))
+    lines = [f"Machine: {report['machine']['cpu']}", "", "| what | seconds | vs. the naive loop |", "|---|---|---|"]
+    lines += [f"| {what} | {seconds:.2f} | {ratio} |" for what, seconds, ratio in rows]
     large = report["large"]
     lines += [
         "",
-        f"{large['views']} views (fibonacci, --out): {large['wall_s']:.0f} s, first 1,000 at {large['first_1000_views_per_s']:.0f} views/s, "
-        f"last 1,000 at {large['last_1000_views_per_s']:.0f} views/s ({large['last_vs_first']:.0%}), peak RSS {large['peak_rss_mb']:.0f} MB",
+        f"{large['views']} views (fibonacci, --out): {large['wall_s']:.0f} s; views/s of the first 1,000 "
+        f"{large['first_1000_views_per_s']:.0f}, of the last 1,000 {large['last_1000_views_per_s']:.0f} "
+        f"({large['last_vs_first']:.0%}); peak RSS {large['peak_rss_mb']:.0f} MB",
     ]
     return "\n".join(lines)
 

@@ -66,25 +66,47 @@ def naive_loop(n_views: int) -> dict[str, Any]:
     return {"views": n_views, "seconds": seconds, "label": max(votes, key=votes.__getitem__)}
 
 
+GNU_TIME = Path("/usr/bin/time")
+
+
 def run_measured(args: list[str], env: dict[str, str], on_poll: Any = None) -> tuple[float, float, str]:
-    """Run ``args``: (wall seconds, peak RSS in MB, stderr); ``on_poll()`` is called every 0.1 s meanwhile."""
-    with tempfile.TemporaryFile() as err:
-        start = time.perf_counter()
-        proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=err)
-        while True:
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-            if on_poll is not None:
-                on_poll()
-            if pid:
-                break
-            time.sleep(0.1)
-        wall = time.perf_counter() - start
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        err.seek(0)
-        stderr = err.read().decode(errors="replace")
-    if proc.returncode:
-        raise RuntimeError(f"{' '.join(args)} failed:\n{stderr}")
-    return wall, usage.ru_maxrss / 1024, stderr
+    """Run ``args``: (wall seconds, peak RSS in MB, stderr); ``on_poll()`` is called every 0.1 s meanwhile.
+
+    The peak RSS comes from GNU time's ``%M`` (a child forked from this large process would
+    count this process's pages in its own ``ru_maxrss`` until it execs); without GNU time, from
+    the child's ``VmHWM`` read at every poll.
+    """
+    with tempfile.TemporaryDirectory() as folder:
+        rss_file, err_file = Path(folder) / "rss", Path(folder) / "stderr"
+        wrapped = [str(GNU_TIME), "-f", "%M", "-o", str(rss_file), *args] if GNU_TIME.exists() else args
+        high_water = 0.0
+        with open(err_file, "wb") as err:
+            start = time.perf_counter()
+            proc = subprocess.Popen(wrapped, env=env, stdout=subprocess.DEVNULL, stderr=err)
+            while proc.poll() is None:
+                high_water = max(high_water, _vm_hwm_mb(proc.pid))
+                if on_poll is not None:
+                    on_poll()
+                time.sleep(0.1)
+            wall = time.perf_counter() - start
+        if on_poll is not None:
+            on_poll()
+        stderr = err_file.read_text(errors="replace")
+        if proc.returncode:
+            raise RuntimeError(f"{' '.join(args)} failed:\n{stderr}")
+        rss = int(rss_file.read_text().split()[-1]) / 1024 if rss_file.exists() else high_water
+    return wall, rss, stderr
+
+
+def _vm_hwm_mb(pid: int) -> float:
+    """The peak resident set of process ``pid`` so far (``VmHWM``), MB; 0 when it cannot be read."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
 
 
 def command(extra: list[str], env: dict[str, str], out: Path) -> dict[str, Any]:

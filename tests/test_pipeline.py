@@ -51,8 +51,8 @@ def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer
     assert not (tmp_path / "result.json").exists()
     (checkpoint,) = tmp_path.glob(".checkpoint-*")
     shards = sorted(checkpoint.iterdir())  # one append-only shard per batch, named by its first view
-    assert [p.name for p in shards] == ["000000000.npy", "000000016.npy"]
-    assert [np.load(p).shape for p in shards] == [(16, 1000), (16, 1000)]
+    assert [p.name for p in shards] == ["000000000.npy", "000000008.npy", "000000024.npy"]  # a short first batch
+    assert [np.load(p).shape for p in shards] == [(8, 1000), (16, 1000), (16, 1000)]
 
     starts = []
     resumed = classify_model(
@@ -65,7 +65,7 @@ def test_interrupted_run_resumes_without_redoing_views(mug_path, lite0, renderer
         progress=lambda s, d, t: starts.append(d),
         renderer=renderer,
     )
-    assert starts[0] == 32 and starts[-1] == 84
+    assert starts[0] == 40 and starts[-1] == 84
     fresh = classify_model(mug_path, lite0, sphere, settings, batch_size=16, renderer=renderer)
     np.testing.assert_array_equal(resumed.predictions.probabilities, fresh.predictions.probabilities)
     assert resumed.majority == fresh.majority

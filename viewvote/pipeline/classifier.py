@@ -45,6 +45,9 @@ from .images import ImageSet
 STAGE = "render+classify"
 """The progress stage of rendering and classifying views (counted in views)."""
 
+FIRST_BATCH = 8
+"""Views in the first batch of a run: the inference thread waits for 8 views to render, not a whole batch."""
+
 THUMBNAIL = 112
 """Side of the stored thumbnails of views, pixels."""
 
@@ -230,7 +233,7 @@ def render_and_classify(
     renderer : Renderer
         Used from the calling thread only (it owns the OpenGL context).
     batch_size : int
-        Views per render batch and forward pass.
+        Views per render batch and forward pass (the first batch of a run: :data:`FIRST_BATCH`).
     checkpoint : Checkpoint, optional
         Resume from the probabilities saved there, and append every batch's to it.
     progress : callable, optional
@@ -252,10 +255,14 @@ def render_and_classify(
         progress(STAGE, finished, len(views))
 
     def rendered() -> Iterator[RenderBatch]:
-        for batch in renderer.iter_batches(model, views[finished:], render, batch_size=batch_size):
-            if on_render is not None:
-                on_render(batch)
-            yield batch
+        # A run from the first view starts with a short batch, so that inference starts sooner;
+        # the later batches start at the same views in a resumed run (its shards line up).
+        first = min(FIRST_BATCH, batch_size) if finished == 0 else 0
+        for part, size in ((views[:first], first), (views[finished + first :], batch_size)):
+            for batch in renderer.iter_batches(model, part, render, batch_size=max(1, size)):
+                if on_render is not None:
+                    on_render(batch)
+                yield batch
 
     for _batch, scores in iter_scores(network, rendered(), batch_size, prefetch):
         if checkpoint is not None:

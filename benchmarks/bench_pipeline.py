@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from timing import best_of  # benchmarks/timing.py: the scripts run from this folder
 
 from viewvote import Renderer, RenderSettings, ViewSphere, classify_model, get_network, load_model
 from viewvote._files import write_json_atomic
@@ -165,15 +166,6 @@ def overlap(model: Any, renderer: Renderer, repeats: int) -> list[dict[str, Any]
     rows.append({"part": "render only", "seconds": render_s})
     rows.append({"part": f"inference only ({net.runtime})", "seconds": infer_s})
     return rows
-
-
-def best_of(fn: Any, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def ten_thousand_views(env: dict[str, str], out: Path, n_views: int) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from timing import best_of  # benchmarks/timing.py: the scripts run from this folder
 
 from viewvote import Renderer, RenderSettings, ViewSphere, load_model
 from viewvote.model.examples import get_example
@@ -39,15 +40,6 @@ def sampled_cloud(n: int, folder: Path, seed: int = 0):
     path = folder / f"frypan_{n}.npy"
     np.save(path, np.hstack([points, np.asarray(colors)[:, :3] / 255.0, scan.face_normals[faces]]))
     return load_model(path)
-
-
-def best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def bench_path(model, legacy: bool, views, settings: RenderSettings, repeats: int) -> tuple[dict, np.ndarray, np.ndarray]:

@@ -134,15 +134,15 @@ def test_model_hash_covers_mtl_and_textures_without_loading(mug_path, tmp_path):
     assert model_sha256(obj) != before
 
 
-def test_closed_surfaces_agree_with_trimesh(mug_path, frypan_path, bottle_paths):
-    """``is_closed_surface`` against trimesh's watertight, winding and volume checks, on real scans and made cases."""
+def test_closed_surfaces_are_told_from_open_and_inside_out_ones(frypan_path):
+    """The scanned pan is closed although its texture seams split vertices; a box too, unless flipped or opened."""
     from viewvote.model.model3d import is_closed_surface
 
-    meshes = [trimesh.load(p, force="mesh", process=False) for p in (mug_path, frypan_path, *bottle_paths)]
+    (part,) = load_model(frypan_path).parts
+    assert len(part.vertices) > 2 * len(np.unique(part.vertices, axis=0))  # seams: the same position, other uv
+    assert is_closed_surface(part.vertices, part.faces)
     box = trimesh.creation.box()
-    made = [box, trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False), box.submesh([np.arange(1, 12)], append=True)]
-    for mesh in meshes + made:
-        reference = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)  # merges the seams' duplicate vertices
-        expected = reference.is_watertight and reference.is_winding_consistent and reference.volume > 0
-        assert is_closed_surface(np.asarray(mesh.vertices), np.asarray(mesh.faces)) == expected
-    assert [is_closed_surface(m.vertices, m.faces) for m in made] == [True, False, False]
+    assert is_closed_surface(box.vertices, box.faces)
+    assert not is_closed_surface(box.vertices, box.faces[:, ::-1])  # wound inside out: its front faces point in
+    assert not is_closed_surface(box.vertices, box.faces[1:])  # one triangle missing: a hole
+    assert not is_closed_surface(part.vertices, part.faces[:-1])

@@ -136,9 +136,8 @@ class Model3D:
 def is_closed_surface(vertices: NDArray[np.floating], faces: NDArray[np.integer]) -> bool:
     """Whether triangles bound a volume with outward-facing counter-clockwise winding.
 
-    True when, after merging vertices at equal positions (texture seams duplicate them), every
-    directed edge occurs exactly once and its reverse exactly once (watertight, consistently
-    wound, no degenerate triangle) and the signed volume is positive (front faces outward).
+    trimesh's checks on the triangles with vertices merged at equal positions (texture seams
+    duplicate them): watertight, consistently wound, and a positive volume (front faces outward).
     From outside such a surface no back face is ever visible, so the renderer may cull them.
 
     Parameters
@@ -147,21 +146,10 @@ def is_closed_surface(vertices: NDArray[np.floating], faces: NDArray[np.integer]
     faces : (F, 3) int
         Vertex indices of the triangles.
     """
-    if len(faces) < 4:
-        return False
-    _, index = np.unique(np.asarray(vertices), axis=0, return_inverse=True)
-    f = index.reshape(-1)[np.asarray(faces, np.int64)]
-    if (f[:, 0] == f[:, 1]).any() or (f[:, 1] == f[:, 2]).any() or (f[:, 2] == f[:, 0]).any():
-        return False
-    n = int(f.max()) + 1
-    tails, heads = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1)
-    edges = np.sort(tails * n + heads)
-    reverse = np.sort(heads * n + tails)
-    if (np.diff(edges) == 0).any() or not np.array_equal(edges, reverse):
-        return False
-    v = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
-    volume = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0
-    return bool(volume > 0)
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=True)
+    return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
 
 
 def rotation_to_z(up: str) -> NDArray[np.float64]:

@@ -189,6 +189,9 @@ class Network:
         Identifies the weights in caches; default the spec's (see :func:`explicit_weights_id`).
     weights_path : str, optional
         The weights file it was built with, when not the spec's own.
+    module : torch.nn.Module, optional
+        What an exported runner was made from (kept for :attr:`module`, so random weights stay
+        the same); built from the spec on first use when not given.
     """
 
     def __init__(
@@ -199,6 +202,7 @@ class Network:
         runtime: str = DEFAULT_RUNTIME,
         weights_id: str | None = None,
         weights_path: str | None = None,
+        module: Any = None,
     ) -> None:
         self.spec = spec
         self.runner = runner
@@ -206,7 +210,7 @@ class Network:
         self._labels = labels
         self.weights_id = weights_id or spec.weights_id
         self.weights_path = weights_path
-        self._module: Any = None
+        self._module = module
 
     @property
     def name(self) -> str:
@@ -318,11 +322,8 @@ def get_network(
     runner = make_runner(built, spec, runtime, device, weights=weights, progress=progress)
     chosen = getattr(runner, "runtime", runtime)
     weights_id = weights_id_for(spec, weights, chosen, random_weights=random_weights)
-    network = Network(
-        spec, runner, runtime=chosen, weights_id=weights_id, weights_path=None if weights is None else os.fspath(weights)
-    )
-    network._module = built  # what an exported runner was made from (its random weights, say): not built again
-    return network
+    path = None if weights is None else os.fspath(weights)
+    return Network(spec, runner, runtime=chosen, weights_id=weights_id, weights_path=path, module=built)
 
 
 def weights_id_for(

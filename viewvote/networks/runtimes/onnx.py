@@ -32,8 +32,10 @@ from .validate import ensure_validated
 logger = logging.getLogger(__name__)
 
 ONNX_OPSET = 18
-
 """The ONNX opset of exported files."""
+
+ONNX_FILES = ("model.onnx",)
+"""The files of an ONNX artifact."""
 
 
 class OnnxRunner:
@@ -175,7 +177,7 @@ def build_onnx_runner(module: Any, spec: NetworkSpec, device: str = "cpu", root:
         return exporter
 
     session, meta = load_or_build(
-        key, root or cache_root(), ("model.onnx",), build, lambda folder: onnx_session(folder / "model.onnx", device)
+        key, root or cache_root(), ONNX_FILES, build, lambda folder: onnx_session(folder / "model.onnx", device)
     )
     runner = OnnxRunner(session, spec.preprocessing, key.folder(root or cache_root()) / "model.onnx")
     target = "cuda" if runner.providers[0] == "CUDAExecutionProvider" else "cpu"

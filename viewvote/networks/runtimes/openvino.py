@@ -31,6 +31,9 @@ from .validate import ensure_validated
 
 logger = logging.getLogger(__name__)
 
+OPENVINO_FILES = ("model.xml", "model.bin")
+"""The files of an OpenVINO artifact (the IR)."""
+
 MAX_COMPILED_BATCHES = 3
 """OpenVINO compiled models kept per runner (one per batch size met, least recently used dropped)."""
 
@@ -213,7 +216,7 @@ def build_openvino_runner(module: Any, spec: NetworkSpec, precision: str = "fp32
     def build(folder: Path) -> str:
         return convert_openvino(module, size, folder)
 
-    model, meta = load_or_build(key, root, ("model.xml", "model.bin"), build, lambda folder: read_openvino_model(folder, size))
+    model, meta = load_or_build(key, root, OPENVINO_FILES, build, lambda folder: read_openvino_model(folder, size))
     runner = OpenVinoRunner(model, spec.preprocessing, precision, key.folder(root) / "model.xml")
     runner.validation = ensure_validated(runner, module, spec, key.folder(root), meta, precision, "cpu")
     return runner

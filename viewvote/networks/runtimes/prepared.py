@@ -26,8 +26,8 @@ from ...errors import ViewvoteError
 from ..spec import NetworkSpec
 from .artifacts import BUILD_COUNTS, FORMAT_VERSION, read_json, safe_name, verified_meta
 from .machine import family
-from .onnx import OnnxRunner, onnx_session
-from .openvino import OpenVinoRunner, read_openvino_model
+from .onnx import ONNX_FILES, OnnxRunner, onnx_session
+from .openvino import OPENVINO_FILES, OpenVinoRunner, read_openvino_model
 
 logger = logging.getLogger(__name__)
 
@@ -109,7 +109,6 @@ def remember(root: Path, key: dict[str, Any] | None, runner: Any) -> None:
     record = {
         "key": key,
         "folder": str(runner.path.parent),
-        "model_file": runner.path.name,
         "validation": runner.validation,
         "precision": runner.precision,
     }
@@ -129,8 +128,7 @@ def load_prepared(root: Path, key: dict[str, Any] | None, spec: NetworkSpec, dev
         return None
     folder = Path(str(record.get("folder", "")))
     runtime = key["runtime"]
-    files = ("model.onnx",) if runtime == "onnx" else ("model.xml", "model.bin")
-    meta = verified_meta(folder, None, files)
+    meta = verified_meta(folder, None, ONNX_FILES if runtime == "onnx" else OPENVINO_FILES)
     validation = record.get("validation") or {}
     if meta is None or not validation.get("passed") or validation.get("artifact_sha256") != meta.get("sha256"):
         logger.info("%s: the prepared %s artifact in %s no longer matches; building it again", spec.name, runtime, folder)

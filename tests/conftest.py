@@ -114,3 +114,41 @@ def photos() -> dict[str, np.ndarray]:
     import skimage.data
 
     return {"chelsea": skimage.data.chelsea(), "coffee": skimage.data.coffee()}
+
+
+@pytest.fixture(scope="session")
+def study_objects(mug_path: Path, frypan_path: Path, bottle_paths: list[Path]) -> list[dict[str, object]]:
+    """Three real objects for small studies: the scanned frying pan, the red mug, the three-part wine bottle."""
+    return [
+        {"name": "frypan", "files": [str(frypan_path)], "up": "z", "labels": ["frying pan"]},
+        {"name": "mug", "files": [str(mug_path)], "up": "z", "labels": ["coffee mug", "cup"]},
+        {"name": "bottle", "files": [str(p) for p in bottle_paths], "up": "z", "labels": ["wine bottle"]},
+    ]
+
+
+@pytest.fixture
+def write_study():
+    """``write_study(folder, objects, head=SMALL_STUDY, tail="")``: a study file of ``objects`` between TOML head and tail."""
+    import json
+
+    def write(folder: Path, objects: list[dict[str, object]], head: str = SMALL_STUDY, tail: str = "") -> Path:
+        lines = [head.strip(), ""]
+        for obj in objects:
+            lines.append("[[objects]]")
+            lines += [f"{key} = {json.dumps(value)}" for key, value in obj.items()]
+            lines.append("")
+        path = folder / "study.toml"
+        path.write_text("\n".join(lines) + "\n" + tail.strip() + "\n")
+        return path
+
+    return write
+
+
+SMALL_STUDY = """
+networks = [{name = "efficientnet_lite0", runtime = "openvino"}, {name = "efficientnet_lite1", runtime = "openvino"}]
+aggregations = ["majority", "soft"]
+[views]
+azimuth_step = 60
+polar_step = 30
+"""
+"""Two Lite networks on the OpenVINO runtime and a 42-view sphere (6 azimuths x 7 rings)."""

@@ -492,3 +492,131 @@ def test_request_models_are_derived_from_the_settings_dataclasses() -> None:
     ):
         with pytest.raises(pydantic.ValidationError):
             model.model_validate(values)
+
+
+# -- past studies ----------------------------------------------------------------------------------
+
+STUDY_ROWS = [  # a study's summary: one row per network x view sphere x render setting x aggregation
+    {"network": "efficientnet_lite0", "views": 0, "render": 0, "aggregation": "majority", "n": 4, "correct": 2,
+     "accuracy": 0.5, "interval": {"low": 0.15, "high": 0.85, "confidence": 0.95, "method": "wilson"}, "n_failed": 0},
+    {"network": "efficientnet_lite0", "views": 1, "render": 0, "aggregation": "majority", "n": 4, "correct": 3,
+     "accuracy": 0.75, "interval": {"low": 0.3, "high": 0.95, "confidence": 0.95, "method": "wilson"}, "n_failed": 0},
+    {"network": "efficientnet_lite0", "views": 1, "render": 0, "aggregation": "soft", "n": 4, "correct": 4,
+     "accuracy": 1.0, "interval": {"low": 0.51, "high": 1.0, "confidence": 0.95, "method": "wilson"}, "n_failed": 0},
+    {"network": "efficientnet_lite1", "views": 0, "render": 1, "aggregation": "majority", "n": 4, "correct": 4,
+     "accuracy": 1.0, "interval": {"low": 0.51, "high": 1.0, "confidence": 0.95, "method": "wilson"}, "n_failed": 0},
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def studies(client: TestClient, app_dir: Path) -> dict:
+    """Studies recorded in the app's store over a real views run: one with its report, and three without a usable one."""
+    from viewvote.report import ReportSection, build_html_report
+    from viewvote.store import ResultStore
+
+    job = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": {"azimuth_step": 90, "max_polar": 90}}).json()
+    done = wait_done(client, job["id"])
+    assert done["status"] == DONE, done["error"]
+    (views_run,) = done["run_ids"]
+    thumbnail = client.get(f"/api/runs/{views_run}/images/0").content
+    root = app_dir / "studies"
+    report = build_html_report(
+        [ReportSection("Accuracy", text="Four objects.", rows=STUDY_ROWS, images=[("A view of the pan", thumbnail)])],
+        root / "pans" / "report.html",
+        title="viewvote study pans",
+    )
+    elsewhere = build_html_report([ReportSection("Not this study's")], root / "other" / "report.html")
+    (root / "gone").mkdir()
+
+    def summary(name: str, out_dir: Path, report: Path) -> dict:
+        return {"name": name, "out_dir": str(out_dir), "report": str(report), "n_tasks": 8, "n_failed": 1, "summary": STUDY_ROWS}
+
+    with ResultStore(app_dir / "viewvote.db") as store:
+        records = {
+            "gone": store.add_study(summary("gone", root / "gone", root / "gone" / "report.html"), [views_run], 3.0),
+            "outside": store.add_study(summary("outside", root / "gone", elsewhere), [views_run], 2.0),
+            "not_html": store.add_study(summary("not html", app_dir, app_dir / "viewvote.db"), [views_run], 1.0),
+            "pans": store.add_study(summary("pans", root / "pans", report), [views_run], 12.5),
+        }
+    return {"views_run": views_run, "report": report, **{k: r.id for k, r in records.items()}}
+
+
+def test_studies_are_listed_newest_first(client: TestClient, studies: dict) -> None:
+    listed = client.get("/api/studies").json()["studies"]
+    assert [s["id"] for s in listed] == [studies[k] for k in ("pans", "not_html", "outside", "gone")]
+    pans = listed[0]
+    assert set(pans) == {"id", "name", "created", "duration_s", "n_tasks", "n_failed", "best", "report_exists", "report_url"}
+    assert pans["name"] == "pans" and pans["duration_s"] == 12.5 and pans["n_tasks"] == 8 and pans["n_failed"] == 1
+    assert pans["created"] > listed[1]["created"]
+    assert pans["report_exists"] is True and pans["report_url"] == f"/api/studies/{studies['pans']}/report"
+    # the best majority-vote row of each network (the soft vote's 100 % of lite0 does not count), best first
+    assert pans["best"] == [
+        {"network": "efficientnet_lite1", "accuracy": 1.0, "interval": {"low": 0.51, "high": 1.0}, "correct": 4, "n": 4,
+         "views": 0, "render": 1},
+        {"network": "efficientnet_lite0", "accuracy": 0.75, "interval": {"low": 0.3, "high": 0.95}, "correct": 3, "n": 4,
+         "views": 1, "render": 0},
+    ]  # fmt: skip
+    assert [s["report_exists"] for s in listed[1:]] == [False, False, False]
+    assert "/" not in json.dumps([s["name"] for s in listed])  # no server paths in the list
+    assert str(studies["report"]) not in client.get("/api/studies").text
+    # a study is no past run of its own, and its views runs are reached through it
+    run_ids = {r["id"] for r in client.get("/api/runs").json()["runs"]}
+    assert studies["pans"] not in run_ids and studies["views_run"] not in run_ids
+    as_run = client.get(f"/api/runs/{studies['pans']}")
+    assert as_run.status_code == 404 and "is a study" in as_run.json()["error"]
+
+
+def test_study_report_is_served_by_id_under_its_own_policy(client: TestClient, studies: dict) -> None:
+    from viewvote.app.security import REPORT_CSP
+
+    response = client.get(f"/api/studies/{studies['pans']}/report")
+    assert response.status_code == 200, response.text
+    assert response.content == studies["report"].read_bytes()
+    assert response.text.startswith("<!DOCTYPE html>") and "viewvote study pans" in response.text
+    assert "<style>" in response.text and 'src="data:image/png;base64,' in response.text
+    assert response.headers["content-type"] == "text/html; charset=utf-8"
+    assert "attachment" not in response.headers.get("content-disposition", "")  # shown in its tab, not downloaded
+    # one policy, the report's own: inline CSS and data-URI images, nothing else, no script, an opaque origin
+    assert response.headers.get_list("content-security-policy") == [REPORT_CSP]
+    policy = {d.split()[0]: d.split()[1:] for d in (p.strip() for p in REPORT_CSP.split(";"))}
+    assert policy["default-src"] == ["'none'"] and policy["style-src"] == ["'unsafe-inline'"] and policy["img-src"] == ["data:"]
+    assert "script-src" not in policy and "sandbox" in policy and policy["frame-ancestors"] == ["'none'"]
+    assert response.headers["x-content-type-options"] == "nosniff" and response.headers["x-frame-options"] == "DENY"
+    assert response.headers["referrer-policy"] == "no-referrer"
+    # the rest of the app keeps the app's policy
+    assert client.get("/api/studies").headers.get_list("content-security-policy") == [
+        client.get("/").headers["content-security-policy"]
+    ]
+    assert "script-src 'self'" in client.get("/").headers["content-security-policy"]
+
+
+def test_study_report_errors_are_json_404s(client: TestClient, studies: dict) -> None:
+    cases = [
+        ("0123456789ab", "unknown study id"),
+        (studies["views_run"], "not a study"),
+        (studies["gone"], "missing"),  # its report.html was never written (or was deleted)
+        (studies["outside"], "missing"),  # a report outside the study's folder is not served
+        (studies["not_html"], "missing"),  # nor a file that is no HTML report
+    ]
+    for study_id, words in cases:
+        response = client.get(f"/api/studies/{study_id}/report")
+        assert response.status_code == 404, (study_id, response.text)
+        assert response.headers["content-type"] == "application/json"
+        assert words in response.json()["error"], response.json()
+        assert str(Path(studies["report"]).parent.parent) not in response.text
+
+
+def test_study_report_path_cannot_be_injected(client: TestClient, studies: dict) -> None:
+    evil = ["..", "../../etc/passwd", "..%2f..%2fetc%2fpasswd", "%2e%2e", "%00", "/etc/passwd", "a" * 200, "x.html"]
+    evil += [f"{studies['pans']}/../{studies['gone']}", f"..%2f{studies['pans']}"]
+    for value in evil:
+        response = client.get(f"/api/studies/{value}/report")
+        assert response.status_code in (404, 422), (value, response.status_code)
+        assert b"root:" not in response.content and b"<!DOCTYPE html>" not in response.content, value
+        assert response.json()["error"]
+    # a path given beside the id is ignored: the report always comes from the study's record
+    for params in ({"path": "/etc/passwd"}, {"report": str(studies["report"])}, {"out_dir": "/etc"}):
+        assert client.get(f"/api/studies/{studies['gone']}/report", params=params).status_code == 404
+        ok = client.get(f"/api/studies/{studies['pans']}/report", params=params)
+        assert ok.status_code == 200 and ok.content == studies["report"].read_bytes()
+    assert client.post(f"/api/studies/{studies['pans']}/report", json={"report": "/etc/passwd"}).status_code == 405

@@ -53,10 +53,15 @@ def mug_zip(mug_path: Path) -> bytes:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory):
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The server's folder: its store is ``viewvote.db`` there."""
+    return tmp_path_factory.mktemp("browser")
+
+
+@pytest.fixture(scope="module")
+def server(root: Path):
     import uvicorn
 
-    root = tmp_path_factory.mktemp("browser")
     sock = _bind("127.0.0.1", 0)
     port = sock.getsockname()[1]
     app = create_app(root / "viewvote.db")
@@ -120,6 +125,7 @@ def test_empty_states_and_keyboard(context, server: str) -> None:
     assert "No result shown yet" in page.locator("#results-empty").inner_text()
     assert "No runs in the store yet" in page.locator("#runs").inner_text()
     assert "No jobs yet" in page.locator("#jobs").inner_text()
+    assert "No studies in the store yet" in page.locator("#studies").inner_text()
     assert page.locator("#model-select").input_value() == "sample-frying_pan"
     assert page.locator("#target").input_value() == "frying pan"  # the sample's class, suggested
     # every form control has a label people and screen readers can read
@@ -243,6 +249,50 @@ def test_past_run_opens_and_tabs_work_by_keyboard(context, server: str) -> None:
     page.keyboard.press("Home")
     assert page.locator("#tab-summary").get_attribute("aria-selected") == "true"
     assert console.errors == []
+    page.close()
+
+
+def test_studies_list_opens_the_report(context, server: str, root: Path) -> None:
+    """A study recorded over a real views run is listed, and its link opens the report in a new tab under its own CSP."""
+    from viewvote.report import ReportSection, build_html_report
+    from viewvote.store import ResultStore
+
+    job = context.request.post(
+        f"{server}/api/jobs", data={"model": "sample-frying_pan", "views": {"azimuth_step": 90, "max_polar": 90}}
+    ).json()
+    deadline = time.monotonic() + 300
+    while (done := context.request.get(f"{server}/api/jobs/{job['id']}").json())["status"] not in ("done", "failed"):
+        assert time.monotonic() < deadline, "the job did not finish"
+        time.sleep(0.2)
+    assert done["status"] == "done", done["error"]
+    thumbnail = context.request.get(f"{server}/api/runs/{done['run_ids'][0]}/images/0").body()
+    rows = [{"network": "efficientnet_lite0", "views": 0, "render": 0, "aggregation": "majority", "n": 4, "correct": 3,
+             "accuracy": 0.75, "interval": {"low": 0.3, "high": 0.95}}]  # fmt: skip
+    out_dir = root / "studies" / "pans"
+    report = build_html_report(
+        [ReportSection("Accuracy", rows=rows, images=[("A view", thumbnail)])], out_dir / "report.html", "Pan study"
+    )
+    with ResultStore(root / "viewvote.db") as store:
+        summary = {"name": "pans", "out_dir": str(out_dir), "report": str(report), "n_tasks": 4, "n_failed": 0, "summary": rows}
+        study = store.add_study(summary, done["run_ids"], 9.0)
+
+    page, console = open_page(context, server)
+    row = page.locator(f"#studies-table tr[data-study='{study.id}']")
+    sync_api.expect(row).to_contain_text("pans")
+    sync_api.expect(row).to_contain_text("efficientnet_lite0 75.0 %")
+    with context.expect_page() as opened:
+        row.get_by_role("link", name="Open the report of study pans in a new tab").click()
+    tab = opened.value
+    tab_console = Console(tab)
+    tab.reload()  # with the console watched from the start: the report's own CSP must not block its inline CSS or images
+    assert tab.url == f"{server}/api/studies/{study.id}/report"
+    sync_api.expect(tab.locator("h1")).to_have_text("Pan study")
+    assert tab.locator("figure img").evaluate("i => i.complete && i.naturalWidth > 0")
+    assert tab.locator("body").evaluate("b => getComputedStyle(b).backgroundColor") == "rgb(246, 247, 249)"  # inline CSS applied
+    tab.screenshot(path=str(ARTIFACTS / "10-study-report.png"))
+    page.locator("#studies-section").screenshot(path=str(ARTIFACTS / "09-studies.png"))
+    assert tab_console.errors == [] and console.errors == []
+    tab.close()
     page.close()
 
 

@@ -89,11 +89,15 @@ def test_mug_from_the_side_is_a_cup_or_mug(mug_path, lite0, renderer):
 def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_path, monkeypatch):
     sphere, settings = ViewSphere(azimuth_step=90), RenderSettings(size=224)  # 4 x 7 = 28 views
     with ResultStore(tmp_path / "store" / "viewvote.db") as store:
-        first = classify_model(mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, renderer=renderer)
+        batches = []
+        first = classify_model(
+            mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, renderer=renderer, on_render=batches.append
+        )
         assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 0}
         assert first.run is not None and first.run.kind == "views" and first.run.n_images == 28
         thumbs = store.get_thumbnails(first.run.cache_key)
         assert thumbs is not None and thumbs.shape == (28, 112, 112, 3)
+        np.testing.assert_array_equal(thumbs, np.concatenate([classifier_module.thumbnails_of(b) for b in batches]))
 
         rendered, loaded = [], []
         load_model = classifier_module.load_model

@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from viewvote._files import files_sha256
 from viewvote.classify import Predictions
 from viewvote.errors import ViewvoteError
 from viewvote.networks import imagenet_1k_labels
-from viewvote.store import ResultStore, RunRecord, StoreError, UnknownRunError, cache_key, files_sha256, package_versions
+from viewvote.store import ResultStore, RunRecord, StoreError, UnknownRunError, cache_key, package_versions
 
 SETTINGS = {"views": {"n_azimuth": 60, "polar": [0, 30, 60, 90, 120, 150, 180]}, "render": {"size": 224, "fov": 30.0}}
 SHA = "ab" * 32

@@ -36,6 +36,7 @@ from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
 from .networks import get_network, list_networks
 from .pipeline import ClassificationResult, classify_model, render_model
 from .render import Renderer, RenderSettings, render_views
+from .study import StudyResult, load_study, run_study
 from .views import View, ViewSphere
 
 __version__ = "0.1.0"
@@ -53,6 +54,7 @@ __all__ = [
     "RenderSettings",
     "Renderer",
     "SettingsError",
+    "StudyResult",
     "TargetSummary",
     "UnknownNameError",
     "View",
@@ -67,10 +69,12 @@ __all__ = [
     "get_network",
     "list_networks",
     "load_model",
+    "load_study",
     "log_vote",
     "majority_vote",
     "render_model",
     "render_views",
+    "run_study",
     "soft_vote",
     "top_k",
     "vote_counts",

@@ -6,7 +6,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -82,3 +82,84 @@ def hash_file(digest: _Hash, path: str | os.PathLike[str]) -> _Hash:
 def file_sha256(path: str | os.PathLike[str]) -> str:
     """The SHA-256 of the contents of ``path``, as 64 hex digits."""
     return hash_file(hashlib.sha256(), path).hexdigest()
+
+
+def files_sha256(paths: Iterable[str | os.PathLike[str]]) -> str:
+    """sha256 over the contents of ``paths`` *in the given order* (row order of the predictions).
+
+    File names do not enter the hash: renaming a negative image keeps its predictions valid.
+    """
+    outer = hashlib.sha256()
+    for path in paths:
+        outer.update(bytes.fromhex(file_sha256(path)))
+    return outer.hexdigest()
+
+
+class NpzRowWriter:
+    """Write one (N, ...) array into a compressed ``.npz`` a block of rows at a time, atomically.
+
+    Only the block being written is in memory, never the whole array (10,000 thumbnails of 112
+    px are 376 MB). The rows go into a temporary file beside ``path``, compressed as they come;
+    :meth:`close` renames it onto ``path`` when all N rows were written and removes it otherwise
+    (a run that stopped early leaves nothing). ``numpy.load(path)[name]`` reads the array.
+
+    Parameters
+    ----------
+    path : path
+        The ``.npz`` file.
+    name : str
+        The array's name in it.
+    shape : tuple of int
+        ``(N, ...)``: the whole array's shape.
+    dtype : numpy dtype
+    """
+
+    def __init__(self, path: str | os.PathLike[str], name: str, shape: tuple[int, ...], dtype: Any) -> None:
+        import zipfile
+
+        import numpy as np
+
+        self.path, self.shape, self.dtype = Path(path), tuple(shape), np.dtype(dtype)
+        self.rows = 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+        self._member = self._zip.open(f"{name}.npy", "w", force_zip64=True)
+        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+        np.lib.format.write_array_header_2_0(self._member, header)
+
+    def __enter__(self) -> NpzRowWriter:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(commit=exc_type is None)
+
+    def append(self, rows: Any) -> None:
+        """Write the next ``(b, ...)`` rows (each row of the array's row shape and dtype)."""
+        import numpy as np
+
+        block = np.ascontiguousarray(rows, dtype=self.dtype)
+        if block.shape[1:] != self.shape[1:] or self.rows + len(block) > self.shape[0]:
+            raise ValueError(f"{self.path.name}: rows of shape {block.shape} after {self.rows} do not fit {self.shape}")
+        self._member.write(block.tobytes())
+        self.rows += len(block)
+
+    def close(self, commit: bool = True) -> bool:
+        """Finish: the file appears at ``path`` when ``commit`` and every row was written; returns whether it did."""
+        if self._zip.fp is None:  # closed already
+            return self.path.is_file() and self.rows == self.shape[0]
+        complete = commit and self.rows == self.shape[0]
+        try:
+            self._member.close()
+            self._zip.close()
+            if complete:
+                os.chmod(self._tmp, 0o666 & ~_umask())
+                with open(self._tmp, "rb+") as f:
+                    os.fsync(f.fileno())
+                os.replace(self._tmp, self.path)
+        finally:
+            if self._tmp.exists():
+                self._tmp.unlink()
+        return complete

@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TypedDict
 
@@ -101,6 +101,12 @@ def log_vote(probabilities: NDArray[np.floating], labels: tuple[str, ...] | list
     first, second = order[0], order[1]
     winner, runner_up = float(np.exp(mean_log[first])), float(np.exp(mean_log[second]))
     return Vote(int(first), labels[first], winner, winner - runner_up)
+
+
+VoteFunction = Callable[[NDArray[np.floating], "tuple[str, ...] | list[str]"], Vote]
+
+VOTES: dict[str, VoteFunction] = {"majority": majority_vote, "soft": soft_vote, "log": log_vote}
+"""The aggregations of per-view predictions into one label, by name (studies report any of them)."""
 
 
 def _argmax_vote(score: NDArray[np.float64], labels: tuple[str, ...] | list[str], probabilities: NDArray[np.floating]) -> Vote:

@@ -91,15 +91,37 @@ class Predictions:
         views : sequence of View
             The N views (their angles and grid coordinates are kept).
         """
+        return cls.of_views(probabilities, network.labels, network.name, network.weights_id, views)
+
+    @classmethod
+    def of_views(
+        cls, probabilities: NDArray[np.float32], labels: tuple[str, ...], network: str, weights_id: str, views: Sequence[View]
+    ) -> Predictions:
+        """:meth:`from_views` given the network's class names, name and weights id instead of the network."""
         return cls(
             probabilities,
-            network.labels,
-            network.name,
-            network.weights_id,
+            labels,
+            network,
+            weights_id,
             np.array([v.azimuth for v in views], np.float64),
             np.array([v.polar for v in views], np.float64),
             np.array([v.azimuth_index for v in views], np.int64),
             np.array([v.polar_index for v in views], np.int64),
+        )
+
+    @classmethod
+    def of_images(cls, probabilities: NDArray[np.float32], labels: tuple[str, ...], network: str, weights_id: str) -> Predictions:
+        """The predictions of plain images (not views: NaN angles, grid coordinates -1)."""
+        n = len(probabilities)
+        return cls(
+            probabilities,
+            labels,
+            network,
+            weights_id,
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+            np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64),
         )
 
     @classmethod
@@ -271,14 +293,4 @@ def classify_images(
     network: Network, images: NDArray[np.uint8] | list[NDArray[np.uint8]], batch_size: int = DEFAULT_BATCH_SIZE
 ) -> Predictions:
     """Classify plain images (photos, negatives): (N, H, W, 3) uint8 or a list of RGB arrays."""
-    n = len(images)
-    return Predictions(
-        network.predict_proba(images, batch_size),
-        network.labels,
-        network.name,
-        network.weights_id,
-        np.full(n, np.nan),
-        np.full(n, np.nan),
-        np.full(n, -1, np.int64),
-        np.full(n, -1, np.int64),
-    )
+    return Predictions.of_images(network.predict_proba(images, batch_size), network.labels, network.name, network.weights_id)

@@ -11,29 +11,39 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
-import types
 import typing
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeVar
 
 from . import __version__
 from ._files import write_json_atomic
 from .app import serve
 from .app.uploads import MiB, UploadLimits
-from .errors import SettingsError, ViewvoteError
+from .cli_options import (
+    PROG,
+    Progress,
+    add_model_options,
+    add_quiet_option,
+    add_runtime_option,
+    add_settings_options,
+    add_store_option,
+    help_text,
+    model_from_args,
+    render_settings_from_args,
+    settings_from_args,
+    sphere_from_args,
+    view_options,
+)
+from .errors import ViewvoteError
 from .evaluate.evaluation import evaluate_model, evaluation_from_store
 from .model.examples import get_example
-from .model.model3d import load_model
-from .model.pointcloud import DEFAULT_MAX_POINTS
 from .networks import describe, fetch
 from .pipeline import classify_model, render_model
 from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
 from .reconstruct.settings import ReconstructSettings
 from .reconstruct.simulate import ScanSettings
-from .render import RenderSettings, contact_sheet, save_views, write_png
+from .render import contact_sheet, save_views, write_png
 from .report import build_html_report, report_sections, write_evaluation
 from .settings import (
     DEFAULT_BATCH_SIZE,
@@ -42,203 +52,15 @@ from .settings import (
     DEFAULT_HOST,
     DEFAULT_NETWORK,
     DEFAULT_PORT,
-    DEFAULT_RUNTIME,
-    DEFAULT_STORE,
-    DEFAULT_UP,
     NETWORK_KINDS,
-    ONE_TIME_STAGE,
-    RUNTIMES,
-    UP_AXES,
-    option_of,
-    settings_fields,
     use_passive_openmp,
 )
 from .store import RUN_KINDS, ResultStore
-from .views import ViewSphere
-
-PROG = "viewvote"
-S = TypeVar("S")
-_COUNTS = {2: "two", 3: "three", 4: "four"}
-
-
-# -- options derived from the settings dataclasses ---------------------------------------------------
-
-
-def _value_type(hint: Any) -> Any:
-    """``int | None`` -> int, ``tuple[int, int]`` -> tuple, ``str`` -> str."""
-    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-        hint = next(a for a in typing.get_args(hint) if a is not type(None))
-    return typing.get_origin(hint) or hint
-
-
-def _text(value: object) -> str:
-    """A default as ``--help`` and the options write it: 6.0 -> '6', (255, 255, 255) -> '255,255,255'."""
-    if isinstance(value, tuple):
-        return ",".join(_text(v) for v in value)
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def _help(text: str, default: object) -> str:
-    """The help line with the default appended (None and flags have no default to show)."""
-    if default is None or isinstance(default, bool):
-        return text
-    return f"{text} (default {_text(default)})" if text else f"default {_text(default)}"
-
-
-def _flag(f: Any) -> str:
-    """``--field-name``, ``--no-field-name`` for a switch that is on by default, or the field's ``flag``."""
-    name = f.name.replace("_", "-")
-    return option_of(f).flag or (f"--no-{name}" if f.default is True else f"--{name}")
-
-
-def add_settings_options(p: argparse.ArgumentParser, cls: type, title: str) -> None:
-    """An option group with one option per field of settings dataclass ``cls`` that the CLI exposes.
-
-    The option is ``--field-name`` (or the field's ``flag``); bool fields are switches (a True
-    default gives a ``--no-...`` flag that turns it off); ``X | None`` fields take an X with
-    default None; tuple fields take comma-separated text such as ``255,255,255``.
-    """
-    group = p.add_argument_group(title)
-    hints = typing.get_type_hints(cls)
-    for f in settings_fields(cls, surface="cli"):
-        opt, kind = option_of(f), _value_type(hints[f.name])
-        if kind is bool:
-            group.add_argument(_flag(f), dest=f.name, action="store_false" if f.default else "store_true", help=opt.help)
-        elif kind is tuple:
-            _tuple_items(f, hints[f.name])
-            group.add_argument(
-                _flag(f), dest=f.name, default=_text(f.default), metavar=opt.metavar, help=_help(opt.help, f.default)
-            )
-        else:
-            metavar = opt.metavar or (None if opt.choices else _flag(f).lstrip("-").replace("-", "_").upper())
-            group.add_argument(
-                _flag(f),
-                dest=f.name,
-                type=kind,
-                default=f.default,
-                choices=opt.choices,
-                metavar=metavar,
-                help=_help(opt.help, f.default),
-            )
-
-
-def _tuple_items(f: Any, hint: Any) -> tuple[type, ...]:
-    """The item types of a fixed-size tuple field (``tuple[int, int, int]``); other shapes are not CLI options."""
-    items = typing.get_args(hint)
-    if typing.get_origin(hint) is not tuple or not items or Ellipsis in items:
-        raise SettingsError(f"setting {f.name}: the CLI takes fixed-size tuples such as tuple[int, int, int], not {hint}")
-    return items
-
-
-def _parse_tuple(f: Any, hint: Any, text: str) -> tuple[Any, ...]:
-    """``'255,255,255'`` -> (255, 255, 255) for a tuple field, or a one-line error naming the option."""
-    items, opt = _tuple_items(f, hint), option_of(f)
-    n, item = len(items), items[0]
-    parts = text.split(",")
-    try:
-        values = tuple(t(v) for t, v in zip(items, parts, strict=True))
-    except ValueError:  # a word that is not a number, or not n of them
-        values = ()
-    bounds = (opt.ge, opt.le)
-    if len(values) != n or (None not in bounds and not all(bounds[0] <= v <= bounds[1] for v in values)):
-        span = f" {_text(opt.ge)}..{_text(opt.le)}" if None not in bounds else ""
-        what = "integers" if item is int else "numbers"
-        raise ViewvoteError(f"{_flag(f)} {text!r}: expected {_COUNTS.get(n, n)} {what}{span} such as {_text(f.default)}")
-    return values
-
-
-def settings_from_args(cls: type[S], args: argparse.Namespace) -> S:
-    """An instance of settings dataclass ``cls`` from the options :func:`add_settings_options` added."""
-    hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    for f in settings_fields(cls, surface="cli"):
-        value = getattr(args, f.name)
-        values[f.name] = _parse_tuple(f, hints[f.name], value) if _value_type(hints[f.name]) is tuple else value
-    return cls(**values)
-
-
-def add_model_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by every command that loads, views and renders a model."""
-    p.add_argument("model", nargs="+", metavar="MODEL", help="3D model file; several files are parts of one model")
-    group = p.add_argument_group("model")
-    group.add_argument("--up", default=DEFAULT_UP, choices=UP_AXES, help=_help("the file's up axis", DEFAULT_UP))
-    group.add_argument(
-        "--max-points",
-        type=int,
-        default=DEFAULT_MAX_POINTS,
-        help=_help("voxel-downsample larger point clouds", DEFAULT_MAX_POINTS),
-    )
-    add_settings_options(p, ViewSphere, "view sphere")
-    add_settings_options(p, RenderSettings, "rendering")
-
-
-def add_store_option(p: argparse.ArgumentParser, help: str = "result store", default: str | None = DEFAULT_STORE) -> None:
-    p.add_argument("--store", default=default, metavar="PATH", help=_help(help, default))
-
-
-def add_runtime_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--runtime",
-        default=DEFAULT_RUNTIME,
-        choices=RUNTIMES,
-        help=_help("inference runtime; auto: the fastest one here, measured once", DEFAULT_RUNTIME),
-    )
-
-
-def add_quiet_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-
-
-def _load(args: argparse.Namespace) -> Any:
-    return load_model(args.model, up=args.up, max_points=args.max_points)
-
-
-def sphere_from_args(args: argparse.Namespace) -> ViewSphere:
-    return settings_from_args(ViewSphere, args)
-
-
-def view_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The keywords every command that views a model passes on: ``views``, ``render`` and ``up``."""
-    return {"views": sphere_from_args(args), "render": render_settings_from_args(args), "up": args.up}
-
-
-def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
-    return settings_from_args(RenderSettings, args)
-
-
-class _Progress:
-    """A tqdm bar per stage, written to stderr; silent with --quiet."""
-
-    def __init__(self, quiet: bool) -> None:
-        self.quiet = quiet
-        self.bars: dict[str, Any] = {}
-        self.started: dict[str, float] = {}
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        if stage.endswith(ONE_TIME_STAGE):  # a one-time preparation: a line before and after, even with --quiet
-            if done == 0:
-                self.started[stage] = time.perf_counter()
-                print(f"{stage} ...", file=sys.stderr, flush=True)
-            else:
-                seconds = time.perf_counter() - self.started.pop(stage, time.perf_counter())
-                print(f"{stage}: done in {seconds:.1f} s", file=sys.stderr, flush=True)
-            return
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        bar = self.bars.get(stage)
-        if bar is None:
-            bar = self.bars[stage] = tqdm(total=total, desc=stage, unit="view", file=sys.stderr, leave=True)
-        bar.update(done - bar.n)
-
-    def close(self) -> None:
-        for bar in self.bars.values():
-            bar.close()
+from .study.cli import add_study_parser
 
 
 def cmd_classify(args: argparse.Namespace) -> int:
-    progress = _Progress(args.quiet)
+    progress = Progress(args.quiet)
     try:
         result = classify_model(
             args.model,
@@ -265,11 +87,11 @@ def cmd_classify(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    progress = _Progress(args.quiet)
+    progress = Progress(args.quiet)
     settings, sphere = render_settings_from_args(args), sphere_from_args(args)
     columns = args.sheet_columns or (len(sphere.azimuths) if sphere.layout == "grid" else None)
     try:
-        batch = render_model(_load(args), sphere, settings, progress=progress)
+        batch = render_model(model_from_args(args), sphere, settings, progress=progress)
     finally:
         progress.close()
     out = Path(args.out)
@@ -283,7 +105,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     example = get_example()
     print(f"demo: {example.credit}\n  {example.path}\n  expected ImageNet class: {example.imagenet_class!r}")
-    progress = _Progress(args.quiet)
+    progress = Progress(args.quiet)
     try:
         result = classify_model(
             example.path, network=args.network, up=example.up, target=example.imagenet_class, out_dir=args.out, progress=progress
@@ -318,7 +140,7 @@ def cmd_networks(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    progress = _Progress(args.quiet)
+    progress = Progress(args.quiet)
     try:
         evaluation = evaluate_model(
             args.model,
@@ -418,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_reconstruct,
         _add_app,
         _add_networks,
+        add_study_parser,
     ):
         add(sub)
     return parser
@@ -426,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_classify(sub: Subparsers) -> None:
     p = sub.add_parser("classify", help="render a model from the view sphere, classify every view and vote")
     add_model_options(p)
-    p.add_argument("--network", default=DEFAULT_NETWORK, help=_help("network name, see 'viewvote networks'", DEFAULT_NETWORK))
+    p.add_argument("--network", default=DEFAULT_NETWORK, help=help_text("network name, see 'viewvote networks'", DEFAULT_NETWORK))
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
     add_runtime_option(p)
     p.add_argument(
@@ -435,7 +258,7 @@ def _add_classify(sub: Subparsers) -> None:
         help="expected class name(s) or WNIDs, comma separated ('coffee mug, cup'); "
         "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)",
     )
-    p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, help=_help("views per batch", DEFAULT_BATCH_SIZE))
+    p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, help=help_text("views per batch", DEFAULT_BATCH_SIZE))
     add_store_option(p, "keep the renders and predictions in this result store and reuse them (default: none)", default=None)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
     p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")
@@ -455,7 +278,7 @@ def _add_render(sub: Subparsers) -> None:
 
 def _add_demo(sub: Subparsers) -> None:
     p = sub.add_parser("demo", help="classify the bundled real example (a scanned frying pan)")
-    p.add_argument("--network", default=DEFAULT_NETWORK, help=_help("network name", DEFAULT_NETWORK))
+    p.add_argument("--network", default=DEFAULT_NETWORK, help=help_text("network name", DEFAULT_NETWORK))
     p.add_argument("--out", default=None, metavar="DIR")
     add_quiet_option(p)
     p.set_defaults(func=cmd_demo)
@@ -477,14 +300,14 @@ def _add_evaluate(sub: Subparsers) -> None:
     add_store_option(p)
     add_runtime_option(p)
     p.add_argument(
-        "--grid-step", type=float, default=DEFAULT_GRID_STEP, help=_help("threshold grid of the plots", DEFAULT_GRID_STEP)
+        "--grid-step", type=float, default=DEFAULT_GRID_STEP, help=help_text("threshold grid of the plots", DEFAULT_GRID_STEP)
     )
     p.add_argument(
         "--bootstrap",
         type=int,
         default=DEFAULT_BOOTSTRAP,
         metavar="N",
-        help=_help("bootstrap replicates, 0 = none", DEFAULT_BOOTSTRAP),
+        help=help_text("bootstrap replicates, 0 = none", DEFAULT_BOOTSTRAP),
     )
     p.add_argument("--out", default=None, metavar="DIR", help="write evaluation.json, the table and the figures here")
     p.add_argument("--no-figures", action="store_true")
@@ -533,11 +356,11 @@ def _add_reconstruct(sub: Subparsers) -> None:
 def _add_app(sub: Subparsers) -> None:
     p = sub.add_parser("app", help="the local web app: create views, classify, evaluate and compare networks")
     p.add_argument("--host", default=DEFAULT_HOST, help=f"bind address (default {DEFAULT_HOST}; anything else warns)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=_help("TCP port, 0 = any free one", DEFAULT_PORT))
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=help_text("TCP port, 0 = any free one", DEFAULT_PORT))
     add_store_option(p, "result store shared with the CLI")
     p.add_argument("--upload-dir", default=None, metavar="DIR", help="where uploads go (default <store>.uploads/)")
     max_mb = UploadLimits().max_upload_bytes / MiB
-    p.add_argument("--max-upload-mb", type=float, default=max_mb, help=_help("largest upload, MiB", max_mb))
+    p.add_argument("--max-upload-mb", type=float, default=max_mb, help=help_text("largest upload, MiB", max_mb))
     p.add_argument("--open", action="store_true", help="open the page in a browser")
     p.set_defaults(func=cmd_app)
 

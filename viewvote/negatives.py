@@ -240,6 +240,12 @@ def _package_file(package: str, relative: str) -> Path | None:
     return path if path.is_file() else None
 
 
+def bundled_photo_files() -> list[Path]:
+    """The files of :func:`bundled_photo_negatives` (those of installed packages), sorted by name."""
+    found = [(name, _package_file(package, relative)) for name, package, relative in _BUNDLED_PHOTOS]
+    return [path for _, path in sorted(found) if path is not None]
+
+
 def bundled_photo_negatives() -> list[tuple[str, NDArray[np.uint8]]]:
     """Real photos shipped inside installed packages, for use as negatives.
 

@@ -14,7 +14,7 @@ import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, Literal, get_args, get_type_hints
 
 from .errors import SettingsError
 
@@ -161,6 +161,23 @@ def use_passive_openmp() -> None:
     ``OMP_WAIT_POLICY=PASSIVE`` in the environment, or call this before importing torch).
     """
     os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
+
+
+def as_floats(obj: Any) -> None:
+    """Make the integers given to the float fields of frozen settings dataclass ``obj`` floats (tuple items too).
+
+    ``ViewSphere(azimuth_step=60)``, ``--azimuth-step 60`` and ``azimuth_step = 60`` in a study file
+    are one setting, and must give one result store key (whose JSON tells 60 from 60.0).
+    """
+    for name, hint in get_type_hints(type(obj)).items():
+        kinds = [hint, *get_args(hint), *(a for h in get_args(hint) for a in get_args(h))]
+        if float not in kinds:
+            continue
+        value = getattr(obj, name)
+        if isinstance(value, int) and not isinstance(value, bool):
+            object.__setattr__(obj, name, float(value))
+        elif isinstance(value, tuple):
+            object.__setattr__(obj, name, tuple(float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value))
 
 
 def check_options(obj: Any) -> None:

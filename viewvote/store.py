@@ -42,7 +42,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ._files import file_sha256, write_npz_atomic
+from ._files import write_npz_atomic
 from .classify import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
 from .settings import DEFAULT_STORE
@@ -53,7 +53,10 @@ SCHEMA_VERSION = 1
 PREDICTION_KINDS = ("views", "negatives")
 """Kinds of run that carry predictions; ``'evaluation'`` runs carry a summary instead."""
 
-RUN_KINDS = (*PREDICTION_KINDS, "evaluation")
+SUMMARY_KINDS = ("evaluation", "study")
+"""Kinds of run that carry a summary of other runs (their ``inputs``) instead of predictions."""
+
+RUN_KINDS = (*PREDICTION_KINDS, *SUMMARY_KINDS)
 
 COUNTERS = ("renders", "classifications", "cache_hits")
 """``renders``: views runs computed; ``classifications``: views or negatives predictions
@@ -254,17 +257,6 @@ def cache_key(kind: str, content_hash: str, settings: Mapping[str, Any], network
     return hashlib.sha256(canonical_json(fields).encode("utf-8")).hexdigest()
 
 
-def files_sha256(paths: Iterable[str | os.PathLike[str]]) -> str:
-    """sha256 over the contents of ``paths`` *in the given order* (row order of the predictions).
-
-    File names do not enter the hash: renaming a negative image keeps its predictions valid.
-    """
-    outer = hashlib.sha256()
-    for path in paths:
-        outer.update(bytes.fromhex(file_sha256(path)))
-    return outer.hexdigest()
-
-
 @lru_cache(maxsize=1)
 def package_versions() -> dict[str, str | None]:
     """Versions of python and the packages that shape the results (``None`` if not installed)."""
@@ -367,6 +359,11 @@ class ResultStore:
                 conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     # -- predictions ---------------------------------------------------------------------------
+
+    def has_key(self, key: str) -> bool:
+        """Whether predictions are stored under ``key`` (a row whose ``.npz`` exists), without reading them."""
+        row = self._db.execute("SELECT * FROM runs WHERE cache_key = ?", (key,)).fetchone()
+        return row is not None and self._npz_path(RunRecord._from_row(row)).is_file()
 
     def get_predictions(self, key: str) -> tuple[RunRecord, Predictions] | None:
         """The stored run and predictions under ``key``, or ``None`` (a miss).
@@ -570,13 +567,30 @@ class ResultStore:
         RunRecord
             ``kind='evaluation'``, ``result`` = the summary, ``inputs`` = the run ids.
         """
+        return self._add_summary_run("evaluation", summary, inputs, duration_s, settings, network, weights_id)
+
+    def add_study(
+        self, summary: Mapping[str, Any], inputs: Iterable[str | RunRecord], duration_s: float | None = None
+    ) -> RunRecord:
+        """Record a study (:func:`viewvote.run_study`) as :meth:`add_evaluation` records an evaluation, as ``kind='study'``.
+
+        Its ``summary`` holds ``name``, ``out_dir`` and ``report`` (absolute paths of its folder and
+        HTML report), ``n_tasks``, ``n_failed`` and ``summary`` (accuracy per network).
+        """
+        return self._add_summary_run("study", summary, inputs, duration_s)
+
+    def _add_summary_run(
+        self, kind: str, summary: Mapping[str, Any], inputs: Iterable[str | RunRecord], *extra: Any
+    ) -> RunRecord:
+        duration_s, settings, network, weights_id = (*extra, None, None, None)[:4]
         input_ids = tuple(dict.fromkeys(r.id if isinstance(r, RunRecord) else str(r) for r in inputs))
-        for run_id in input_ids:
-            self.get_run(run_id)
+        known = {row[0] for row in self._db.execute("SELECT id FROM runs")}
+        for run_id in set(input_ids) - known:
+            self.get_run(run_id)  # raises UnknownRunError
         run_id = _new_id()
         values = {
             "id": run_id,
-            "kind": "evaluation",
+            "kind": kind,
             "created": _now(),
             "duration_s": duration_s,
             "cache_key": None,

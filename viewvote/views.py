@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SettingsError
-from .settings import LAYOUTS, check_options, setting
+from .settings import LAYOUTS, as_floats, check_options, setting
 
 GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
 
@@ -146,6 +146,7 @@ class ViewSphere:
     n_views: int = setting(420, "views of the Fibonacci layout", ge=1, le=100_000)
 
     def __post_init__(self) -> None:
+        as_floats(self)
         if not 0 <= self.min_polar <= self.max_polar <= 180:
             raise SettingsError(f"polar range must satisfy 0 <= min <= max <= 180, got {self.min_polar}..{self.max_polar}")
         if self.radius is not None and self.radius <= 1.0:

@@ -259,6 +259,8 @@ def ref_of_run(store: ResultStore, run_id: str) -> dict[str, Any]:
         return {"kind": "evaluation", "id": record.id}
     if record.kind == "views":
         return {"kind": "classification", "ids": [record.id], "target": None}
+    if record.kind == "study":
+        raise NoSuchDownloadError(f"run {run_id} is a study; open its report (/api/studies/{run_id}/report)")
     raise NoSuchDownloadError(f"run {run_id} holds negative images; open an evaluation or a views run")
 
 
@@ -339,7 +341,9 @@ class Results:
                 paths = (record.settings or {}).get("paths", [])
                 image = _fit(read_rgb(paths[self._index(index, len(paths))]), THUMBNAIL)
             else:
-                raise NoSuchDownloadError(f"run {run_id} is an evaluation; it has no images of its own")
+                raise NoSuchDownloadError(
+                    f"run {run_id} is {'an' if record.kind == 'evaluation' else 'a'} {record.kind}; it has no images of its own"
+                )
         return encode_png(image)
 
     @staticmethod

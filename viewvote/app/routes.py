@@ -1,7 +1,7 @@
 """The app's HTTP endpoints: each converts a request into calls of :class:`~viewvote.app.state.AppState`
 (and so of viewvote's API) and the answer into JSON, a file or a stream of server-sent events.
 
-Clients name samples, models, negative sets, jobs and runs only by id, never by path.
+Clients name samples, models, negative sets, jobs, runs and studies only by id, never by path.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from ..views import ViewSphere
 from .jobs import FINISHED, Job
 from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
-from .schemas import JobRequest, PreviewRequest, ViewParams, ViewsRequest
+from .schemas import JobRequest, PreviewRequest, StudyList, ViewParams, ViewsRequest
+from .security import REPORT_CSP
 from .state import DOWNLOADS, AppState, cameras, network_table
 from .uploads import UploadError, receive_to_file
 
@@ -42,6 +43,7 @@ def install_routes(app: FastAPI, state: AppState) -> None:
     _add_network_routes(app)
     _add_job_routes(app, state)
     _add_run_routes(app, state)
+    _add_study_routes(app, state)
 
 
 def _add_page_routes(app: FastAPI) -> None:
@@ -272,3 +274,17 @@ def _add_run_routes(app: FastAPI, state: AppState) -> None:
         return Response(
             state.results.image_png(run_id, index), media_type="image/png", headers={"Cache-Control": "max-age=86400, immutable"}
         )
+
+
+def _add_study_routes(app: FastAPI, state: AppState) -> None:
+    @app.get("/api/studies", response_model=StudyList)
+    def studies() -> StudyList:
+        """Past studies (``viewvote study``) in the store, newest first."""
+        return state.studies()
+
+    @app.get("/api/studies/{study_id}/report", response_class=FileResponse)
+    def study_report(study_id: str) -> FileResponse:
+        """The study's self-contained ``report.html``, from the path its record holds (never one from the client)."""
+        path = state.study_report(study_id)
+        headers = {"Content-Security-Policy": REPORT_CSP, "Cache-Control": "no-cache"}
+        return FileResponse(path, media_type="text/html; charset=utf-8", headers=headers)

@@ -160,3 +160,45 @@ class JobRequest(_Strict):
     negatives: list[str] = Field(default_factory=list, max_length=64)
     negative_models: list[NegativeModelParam] = Field(default_factory=list, max_length=32)
     bootstrap: int = Field(200, ge=0)
+
+
+# -- the app's answers about past studies ------------------------------------------------------------
+
+
+class StudyInterval(_Strict):
+    """A 95 % interval of an accuracy (fractions)."""
+
+    low: float | None = None
+    high: float | None = None
+
+
+class StudyBest(_Strict):
+    """The most accurate view sphere and render setting of one network, for one aggregation."""
+
+    network: str
+    accuracy: float | None = Field(None, description="Fraction of the study's objects labelled correctly.")
+    interval: StudyInterval | None = None
+    correct: int | None = None
+    n: int | None = None
+    views: Any = Field(None, description="The view sphere of this row (its index in the study's file).")
+    render: Any = Field(None, description="The render setting of this row (its index in the study's file).")
+
+
+class StudySummary(_Strict):
+    """A finished study (``viewvote study``) as the store recorded it (a run of kind ``'study'``)."""
+
+    id: str
+    name: str
+    created: str
+    duration_s: float | None = None
+    n_tasks: int = 0
+    n_failed: int = 0
+    best: list[StudyBest] = Field(
+        default_factory=list, description="Each network's best accuracy for the majority vote, best first."
+    )
+    report_exists: bool = Field(description="Whether the study's report.html is still where the study wrote it.")
+    report_url: str = Field(description="Where the app serves the report (by the study's id).")
+
+
+class StudyList(_Strict):
+    studies: list[StudySummary]

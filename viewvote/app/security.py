@@ -2,7 +2,8 @@
 
 * ``Host`` must be a loopback name when the app is bound to loopback (no DNS rebinding), and a
   state-changing request from another origin is refused (no cross-site uploads or jobs);
-* every response carries a strict Content-Security-Policy and the usual hardening headers;
+* every response carries a strict Content-Security-Policy and the usual hardening headers (a route
+  may set a stricter policy of its own for one document: :data:`REPORT_CSP` for a study's report);
 * every error is JSON ``{"error": message, "status": status}`` with a fitting status.
 """
 
@@ -31,6 +32,12 @@ _CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
     "connect-src 'self' data: blob:; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'"
 )
+REPORT_CSP = (
+    "default-src 'none'; style-src 'unsafe-inline'; img-src data:; base-uri 'none'; form-action 'none'; "
+    "frame-ancestors 'none'; sandbox"
+)
+"""The policy of a self-contained HTML report (inline CSS, data-URI images): nothing else loads, no
+script runs, and ``sandbox`` gives it an opaque origin, so the page cannot call the app's API."""
 _SECURITY_HEADERS = [
     (b"content-security-policy", _CSP.encode()),
     (b"x-content-type-options", b"nosniff"),
@@ -125,7 +132,9 @@ class GuardMiddleware:
 
         async def send_with_headers(message: dict[str, Any]) -> None:
             if message["type"] == "http.response.start":
-                message["headers"] = list(message.get("headers", [])) + _SECURITY_HEADERS
+                headers = list(message.get("headers", []))
+                present = {bytes(k).lower() for k, _ in headers}  # a header the route set wins (a report's own CSP)
+                message["headers"] = headers + [(k, v) for k, v in _SECURITY_HEADERS if k not in present]
             await send(message)
 
         await self.app(scope, receive, send_with_headers)

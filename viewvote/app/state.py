@@ -24,7 +24,8 @@ from ..views import ViewSphere
 from .jobs import DONE, Job, JobQueue
 from .library import Library, ModelEntry
 from .results import JobPayload, Results, clean, run_job
-from .schemas import AppLimits, JobRequest, PreviewRequest
+from .schemas import AppLimits, JobRequest, PreviewRequest, StudyList
+from .studies import list_studies, study_report
 from .uploads import UploadError
 
 DOWNLOADS = ("result.json", "table.csv", "views.csv", "report.html")
@@ -156,12 +157,23 @@ class AppState:
     # -- runs -----------------------------------------------------------------------------------
 
     def runs(self, limit: int = 200) -> list[dict[str, Any]]:
-        """Evaluations, and classified view sets that no evaluation includes, newest first."""
+        """Evaluations, and classified view sets that no evaluation or study includes, newest first.
+
+        A study's views runs are reached through the study (:meth:`studies`), not listed one by one.
+        """
         with ResultStore(self.store_path) as store:
             records = store.list_runs()
-        used = {run_id for r in records if r.kind == "evaluation" for run_id in r.inputs}
+        used = {run_id for r in records if r.kind in ("evaluation", "study") for run_id in r.inputs}
         records = [r for r in records if r.kind == "evaluation" or (r.kind == "views" and r.id not in used)][:limit]
         return [clean(self._run_summary(r)) for r in records]
+
+    def studies(self, limit: int = 200) -> StudyList:
+        """Past studies (``viewvote study``), newest first."""
+        return StudyList.model_validate({"studies": list_studies(self.store_path, limit)})
+
+    def study_report(self, study_id: str) -> Path:
+        """Where study ``study_id``'s report lies, read from its record (404 for an unknown id or a missing file)."""
+        return study_report(self.store_path, study_id)
 
     def _run_summary(self, record: Any) -> dict[str, Any]:
         names = self.library.name_for_path

@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._clock import process_age_s
+from .._files import NpzRowWriter, files_sha256
 from ..aggregate import majority_vote, soft_vote
 from ..classify import Predictions, classify_images, iter_scores
 from ..errors import SettingsError, ViewvoteError
@@ -37,7 +38,7 @@ from ..networks.registry import weights_id_for
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
-from ..store import ResultStore, RunRecord, cache_key, files_sha256
+from ..store import ResultStore, RunRecord, cache_key
 from ..views import View, ViewSphere
 from .checkpoint import Checkpoint
 from .images import ImageSet
@@ -209,6 +210,53 @@ def views_key(
     if source.max_points != DEFAULT_MAX_POINTS:
         settings["max_points"] = source.max_points
     return cache_key("views", source.sha256, settings, network, weights_id), settings
+
+
+def views_record(
+    source: ModelSource,
+    predictions: Predictions,
+    settings: Mapping[str, Any],
+    weights_id: str,
+    model_summary: Mapping[str, object],
+    duration_s: float,
+) -> dict[str, Any]:
+    """The store's fields of a computed views run (:meth:`ResultStore.put_predictions`' keywords).
+
+    Parameters
+    ----------
+    source : ModelSource
+        Gives the run's ``model_path`` and ``model_sha256``.
+    predictions : Predictions
+        Gives the network, and the majority and soft labels kept in the run's ``result``.
+    settings : mapping
+        As :func:`views_key` returns them.
+    weights_id : str
+    model_summary : mapping
+        :meth:`ModelSource.summary` of the loaded model.
+    duration_s : float
+        Seconds it took to compute.
+    """
+    p, labels = predictions.probabilities, predictions.labels
+    return {
+        "kind": "views",
+        "model_path": source.name,
+        "model_sha256": source.sha256,
+        "settings": dict(settings),
+        "network": predictions.network,
+        "weights_id": weights_id,
+        "duration_s": duration_s,
+        "result": {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": dict(model_summary)},
+    }
+
+
+def photos_key(files: Sequence[Path], network: str, weights_id: str) -> tuple[str, dict[str, Any], str]:
+    """``(key, config, content hash)`` of a set of photo files classified by ``network``.
+
+    A set is identified by its files' bytes, their names and the network's preprocessing.
+    """
+    config = {"files": [f.name for f in files], "preprocessing": get_network_spec(network).preprocessing.to_dict()}
+    content = files_sha256(files)
+    return cache_key("negatives", content, config, network, weights_id), config, content
 
 
 def render_and_classify(
@@ -441,24 +489,26 @@ class ViewClassifier:
 
         def compute() -> tuple[Predictions, dict[str, Any]]:
             views = sphere.views()
-            predictions, thumbs, steps = self._compute(
-                source, network, views, render, stage=stage, checkpoint=checkpoint, views_dir=views_dir, on_render=on_render
+            # streamed into the store as the views render; a resumed run lacks the first views' and keeps none
+            thumbs = (
+                NpzRowWriter(self.store.thumbnails_path(key), "thumbnails", (len(views), THUMBNAIL, THUMBNAIL, 3), np.uint8)
+                if self.store is not None
+                else None
             )
+            with thumbs or nullcontext():
+                predictions, steps = self._compute(
+                    source,
+                    network,
+                    views,
+                    render,
+                    stage=stage,
+                    checkpoint=checkpoint,
+                    views_dir=views_dir,
+                    on_render=on_render,
+                    thumbs=thumbs,
+                )
             timings.update(steps)
-            if self.store is not None and thumbs and sum(map(len, thumbs)) == len(predictions):
-                self.store.put_thumbnails(key, np.concatenate(thumbs))  # a resumed run lacks the first views' thumbnails
-            p, labels = predictions.probabilities, predictions.labels
-            result = {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": source.summary()}
-            record = {
-                "kind": "views",
-                "model_path": source.name,
-                "model_sha256": source.sha256,
-                "settings": settings,
-                "network": name,
-                "weights_id": weights_id,
-                "duration_s": sum(timings.values()),
-                "result": result,
-            }
+            record = views_record(source, predictions, settings, weights_id, source.summary(), sum(timings.values()))
             return predictions, record
 
         predictions, run, computed = self._stored_or_computed(key, compute, self.store)
@@ -484,9 +534,8 @@ class ViewClassifier:
         store = self.result_store  # photos are classified only through a store
         files = list_negative_files(source)
         name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
-        config = {"files": [f.name for f in files], "preprocessing": get_network_spec(network).preprocessing.to_dict()}
-        content, weights_id = files_sha256(files), self.weights_id(network)
-        key = cache_key("negatives", content, config, network, weights_id)
+        weights_id = self.weights_id(network)
+        key, config, content = photos_key(files, network, weights_id)
 
         def compute() -> tuple[Predictions, dict[str, Any]]:
             negatives = self._decoded[name] = self._decoded.get(name) or load_negative_images(source)
@@ -537,21 +586,21 @@ class ViewClassifier:
         checkpoint: Checkpoint | None,
         views_dir: Path | None,
         on_render: Callable[[RenderBatch], None] | None,
-    ) -> tuple[Predictions, list[NDArray[np.uint8]], dict[str, float]]:
-        """Build the network, load the model, render and classify ``views``: (predictions, thumbnails, timings)."""
+        thumbs: NpzRowWriter | None,
+    ) -> tuple[Predictions, dict[str, float]]:
+        """Build the network, load the model, render and classify ``views`` (thumbnails to ``thumbs``): (predictions, timings)."""
         clock, timings = time.perf_counter(), {}  # seconds per step
         net = self.network(network)
         timings["network_s"] = time.perf_counter() - clock
         model = source.load()
         timings["load_s"] = source.load_s
-        thumbs: list[NDArray[np.uint8]] = []
 
         def each_batch(batch: RenderBatch) -> None:
             if "first_view_s" not in timings and (age := process_age_s()) is not None:
                 timings["first_view_s"] = age  # from the start of the process (the command) to its first rendered views
             if views_dir is not None:
                 save_views(batch.views, batch.images, views_dir)
-            if self.store is not None:
+            if thumbs is not None:
                 thumbs.append(thumbnails_of(batch))
             if on_render is not None:
                 on_render(batch)
@@ -569,7 +618,7 @@ class ViewClassifier:
             on_render=each_batch,
         )
         timings["render_classify_s"] = time.perf_counter() - clock
-        return Predictions.from_views(probabilities, net, views), thumbs, timings
+        return Predictions.from_views(probabilities, net, views), timings
 
     def _thumbnail_file(self, key: str) -> Path | None:
         return self.store.thumbnails_path(key) if self.store is not None else None

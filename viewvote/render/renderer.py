@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from ..errors import RenderError
 from ..model.model3d import Model3D, is_closed_surface
-from ..settings import DEFAULT_IMAGE_SIZE, DEFAULT_RENDER_BATCH, LIGHTS, PROJECTIONS, check_options, setting
+from ..settings import DEFAULT_IMAGE_SIZE, DEFAULT_RENDER_BATCH, LIGHTS, PROJECTIONS, as_floats, check_options, setting
 from ..views import View
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
 from .shaders import LEGACY_POINT_FRAGMENT, LEGACY_POINT_VERTEX, MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
@@ -90,6 +90,7 @@ class RenderSettings:
     point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", gt=0, app=False)
 
     def __post_init__(self) -> None:
+        as_floats(self)
         check_options(self)  # the choices and bounds declared on the fields above
 
     def with_size(self, size: int) -> RenderSettings:

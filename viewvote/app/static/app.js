@@ -820,6 +820,42 @@ async function loadRuns() {
   }
 }
 
+// -- past studies -----------------------------------------------------------------------------------
+
+const duration = (s) => (s === null || s === undefined ? '–' : s < 90 ? `${s.toFixed(1)} s` : `${(s / 60).toFixed(1)} min`);
+
+function studyBest(best) {
+  if (!best.length) return '–';
+  return h('ul', { class: 'study-best' }, best.map((b) => h('li', {},
+    h('span', { class: 'net', text: b.network }), ' ',
+    h('span', { class: 'num', text: pct(b.accuracy) }),
+    b.n != null ? h('span', { class: 'ci', text: `${b.correct}/${b.n}, views ${b.views}, render ${b.render}` }) : null,
+    b.interval && b.interval.low != null && b.interval.high != null
+      ? h('span', { class: 'ci', text: `(95 % CI ${(100 * b.interval.low).toFixed(1)}–${(100 * b.interval.high).toFixed(1)} %)` }) : null)));
+}
+
+async function loadStudies() {
+  const box = $('studies');
+  try {
+    const { studies } = await api('/api/studies');
+    if (!studies.length) { box.replaceChildren(h('p', { class: 'empty', text: 'No studies in the store yet. Finished studies appear here.' })); return; }
+    box.replaceChildren(h('div', { class: 'table-wrap' }, h('table', { id: 'studies-table' },
+      h('thead', {}, h('tr', {}, ['When', 'Study', 'Tasks', 'Failed', 'Best accuracy (majority)', 'Took', ''].map((t) => h('th', { scope: 'col', text: t })))),
+      h('tbody', {}, studies.map((s) => h('tr', { 'data-study': s.id },
+        h('td', { text: new Date(s.created).toLocaleString() }),
+        h('td', { text: s.name }),
+        h('td', { class: 'num', text: String(s.n_tasks) }),
+        h('td', { class: `num ${s.n_failed ? 'error' : ''}`, text: String(s.n_failed) }),
+        h('td', {}, studyBest(s.best)),
+        h('td', { class: 'num', text: duration(s.duration_s) }),
+        h('td', {}, s.report_exists
+          ? h('a', { class: 'report-link', href: s.report_url, target: '_blank', rel: 'noopener noreferrer', 'aria-label': `Open the report of study ${s.name} in a new tab`, text: 'Open report' })
+          : h('span', { class: 'hint', text: 'report missing' }))))))));
+  } catch (error) {
+    box.replaceChildren(h('p', { class: 'hint error', text: `The store cannot be read: ${error.message}` }));
+  }
+}
+
 // -- start ------------------------------------------------------------------------------------------
 
 let viewer;
@@ -875,6 +911,7 @@ function bindEvents() {
   $('view-sort').addEventListener('change', renderViews);
   $('sphere-mode').addEventListener('change', renderSphere);
   $('refresh-runs').addEventListener('click', loadRuns);
+  $('refresh-studies').addEventListener('click', loadStudies);
 }
 
 // The form's starting values and bounds come from the server (the settings dataclasses), never from the page.
@@ -906,7 +943,7 @@ async function start() {
   fillSelect('projection', state.config.projections, state.config.render.projection);
   fillSelect('light', state.config.lights, state.config.render.light);
   $('image-size').max = state.config.limits.max_image_size;
-  const results = await Promise.allSettled([loadModels(), loadNegatives(), loadJobs(), loadRuns()]);
+  const results = await Promise.allSettled([loadModels(), loadNegatives(), loadJobs(), loadRuns(), loadStudies()]);
   for (const r of results) if (r.status === 'rejected') alertBox(r.reason.message);
   if (state.models[0]) await selectModel($('model-select').value);
   updateCameras();

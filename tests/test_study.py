@@ -1,0 +1,342 @@
+"""Studies: the study file, a real multi-process Dask cluster, resume, failures, the result store shared with evaluate."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from viewvote.evaluate import evaluate_model
+from viewvote.store import ResultStore
+from viewvote.study import StudyFileError, load_study, run_study, suite_path
+from viewvote.views import ViewSphere
+
+BIN = Path(sys.executable).parent
+ONE_NETWORK = """
+networks = [{name = "efficientnet_lite0", runtime = "openvino"}]
+aggregations = ["majority", "soft", "log"]
+[views]
+azimuth_step = 60
+polar_step = 30
+"""
+
+
+def _predictions(store_path: Path, keys: list[str]) -> dict[str, np.ndarray]:
+    with ResultStore(store_path) as store:
+        return {key: hit[1].probabilities for key in keys if (hit := store.get_predictions(key)) is not None}
+
+
+def _views_runs(store_path: Path) -> dict[str, tuple[str, str]]:
+    """cache key -> (run id, created) of every views run, read with sqlite3 itself."""
+    if not store_path.exists():
+        return {}
+    with sqlite3.connect(store_path) as db:
+        return {k: (i, c) for i, k, c in db.execute("SELECT id, cache_key, created FROM runs WHERE kind = 'views'")}
+
+
+# -- the study file -------------------------------------------------------------------------------
+
+
+def test_a_study_file_gives_the_product_of_its_settings(tmp_path, study_objects, write_study):
+    head = """
+networks = ["efficientnet_lite0", {name = "efficientnet_lite1", runtime = "torch"}]
+[[views]]
+azimuth_step = 60
+[[views]]
+azimuth_step = 90
+max_polar = 90
+[negatives]
+photos = ["bundled"]
+models = ["pkg:pybullet_data/duck.obj@y"]
+"""
+    study = load_study(write_study(tmp_path, study_objects, head))
+    assert [n.name for n in study.networks] == ["efficientnet_lite0", "efficientnet_lite1"]
+    assert [n.runtime for n in study.networks] == ["auto", "torch"]
+    assert [len(v) for v in study.views] == [42, 4 * 4]
+    assert len(study.combinations) == 2 * 2 * 1
+    assert study.aggregations == ("majority", "soft", "log")
+    assert study.negatives is not None and study.negatives.models[0].up == "y"
+    assert Path(study.negatives.models[0].files[0]).name == "duck.obj"
+    assert len(study.negatives.photos) >= 10 and all(Path(p).is_file() for p in study.negatives.photos)
+    assert [o.name for o in study.objects] == ["frypan", "mug", "bottle"] and len(study.objects[2].files) == 3
+
+
+def test_a_bad_study_file_is_rejected_with_one_line_per_problem(tmp_path, study_objects, write_study, capsys):
+    objects = [
+        {**study_objects[0], "labels": ["frying pna"]},
+        {**study_objects[1], "files": ["no/such/mug.obj"]},
+        {**study_objects[1], "name": "frypan"},
+    ]
+    head = """
+networks = ["efficientnet_lite0", "efficientnet_lite9"]
+aggregations = ["majority", "median"]
+colour = "red"
+[views]
+azimuth_step = -5
+"""
+    path = write_study(tmp_path, objects, head)
+    with pytest.raises(StudyFileError) as caught:
+        load_study(path)
+    lines = str(caught.value).splitlines()
+    assert all(line.startswith(f"{path.resolve()}: ") for line in lines)
+    text = str(caught.value)
+    for expected in (
+        "unknown network 'efficientnet_lite9'",
+        "unknown aggregation 'median'",
+        "unknown key 'colour'",
+        "azimuth_step must be > 0",
+        "frying pna",
+        "missing file no/such/mug.obj",
+        "objects 'frypan': duplicate name",
+    ):
+        assert sum(expected in line for line in lines) == 1, (expected, text)
+    from viewvote.cli import main
+
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--workers", "0", "--store", str(tmp_path / "v.db")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("viewvote: error:") == 1 and "duplicate name" in err
+    assert not out.exists() and not (tmp_path / "v.db").exists()  # rejected before any work
+
+
+def test_the_realscan_suite_ships_as_a_checked_study_file(capsys):
+    study = load_study(suite_path("realscan"))
+    assert study.name == "realscan" and len(study.objects) >= 25
+    assert [n.name for n in study.networks] == ["efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
+    assert [len(v) for v in study.views] == [420]
+    assert study.negatives is not None and study.negatives.other_objects and len(study.negatives.photos) >= 10
+    assert all(Path(f).is_file() for m in [*study.objects, *study.negatives.models] for f in m.files)
+    from viewvote.cli import main
+
+    assert main(["study", "--suite", "realscna", "--out", "x"]) == 2
+    assert "unknown benchmark suite 'realscna'; known suites: realscan" in capsys.readouterr().err
+
+
+# -- failures, reuse of evaluate's predictions, the paper's row ------------------------------------------
+
+
+@pytest.mark.slow
+def test_failed_tasks_are_recorded_and_the_rest_of_the_study_runs(tmp_path, study_objects, write_study, monkeypatch, capsys):
+    monkeypatch.setenv("VIEWVOTE_OFFLINE", "1")  # densenet121's weights are not on this machine
+    broken = tmp_path / "broken.obj"
+    broken.write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\nthis is not an OBJ file\n")
+    objects = [study_objects[1], {"name": "broken", "files": [str(broken)], "up": "z", "labels": ["cup"]}]
+    head = ONE_NETWORK.replace('runtime = "openvino"}]', 'runtime = "openvino"}, {name = "densenet121", runtime = "torch"}]')
+    from viewvote.cli import main
+
+    store = tmp_path / "v.db"
+    assert (
+        main(
+            [
+                "study",
+                str(write_study(tmp_path, objects, head)),
+                "--out",
+                str(tmp_path / "out"),
+                "--workers",
+                "0",
+                "--store",
+                str(store),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    data = json.loads((tmp_path / "out" / "study.json").read_text())
+    by_task = {(t["object"], t["network"]): t for t in data["tasks"]}
+    assert len(by_task) == 4
+    good = by_task[("mug", "efficientnet_lite0")]
+    assert good["error"] is None and good["labels"]["majority"] in ("coffee mug", "cup") and good["run"]
+    assert "broken.obj" in by_task[("broken", "efficientnet_lite0")]["error"]
+    assert "densenet121" in by_task[("mug", "densenet121")]["error"] and by_task[("mug", "densenet121")]["labels"] == {}
+    assert {(f["object"], f["network"]) for f in data["failures"]} == {k for k, t in by_task.items() if t["error"]}
+    lite0 = next(s for s in data["summary"] if s["network"] == "efficientnet_lite0" and s["aggregation"] == "majority")
+    assert (lite0["n"], lite0["n_failed"]) == (1, 1)
+    assert "densenet121" in capsys.readouterr().err
+    assert len(_views_runs(store)) == 1  # only what succeeded is stored
+
+
+@pytest.mark.slow
+def test_a_study_reuses_what_evaluate_stored_and_reports_its_row(tmp_path, study_objects, write_study):
+    store = tmp_path / "v.db"
+    photos = tmp_path / "photos"
+    from viewvote.negatives import write_negative_folder
+
+    write_negative_folder(photos)
+    mug = study_objects[1]
+    evaluation = evaluate_model(
+        mug["files"],
+        "coffee mug, cup",
+        negatives=photos,
+        networks=["efficientnet_lite0"],
+        views=ViewSphere(azimuth_step=60),
+        up="z",
+        store=store,
+        n_boot=0,
+        runtime="openvino",
+    )
+    with ResultStore(store) as s:
+        renders = s.counters()["renders"]
+    path = write_study(tmp_path, [mug], ONE_NETWORK, tail='[negatives]\nphotos = ["photos"]\n')
+    result = run_study(path, tmp_path / "out", workers=0, store=store)
+    with ResultStore(store) as s:
+        assert s.counters()["renders"] == renders  # the views came from the store
+        assert s.list_runs("study")[0].id == result.run_id
+    (task,) = result.tasks
+    assert task["computed"] is False and task["run"] == evaluation.get("efficientnet_lite0").views.run.id
+    row = evaluation.get("efficientnet_lite0").row
+    assert task["paper"]["overall_success"] == pytest.approx(row.overall_success)
+    assert task["paper"]["view_success"] == pytest.approx(row.view_success)
+    assert task["paper"]["threshold"] == pytest.approx(row.threshold)
+    assert task["labels"]["majority"] == evaluation.get("efficientnet_lite0").labeling
+    assert (tmp_path / "out" / "report.html").is_file()
+
+
+# -- a real cluster, a worker killed mid-study ------------------------------------------------------------
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    for p in processes:
+        if p.poll() is None:
+            p.terminate()
+    for p in processes:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A scheduler and two single-threaded workers on 127.0.0.1, each its own process; stopped by their pids."""
+    from distributed import Client
+
+    env = {**os.environ, "VIEWVOTE_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    log = (tmp_path / "dask.log").open("w")
+    scheduler_file = tmp_path / "scheduler.json"
+    processes = [
+        subprocess.Popen(
+            [
+                BIN / "dask",
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                scheduler_file,
+            ],
+            env=env,
+            stdout=log,
+            stderr=log,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        workers = [
+            subprocess.Popen(
+                [
+                    BIN / "dask",
+                    "worker",
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--host",
+                    "127.0.0.1",
+                    "--name",
+                    f"w{i}",
+                ],
+                env=env,
+                stdout=log,
+                stderr=log,
+            )
+            for i in range(2)
+        ]
+        processes += workers
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address, workers
+    finally:
+        _stop(processes)
+        log.close()
+
+
+@pytest.mark.slow
+def test_a_study_on_a_cluster_survives_a_killed_worker_with_identical_predictions(
+    tmp_path, study_objects, write_study, dask_cluster, monkeypatch
+):
+    address, workers = dask_cluster
+    path = write_study(tmp_path, study_objects)
+    victim = workers[0]
+    killed: list[int] = []
+
+    def kill_one_worker(state):
+        if state.done >= 1 and not killed:
+            os.kill(victim.pid, signal.SIGKILL)
+            killed.append(state.done)
+
+    result = run_study(path, tmp_path / "cluster", scheduler=address, store=tmp_path / "cluster.db", progress=kill_one_worker)
+    assert killed == [1] and victim.wait(timeout=10) == -signal.SIGKILL
+    assert result.failures == [] and len(result.tasks) == 3 * 2
+    computed_by = [int(t["worker"].rsplit(":", 1)[1]) for t in result.tasks]
+    assert computed_by.count(victim.pid) <= 1 and computed_by.count(workers[1].pid) >= 5
+    survivor = [t for t in result.tasks if t["worker"].endswith(f":{workers[1].pid}")]
+    for network in ("efficientnet_lite0", "efficientnet_lite1"):  # each network built once per worker, not once per task
+        assert sum(t["built_network"] for t in survivor if t["network"] == network) == 1
+
+    monkeypatch.setenv("VIEWVOTE_THREADS", "1")  # as on the workers
+    reference = run_study(path, tmp_path / "local", workers=0, store=tmp_path / "local.db")
+    keys = [t["key"] for t in result.tasks]
+    assert keys == [t["key"] for t in reference.tasks]
+    on_cluster, in_process = _predictions(tmp_path / "cluster.db", keys), _predictions(tmp_path / "local.db", keys)
+    assert len(on_cluster) == len(in_process) == 6
+    for key in keys:
+        assert np.array_equal(on_cluster[key], in_process[key])
+    assert [t["labels"] for t in result.tasks] == [t["labels"] for t in reference.tasks]
+    assert result.summary == reference.summary
+
+
+# -- resume -----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_an_interrupted_study_resumes_without_computing_a_finished_task_again(tmp_path, study_objects, write_study):
+    path = write_study(tmp_path, study_objects, ONE_NETWORK)
+    store, out = tmp_path / "v.db", tmp_path / "out"
+    command = [BIN / "viewvote", "study", path, "--out", out, "--workers", "1", "--store", store, "-q"]
+    first = subprocess.Popen(command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not _views_runs(store) and time.monotonic() < deadline and first.poll() is None:
+        time.sleep(0.2)
+    os.killpg(first.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole process group
+    _, err = first.communicate(timeout=120)
+    assert first.returncode == 130, err
+    assert "interrupted" in err and not (out / "study.json").exists()
+    before = _views_runs(store)
+    assert 1 <= len(before) < 3
+    with ResultStore(store) as s:
+        renders = s.counters()["renders"]
+
+    second = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0, second.stderr
+    after = _views_runs(store)
+    assert len(after) == 3 and all(after[key] == run for key, run in before.items())  # same rows, not written again
+    with ResultStore(store) as s:
+        assert s.counters()["renders"] == renders + 3 - len(before)
+    data = json.loads((out / "study.json").read_text())
+    assert {t["key"] for t in data["tasks"] if not t["computed"]} == set(before)
+    assert all(t["error"] is None for t in data["tasks"])

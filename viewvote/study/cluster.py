@@ -1,0 +1,227 @@
+"""Where a study's tasks run: in this process, or on a Dask distributed cluster.
+
+:class:`InProcess` runs the tasks one after another here (``--workers 0``; also the reference
+that the cluster's results are compared with). :class:`DaskCluster` starts a ``LocalCluster`` of
+N single-threaded worker processes (``--workers N``, default one per core) or connects to a
+running scheduler (``--scheduler tcp://HOST:PORT``). Either gives :meth:`submit` and
+:meth:`completed`: the client submits every missing task and receives each output as it
+finishes (``distributed.as_completed``), so the study stores it at once.
+
+On a cluster the client scatters each model's files once (a :class:`~.tasks.FileBundle`); the
+workers need viewvote installed, no shared file system. A worker that dies mid-task loses only
+that task, which the scheduler runs again on another worker (up to
+``distributed.scheduler.allowed-failures`` times); the results are the same bits, because a
+task's output depends only on its inputs and the worker's runtime settings (set here:
+``VIEWVOTE_THREADS`` = cores / workers, passive OpenMP).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Hashable, Iterator
+from typing import Any, Self
+
+from .._extras import available
+from ..errors import SettingsError, ViewvoteError
+from ..networks.runtimes import num_threads
+from ..settings import OMP_WAIT_POLICY
+from .tasks import (
+    FileBundle,
+    PhotosTask,
+    TaskOutput,
+    ViewsTask,
+    WorkerState,
+    run_photos_task,
+    run_views_task,
+    study_worker_plugin,
+)
+
+Task = ViewsTask | PhotosTask
+Submitted = tuple[Task, Hashable, Hashable | None]
+"""A task with the keys of its file bundle and weights bytes."""
+
+MAX_ATTEMPTS = 3
+"""Submissions of a task whose scattered input was lost with a worker."""
+
+
+def _runner(task: Task) -> Callable[..., TaskOutput]:
+    return run_views_task if isinstance(task, ViewsTask) else run_photos_task
+
+
+class InProcess:
+    """Runs the tasks in this process, in the order submitted (one OpenGL context, networks built once)."""
+
+    description = "in process"
+    dashboard_link: str | None = None
+
+    def __init__(self) -> None:
+        self._data: dict[Hashable, Any] = {}
+        self._queue: list[Submitted] = []
+        self.state = WorkerState()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.state.close()
+
+    @property
+    def n_workers(self) -> int:
+        return 1
+
+    def put(self, key: Hashable, data: Callable[[], FileBundle | bytes]) -> Hashable:
+        """Keep ``data()`` (a bundle, weights bytes) for the tasks that name ``key``."""
+        if key not in self._data:
+            self._data[key] = data()
+        return key
+
+    def submit(self, task: Task, bundle: Hashable, weights: Hashable | None = None) -> None:
+        self._queue.append((task, bundle, weights))
+
+    def completed(self) -> Iterator[TaskOutput]:
+        """Run the submitted tasks; yields each output as it is done."""
+        while self._queue:
+            task, bundle, weights = self._queue.pop(0)
+            yield _runner(task)(task, self._data[bundle], self._data.get(weights) if weights else None, self.state)
+
+
+class DaskCluster:
+    """A Dask distributed client over a ``LocalCluster`` it starts, or over a running scheduler.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Start a ``LocalCluster`` of this many single-threaded worker processes (default: one per core).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running scheduler instead (its workers are used as they are).
+    """
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None) -> None:
+        if workers is not None and workers < 1:
+            raise SettingsError(f"--workers must be >= 1 for a cluster, got {workers}")
+        self.workers, self.address = workers, scheduler
+        self._cluster: Any = None
+        self._client: Any = None
+        self._data: dict[Hashable, Any] = {}
+        self._makers: dict[Hashable, Callable[[], FileBundle | bytes]] = {}
+        self._futures: dict[str, Any] = {}
+        self._keys: dict[str, str] = {}
+        """Dask key -> task key."""
+        self._submitted: dict[str, Submitted] = {}
+        self._attempts: dict[str, int] = {}
+        self.description = ""
+
+    def __enter__(self) -> Self:
+        from distributed import Client, LocalCluster
+
+        try:
+            if self.address is not None:
+                self._client = Client(self.address, timeout="20s")
+                self.description = f"scheduler {self.address}"
+            else:
+                n = self.workers or os.cpu_count() or 1
+                threads = max(1, num_threads() // n)
+                env = {
+                    "VIEWVOTE_THREADS": str(threads),
+                    "OMP_NUM_THREADS": str(threads),
+                    "LP_NUM_THREADS": str(threads),  # Mesa llvmpipe's render threads
+                    "OMP_WAIT_POLICY": OMP_WAIT_POLICY,
+                }
+                self._cluster = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0" if _has_bokeh() else None,
+                    env=env,
+                    silence_logs=40,  # errors only: a study's output is its own progress
+                )
+                self._client = Client(self._cluster)
+                self.description = f"{n} local worker processes"
+        except OSError as exc:
+            self.__exit__()
+            raise ViewvoteError(f"cannot reach the Dask scheduler {self.address or 'of the local cluster'}: {exc}") from None
+        self._client.register_plugin(study_worker_plugin())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._futures and self._client is not None:
+            self._client.cancel(list(self._futures.values()))
+        for part in (self._client, self._cluster):
+            if part is not None:
+                part.close()
+        self._client = self._cluster = None
+
+    @property
+    def n_workers(self) -> int:
+        return max(1, len(self._client.scheduler_info().get("workers", {}))) if self._client is not None else 1
+
+    @property
+    def dashboard_link(self) -> str | None:
+        return self._client.dashboard_link if self._client is not None and _has_bokeh() else None
+
+    def put(self, key: Hashable, data: Callable[[], FileBundle | bytes]) -> Hashable:
+        """Scatter ``data()`` to the cluster once; the tasks that name ``key`` receive it.
+
+        ``data`` is called again to scatter anew when the worker that held it dies.
+        """
+        if key not in self._data:
+            self._makers[key] = data
+            self._data[key] = self._client.scatter(data(), hash=False)
+        return key
+
+    def _scattered(self, key: Hashable) -> Any:
+        """The scattered data of ``key``, scattered again when it was lost with its worker."""
+        if self._data[key].status != "finished":
+            self._data[key] = self._client.scatter(self._makers[key](), hash=False)
+        return self._data[key]
+
+    def submit(self, task: Task, bundle: Hashable, weights: Hashable | None = None) -> None:
+        self._submitted[task.key] = (task, bundle, weights)
+        self._attempts[task.key] = self._attempts.get(task.key, 0) + 1
+        future = self._client.submit(
+            _runner(task),
+            task,
+            self._scattered(bundle),
+            self._scattered(weights) if weights is not None else None,
+            key=f"{type(task).__name__}-{task.key}-{self._attempts[task.key]}",
+            pure=False,
+        )
+        self._futures[future.key] = future
+        self._keys[future.key] = task.key
+
+    def completed(self) -> Iterator[TaskOutput]:
+        """Each output as it arrives (``distributed.as_completed``).
+
+        A task whose worker died is run again by the scheduler; one whose scattered files were
+        lost with their worker is submitted again here with the files scattered anew (up to
+        :data:`MAX_ATTEMPTS` times). A task that raised gives an output with the error.
+        """
+        from distributed import as_completed
+
+        pending = as_completed(list(self._futures.values()))
+        for future in pending:
+            key = self._keys.pop(future.key)
+            del self._futures[future.key]
+            if future.status == "finished":
+                yield future.result()
+            elif future.status == "cancelled" and self._attempts[key] < MAX_ATTEMPTS:
+                self.submit(*self._submitted[key])  # its scattered input was lost with a worker
+                pending.add(next(reversed(self._futures.values())))
+            else:
+                exc = future.exception() if future.status == "error" else None
+                reason = f"{type(exc).__name__}: {exc}" if exc is not None else f"the task was {future.status}"
+                yield TaskOutput(key, error=reason)
+            future.release()
+
+
+def _has_bokeh() -> bool:
+    return available("bokeh")
+
+
+def executor(workers: int | None, scheduler: str | None) -> InProcess | DaskCluster:
+    """``InProcess`` for ``workers == 0``, else a :class:`DaskCluster`."""
+    if workers == 0 and scheduler is None:
+        return InProcess()
+    if workers is not None and scheduler is not None:
+        raise SettingsError("give --workers or --scheduler, not both")
+    return DaskCluster(workers, scheduler)

@@ -1,0 +1,477 @@
+"""The study file: objects x networks x view spheres x render settings, read and checked before any work.
+
+A study file is TOML (read with :mod:`tomllib`); paths are relative to the file. The smallest
+useful one::
+
+    networks = ["efficientnet_lite0", "efficientnet_lite1"]
+    aggregations = ["majority", "soft"]
+    [views]                      # or [[views]] tables for several spheres
+    azimuth_step = 30
+    max_polar = 120
+    [negatives]                  # optional
+    photos = ["photos/"]         # folders or files; "bundled": the photos bundled with installed packages
+    models = ["duck.obj@y"]      # "path[@up]" or {name = "duck", files = ["duck.obj"], up = "y"}
+    [[objects]]
+    name = "mug"
+    files = ["mug/mug.obj"]
+    up = "z"
+    labels = ["coffee mug", "cup"]
+
+Beyond it: a network may be a table ``{name = "...", runtime = "torch", weights = "w.pt"}``; a
+top-level ``runtime`` sets the default runtime; ``[render]`` / ``[[render]]`` tables hold
+:class:`~viewvote.render.RenderSettings` fields as ``[views]`` holds
+:class:`~viewvote.views.ViewSphere` fields; ``combinations = [{network = "...", views = 0,
+render = 0}, ...]`` lists the combinations to run instead of their product (``views`` and
+``render`` index the tables); ``[negatives] other_objects = true`` adds, to each object's
+negatives, the views of the study's objects that share no accepted class with it. A file may
+be given as ``"pkg:<package>/<path>"``: a file inside an installed Python package (the
+benchmark suites' models).
+
+:func:`load_study` collects every problem (unknown network or class, missing file, duplicate name,
+bad setting) and raises one :class:`StudyFileError` that lists them, one per line.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+from ..aggregate import VOTES
+from ..errors import ViewvoteError, closest_names
+from ..negatives import bundled_photo_files, list_negative_files
+from ..networks import get_network_spec, resolve_target
+from ..render import RenderSettings
+from ..settings import DEFAULT_RUNTIME, DEFAULT_UP, RUNTIMES, UP_AXES
+from ..views import ViewSphere
+
+BUNDLED_PHOTOS = "bundled"
+"""The word that stands for the photos bundled with installed packages in ``[negatives] photos``."""
+
+PACKAGE_PREFIX = "pkg:"
+"""Prefix of a file inside an installed Python package: ``pkg:<package>/<relative path>``."""
+
+_TOP_KEYS = (
+    "name",
+    "description",
+    "networks",
+    "runtime",
+    "aggregations",
+    "views",
+    "render",
+    "combinations",
+    "negatives",
+    "objects",
+)
+_OBJECT_KEYS = ("name", "files", "up", "labels", "what", "source", "licence", "attribution")
+_NEGATIVE_KEYS = ("photos", "models", "other_objects")
+
+S = TypeVar("S")
+
+
+class StudyFileError(ViewvoteError):
+    """A study file that cannot be run; ``problems`` lists every reason, each names the file."""
+
+    def __init__(self, path: str | os.PathLike[str], problems: Sequence[str]) -> None:
+        self.path = os.fspath(path)
+        self.problems = list(problems)
+        super().__init__("\n".join(f"{self.path}: {p}" for p in self.problems))
+
+
+@dataclass(frozen=True)
+class StudyModel:
+    """One 3D model of a study (an object or a negative model).
+
+    Attributes
+    ----------
+    name : str
+        Unique among the study's objects (and among its negative models).
+    files : tuple of str
+        Absolute paths of the model's files (parts of one model).
+    up : str
+        The files' up axis.
+    labels : tuple of str
+        The accepted labels as written (class names, WNIDs or WordNet words); empty for negatives.
+    info : dict
+        Free-text fields kept from the file (``what``, ``source``, ``licence``, ``attribution``).
+    """
+
+    name: str
+    files: tuple[str, ...]
+    up: str = DEFAULT_UP
+    labels: tuple[str, ...] = ()
+    info: Mapping[str, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "files": list(self.files), "up": self.up, "labels": list(self.labels), **self.info}
+
+
+@dataclass(frozen=True)
+class StudyNetwork:
+    """A network of a study with the runtime (and optionally the weights file) it runs with."""
+
+    name: str
+    runtime: str = DEFAULT_RUNTIME
+    weights: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "runtime": self.runtime, "weights": self.weights}
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One (network, view sphere, render settings) combination, as indices into the study's lists."""
+
+    network: int
+    views: int
+    render: int
+
+
+@dataclass(frozen=True)
+class StudyNegatives:
+    """The negatives of a study: photo files, other models, and whether other objects count."""
+
+    photos: tuple[str, ...] = ()
+    models: tuple[StudyModel, ...] = ()
+    other_objects: bool = False
+    photo_sources: tuple[str, ...] = ()
+    """The ``photos`` entries as written (folders, files or ``'bundled'``)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "photos": list(self.photo_sources),
+            "n_photos": len(self.photos),
+            "models": [m.to_dict() for m in self.models],
+            "other_objects": self.other_objects,
+        }
+
+
+@dataclass(frozen=True)
+class Study:
+    """A checked study: every name resolved, every file found (see :func:`load_study`)."""
+
+    name: str
+    path: str
+    objects: tuple[StudyModel, ...]
+    networks: tuple[StudyNetwork, ...]
+    views: tuple[ViewSphere, ...]
+    renders: tuple[RenderSettings, ...]
+    combinations: tuple[Combination, ...]
+    aggregations: tuple[str, ...]
+    negatives: StudyNegatives | None = None
+    description: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The study's settings as plain JSON types (``study.json``'s ``study``)."""
+        return {
+            "name": self.name,
+            "file": self.path,
+            "description": self.description,
+            "networks": [n.to_dict() for n in self.networks],
+            "aggregations": list(self.aggregations),
+            "views": [v.to_dict() for v in self.views],
+            "renders": [r.to_dict() for r in self.renders],
+            "combinations": [{"network": c.network, "views": c.views, "render": c.render} for c in self.combinations],
+            "objects": [o.to_dict() for o in self.objects],
+            "negatives": None if self.negatives is None else self.negatives.to_dict(),
+        }
+
+
+def package_path(spec: str) -> Path | None:
+    """The file of ``'pkg:<package>/<relative path>'`` in an installed package, or None when it is missing."""
+    package, _, relative = spec.removeprefix(PACKAGE_PREFIX).partition("/")
+    try:
+        found = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        return None
+    if found is None or not found.submodule_search_locations or not relative:
+        return None
+    path = Path(next(iter(found.submodule_search_locations))) / relative
+    return path if path.is_file() else None
+
+
+def suite_path(name: str) -> Path:
+    """The study file of the benchmark suite ``name`` shipped with viewvote (``data/suites/<name>/suite.toml``)."""
+    suites = Path(__file__).resolve().parent.parent / "data" / "suites"
+    path = suites / name / "suite.toml"
+    if not path.is_file():
+        known = sorted(p.parent.name for p in suites.glob("*/suite.toml"))
+        hint = f"; known suites: {', '.join(known)}" if known else ""
+        raise ViewvoteError(f"unknown benchmark suite {name!r}{hint}")
+    return path
+
+
+class _Checker:
+    """Collects the problems of one study file while its parts are read."""
+
+    def __init__(self, path: Path) -> None:
+        self.base = path.parent
+        self.problems: list[str] = []
+
+    def problem(self, text: str) -> None:
+        self.problems.append(text)
+
+    def file(self, entry: object, where: str) -> str | None:
+        """The absolute path of a file entry (relative to the study file, or ``pkg:``), None when missing."""
+        if not isinstance(entry, str) or not entry:
+            self.problem(f"{where}: a file must be a non-empty string, got {entry!r}")
+            return None
+        if entry.startswith(PACKAGE_PREFIX):
+            found = package_path(entry)
+            if found is None:
+                self.problem(f"{where}: {entry} is not a file of an installed package (is the package installed?)")
+                return None
+            return os.fspath(found)
+        path = (self.base / entry).resolve()
+        if not path.is_file():
+            self.problem(f"{where}: missing file {entry}")
+            return None
+        return os.fspath(path)
+
+    def strings(self, value: object, where: str) -> list[str]:
+        items = [value] if isinstance(value, str) else value
+        if not isinstance(items, list) or not all(isinstance(v, str) for v in items):
+            self.problem(f"{where}: expected a string or a list of strings, got {value!r}")
+            return []
+        return list(items)
+
+    def unknown_keys(self, table: Mapping[str, Any], known: Sequence[str], where: str) -> None:
+        for key in table:
+            if key not in known:
+                hint = closest_names(key, known, 1)
+                self.problem(f"{where}: unknown key {key!r}" + (f"; did you mean {hint[0]!r}?" if hint else ""))
+
+    def settings(self, cls: Callable[..., S], value: object, where: str) -> list[S]:
+        """Instances of settings dataclass ``cls`` from a table or a list of tables (none: the defaults)."""
+        tables = [{}] if value is None else [value] if isinstance(value, dict) else value
+        if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
+            self.problem(f"{where}: expected a table or a list of tables, got {value!r}")
+            return []
+        names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+        made: list[S] = []
+        for i, table in enumerate(tables):
+            label = where if len(tables) == 1 else f"{where}[{i}]"
+            self.unknown_keys(table, names, label)
+            values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items() if k in names}
+            try:
+                made.append(cls(**values))
+            except (ViewvoteError, TypeError, ValueError) as exc:
+                self.problem(f"{label}: {exc}")
+        return made
+
+
+def load_study(path: str | os.PathLike[str]) -> Study:
+    """Read and check a study file.
+
+    Parameters
+    ----------
+    path : path
+        The TOML file (see this module's docstring).
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    StudyFileError
+        Listing every problem found, one per line, each naming the file.
+    """
+    file = Path(path)
+    check = _Checker(file.resolve())
+    try:
+        data = tomllib.loads(file.read_text("utf-8"))
+    except FileNotFoundError:
+        raise StudyFileError(file, ["no such study file"]) from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise StudyFileError(file, [f"not a readable TOML file: {exc}"]) from None
+    check.unknown_keys(data, _TOP_KEYS, "top level")
+    default_runtime = data.get("runtime", DEFAULT_RUNTIME)
+    if default_runtime not in RUNTIMES:
+        check.problem(f"runtime: unknown runtime {default_runtime!r}; expected one of {', '.join(RUNTIMES)}")
+        default_runtime = DEFAULT_RUNTIME
+    networks = _networks(check, data.get("networks"), default_runtime)
+    aggregations = _aggregations(check, data.get("aggregations"))
+    views = check.settings(ViewSphere, data.get("views"), "views")
+    renders = check.settings(RenderSettings, data.get("render"), "render")
+    objects = _models(check, data.get("objects"), "objects", networks, need_labels=True)
+    negatives = _negatives(check, data.get("negatives"), networks, {o.name for o in objects})
+    combinations = _combinations(check, data.get("combinations"), networks, len(views), len(renders))
+    if check.problems:
+        raise StudyFileError(file, check.problems)
+    return Study(
+        name=str(data.get("name") or file.stem),
+        path=os.fspath(file.resolve()),
+        objects=tuple(objects),
+        networks=tuple(networks),
+        views=tuple(views),
+        renders=tuple(renders),
+        combinations=tuple(combinations),
+        aggregations=tuple(aggregations),
+        negatives=negatives,
+        description=str(data.get("description", "")),
+    )
+
+
+def _networks(check: _Checker, value: object, default_runtime: str) -> list[StudyNetwork]:
+    entries = [value] if isinstance(value, (str, dict)) else value
+    if not isinstance(entries, list) or not entries:
+        check.problem("networks: list at least one network")
+        return []
+    networks: list[StudyNetwork] = []
+    for i, entry in enumerate(entries):
+        table = {"name": entry} if isinstance(entry, str) else entry
+        if not isinstance(table, dict) or not isinstance(table.get("name"), str):
+            check.problem(f"networks[{i}]: expected a name or a table with a name, got {entry!r}")
+            continue
+        check.unknown_keys(table, ("name", "runtime", "weights"), f"networks[{i}]")
+        try:
+            name = get_network_spec(table["name"]).name
+        except ViewvoteError as exc:
+            check.problem(f"networks[{i}]: {exc}")
+            continue
+        runtime = table.get("runtime", default_runtime)
+        if runtime not in RUNTIMES:
+            check.problem(f"networks[{i}]: unknown runtime {runtime!r}; expected one of {', '.join(RUNTIMES)}")
+            continue
+        weights = check.file(table["weights"], f"networks[{i}].weights") if "weights" in table else None
+        network = StudyNetwork(name, runtime, weights)
+        if network in networks:
+            check.problem(f"networks[{i}]: {name} ({runtime}) is listed twice")
+            continue
+        networks.append(network)
+    return networks
+
+
+def _aggregations(check: _Checker, value: object) -> list[str]:
+    if value is None:
+        return list(VOTES)
+    names = check.strings(value, "aggregations")
+    for name in names:
+        if name not in VOTES:
+            hint = closest_names(name, VOTES, 1)
+            check.problem(
+                f"aggregations: unknown aggregation {name!r}; expected one of {', '.join(VOTES)}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+            )
+    if not names:
+        check.problem("aggregations: list at least one aggregation")
+    return [n for n in dict.fromkeys(names) if n in VOTES]
+
+
+def _models(
+    check: _Checker, value: object, where: str, networks: Sequence[StudyNetwork], *, need_labels: bool
+) -> list[StudyModel]:
+    if value is None and not need_labels:
+        return []
+    if not isinstance(value, list) or (need_labels and not value):
+        check.problem(f"{where}: list at least one [[{where}]] table" if need_labels else f"{where}: expected a list")
+        return []
+    models: list[StudyModel] = []
+    seen: set[str] = set()
+    for i, entry in enumerate(value):
+        entry = _model_table(entry)
+        label = f"{where}[{i}]"
+        if not isinstance(entry, dict):
+            check.problem(f"{label}: expected a table or 'path[@up]', got {entry!r}")
+            continue
+        check.unknown_keys(entry, _OBJECT_KEYS, label)
+        name = entry.get("name")
+        files = [check.file(f, label) for f in check.strings(entry.get("files", []), f"{label}.files")]
+        if not files:
+            check.problem(f"{label}: no files")
+        if not isinstance(name, str) or not name.strip():
+            name = Path(files[0]).stem if files and files[0] else f"{where}{i}"
+            if need_labels:
+                check.problem(f"{label}: every object needs a name")
+        label = f"{where} {name!r}"
+        if name in seen:
+            check.problem(f"{label}: duplicate name")
+        seen.add(name)
+        up = entry.get("up", DEFAULT_UP)
+        if up not in UP_AXES:
+            check.problem(f"{label}: unknown up axis {up!r}; expected one of {', '.join(UP_AXES)}")
+        labels = check.strings(entry.get("labels", []), f"{label}.labels") if need_labels else []
+        if need_labels and not labels:
+            check.problem(f"{label}: no accepted labels")
+        for network in networks if labels else ():
+            try:
+                resolve_target(labels, get_network_spec(network.name).labels)
+            except ViewvoteError as exc:
+                check.problem(f"{label}: {exc} (in {network.name}'s classes)")
+        info = {k: str(entry[k]) for k in ("what", "source", "licence", "attribution") if k in entry}
+        models.append(StudyModel(name, tuple(f for f in files if f), up, tuple(labels), info))
+    return models
+
+
+def _model_table(entry: object) -> object:
+    """A negative model written as ``'path[@up]'`` as the table it stands for."""
+    if not isinstance(entry, str):
+        return entry
+    path, _, up = entry.rpartition("@")
+    return {"files": [path], "up": up} if path and up in UP_AXES else {"files": [entry]}
+
+
+def _negatives(check: _Checker, value: object, networks: Sequence[StudyNetwork], object_names: set[str]) -> StudyNegatives | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        check.problem(f"negatives: expected a table, got {value!r}")
+        return None
+    check.unknown_keys(value, _NEGATIVE_KEYS, "negatives")
+    sources = check.strings(value.get("photos", []), "negatives.photos")
+    photos: list[str] = []
+    for source in sources:
+        if source == BUNDLED_PHOTOS:
+            bundled = bundled_photo_files()
+            if not bundled:
+                check.problem("negatives.photos: no bundled photos are installed (pip install scikit-image scikit-learn)")
+            photos += map(os.fspath, bundled)
+            continue
+        try:
+            photos += map(os.fspath, list_negative_files(check.base / source))
+        except ViewvoteError as exc:
+            check.problem(f"negatives.photos: {exc}")
+    models = _models(check, value.get("models"), "negatives.models", networks, need_labels=False)
+    for model in models:
+        if model.name in object_names:
+            check.problem(f"negatives.models {model.name!r}: the name of an object too")
+    other = value.get("other_objects", False)
+    if not isinstance(other, bool):
+        check.problem(f"negatives.other_objects: expected true or false, got {other!r}")
+    if not photos and not models and other is not True:
+        check.problem("negatives: no photos, models or other_objects: nothing to evaluate against")
+    return StudyNegatives(tuple(dict.fromkeys(photos)), tuple(models), other is True, tuple(sources))
+
+
+def _combinations(
+    check: _Checker, value: object, networks: Sequence[StudyNetwork], n_views: int, n_renders: int
+) -> list[Combination]:
+    if value is None:
+        return [Combination(n, v, r) for n in range(len(networks)) for v in range(n_views) for r in range(n_renders)]
+    if not isinstance(value, list) or not value:
+        check.problem("combinations: expected a non-empty list of {network, views, render} tables")
+        return []
+    names = [n.name for n in networks]
+    made: list[Combination] = []
+    for i, entry in enumerate(value):
+        if not isinstance(entry, dict):
+            check.problem(f"combinations[{i}]: expected a table, got {entry!r}")
+            continue
+        check.unknown_keys(entry, ("network", "views", "render"), f"combinations[{i}]")
+        network = entry.get("network", 0)
+        index = names.index(network) if isinstance(network, str) and network in names else network
+        views, render = entry.get("views", 0), entry.get("render", 0)
+        if not isinstance(index, int) or not 0 <= index < len(networks):
+            check.problem(f"combinations[{i}]: network {network!r} is not one of the study's networks")
+        elif not isinstance(views, int) or not 0 <= views < n_views:
+            check.problem(f"combinations[{i}]: views {views!r} is not an index of the [[views]] tables (0..{n_views - 1})")
+        elif not isinstance(render, int) or not 0 <= render < n_renders:
+            check.problem(f"combinations[{i}]: render {render!r} is not an index of the [[render]] tables (0..{n_renders - 1})")
+        elif (combination := Combination(index, views, render)) not in made:
+            made.append(combination)
+    return made

@@ -140,6 +140,10 @@ def suite(folder: Path, workers: int) -> dict[str, Any]:
         "tasks": len(result.tasks),
         "failures": result.failures,
         "peak_rss_mb_per_worker": peak,
+        "tasks_run": [
+            {k: t[k] for k in ("object", "network", "worker", "duration_s", "peak_rss_mb", "target_top1_share", "labels")}
+            for t in result.tasks
+        ],
         "summary": result.summary,
         "rings": result.data["rings"],
         "confusions": result.data["confusions"],

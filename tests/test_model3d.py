@@ -146,3 +146,21 @@ def test_closed_surfaces_are_told_from_open_and_inside_out_ones(frypan_path):
     assert not is_closed_surface(box.vertices, box.faces[:, ::-1])  # wound inside out: its front faces point in
     assert not is_closed_surface(box.vertices, box.faces[1:])  # one triangle missing: a hole
     assert not is_closed_surface(part.vertices, part.faces[:-1])
+
+
+def test_a_texture_named_by_another_machines_absolute_path_is_found_beside_its_mtl(mug_path, tmp_path):
+    from viewvote.model.model3d import source_files
+
+    for name in ("red_coffee_mug.obj", "red_coffee_mug_texture.png"):
+        shutil.copy(mug_path.parent / name, tmp_path / name)
+    mtl = (mug_path.parent / "red_coffee_mug.mtl").read_text()
+    (tmp_path / "red_coffee_mug.mtl").write_text(
+        mtl.replace("map_Kd red_coffee_mug", "map_Kd /home/someone/textures/red_coffee_mug")
+    )
+    obj = tmp_path / "red_coffee_mug.obj"
+    assert missing_textures(obj) == []
+    assert [p.name for p in source_files([obj])] == ["red_coffee_mug.obj", "red_coffee_mug.mtl", "red_coffee_mug_texture.png"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MissingTextureWarning)
+        model = load_model(obj)
+    assert model.is_textured  # as trimesh finds it: the files a study sends its workers hold it too

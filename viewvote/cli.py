@@ -182,7 +182,12 @@ def cmd_runs(args: argparse.Namespace) -> int:
         runs = store.list_runs(args.kind)
         print(f"{'id':14s} {'kind':10s} {'created':20s} {'network':20s} {'images':>6s}  model / target")
         for r in runs:
-            what = (r.result or {}).get("target", "") if r.kind == "evaluation" else (r.model_path or "")
+            summary = r.result or {}
+            what = {
+                "evaluation": summary.get("target", ""),
+                "study": f"study {summary.get('name', '')}: {summary.get('report', '')}",
+            }
+            what = what.get(r.kind, r.model_path or "")
             print(f"{r.id:14s} {r.kind:10s} {r.created[:19]:20s} {r.network or '-':20s} {r.n_images or 0:6d}  {what}")
         counters = store.counters()
         print(

@@ -196,9 +196,21 @@ def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
             continue
         for tex in _MAP.findall(mtl.read_text("utf-8", "replace")):
             name = tex.split()[-1]  # options such as "-s 1 1 1" come before the file name
-            if not (mtl.parent / name).is_file():
+            if texture_file(mtl, name) is None:
                 missing.append((mtl, name))
     return missing
+
+
+def texture_file(mtl: Path, name: str) -> Path | None:
+    """The texture file ``name`` of material file ``mtl`` as trimesh finds it, or None.
+
+    The name relative to the MTL's folder, else its file name alone in that folder (exporters
+    write absolute paths of their author's machine, which trimesh falls back from).
+    """
+    for candidate in (mtl.parent / name, mtl.parent / Path(name.replace("\\", "/")).name):
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
@@ -214,11 +226,8 @@ def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
                 mtl = path.parent / match.group(1).decode("utf-8", "replace")
                 if mtl.is_file():
                     files.append(mtl)
-                    files += [
-                        mtl.parent / t.split()[-1]
-                        for t in _MAP.findall(mtl.read_text("utf-8", "replace"))
-                        if (mtl.parent / t.split()[-1]).is_file()
-                    ]
+                    textures = (texture_file(mtl, t.split()[-1]) for t in _MAP.findall(mtl.read_text("utf-8", "replace")))
+                    files += [t for t in textures if t is not None]
     return files
 
 

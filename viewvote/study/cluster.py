@@ -119,7 +119,7 @@ class DaskCluster:
                 self._client = Client(self.address, timeout="20s")
                 self.description = f"scheduler {self.address}"
             else:
-                n = self.workers or os.cpu_count() or 1
+                n = self.workers or len(os.sched_getaffinity(0))  # one per core this process may use
                 threads = max(1, num_threads() // n)
                 env = {
                     "VIEWVOTE_THREADS": str(threads),

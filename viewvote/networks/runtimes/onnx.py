@@ -26,7 +26,7 @@ from ..preprocess import Preprocessing
 from ..runners import softmax
 from ..spec import NetworkSpec
 from .artifacts import BUILD_COUNTS, ArtifactKey, cache_root, example_input, load_or_build, quiet_exporters
-from .machine import chunk_size, num_threads
+from .machine import MAX_CHUNK, chunk_size, num_threads
 from .validate import ensure_validated
 
 logger = logging.getLogger(__name__)
@@ -78,7 +78,10 @@ class OnnxRunner:
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         x = self.preprocessing.normalise(images)
         if self.streams < 2 or len(x) < 2:
-            (logits,) = self.session.run([self._output], {self._input: x})
+            # in chunks: the same logits, a little faster, and the session's memory arena grows to a chunk's
+            # activations, not a batch's (Lite2 at batch 32 kept 600 MB more, in every worker of a study)
+            parts = np.array_split(x, max(1, -(-len(x) // MAX_CHUNK)))
+            logits = np.concatenate([self.session.run([self._output], {self._input: c})[0] for c in parts])
         else:
             session, pool = self._parallel()
             chunks = np.array_split(x, -(-len(x) // chunk_size(len(x), self.streams)))

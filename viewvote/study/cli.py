@@ -37,7 +37,9 @@ class StudyBar:
         rates = " ".join(f"{w.rsplit(':', 1)[-1]}:{r:.1f}" for w, r in sorted(state.views_per_s.items()))
         eta = f"eta {state.eta_s:.0f} s" if state.eta_s is not None else ""
         failed = f"{state.failed} failed" if state.failed else ""
-        self.bar.set_postfix_str("  ".join(p for p in (f"views/s per worker {rates}" if rates else "", eta, failed) if p))
+        self.bar.set_postfix_str(
+            "  ".join(p for p in (f"views/s per worker {rates}" if rates else "", eta, failed) if p), refresh=False
+        )
         self.bar.update(state.done - self.bar.n)
 
     def close(self) -> None:

@@ -161,6 +161,8 @@ def test_failed_tasks_are_recorded_and_the_rest_of_the_study_runs(tmp_path, stud
     assert (lite0["n"], lite0["n_failed"]) == (1, 1)
     assert "densenet121" in capsys.readouterr().err
     assert len(_views_runs(store)) == 1  # only what succeeded is stored
+    with ResultStore(store) as s:
+        assert s.counters()["cache_hits"] == 0  # what the study computed is not counted as served from the store
 
 
 @pytest.mark.slow
@@ -183,11 +185,13 @@ def test_a_study_reuses_what_evaluate_stored_and_reports_its_row(tmp_path, study
         runtime="openvino",
     )
     with ResultStore(store) as s:
-        renders = s.counters()["renders"]
+        before = s.counters()
     path = write_study(tmp_path, [mug], ONE_NETWORK, tail='[negatives]\nphotos = ["photos"]\n')
     result = run_study(path, tmp_path / "out", workers=0, store=store)
     with ResultStore(store) as s:
-        assert s.counters()["renders"] == renders  # the views came from the store
+        after = s.counters()
+        assert after["renders"] == before["renders"]  # the views came from the store
+        assert after["cache_hits"] == before["cache_hits"] + 2  # the views and the photos, each read once
         assert s.list_runs("study")[0].id == result.run_id
     (task,) = result.tasks
     assert task["computed"] is False and task["run"] == evaluation.get("efficientnet_lite0").views.run.id

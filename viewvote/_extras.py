@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+from pathlib import Path
 from types import ModuleType
 
 from .errors import ViewvoteError
@@ -75,3 +76,16 @@ def require(module: str, extra: str, feature: str) -> ModuleType:
         raise MissingExtraError(
             f"{feature} needs {module}, which cannot be imported ({detail}); install it with {hint(extra)}"
         ) from exc
+
+
+def package_file(package: str, *parts: str) -> Path | None:
+    """A file inside an installed ``package``, found without importing it (None when absent)."""
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        return None
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        path = Path(folder).joinpath(*parts)
+        if path.is_file():
+            return path
+    return None

@@ -23,7 +23,6 @@ so that a transparent negative does not differ from the views by its background 
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, ImageOps, UnidentifiedImageError
 
+from ._extras import package_file
 from .errors import ImageDecodeError
 from .render.images import write_png
 
@@ -228,21 +228,9 @@ def list_negative_files(source: str | os.PathLike[str] | Sequence[str | os.PathL
     return paths
 
 
-def _package_file(package: str, relative: str) -> Path | None:
-    """``relative`` inside an installed ``package``'s folder, or None when either is missing."""
-    try:
-        spec = importlib.util.find_spec(package)
-    except ImportError:  # a parent package that is not installed
-        return None
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    path = Path(next(iter(spec.submodule_search_locations))) / relative
-    return path if path.is_file() else None
-
-
 def bundled_photo_files() -> list[Path]:
     """The files of :func:`bundled_photo_negatives` (those of installed packages), sorted by name."""
-    found = [(name, _package_file(package, relative)) for name, package, relative in _BUNDLED_PHOTOS]
+    found = [(name, package_file(package, *relative.split("/"))) for name, package, relative in _BUNDLED_PHOTOS]
     return [path for _, path in sorted(found) if path is not None]
 
 
@@ -261,7 +249,7 @@ def bundled_photo_negatives() -> list[tuple[str, NDArray[np.uint8]]]:
     """
     found = []
     for name, package, relative in _BUNDLED_PHOTOS:
-        path = _package_file(package, relative)
+        path = package_file(package, *relative.split("/"))
         if path is not None:
             found.append((name, read_rgb(path)))
     return sorted(found, key=lambda item: item[0])

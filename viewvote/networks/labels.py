@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import ast
 import contextlib
-import importlib.util
 import re
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
@@ -36,7 +35,7 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .._extras import available
+from .._extras import available, package_file
 from ..errors import SettingsError, UnknownNameError, ViewvoteError, closest_names, unknown_name
 from . import wordnet
 
@@ -62,19 +61,6 @@ def unique_labels(names: Sequence[str]) -> tuple[str, ...]:
     """
     counts = Counter(names)
     return tuple(f"{name} [{i}]" if counts[name] > 1 else name for i, name in enumerate(names))
-
-
-def package_file(package: str, *parts: str) -> Path | None:
-    """A file inside an installed ``package``, found without importing it (None when absent)."""
-    try:
-        spec = importlib.util.find_spec(package)
-    except (ImportError, ValueError):
-        return None
-    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
-        path = Path(folder).joinpath(*parts)
-        if path.is_file():
-            return path
-    return None
 
 
 def literal_assignment(path: Path, name: str) -> object:

@@ -104,11 +104,8 @@ class DaskCluster:
         self._client: Any = None
         self._data: dict[Hashable, Any] = {}
         self._makers: dict[Hashable, Callable[[], FileBundle | bytes]] = {}
-        self._futures: dict[str, Any] = {}
-        self._keys: dict[str, str] = {}
-        """Dask key -> task key."""
-        self._submitted: dict[str, Submitted] = {}
-        self._attempts: dict[str, int] = {}
+        self._pending: dict[str, tuple[Any, Submitted, int]] = {}
+        """Dask key -> (future, what was submitted, attempt)."""
         self.description = ""
 
     def __enter__(self) -> Self:
@@ -144,8 +141,8 @@ class DaskCluster:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._futures and self._client is not None:
-            self._client.cancel(list(self._futures.values()))
+        if self._pending and self._client is not None:
+            self._client.cancel([future for future, _, _ in self._pending.values()])
         for part in (self._client, self._cluster):
             if part is not None:
                 part.close()
@@ -176,18 +173,20 @@ class DaskCluster:
         return self._data[key]
 
     def submit(self, task: Task, bundle: Hashable, weights: Hashable | None = None) -> None:
-        self._submitted[task.key] = (task, bundle, weights)
-        self._attempts[task.key] = self._attempts.get(task.key, 0) + 1
+        self._submit((task, bundle, weights), attempt=1)
+
+    def _submit(self, submitted: Submitted, attempt: int) -> Any:
+        task, bundle, weights = submitted
         future = self._client.submit(
             _runner(task),
             task,
             self._scattered(bundle),
             self._scattered(weights) if weights is not None else None,
-            key=f"{type(task).__name__}-{task.key}-{self._attempts[task.key]}",
+            key=f"{type(task).__name__}-{task.key}-{attempt}",
             pure=False,
         )
-        self._futures[future.key] = future
-        self._keys[future.key] = task.key
+        self._pending[future.key] = (future, submitted, attempt)
+        return future
 
     def completed(self) -> Iterator[TaskOutput]:
         """Each output as it arrives (``distributed.as_completed``).
@@ -198,19 +197,17 @@ class DaskCluster:
         """
         from distributed import as_completed
 
-        pending = as_completed(list(self._futures.values()))
+        pending = as_completed([future for future, _, _ in self._pending.values()])
         for future in pending:
-            key = self._keys.pop(future.key)
-            del self._futures[future.key]
+            _, submitted, attempt = self._pending.pop(future.key)
             if future.status == "finished":
                 yield future.result()
-            elif future.status == "cancelled" and self._attempts[key] < MAX_ATTEMPTS:
-                self.submit(*self._submitted[key])  # its scattered input was lost with a worker
-                pending.add(next(reversed(self._futures.values())))
+            elif future.status == "cancelled" and attempt < MAX_ATTEMPTS:  # its scattered input was lost with a worker
+                pending.add(self._submit(submitted, attempt + 1))
             else:
                 exc = future.exception() if future.status == "error" else None
                 reason = f"{type(exc).__name__}: {exc}" if exc is not None else f"the task was {future.status}"
-                yield TaskOutput(key, error=reason)
+                yield TaskOutput(submitted[0].key, error=reason)
             future.release()
 
 

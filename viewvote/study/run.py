@@ -32,7 +32,7 @@ from ..networks.registry import weights_id_for
 from ..pipeline.classifier import ModelSource, photos_key, views_key, views_record
 from ..report.study import write_study_report
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_STORE
-from ..store import ResultStore
+from ..store import ResultStore, RunRecord
 from .cluster import DaskCluster, InProcess, executor
 from .spec import Combination, Study, StudyModel, StudyNetwork, load_study
 from .tasks import FileBundle, PhotosTask, TaskOutput, ViewsTask, photo_bundle, weights_bytes, weights_digest
@@ -210,6 +210,8 @@ def run_study(
     plan = plan_study(study, batch_size)
     errors: dict[str, TaskOutput] = {}
     outputs: dict[str, TaskOutput] = {}
+    fresh: dict[str, RunRecord] = {}
+    """The runs stored by this study (key -> run)."""
     with ResultStore(store) as results:
         tasks = plan.all_tasks()
         missing = [t for t in tasks.values() if not results.has_key(t.key)]
@@ -231,7 +233,7 @@ def run_study(
                         errors[output.key] = output
                         state.failed += 1
                     else:
-                        _store_output(results, plan, tasks[output.key], output)
+                        fresh[output.key] = _store_output(results, plan, tasks[output.key], output)
                     outputs[output.key] = output
                     state.done += 1
                     state.views_per_s, state.eta_s = meter.per_worker(), meter.eta_s()
@@ -241,7 +243,9 @@ def run_study(
         elif progress:
             progress(state)
         busy = sum(o.duration_s for o in outputs.values())
-        data = _study_data(results, plan, errors, outputs, {**clock, "busy_s": busy, "total_s": time.perf_counter() - start})
+        data = _study_data(
+            results, plan, errors, outputs, fresh, {**clock, "busy_s": busy, "total_s": time.perf_counter() - start}
+        )
         out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(out / "study.json", data)
         files = [out / "study.json", *write_study_report(data, out)]
@@ -280,8 +284,8 @@ def _submit(run: InProcess | DaskCluster, plan: _Plan, missing: Sequence[ViewsTa
         run.submit(task, bundle, weights)
 
 
-def _store_output(results: ResultStore, plan: _Plan, task: ViewsTask | PhotosTask, output: TaskOutput) -> None:
-    """Keep a task's predictions in the store as ``classify --store`` / ``evaluate`` keep theirs."""
+def _store_output(results: ResultStore, plan: _Plan, task: ViewsTask | PhotosTask, output: TaskOutput) -> RunRecord:
+    """Keep a task's predictions in the store as ``classify --store`` / ``evaluate`` keep theirs; returns the run."""
     assert output.probabilities is not None
     network = task.network
     spec = get_network_spec(network.name)
@@ -291,12 +295,11 @@ def _store_output(results: ResultStore, plan: _Plan, task: ViewsTask | PhotosTas
         predictions = Predictions.of_views(output.probabilities, spec.labels, network.name, weights_id, task.views.views())
         source = plan.sources[task.model]
         record = views_record(source, predictions, plan.settings[task.key], weights_id, output.model_summary, output.duration_s)
-        results.put_predictions(task.key, predictions, **record)
-        return
+        return results.put_predictions(task.key, predictions, **record)
     predictions = Predictions.of_images(output.probabilities, spec.labels, network.name, weights_id)
     _key, config, content = photos_key([Path(p) for p in task.paths], network.name, weights_id)
     names = plan.study.negatives.photo_sources if plan.study.negatives else ()
-    results.put_predictions(
+    return results.put_predictions(
         task.key,
         predictions,
         kind="negatives",
@@ -314,10 +317,21 @@ def _accepted(model: StudyModel, labels: tuple[str, ...]) -> list[int]:
 
 
 def _study_data(
-    results: ResultStore, plan: _Plan, errors: dict[str, TaskOutput], outputs: dict[str, TaskOutput], timings: dict[str, float]
+    results: ResultStore,
+    plan: _Plan,
+    errors: dict[str, TaskOutput],
+    outputs: dict[str, TaskOutput],
+    fresh: dict[str, RunRecord],
+    timings: dict[str, float],
 ) -> dict[str, Any]:
     """``study.json``: one entry per (object, combination) from the stored predictions, and the summaries."""
     study = plan.study
+
+    def read(key: str) -> tuple[RunRecord, Predictions] | None:
+        if key in fresh:  # stored by this study: read back, not a cache hit
+            return fresh[key], results.load_predictions(fresh[key])
+        return results.get_predictions(key)
+
     entries: list[dict[str, Any]] = []
     negative_failures: list[dict[str, Any]] = []
     for combination in study.combinations:
@@ -326,11 +340,11 @@ def _study_data(
         stored: dict[str, tuple[str, Predictions]] = {}
         for (name, c), task in plan.views.items():
             if c == combination and task.key not in errors:
-                hit = results.get_predictions(task.key)
+                hit = read(task.key)
                 if hit is not None:
                     stored[name] = (hit[0].id, hit[1])
         photos_task = plan.photos.get(combination.network)
-        photos = results.get_predictions(photos_task.key) if photos_task is not None and photos_task.key not in errors else None
+        photos = read(photos_task.key) if photos_task is not None and photos_task.key not in errors else None
         negatives = [p for n, (_, p) in stored.items() if study.negatives and n in {m.name for m in study.negatives.models}]
         if photos is not None:
             negatives.append(photos[1])

@@ -33,7 +33,6 @@ bad setting) and raises one :class:`StudyFileError` that lists them, one per lin
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -41,6 +40,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
+from .._extras import package_file
 from ..aggregate import VOTES
 from ..errors import ViewvoteError, closest_names
 from ..negatives import bundled_photo_files, list_negative_files
@@ -184,14 +184,7 @@ class Study:
 def package_path(spec: str) -> Path | None:
     """The file of ``'pkg:<package>/<relative path>'`` in an installed package, or None when it is missing."""
     package, _, relative = spec.removeprefix(PACKAGE_PREFIX).partition("/")
-    try:
-        found = importlib.util.find_spec(package)
-    except (ImportError, ValueError):
-        return None
-    if found is None or not found.submodule_search_locations or not relative:
-        return None
-    path = Path(next(iter(found.submodule_search_locations))) / relative
-    return path if path.is_file() else None
+    return package_file(package, *relative.split("/")) if package and relative else None
 
 
 def suite_path(name: str) -> Path:

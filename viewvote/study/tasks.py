@@ -19,6 +19,7 @@ the task again elsewhere.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import resource
 import shutil
@@ -233,8 +234,6 @@ class WorkerState:
             return client
         if self._weights_dir is None:
             self._weights_dir = Path(tempfile.mkdtemp(prefix="viewvote-weights-"))
-        import hashlib
-
         path = self._weights_dir / hashlib.sha256(weights).hexdigest()[:16] / client.name  # the name is part of its weights id
         if not path.is_file():
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -261,27 +260,17 @@ class WorkerState:
                 self._weights_dir = None
 
 
-_LOCAL_STATE: WorkerState | None = None
-
-
-def local_state() -> WorkerState:
-    """This process's :class:`WorkerState` outside a Dask worker (a study run in process)."""
-    global _LOCAL_STATE
-    if _LOCAL_STATE is None:
-        _LOCAL_STATE = WorkerState()
-    return _LOCAL_STATE
-
-
 def current_state() -> WorkerState:
-    """The state of the Dask worker this runs in (its :class:`StudyWorkerPlugin`), else :func:`local_state`."""
+    """The state that this Dask worker's :class:`StudyWorkerPlugin` keeps."""
     from distributed import get_worker  # imported here: distributed takes 0.4 s to import, and only workers need it
 
     try:
-        plugin = get_worker().plugins.get(PLUGIN_NAME)
+        state = getattr(get_worker().plugins.get(PLUGIN_NAME), "state", None)
     except ValueError:  # not inside a worker
-        return local_state()
-    state = getattr(plugin, "state", None)
-    return state if isinstance(state, WorkerState) else local_state()
+        state = None
+    if not isinstance(state, WorkerState):
+        raise ViewvoteError("a study task outside a Dask worker with the study plugin needs the WorkerState to use")
+    return state
 
 
 def _failure(key: str, exc: BaseException, start: float) -> TaskOutput:

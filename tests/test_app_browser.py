@@ -282,10 +282,12 @@ def test_studies_list_opens_the_report(context, server: str, root: Path) -> None
     sync_api.expect(row).to_contain_text("efficientnet_lite0 75.0 %")
     with context.expect_page() as opened:
         row.get_by_role("link", name="Open the report of study pans in a new tab").click()
-    tab = opened.value
-    tab_console = Console(tab)
-    tab.reload()  # with the console watched from the start: the report's own CSP must not block its inline CSS or images
-    assert tab.url == f"{server}/api/studies/{study.id}/report"
+    opened.value.wait_for_load_state("load")
+    assert opened.value.url == f"{server}/api/studies/{study.id}/report"  # the link opened the report in a new tab
+    opened.value.close()
+    tab = context.new_page()  # the same address again, with the console watched from the start:
+    tab_console = Console(tab)  # the report's own CSP must not block its inline CSS or images
+    tab.goto(f"{server}/api/studies/{study.id}/report")
     sync_api.expect(tab.locator("h1")).to_have_text("Pan study")
     assert tab.locator("figure img").evaluate("i => i.complete && i.naturalWidth > 0")
     assert tab.locator("body").evaluate("b => getComputedStyle(b).backgroundColor") == "rgb(246, 247, 249)"  # inline CSS applied

@@ -22,9 +22,11 @@ import pytest
 fastapi = pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
 from fastapi.testclient import TestClient  # noqa: E402
 
+from viewvote.aggregate import AGGREGATIONS  # noqa: E402
 from viewvote.app.jobs import CANCELLED, DONE, FAILED, JobCancelled, JobQueue, QueueFullError  # noqa: E402
 from viewvote.app.schemas import AppLimits  # noqa: E402
 from viewvote.app.server import create_app  # noqa: E402
+from viewvote.settings import DEFAULT_AGGREGATION  # noqa: E402
 
 SMALL = {"azimuth_step": 60}  # 6 azimuths x 7 polar rings = 42 views
 N_VIEWS = 42
@@ -178,7 +180,9 @@ def test_classification_job(client: TestClient, mug_id: str) -> None:
     assert result["kind"] == "classification" and result["table"] is None and result["model"] == "red_coffee_mug"
     block = result["networks"][0]
     assert block["network"] == "efficientnet_lite0" and block["n_views"] == N_VIEWS
-    assert set(block["labels"]) == {"majority", "soft", "log"}
+    assert list(block["labels"]) == list(AGGREGATIONS) and block["aggregation"] == DEFAULT_AGGREGATION
+    assert block["label"] == block["labels"][DEFAULT_AGGREGATION]["label"]
+    assert block["labels"]["hierarchy"]["title"] == AGGREGATIONS["hierarchy"].title
     assert block["labels"]["majority"]["label"] in block["views"]["top1"]
     assert sum(count for _, count in block["votes"]) <= N_VIEWS
     assert block["target"]["classes"] == ["coffee mug", "cup"]

@@ -181,6 +181,10 @@ def test_upload_classify_threshold_and_views(context, server: str, mug_path: Pat
     majority = page.locator(".agg[data-aggregation=majority] .value").inner_text()
     assert majority == block["labels"]["majority"]["label"] == row["labeling"]
     assert page.locator(".agg[data-aggregation=soft] .value").inner_text() == block["labels"]["soft"]["label"]
+    cards = page.locator(".agg").evaluate_all("cards => cards.map(c => c.dataset.aggregation)")
+    assert cards == list(block["labels"]) and "hierarchy" in cards and "area" in cards  # every aggregation, in order
+    assert page.locator(".agg[data-aggregation=hierarchy] .value").inner_text() == block["labels"]["hierarchy"]["label"]
+    assert page.locator(".agg.default").get_attribute("data-aggregation") == block["aggregation"]
     page.locator("#results-section").screenshot(path=str(ARTIFACTS / "02-summary.png"))
 
     # the threshold slider: counts from the per-image scores, consistent everywhere

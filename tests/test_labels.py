@@ -239,3 +239,27 @@ def test_imagenet_names_and_wnids_read_from_the_files_equal_the_libraries_lists(
 
     assert imagenet_1k_labels() == unique_labels(_IMAGENET_CATEGORIES)
     assert list(imagenet_1k_wnids()) == list(ImageNetInfo("imagenet-1k").label_names())
+
+
+def test_the_class_tree_is_built_from_wordnet_once_and_read_back_from_the_cache(tmp_path, monkeypatch):
+    from viewvote.networks.labels import IMAGENET_1K, class_tree
+
+    monkeypatch.setenv("VIEWVOTE_CACHE", str(tmp_path))
+    class_tree.cache_clear()
+    built = class_tree(IMAGENET_1K)
+    (saved,) = (tmp_path / "wordnet").glob("imagenet-1k-*.npz")
+    class_tree.cache_clear()
+    read = class_tree(IMAGENET_1K)
+    assert read.names == built.names and read.wnids == built.wnids and read.classes == built.classes
+    assert (read.membership != built.membership).nnz == 0 and read.membership.shape == (len(built.names), 1000)
+    # every class is a node of its own; the root holds them all; a node's classes are its membership row
+    labels = IMAGENET_1K.labels
+    assert {built.classes[i] for i, n in enumerate(built.names) if len(built.classes[i]) == 1} == {(c,) for c in range(1000)}
+    assert built.classes[-1] == tuple(range(1000)) and built.names[-1] == "entity"
+    dog = built.names.index("dog")
+    assert len(built.classes[dog]) == 118 and labels.index("beagle") in built.classes[dog]
+    assert tuple(built.membership[dog].indices) == built.classes[dog]
+    saved.write_bytes(b"not an npz")  # a broken cache file is rebuilt, not trusted
+    class_tree.cache_clear()
+    assert class_tree(IMAGENET_1K).classes == built.classes
+    class_tree.cache_clear()

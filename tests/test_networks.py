@@ -103,3 +103,44 @@ def test_resolve_target():
     assert resolve_target("crane bird", labels) == [134] and resolve_target("crane", labels) == [517]
     with pytest.raises(UnknownNameError, match="'frying pan'"):
         resolve_target("fryingpan", labels)
+
+
+@pytest.mark.slow
+def test_the_lite_ensemble_is_the_mean_of_its_members_on_real_renders(frypan, renderer):
+    from viewvote import RenderSettings, ViewSphere
+    from viewvote.networks.zoo.ensembles import ENSEMBLES, resize_square
+
+    ensemble = get_network("efficientnet_lite_ensemble")
+    members = [get_network(name) for name in ENSEMBLES["efficientnet_lite_ensemble"]]
+    spec = get_network_spec("efficientnet_lite_ensemble")
+    assert spec.input_size == 260 and spec.num_params == sum(m.spec.num_params for m in members)
+    assert ensemble.labels == members[0].labels and ensemble.weights_id == "+".join(m.weights_id for m in members)
+    views = ViewSphere(azimuth_step=90, polar_step=60).views()
+    images = np.concatenate([b.images for b in renderer.iter_batches(frypan, views, RenderSettings(size=260))])
+    got = ensemble.predict_proba(images)
+    # the reference: each member on the views resized to its input (bicubic, as PIL does it), then the mean
+    expected = np.mean(
+        [
+            m.predict_proba([np.asarray(Image.fromarray(im).resize((m.input_size,) * 2, Image.BICUBIC)) for im in images])
+            for m in members
+        ],
+        axis=0,
+    )
+    np.testing.assert_allclose(got, expected, atol=2e-6)
+    np.testing.assert_allclose(got.sum(axis=1), 1, atol=1e-5)
+    assert resize_square(images, 260) is images
+    assert ensemble.labels[np.bincount(got.argmax(axis=1)).argmax()] == "frying pan"
+    with pytest.raises(Exception, match="cannot be given"):
+        get_network("efficientnet_lite_ensemble", weights="some.pth")
+
+
+def test_the_flip_entry_averages_each_view_and_its_mirror(lite0, photos):
+    flip = get_network("efficientnet_lite0_flip")
+    images = lite0.spec.preprocessing.crop_batch([photos["chelsea"], photos["coffee"]])
+    got = flip.predict_proba(images)
+    mirrored = np.ascontiguousarray(images[:, :, ::-1])
+    np.testing.assert_allclose(got, (lite0.predict_proba(images) + lite0.predict_proba(mirrored)) / 2, atol=2e-6)
+    assert flip.weights_id == lite0.weights_id + ":flip" and flip.input_size == lite0.input_size
+    assert not np.allclose(
+        lite0.predict_proba(images), lite0.predict_proba(mirrored), atol=1e-3
+    )  # a flip changes the answer a little

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from viewvote import ClassificationResult, RenderSettings, UnknownNameError, ViewSphere, classify_model
+from viewvote.aggregate import AGGREGATIONS
 from viewvote.model import model3d
 from viewvote.model.pointcloud import DEFAULT_MAX_POINTS
 from viewvote.networks import get_network_spec
@@ -14,6 +15,7 @@ from viewvote.pipeline import ModelSource, ViewClassifier
 from viewvote.pipeline import classifier as classifier_module
 from viewvote.pipeline.classifier import views_key
 from viewvote.render.images import view_filename
+from viewvote.settings import DEFAULT_AGGREGATION
 from viewvote.store import ResultStore
 
 
@@ -29,6 +31,10 @@ def test_bundled_example_is_labelled_a_frying_pan(frypan_path, lite0, renderer, 
     assert by_polar["90"] < min(by_polar["30"], by_polar["60"])
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["labels"]["majority"] == "frying pan" and saved["n_views"] == 420
+    # the answer is the default aggregation's, every aggregation's label beside it
+    assert saved["aggregation"] == DEFAULT_AGGREGATION and saved["label"] == saved["labels"][DEFAULT_AGGREGATION] == result.label
+    assert list(saved["labels"]) == list(AGGREGATIONS) == list(saved["aggregations"])
+    assert saved["aggregations"]["area"]["classes"] == [saved["aggregations"]["area"]["index"]]
     assert sum(saved["votes"].values()) == 420
     assert not list(tmp_path.glob(".checkpoint-*"))
 

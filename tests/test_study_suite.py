@@ -81,7 +81,7 @@ def signatures(models: list[dict[str, Any]], resolve: Callable[[str], Path]) -> 
 def test_suite_level_fields(suite: dict[str, Any]) -> None:
     assert suite["name"] == "realscan"
     assert suite["networks"] == ["efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
-    assert suite["aggregations"] == ["majority", "soft", "log"]
+    assert "aggregations" not in suite, "the suite reports every aggregation (viewvote.aggregate.AGGREGATIONS)"
     assert "views" not in suite, "the suite uses the default 420-view sphere of the paper"
     negatives = suite["negatives"]
     assert negatives["photos"] == ["bundled"]

@@ -199,6 +199,7 @@ def test_a_network_whose_every_task_failed_has_no_accuracy():
         "correct": 0,
         "accuracy": None,
         "interval": None,
+        "general": 0,
         "n_failed": 2,
     }
     assert summary[1]["accuracy"] == 1.0 and summary[1]["interval"]["high"] == 1.0
@@ -388,3 +389,13 @@ def test_summary_does_not_import_the_report_layer():
     imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     assert not [m for m in imported if "report" in m]
+
+
+def test_correct_but_general_answers_are_counted_apart_not_as_correct():
+    tasks = [make_task(obj, "efficientnet_lite0", {0: 3}, {"hierarchy": False}) for obj in OBJECTS]
+    for task in tasks[:2]:
+        task["general"] = {"hierarchy": True}  # answered 'dog' for a beagle: right, but above the accepted class
+    tasks[2]["correct"] = {"hierarchy": True}
+    (row,) = summarize_tasks(tasks, ["hierarchy"])
+    assert (row["n"], row["correct"], row["general"], row["accuracy"]) == (5, 1, 2, 0.2)
+    assert summary_table([row])[0]["general"] == 2

@@ -45,6 +45,12 @@ def _umask() -> int:
     return mask
 
 
+def cache_dir(*parts: str) -> Path:
+    """A folder of viewvote's cache: ``$VIEWVOTE_CACHE/<parts>``, ``~/.cache/viewvote/<parts>`` when the variable is unset."""
+    base = os.environ.get("VIEWVOTE_CACHE") or os.path.join("~", ".cache", "viewvote")
+    return Path(base, *parts).expanduser()
+
+
 def write_atomic(path: str | os.PathLike[str], write: Callable[[IO[bytes]], Any]) -> None:
     """Call ``write(file)`` on a temporary binary file, fsync it, then rename onto ``path``."""
     with atomic_path(path) as tmp:

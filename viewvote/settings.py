@@ -48,6 +48,10 @@ DEFAULT_RUNTIME = "auto"
 DEFAULT_NETWORK = "efficientnet_lite0"
 """The network used when none is named (real weights that install offline)."""
 
+DEFAULT_AGGREGATION = "area"
+"""The aggregation whose answer is an object's ``label`` (a key of :data:`viewvote.aggregate.AGGREGATIONS`);
+chosen from the realscan suite's measurement (README, "Which answer is the default")."""
+
 DEFAULT_STORE = "viewvote.db"
 """The result store's file name (SQLite), in the current folder unless a path is given."""
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..aggregate import aggregate_all
+from ..aggregate import AGGREGATIONS, aggregate_all
 from ..errors import ViewvoteError
 from ..evaluate.evaluation import Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluation_from_store
 from ..evaluate.table import to_csv
@@ -33,7 +33,7 @@ from ..networks import display_name, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
 from ..render import RenderSettings, encode_png
 from ..report import classification_sections, render_html, report_sections
-from ..settings import ProgressCallback
+from ..settings import DEFAULT_AGGREGATION, ProgressCallback
 from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
 
@@ -155,7 +155,9 @@ def network_block(
         "views_run": image_set.run.id,
         "n_views": len(p),
         "up": (image_set.run.settings or {}).get("up"),
-        "labels": {k: asdict(agg[k]) for k in ("majority", "soft", "log")},
+        "label": agg["aggregations"][DEFAULT_AGGREGATION].label,
+        "aggregation": DEFAULT_AGGREGATION,
+        "labels": {name: {**asdict(vote), "title": AGGREGATIONS[name].title} for name, vote in agg["aggregations"].items()},
         "votes": list(agg["votes"].items())[:15],
         "top_k": agg["top_k"],
         "target": asdict(agg["target"]) if agg["target"] else None,

@@ -195,7 +195,7 @@ class AppState:
             "model": names(record.model_path or ""),
             "target": None,
             "networks": [record.network],
-            "label": result.get("majority"),
+            "label": result.get("label", result.get("majority")),
             "n_views": record.n_images,
         }
 

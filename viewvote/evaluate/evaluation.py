@@ -28,13 +28,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic, write_json_atomic
-from ..aggregate import majority_vote, vote_counts
+from ..aggregate import VOTES, majority_vote, vote_counts
 from ..errors import SettingsError, ViewvoteError
 from ..negatives import list_negative_files, read_rgb
 from ..networks import display_name, get_network_spec, resolve_target
 from ..pipeline import ImageSet, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from ..render import Renderer, RenderSettings
 from ..settings import (
+    DEFAULT_AGGREGATION,
     DEFAULT_BOOTSTRAP,
     DEFAULT_GRID_STEP,
     DEFAULT_NETWORK,
@@ -89,6 +90,12 @@ class NetworkEvaluation:
     interval: BootstrapInterval | None
     labeling: str
     row: Row
+    labels: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        """The answer of the default aggregation (:data:`~viewvote.settings.DEFAULT_AGGREGATION`)."""
+        return self.labels.get(DEFAULT_AGGREGATION, self.labeling)
 
     @property
     def best(self) -> BestThreshold:
@@ -107,6 +114,8 @@ class NetworkEvaluation:
             "target_classes": self.target_classes,
             "row": self.row.to_dict(),
             "most_common_labeling": self.labeling,
+            "label": self.label,
+            "labels": self.labels,
             "votes_top5": dict(list(vote_counts(p.probabilities, p.labels).items())[:5]),
             "n_views": len(self.view_scores),
             "n_negatives": len(self.negative_scores),
@@ -217,6 +226,7 @@ def evaluate_network(
         interval=interval,
         labeling=labeling,
         row=row_from_best(network, summary.best, labeling, interval),
+        labels={name: vote(p).label for name, vote in VOTES.items()},
     )
 
 

@@ -80,6 +80,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "ci_low",
     "ci_high",
     "confidence",
+    "general",
     "n_failed",
 )
 """Columns of :func:`summary_table`, in order."""
@@ -145,7 +146,9 @@ def summarize_tasks(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[
         says: ``network``, ``views``, ``render``, ``aggregation``; ``n`` (successful tasks, i.e.
         objects), ``correct`` (of those, labelled with an accepted label), ``accuracy``
         (``correct / n``, None when ``n == 0``), ``interval`` (``{"low", "high", "confidence":
-        0.95, "method": "wilson"}``, None when ``n == 0``) and ``n_failed`` (failed tasks).
+        0.95, "method": "wilson"}``, None when ``n == 0``), ``general`` (objects answered with a
+        node above an accepted class: correct but general, not counted as correct; only the
+        ``hierarchy`` aggregation answers above the classes) and ``n_failed`` (failed tasks).
 
     Raises
     ------
@@ -159,6 +162,7 @@ def summarize_tasks(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[
         for aggregation in aggregations:
             n = len(ok)
             correct = sum(_correct(t, aggregation) for t in ok)
+            general = sum(bool((t.get("general") or {}).get(aggregation)) for t in ok)
             interval = None
             if n:
                 low, high = wilson_interval(correct, n, CONFIDENCE)
@@ -173,6 +177,7 @@ def summarize_tasks(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[
                     "correct": correct,
                     "accuracy": correct / n if n else None,
                     "interval": interval,
+                    "general": general,
                     "n_failed": n_failed,
                 }
             )

@@ -27,15 +27,22 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import hashlib
+import itertools
+import json
 import re
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from .._extras import available, package_file
+from .._files import cache_dir, write_npz_atomic
 from ..errors import SettingsError, UnknownNameError, ViewvoteError, closest_names, unknown_name
 from . import wordnet
 
@@ -212,6 +219,91 @@ def _hierarchy(label_set: LabelSet) -> _Hierarchy:
             below.setdefault(ancestor, []).append(index)
     words = dict.fromkeys(w for key in below for w in wordnet.lemma_names(seen[key]))
     return _Hierarchy({k: tuple(sorted(v)) for k, v in below.items()}, tuple(words))
+
+
+@dataclass(frozen=True)
+class ClassTree:
+    """A label set's classes as the nodes of WordNet's hypernym graph, for answers at any level.
+
+    One node per distinct set of classes: a class itself, or the most specific synset above
+    exactly those classes (a chain of synsets with one class below collapses into the class).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Each node's name: the class name, or the synset's first lemma (``'dog'``).
+    wnids : tuple of str
+        Each node's WNID.
+    classes : tuple of tuple of int
+        The class indices at or below each node.
+    membership : (M, C) scipy.sparse.csr_matrix of float64
+        ``membership[m, c] = 1`` where class ``c`` is at or below node ``m``.
+    """
+
+    names: tuple[str, ...]
+    wnids: tuple[str, ...]
+    classes: tuple[tuple[int, ...], ...]
+    membership: Any = field(repr=False)
+
+
+@cache
+def class_tree(label_set: LabelSet) -> ClassTree:
+    """The :class:`ClassTree` of a label set with WNIDs.
+
+    Built once from WordNet (whose loading takes seconds) and kept in viewvote's cache
+    (``$VIEWVOTE_CACHE/wordnet/``), keyed by the label set's WNIDs and the WordNet folder.
+
+    Raises
+    ------
+    WordNetUnavailableError
+        WordNet is not installed.
+    """
+    folder = wordnet.wordnet_dir()
+    if folder is None:
+        raise wordnet.WordNetUnavailableError(f"a class hierarchy needs WordNet ({wordnet.missing_reason()})")
+    wnids = tuple(label_set.wnids()) if label_set.wnids is not None else ()
+    key = hashlib.sha256(json.dumps([label_set.name, wnids, str(folder)]).encode()).hexdigest()[:16]
+    path = cache_dir("wordnet") / f"{label_set.name}-{key}.npz"
+    with contextlib.suppress(OSError, ValueError, KeyError):
+        with np.load(path) as saved:
+            return _tree(
+                tuple(saved["names"].tolist()), tuple(saved["wnids"].tolist()), saved["sizes"], saved["members"], len(wnids)
+            )
+    names, node_wnids, sets = _build_tree(label_set, wnids)
+    sizes, members = np.array([len(c) for c in sets], np.int64), np.array([c for s in sets for c in s], np.int64)
+    write_npz_atomic(path, names=np.array(names), wnids=np.array(node_wnids), sizes=sizes, members=members)
+    return _tree(names, node_wnids, sizes, members, len(wnids))
+
+
+def _build_tree(label_set: LabelSet, wnids: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...], list[tuple[int, ...]]]:
+    """(names, WNIDs, class sets) of the nodes, fewest classes first; reads WordNet."""
+    hierarchy, labels = _hierarchy(label_set), label_set.labels
+    best: dict[tuple[int, ...], tuple[int, str, str]] = {}  # classes -> (specificity, wnid, name)
+    for wnid, below in hierarchy.below.items():
+        if len(below) == 1 and wnids[below[0]] == wnid:
+            candidate = (10_000, wnid, labels[below[0]])  # the class itself names its own set
+        else:
+            synset = wordnet.synset_of_wnid(wnid)
+            if synset is None:
+                continue
+            candidate = (synset.max_depth(), wnid, wordnet.lemma_names(synset)[0])
+        if below not in best or candidate[0] > best[below][0]:
+            best[below] = candidate
+    for index, wnid in enumerate(wnids):  # classes that are not WordNet 3.0 synsets
+        best.setdefault((index,), (10_000, wnid, labels[index]))
+    sets = sorted(best, key=lambda classes: (len(classes), classes))
+    return tuple(best[s][2] for s in sets), tuple(best[s][1] for s in sets), sets
+
+
+def _tree(
+    names: tuple[str, ...], wnids: tuple[str, ...], sizes: NDArray[np.int64], members: NDArray[np.int64], n_classes: int
+) -> ClassTree:
+    from scipy.sparse import csr_matrix
+
+    indptr = np.concatenate([[0], np.cumsum(sizes)])
+    membership = csr_matrix((np.ones(len(members)), members, indptr), shape=(len(sizes), n_classes))
+    classes = tuple(tuple(int(c) for c in members[a:b]) for a, b in itertools.pairwise(indptr))
+    return ClassTree(names, wnids, classes, membership)
 
 
 # --------------------------------------------------------------------------------------------

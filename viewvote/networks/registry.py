@@ -80,7 +80,7 @@ def display_name(network: str) -> str:
 
 
 # Modules that register networks on import; a family is one module here.
-ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors", "clip")
+ZOO_MODULES = ("efficientnet_lite", "torchvision", "timm", "keras", "detectors", "clip", "ensembles")
 
 
 def load_zoo(until: str | None = None) -> None:
@@ -308,8 +308,11 @@ def get_network(
         path = None if weights is None else os.fspath(weights)
         return Network(spec, prepared, runtime=chosen, weights_id=weights_id_for(spec, weights, chosen), weights_path=path)
     _configure_threads()
-    if "device" in inspect.signature(spec.build).parameters:  # builders that return a ready runner
+    builder_parameters = inspect.signature(spec.build).parameters
+    if "device" in builder_parameters:  # builders that return a ready runner
         options.setdefault("device", device)
+    if "runtime" in builder_parameters:  # ensembles: their members run on the chosen runtime
+        options.setdefault("runtime", runtime)
     built = spec.build(None if weights is None else os.fspath(weights), **options)
     random_weights = bool(options.get("random_weights"))
     if isinstance(built, Runner):

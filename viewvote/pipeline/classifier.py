@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from .._clock import process_age_s
 from .._files import NpzRowWriter, files_sha256
-from ..aggregate import majority_vote, soft_vote
+from ..aggregate import VOTES, majority_vote, soft_vote
 from ..classify import Predictions, classify_images, iter_scores
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
@@ -37,7 +37,7 @@ from ..networks import Network, get_network, get_network_spec
 from ..networks.registry import weights_id_for
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
+from ..settings import DEFAULT_AGGREGATION, DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
 from ..store import ResultStore, RunRecord, cache_key
 from ..views import View, ViewSphere
 from .checkpoint import Checkpoint
@@ -245,7 +245,12 @@ def views_record(
         "network": predictions.network,
         "weights_id": weights_id,
         "duration_s": duration_s,
-        "result": {"majority": majority_vote(p, labels).label, "soft": soft_vote(p, labels).label, "model": dict(model_summary)},
+        "result": {
+            "label": VOTES[DEFAULT_AGGREGATION](predictions).label,
+            "majority": majority_vote(p, labels).label,
+            "soft": soft_vote(p, labels).label,
+            "model": dict(model_summary),
+        },
     }
 
 

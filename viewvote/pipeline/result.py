@@ -8,8 +8,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .._files import write_json_atomic
-from ..aggregate import TargetSummary, Vote, aggregate_all
+from ..aggregate import AGGREGATIONS, TargetSummary, Vote, aggregate_all
 from ..classify import Predictions
+from ..settings import DEFAULT_AGGREGATION
 from ..store import RunRecord
 
 
@@ -25,8 +26,8 @@ class ClassificationResult:
         The classifier.
     model, views, render : dict
         The model's summary (files, hash, up axis, sizes), the view sphere and the render settings.
-    majority, soft, log : Vote
-        The three aggregations (:mod:`viewvote.aggregate`).
+    aggregations : dict
+        Every aggregation's answer by name (:data:`viewvote.aggregate.AGGREGATIONS`): a :class:`Vote`.
     votes : dict
         Top-1 votes per class, most first.
     top_k : list of dict
@@ -45,9 +46,7 @@ class ClassificationResult:
     model: dict[str, object]
     views: dict[str, object]
     render: dict[str, object]
-    majority: Vote
-    soft: Vote
-    log: Vote
+    aggregations: dict[str, Vote]
     votes: dict[str, int]
     top_k: list[dict[str, object]]
     target: TargetSummary | None = None
@@ -95,15 +94,33 @@ class ClassificationResult:
 
     @property
     def label(self) -> str:
+        """The answer: the label of the default aggregation (:data:`~viewvote.settings.DEFAULT_AGGREGATION`)."""
+        return self.aggregations[DEFAULT_AGGREGATION].label
+
+    @property
+    def majority(self) -> Vote:
         """The paper's answer: the most common per-view label."""
-        return self.majority.label
+        return self.aggregations["majority"]
+
+    @property
+    def soft(self) -> Vote:
+        """The class of highest mean probability."""
+        return self.aggregations["soft"]
+
+    @property
+    def log(self) -> Vote:
+        """The class of highest mean log-probability."""
+        return self.aggregations["log"]
 
     def summary(self) -> str:
         """The few lines ``viewvote classify`` prints: the labels, the vote histogram's top 5, the target."""
         n, votes = self.n_views, self.votes
+        default = AGGREGATIONS[DEFAULT_AGGREGATION]
+        others = "   ".join(f"{name}: {vote.label}" for name, vote in self.aggregations.items() if name != DEFAULT_AGGREGATION)
         lines = [
-            f"label: {self.majority.label}  (most common labeling: {votes.get(self.majority.label, 0)}/{n} views)",
-            f"soft vote: {self.soft.label} (mean p={self.soft.score:.3f})   log vote: {self.log.label}",
+            f"label: {self.label}  ({default.name}: {default.title})",
+            f"most common labeling (the paper): {self.majority.label} ({votes.get(self.majority.label, 0)}/{n} views)",
+            f"other aggregations: {others}",
             "top-5 of the vote histogram:",
         ]
         lines += [f"  {count:5d}  {100 * count / n:5.1f}%  {label}" for label, count in list(votes.items())[:5]]
@@ -118,8 +135,10 @@ class ClassificationResult:
             "network": self.network,
             "weights": self.weights_id,
             "n_views": self.n_views,
-            "labels": {"majority": self.majority.label, "soft": self.soft.label, "log": self.log.label},
-            "aggregations": {"majority": asdict(self.majority), "soft": asdict(self.soft), "log": asdict(self.log)},
+            "label": self.label,
+            "aggregation": DEFAULT_AGGREGATION,
+            "labels": {name: vote.label for name, vote in self.aggregations.items()},
+            "aggregations": {name: asdict(vote) for name, vote in self.aggregations.items()},
             "votes": self.votes,
             "top_k": self.top_k,
             "target": asdict(self.target) if self.target else None,

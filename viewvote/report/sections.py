@@ -179,7 +179,10 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
         sections.append(
             ReportSection(
                 f"{n.display_name} ({n.network})",
-                text=f"{len(n.view_scores)} views, {len(n.negative_scores)} negatives; most common labeling: {n.labeling}",
+                text=(
+                    f"{len(n.view_scores)} views, {len(n.negative_scores)} negatives; most common labeling: {n.labeling}; "
+                    + "; ".join(f"{name}: {label}" for name, label in n.labels.items() if name != "majority")
+                ),
                 rows=rows,
                 images=images,
             )

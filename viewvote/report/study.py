@@ -519,9 +519,21 @@ def _summary_markdown(study: Mapping[str, Any], parts: Mapping[str, list[Row]]) 
         {**r, "accuracy": _pct(r["accuracy"]), "ci_low": _pct(r["ci_low"]), "ci_high": _pct(r["ci_high"])}
         for r in summary_table(parts["summary"])
     ]
-    columns = ("network", "views", "render", "aggregation", "n", "correct", "accuracy", "ci_low", "ci_high", "n_failed")
+    columns = (
+        "network",
+        "views",
+        "render",
+        "aggregation",
+        "n",
+        "correct",
+        "accuracy",
+        "ci_low",
+        "ci_high",
+        "general",
+        "n_failed",
+    )
     headers = ["Network", "Views", "Render", "Aggregation", "Objects", "Correct", "Accuracy (%)"]
-    headers += ["95 % CI low (%)", "95 % CI high (%)", "Failed"]
+    headers += ["95 % CI low (%)", "95 % CI high (%)", "Correct but general", "Failed"]
     if rows:
         lines.append(to_markdown(rows, columns, headers, float_format="{:.1f}"))
     if parts["failures"]:

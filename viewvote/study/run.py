@@ -415,6 +415,7 @@ def _base_entry(
         "n_views": len(task.views),
         "labels": {},
         "correct": {},
+        "general": {},
         "target_top1_share": None,
         "mean_target_score": None,
         "top1_share_by_polar": {},
@@ -457,7 +458,7 @@ def scores_of(
     """
     p, labels = predictions.probabilities, predictions.labels
     accepted = set(classes)
-    chosen = {name: VOTES[name](p, labels) for name in aggregations}
+    chosen = {name: VOTES[name](predictions) for name in aggregations}
     hit = np.isin(predictions.top1, list(accepted))
     rings = np.unique(predictions.polar)
     paper = None
@@ -473,7 +474,8 @@ def scores_of(
             }
     return {
         "labels": {name: vote.label for name, vote in chosen.items()},
-        "correct": {name: vote.index in accepted for name, vote in chosen.items()},
+        "correct": {name: vote.is_within(accepted) for name, vote in chosen.items()},
+        "general": {name: vote.is_above(accepted) for name, vote in chosen.items()},
         "target_top1_share": float(hit.mean()),
         "mean_target_score": float(predictions.target_score(classes).mean()),
         "top1_share_by_polar": {f"{r:g}": float(hit[predictions.polar == r].mean()) for r in rings},

@@ -590,10 +590,11 @@ function renderPaperTable(result) {
     return;
   }
   const rows = result.networks.map((n) => h('tr', {},
-    h('td', { text: n.network }), h('td', { text: n.labels.majority.label }), h('td', { text: n.labels.soft.label }),
+    h('td', { text: n.network }), h('td', { text: n.label }), h('td', { text: n.labels.majority.label }), h('td', { text: n.labels.soft.label }),
     h('td', { text: n.labels.log.label }), h('td', { class: 'num', text: n.target ? pct(n.target.top1_share) : '–' })));
+  const labelHeader = `Label (${result.networks[0]?.aggregation ?? 'default'})`;
   box.replaceChildren(h('div', { class: 'table-wrap' }, h('table', { id: 'result-table' },
-    h('thead', {}, h('tr', {}, ['Network', 'Most common labeling', 'Soft vote', 'Log vote', 'Target top-1 share'].map((t, i) => h('th', { scope: 'col', class: i === 4 ? 'num' : '', text: t })))),
+    h('thead', {}, h('tr', {}, ['Network', labelHeader, 'Most common labeling', 'Soft vote', 'Log vote', 'Target top-1 share'].map((t, i) => h('th', { scope: 'col', class: i === 5 ? 'num' : '', text: t })))),
     h('tbody', {}, rows))),
   h('p', { class: 'hint', text: 'A classification without negatives: labels only. Add negatives for the paper\'s table and the threshold curves.' }));
 }
@@ -602,13 +603,13 @@ function renderAggregations() {
   const b = state.block;
   const targets = targetClasses();
   const majorityVotes = b.votes.find(([label]) => label === b.labels.majority.label)?.[1] ?? 0;
-  const cards = [
-    ['Majority (most common labeling)', b.labels.majority, `${majorityVotes}/${b.n_views} views (${pct(b.labels.majority.score)})`],
-    ['Soft vote (mean probability)', b.labels.soft, `mean p = ${num(b.labels.soft.score)}`],
-    ['Log vote (geometric mean)', b.labels.log, `margin ${num(b.labels.log.margin)}`],
-  ];
-  $('aggregations').replaceChildren(...cards.map(([name, vote, detail]) => h('div', { class: `agg ${targets.has(vote.label) ? 'match' : ''}`, 'data-aggregation': name.split(' ')[0].toLowerCase() },
-    h('div', { class: 'name', text: name }), h('div', { class: 'value', text: vote.label }), h('div', { class: 'detail', text: detail }))));
+  const detail = (name, vote) => (name === 'majority' ? `${majorityVotes}/${b.n_views} views (${pct(vote.score)})`
+    : `score ${num(vote.score)}, margin ${num(vote.margin)}`);
+  $('aggregations').replaceChildren(...Object.entries(b.labels).map(([name, vote]) => h('div', {
+    class: `agg ${targets.has(vote.label) ? 'match' : ''} ${name === b.aggregation ? 'default' : ''}`, 'data-aggregation': name,
+    title: vote.title },
+  h('div', { class: 'name', text: `${name}${name === b.aggregation ? ' (the label)' : ''}` }),
+  h('div', { class: 'value', text: vote.label }), h('div', { class: 'detail', text: detail(name, vote) }))));
   $('votes').replaceChildren(...b.votes.slice(0, 10).map(([label, count]) => bar(label, count / b.n_views, `${count}`, targets.has(label))));
   const polar = b.target?.top1_share_by_polar;
   $('polar-bars').replaceChildren(...(polar ? Object.entries(polar).map(([p, share]) => bar(`polar ${p}°`, share, pct(share, 0), true))

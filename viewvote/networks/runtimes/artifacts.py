@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from ..._files import atomic_path, file_sha256, write_json_atomic
+from ..._files import atomic_path, cache_dir, file_sha256, write_json_atomic
 from ...settings import ONE_TIME_STAGE, ProgressCallback
 from ..spec import NetworkSpec
 
@@ -64,8 +64,7 @@ def build_notice(stage: str) -> Iterator[None]:
 
 def cache_root() -> Path:
     """``$VIEWVOTE_CACHE/runtimes``; ``~/.cache/viewvote/runtimes`` when the variable is unset."""
-    base = os.environ.get("VIEWVOTE_CACHE") or os.path.join("~", ".cache", "viewvote")
-    return Path(base).expanduser() / "runtimes"
+    return cache_dir("runtimes")
 
 
 def state_dict_sha256(module: Any) -> str:

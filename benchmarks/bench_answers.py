@@ -12,7 +12,7 @@ Studies (``viewvote.run_study`` on 2 local workers, every result kept in the sto
   render setting changed at a time: ``crop``, ``light = "above"``, ``fill = 0.7``, a grey background.
   The default rendering at the same 84 views is the suite study's subset.
 - *flips*: the same 84 views through the test-time-flip entries (``efficientnet_lite0_flip``...).
-- *fibonacci*: the members on Fibonacci spheres of 1 ... 420 views (Lite0), and of 420 views (Lite1, Lite2).
+- *fibonacci*: the members on Fibonacci spheres of 1 ... 420 views (Lite0).
 
 Analyses, from the stored per-view probabilities (nothing is tuned: the labels are the suite's):
 
@@ -47,7 +47,7 @@ from viewvote.anytime import StoppingRule, simulate_stopping, view_order
 from viewvote.classify import Predictions
 from viewvote.evaluate.intervals import wilson_interval
 from viewvote.networks import resolve_target
-from viewvote.settings import use_passive_openmp
+from viewvote.settings import DEFAULT_AGGREGATION, use_passive_openmp
 from viewvote.store import ResultStore
 from viewvote.study import Study, load_study, run_study, suite_path
 from viewvote.study.spec import Combination, StudyNetwork
@@ -93,11 +93,7 @@ def studies(suite: Study) -> dict[str, Study]:
         name="realscan-fibonacci",
         views=fibonacci,
         renders=(RenderSettings(),),
-        combinations=(
-            *(Combination(0, v, 0) for v in range(len(fibonacci))),
-            Combination(1, len(fibonacci) - 1, 0),
-            Combination(2, len(fibonacci) - 1, 0),
-        ),
+        combinations=tuple(Combination(0, v, 0) for v in range(len(fibonacci))),
         **members_only,
     )
     return {
@@ -364,7 +360,7 @@ def analyze(data: Mapping[str, Mapping[str, Any]], store: ResultStore) -> dict[s
         f"<= {limit:g}": table(grid, aggregations, _max_polar(limit)) for limit in (180.0, 150.0, 120.0, 90.0, 60.0)
     }
     out["rings"] = {f"{polar:g}": table(grid, ["majority", "soft"], _ring(polar)) for polar in range(0, 181, 30)}
-    out["budget_grid"] = budget_curve(grid, ["majority", "soft", "area", "entropy", "hierarchy"])
+    out["budget_grid"] = budget_curve(grid, ["majority", "soft", "area", "entropy"])
     out["early_stopping"] = early_stopping(grid)
     out["limits"] = top5_limits([c for c in grid if c.network != ENSEMBLE])
     kinds = object_kinds(suite)
@@ -397,16 +393,17 @@ def analyze(data: Mapping[str, Mapping[str, Any]], store: ResultStore) -> dict[s
         out["budget_fibonacci"] = [
             {"views": n, **row}
             for n, index in sizes.items()
-            for row in table([c for c in fib if c.views == index], ["majority", "soft", "area", "entropy", "hierarchy"])
+            for row in table([c for c in fib if c.views == index], ["majority", "soft", "area", "entropy"])
         ]
     return out
 
 
 def _by_kind(cases: Sequence[Case], kinds: Mapping[str, str]) -> dict[str, Any]:
-    """Soft-vote accuracy per object kind, all networks pooled."""
+    """Accuracy of the default aggregation per object kind, all networks pooled."""
     out = {}
     for kind in sorted(set(kinds.values())):
-        outcomes = [score(AGGREGATIONS["soft"].vote(c.predictions), c.accepted) for c in cases if kinds.get(c.object) == kind]
+        vote = AGGREGATIONS[DEFAULT_AGGREGATION].vote
+        outcomes = [score(vote(c.predictions), c.accepted) for c in cases if kinds.get(c.object) == kind]
         out[kind] = accuracy(outcomes)
     return out
 
@@ -437,16 +434,26 @@ def markdown(results: Mapping[str, Any]) -> str:
         "hierarchy: correct but general (a node above an accepted class): " + ", ".join(f"{k} {v}" for k, v in general.items()),
         "",
     ]
-    lines += ["Polar range (soft vote):", "", "| Views | " + " | ".join(networks) + " |", "|---|" + "---|" * len(networks)]
+    lines += [
+        f"Polar range ({DEFAULT_AGGREGATION} vote):",
+        "",
+        "| Views | " + " | ".join(networks) + " |",
+        "|---|" + "---|" * len(networks),
+    ]
     for limit, rows in results["polar_range"].items():
-        soft = {r["network"]: r for r in rows if r["aggregation"] == "soft"}
+        soft = {r["network"]: r for r in rows if r["aggregation"] == DEFAULT_AGGREGATION}
         lines.append(
             f"| polar {limit} ({soft[networks[0]]['n_views']} views) | " + " | ".join(_cell(soft[n]) for n in networks) + " |"
         )
-    lines += ["", "Render settings and flips (84 views, soft vote):", "", "| Setting | " + " | ".join(networks) + " |"]
+    lines += [
+        "",
+        f"Render settings and flips (84 views, {DEFAULT_AGGREGATION} vote):",
+        "",
+        "| Setting | " + " | ".join(networks) + " |",
+    ]
     lines.append("|---|" + "---|" * len(networks))
     for setting, rows in results["renders"].items():
-        soft = {r["network"]: r for r in rows if r["aggregation"] == "soft"}
+        soft = {r["network"].removesuffix("_flip"): r for r in rows if r["aggregation"] == DEFAULT_AGGREGATION}
         lines.append(f"| {setting} | " + " | ".join(_cell(soft[n]) if n in soft else "-" for n in networks) + " |")
     lines += ["", "Early stopping (10 camera starts per object):", ""]
     lines += [
@@ -459,12 +466,49 @@ def markdown(results: Mapping[str, Any]) -> str:
             f"{_pct(r['accuracy_stopped'])} % | {_pct(r['accuracy_all_views'])} % |"
         )
     if "budget_fibonacci" in results:
-        lines += ["", "Views budget, Fibonacci spheres (soft vote):", ""]
+        lines += ["", f"Views budget, Fibonacci spheres ({DEFAULT_AGGREGATION} vote):", ""]
         for r in results["budget_fibonacci"]:
-            if r["aggregation"] == "soft":
+            if r["aggregation"] == DEFAULT_AGGREGATION:
                 lines.append(f"- {r['network']}, {r['views']} views: {_cell(r)}")
+    lines += ["", f"Views budget, random subsets of the grid ({DEFAULT_AGGREGATION} vote, {DRAWS} draws):", ""]
+    lines += ["| Views | " + " | ".join(networks) + " |", "|---|" + "---|" * len(networks)]
+    for k in BUDGETS:
+        got = {
+            r["network"]: r["accuracy"]
+            for r in results["budget_grid"]
+            if r["views"] == k and r["aggregation"] == DEFAULT_AGGREGATION
+        }
+        lines.append(f"| {k} | " + " | ".join(_pct(got.get(n)) for n in networks) + " |")
     lines += ["", "Never in any view's top 5: " + ", ".join(f"{r['object']} ({r['network']})" for r in results["limits"])]
     return "\n".join(lines) + "\n"
+
+
+def budget_figure(results: Mapping[str, Any], path: Path) -> None:
+    """Accuracy against the number of views, one panel per aggregation, a line per network (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(r["aggregation"] for r in results["budget_grid"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.2), sharey=True)
+    for ax, name in zip(axes, names, strict=True):
+        for network in dict.fromkeys(r["network"] for r in results["budget_grid"]):
+            rows = [r for r in results["budget_grid"] if r["aggregation"] == name and r["network"] == network]
+            ax.plot(
+                [r["views"] for r in rows], [100 * r["accuracy"] for r in rows], marker="o", label=f"{network} (grid subsets)"
+            )
+        fib = [r for r in results.get("budget_fibonacci", []) if r["aggregation"] == name and r["network"] == LITES[0]]
+        if fib:
+            ax.plot(
+                [r["views"] for r in fib], [100 * r["accuracy"] for r in fib], "k--", marker="s", label=f"{LITES[0]} (Fibonacci)"
+            )
+        ax.set(xscale="log", title=name, xlabel="views")
+    axes[0].set_ylabel("objects labelled correctly (%)")
+    axes[-1].legend(fontsize="x-small", loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def contact_sheets(objects: Sequence[str], folder: Path) -> list[str]:
@@ -507,6 +551,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     objects = sorted({r["object"] for r in results["limits"]})
     limited = [o for o in objects if sum(r["object"] == o for r in results["limits"]) == len(LITES)]  # no Lite ranks it
     results["contact_sheets"] = contact_sheets(limited, RESULTS / "limits")
+    budget_figure(results, RESULTS / "answers_budget.png")
     write_json_atomic(RESULTS / "answers.json", results)
     print(markdown(results))
     return 0

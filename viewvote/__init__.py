@@ -8,8 +8,10 @@ The public API follows the data flow::
     net = get_network("efficientnet_lite0")
     preds = classify_images(net, batch.images)             # Predictions, (420, 1000)
     majority_vote(preds.probabilities, preds.labels)       # the paper's label
+    AGGREGATIONS["area"].vote(preds)                       # the default: views weighted by solid angle
 
-or all of it at once: ``classify_model("mug.obj", target="coffee mug")``.
+or all of it at once: ``classify_model("mug.obj", target="coffee mug")``; one view at a time, stopping
+when the answer is clear: :class:`AnytimeClassifier`, ``classify_until_confident``.
 
 Threads: importing viewvote changes nothing in the caller's environment. torch's OpenMP threads
 spin-wait by default, which made inference up to 20x slower on a busy machine; the ``viewvote``
@@ -20,7 +22,20 @@ its environment, or call :func:`viewvote.settings.use_passive_openmp` before tor
 
 from __future__ import annotations
 
-from .aggregate import TargetSummary, Vote, log_vote, majority_vote, soft_vote, top_k, vote_counts
+from .aggregate import (
+    AGGREGATIONS,
+    TargetSummary,
+    Vote,
+    hierarchy_vote,
+    log_vote,
+    majority_vote,
+    soft_vote,
+    solid_angle_weights,
+    top_k,
+    vote_counts,
+    weighted_soft_vote,
+)
+from .anytime import AnytimeClassifier, StoppingRule, simulate_stopping, view_order
 from .classify import Predictions, classify_batches, classify_images
 from .errors import (
     ImageDecodeError,
@@ -34,7 +49,7 @@ from .errors import (
 from .evaluate import Evaluation, evaluate_model
 from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
 from .networks import get_network, list_networks
-from .pipeline import ClassificationResult, classify_model, render_model
+from .pipeline import ClassificationResult, classify_model, classify_until_confident, render_model
 from .render import Renderer, RenderSettings, render_views
 from .study import StudyResult, load_study, run_study
 from .views import View, ViewSphere
@@ -42,6 +57,8 @@ from .views import View, ViewSphere
 __version__ = "0.1.0"
 
 __all__ = [
+    "AGGREGATIONS",
+    "AnytimeClassifier",
     "ClassificationResult",
     "Evaluation",
     "ImageDecodeError",
@@ -54,6 +71,7 @@ __all__ = [
     "RenderSettings",
     "Renderer",
     "SettingsError",
+    "StoppingRule",
     "StudyResult",
     "TargetSummary",
     "UnknownNameError",
@@ -65,8 +83,10 @@ __all__ = [
     "classify_batches",
     "classify_images",
     "classify_model",
+    "classify_until_confident",
     "evaluate_model",
     "get_network",
+    "hierarchy_vote",
     "list_networks",
     "load_model",
     "load_study",
@@ -75,7 +95,11 @@ __all__ = [
     "render_model",
     "render_views",
     "run_study",
+    "simulate_stopping",
     "soft_vote",
+    "solid_angle_weights",
     "top_k",
+    "view_order",
     "vote_counts",
+    "weighted_soft_vote",
 ]

@@ -116,7 +116,8 @@ class ClassificationResult:
         """The few lines ``viewvote classify`` prints: the labels, the vote histogram's top 5, the target."""
         n, votes = self.n_views, self.votes
         default = AGGREGATIONS[DEFAULT_AGGREGATION]
-        others = "   ".join(f"{name}: {vote.label}" for name, vote in self.aggregations.items() if name != DEFAULT_AGGREGATION)
+        shown = (DEFAULT_AGGREGATION, "majority")
+        others = "   ".join(f"{name}: {vote.label}" for name, vote in self.aggregations.items() if name not in shown)
         lines = [
             f"label: {self.label}  ({default.name}: {default.title})",
             f"most common labeling (the paper): {self.majority.label} ({votes.get(self.majority.label, 0)}/{n} views)",

@@ -86,8 +86,8 @@ def mug_set(mug, renderer):
 
 @pytest.fixture(scope="module")
 def mug_known(mug_set):
-    """The known 24 deg steps; the table axis estimated from the scans."""
-    return reconstruct_scans(list(mug_set), ReconstructSettings(turntable_step_deg=24.0))
+    """The known 24 deg steps; the table axis estimated from the scans (the bottom left open: what the scans saw)."""
+    return reconstruct_scans(list(mug_set), ReconstructSettings(turntable_step_deg=24.0, close_bottom=False))
 
 
 @pytest.fixture(scope="module")
@@ -102,14 +102,14 @@ def pan_set(frypan, renderer):
 
 @pytest.fixture(scope="module")
 def mug_unknown(mug_jittered):
-    """Unknown table angles (the true ones jittered by 2 deg): global registration."""
-    return reconstruct_scans(list(mug_jittered))
+    """Unknown table angles (the true ones jittered by 2 deg): global registration (the bottom left open)."""
+    return reconstruct_scans(list(mug_jittered), ReconstructSettings(close_bottom=False))
 
 
 @pytest.fixture(scope="module")
 def pan_unknown(pan_set):
-    """Unknown table angles (jittered by 1 deg)."""
-    return reconstruct_scans(list(pan_set))
+    """Unknown table angles (jittered by 1 deg; the bottom left open)."""
+    return reconstruct_scans(list(pan_set), ReconstructSettings(close_bottom=False))
 
 
 @pytest.fixture(scope="module")
@@ -184,7 +184,9 @@ def test_unknown_angles_register_the_frying_pan(pan_unknown, pan_set):
 
 
 def test_given_calibration_axis_registers_the_frying_pan(pan_set):
-    settings = ReconstructSettings(turntable_step_deg=24.0, table_axis=pan_set.table_axis, table_point=pan_set.table_point)
+    settings = ReconstructSettings(
+        turntable_step_deg=24.0, table_axis=pan_set.table_axis, table_point=pan_set.table_point, close_bottom=False
+    )
     result = reconstruct_scans(list(pan_set), settings)
     assert result.report.mode == "turntable (given axis)"
     _check_poses(result, pan_set, 1.5, 0.003)  # 1 deg jitter that the known steps do not know
@@ -239,7 +241,12 @@ def test_files_in_files_out_and_both_surface_methods(pan_small, frypan_path, tmp
     assert json.loads((tmp_path / "report.json").read_text())["mesh"]["vertices"] == report.mesh["vertices"]
     model = load_model(out)
     assert model.n_faces == report.mesh["faces"] and model.parts[0].vertex_colors is not None
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["pan.ply", "report.json", "scans"]  # no temporary files left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "pan.ply",
+        "pan.seen.json",
+        "report.json",
+        "scans",
+    ]  # no temporary files
     mesh, bp_report = reconstruct(
         list(pan_small), ReconstructSettings(turntable_step_deg=45.0, method="ball-pivoting"), output=tmp_path / "pan_bp.obj"
     )
@@ -249,7 +256,9 @@ def test_files_in_files_out_and_both_surface_methods(pan_small, frypan_path, tmp
 
 
 def test_tangent_plane_normal_orientation_also_closes_the_surface(pan_small):
-    result = reconstruct_scans(list(pan_small), ReconstructSettings(turntable_step_deg=45.0, orient="tangent-plane"))
+    result = reconstruct_scans(
+        list(pan_small), ReconstructSettings(turntable_step_deg=45.0, orient="tangent-plane", close_bottom=False)
+    )
     _check_poses(result, pan_small, 1.5, 0.003)
     _check_surface(result, pan_small, max_chamfer=0.003, min_precision=0.8, min_f=0.6)
     cloud = result.cloud

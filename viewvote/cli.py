@@ -18,6 +18,7 @@ from pathlib import Path
 
 from . import __version__
 from ._files import write_json_atomic
+from .anytime import Stopping, StoppingRule
 from .app import serve
 from .app.uploads import MiB, UploadLimits
 from .cli_options import (
@@ -26,11 +27,13 @@ from .cli_options import (
     add_model_options,
     add_quiet_option,
     add_runtime_option,
+    add_seen_options,
     add_settings_options,
     add_store_option,
     help_text,
     model_from_args,
     render_settings_from_args,
+    seen_views,
     settings_from_args,
     sphere_from_args,
     view_options,
@@ -40,6 +43,7 @@ from .evaluate.evaluation import evaluate_model, evaluation_from_store
 from .model.examples import get_example
 from .networks import describe, fetch
 from .pipeline import classify_model, render_model
+from .pipeline.anytime import STOP_BATCH, classify_until_confident
 from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
 from .reconstruct.settings import ReconstructSettings
 from .reconstruct.simulate import ScanSettings
@@ -60,6 +64,10 @@ from .study.cli import add_study_parser
 
 
 def cmd_classify(args: argparse.Namespace) -> int:
+    options = view_options(args)
+    options["views"] = seen_views(args, options["views"])  # a reconstruction's seen directions, when recorded beside it
+    if args.stop_when_confident:
+        return classify_stopping(args, options)
     progress = Progress(args.quiet)
     try:
         result = classify_model(
@@ -74,10 +82,41 @@ def cmd_classify(args: argparse.Namespace) -> int:
             save_views=args.save_views,
             progress=progress,
             store=args.store,
-            **view_options(args),
+            **options,
         )
     finally:
         progress.close()
+    print(result.summary())
+    if args.out:
+        print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    return 0
+
+
+def classify_stopping(args: argparse.Namespace, options: dict[str, typing.Any]) -> int:
+    """``classify --stop-when-confident``: the views in a moving camera's order until the leading class is clear."""
+    if args.store:
+        print(f"{PROG}: warning: --store is not used with --stop-when-confident: a stopped run is not stored", file=sys.stderr)
+    progress = Progress(args.quiet)
+    try:
+        result = classify_until_confident(
+            args.model,
+            network=args.network,
+            rule=settings_from_args(StoppingRule, args),
+            target=args.target,
+            max_points=args.max_points,
+            weights=args.weights,
+            runtime=args.runtime,
+            batch_size=min(args.batch_size, STOP_BATCH),
+            out_dir=args.out,
+            save_views=args.save_views,
+            progress=progress,
+            **options,
+        )
+    finally:
+        progress.close()
+    print(Stopping.from_dict(typing.cast(dict[str, typing.Any], result.views["stopping"])).text())
     print(result.summary())
     if args.out:
         print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")
@@ -113,8 +152,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     print(result.summary())
-    ok = result.soft.label == example.imagenet_class
-    print(f"demo {'OK' if ok else 'MISMATCH'}: the soft vote {'is' if ok else 'is not'} {example.imagenet_class!r}")
+    ok = result.label == example.imagenet_class
+    print(f"demo {'OK' if ok else 'MISMATCH'}: the label {'is' if ok else 'is not'} {example.imagenet_class!r}")
     if args.out:
         print(f"wrote {Path(args.out) / 'result.json'}")
     return 0 if ok else 1
@@ -268,6 +307,14 @@ def _add_classify(sub: Subparsers) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
     p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")
     p.add_argument("--json", action="store_true", help="print result.json to stdout")
+    p.add_argument(
+        "--stop-when-confident",
+        action="store_true",
+        help="a camera moving view by view: visit the views in --view-order and stop as soon as the leading class is "
+        f"statistically clear (batches of at most {STOP_BATCH} views; never stored)",
+    )
+    add_settings_options(p, StoppingRule, "early stopping (with --stop-when-confident)")
+    add_seen_options(p)
     add_quiet_option(p)
     p.set_defaults(func=cmd_classify)
 

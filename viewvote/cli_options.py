@@ -18,6 +18,7 @@ from typing import Any, TypeVar
 from .errors import SettingsError, ViewvoteError
 from .model.model3d import load_model
 from .model.pointcloud import DEFAULT_MAX_POINTS
+from .reconstruct.seen import DEFAULT_SEEN_MARGIN, find_seen, seen_note, seen_sphere
 from .render import RenderSettings
 from .settings import DEFAULT_RUNTIME, DEFAULT_STORE, DEFAULT_UP, ONE_TIME_STAGE, RUNTIMES, UP_AXES, option_of, settings_fields
 from .views import ViewSphere
@@ -170,6 +171,40 @@ def view_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def render_settings_from_args(args: argparse.Namespace) -> RenderSettings:
     return settings_from_args(RenderSettings, args)
+
+
+def add_seen_options(p: argparse.ArgumentParser) -> None:
+    """``--all-views`` and ``--seen-margin``: how ``classify`` uses a reconstruction's ``<model>.seen.json``."""
+    p.add_argument(
+        "--all-views",
+        action="store_true",
+        help="classify from the whole sphere even when a MODEL.seen.json beside a reconstructed model records that its "
+        "scans saw it from some directions only (default: only the views the scans support)",
+    )
+    p.add_argument(
+        "--seen-margin",
+        type=float,
+        default=DEFAULT_SEEN_MARGIN,
+        metavar="DEG",
+        help=help_text("degrees beyond the polar range that the scans support", DEFAULT_SEEN_MARGIN),
+    )
+
+
+def seen_views(args: argparse.Namespace, sphere: ViewSphere) -> ViewSphere:
+    """``sphere`` restricted to the views a one-file model's ``<stem>.seen.json`` supports, with a note on stderr.
+
+    Without such a record, with ``--all-views``, or with an ``--up`` other than the record's, ``sphere`` itself.
+    """
+    found = None if args.all_views else find_seen(args.model)
+    if found is None:
+        return sphere
+    path, record = found
+    if args.up != record.up:
+        print(f"{PROG}: note: {path} not used: it was recorded for --up {record.up}, not --up {args.up}", file=sys.stderr)
+        return sphere
+    restricted = seen_sphere(record, sphere, args.seen_margin)
+    print(f"{PROG}: note: {seen_note(path, record, sphere, restricted, args.seen_margin)}", file=sys.stderr)
+    return restricted
 
 
 class Progress:

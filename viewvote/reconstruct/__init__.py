@@ -9,7 +9,11 @@ The data flow, one module per stage:
 * :mod:`.filter` -- per-scan and cross-scan outlier filters, voxel fusion (numpy + scipy);
 * :mod:`.turntable` -- table axis and turn geometry; :mod:`.register` -- :func:`register_scans` (Open3D);
 * :mod:`.surface` -- normals, Poisson / ball pivoting, mesh files, Model3D conversion (Open3D);
+* :mod:`.bottom` -- :func:`bottom_cap`: the footprint on the table plane that closes the unseen bottom;
+* :mod:`.seen` -- :class:`SeenDirections`: where the scans saw the object from (``<mesh>.seen.json``),
+  and :func:`seen_sphere`, the view sphere restricted to it (``viewvote classify`` uses it);
 * :mod:`.pipeline` -- :func:`reconstruct_scans`: scans -> :class:`Reconstruction` (mesh, cloud, poses, report);
+  :mod:`.report` -- :class:`ReconstructionReport` (what it did, printable and JSON);
 * :mod:`.files` -- the file-level API of ``viewvote simulate-scans`` and ``viewvote reconstruct``;
 * :mod:`.quality` -- Chamfer distance, F-score and pose errors against the ground truth.
 
@@ -23,6 +27,7 @@ Open3D (``pip install 'viewvote[reconstruct]'``) is imported lazily: without it,
     print(report.text())
 """
 
+from .bottom import BottomCap, bottom_cap, footprint_mask
 from .errors import MissingOpen3DError, ReconstructionError, RegistrationError, ScanError
 from .files import reconstruct_files, simulate_scans_to_dir
 from .filter import consistent_masks, cross_scan_support, radius_inliers, statistical_inliers, voxel_fuse
@@ -30,15 +35,15 @@ from .pipeline import (
     FusedCloud,
     Reconstruction,
     ReconstructionNoteWarning,
-    ReconstructionReport,
-    StageCounts,
     check_scan,
     reconstruct,
     reconstruct_scans,
 )
 from .register import PairResult, Registration, register_scans
+from .report import ReconstructionReport, StageCounts
 from .scan_io import read_calibration, read_scans, write_scans
 from .scans import Intrinsics, Scan, back_project
+from .seen import SeenDirections, find_seen, read_seen, seen_path, seen_polar_range, seen_sphere, write_seen
 from .settings import METHODS, ORIENTATIONS, ReconstructSettings, RegistrationSettings
 from .simulate import ScanSet, ScanSettings, ground_truth_mesh, simulate_scans
 from .surface import ball_pivot_mesh, cloud_to_model, estimate_normals, mesh_to_model, poisson_mesh, transfer_colors, write_mesh
@@ -47,6 +52,7 @@ from .turntable import estimate_table_axis, fit_table_axis, screw_axis, table_fr
 __all__ = [
     "METHODS",
     "ORIENTATIONS",
+    "BottomCap",
     "FusedCloud",
     "Intrinsics",
     "MissingOpen3DError",
@@ -63,27 +69,35 @@ __all__ = [
     "ScanError",
     "ScanSet",
     "ScanSettings",
+    "SeenDirections",
     "StageCounts",
     "back_project",
     "ball_pivot_mesh",
+    "bottom_cap",
     "check_scan",
     "cloud_to_model",
     "consistent_masks",
     "cross_scan_support",
     "estimate_normals",
     "estimate_table_axis",
+    "find_seen",
     "fit_table_axis",
+    "footprint_mask",
     "ground_truth_mesh",
     "mesh_to_model",
     "poisson_mesh",
     "radius_inliers",
     "read_calibration",
     "read_scans",
+    "read_seen",
     "reconstruct",
     "reconstruct_files",
     "reconstruct_scans",
     "register_scans",
     "screw_axis",
+    "seen_path",
+    "seen_polar_range",
+    "seen_sphere",
     "simulate_scans",
     "simulate_scans_to_dir",
     "statistical_inliers",
@@ -93,4 +107,5 @@ __all__ = [
     "voxel_fuse",
     "write_mesh",
     "write_scans",
+    "write_seen",
 ]

@@ -18,7 +18,8 @@ from .._files import write_json_atomic
 from ..errors import SettingsError
 from ..settings import ProgressCallback
 from .errors import ScanError
-from .pipeline import ReconstructionReport, reconstruct_scans
+from .pipeline import reconstruct_scans
+from .report import ReconstructionReport
 from .scan_io import read_calibration, write_scans
 from .settings import ReconstructSettings, as_reconstruct_settings
 from .simulate import ScanSettings, simulate_scans

@@ -16,11 +16,14 @@ function per stage, each taking the previous stage's result:
    ``min_support`` other scans within ``consistency_radius``;
 5. **fuse** (:func:`fuse_scans`) in voxels of ``fuse_voxel`` (points and colours averaged), radius
    outlier removal, normals oriented towards the scans' cameras (:class:`FusedCloud`);
-6. **mesh** (:func:`mesh_surface`): Poisson (density- and distance-trimmed) or ball pivoting;
-   vertex colours from the points;
-7. **frame** (:func:`to_output_frame`): the result is turned upright (+Z = the table axis, origin
-   on the axis at the lowest point, +X towards the first camera) so that ``viewvote classify``
-   sees it the right way up.
+6. **frame** (:func:`output_frame`): the upright frame (+Z = the table axis, origin on the axis at
+   the lowest point, +X towards the first camera) so that ``viewvote classify`` sees the result the
+   right way up; with ``close_bottom`` the object's footprint on the table plane is added to the
+   points (:func:`~viewvote.reconstruct.bottom.bottom_cap`), so that the surface is closed there;
+7. **mesh** (:func:`mesh_surface`): Poisson (density- and distance-trimmed) or ball pivoting;
+   vertex colours from the points; the mesh and the fused cloud are turned into the output frame
+   (:func:`to_output_frame`), and the directions the scans saw the object from are recorded
+   (:class:`~viewvote.reconstruct.seen.SeenDirections`, written beside the mesh as ``<stem>.seen.json``).
 
 The defaults that depend on the scans (voxel sizes, support, radii) are resolved once, in
 :class:`Scales`. The file-level entry points (scan folders in, mesh and report files out) are in
@@ -36,7 +39,7 @@ import os
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,11 +50,14 @@ from ..errors import SettingsError
 from ..model.pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, voxel_downsample
 from ..settings import ProgressCallback
 from ._open3d import open3d
+from .bottom import BottomCap, ScanVisibility, bottom_cap
 from .errors import ReconstructionError, ScanError
 from .filter import consistent_masks, radius_inliers, statistical_inliers, voxel_fuse
 from .register import Registration, auto_voxel, register_scans
+from .report import ReconstructionReport, StageCounts
 from .scan_io import read_scans
 from .scans import Scan, transform_points
+from .seen import SeenDirections, seen_path, write_seen
 from .settings import MESH_FORMATS, MIN_POINTS, ReconstructSettings, as_reconstruct_settings
 from .surface import ball_pivot_mesh, estimate_normals, poisson_mesh, to_trimesh, transfer_colors, write_mesh
 from .turntable import table_frame
@@ -64,110 +70,6 @@ ScanInput = Sequence[Scan | str | os.PathLike[str]] | str | os.PathLike[str]
 
 class ReconstructionNoteWarning(PointCloudNoteWarning):
     """The reconstruction changed its input (downsampled a huge scan, dropped non-finite points)."""
-
-
-@dataclass
-class StageCounts:
-    """Points kept after each stage, all scans together."""
-
-    input: int = 0
-    """In the scans as given."""
-    downsampled: int = 0
-    """After dropping non-finite points and downsampling huge scans."""
-    statistical: int = 0
-    """After each scan's statistical outlier filter."""
-    consistent: int = 0
-    """Confirmed by other scans."""
-    fused: int = 0
-    """Voxels of the fused cloud."""
-    radius: int = 0
-    """After the radius outlier filter (the points that are meshed)."""
-
-
-@dataclass
-class ReconstructionReport:
-    """What :func:`reconstruct` did.
-
-    Attributes
-    ----------
-    scans : list of dict
-        Per scan: ``name``, ``points`` (input), ``used`` (after downsampling), ``statistical``,
-        ``consistent``, ``fitness`` and ``rmse_m`` of its registration onto the previous scan
-        (at the final poses; None for the first scan).
-    pairs : list of dict
-        Every registered pair: ``source``, ``target``, ``kind``, ``method``, ``fitness``, ``rmse_m``, ``accepted``.
-    stages : StageCounts
-    mode : str
-        How the scans were aligned.
-    up : str
-        How the output's up axis was found.
-    settings : dict
-    mesh : dict
-        ``vertices``, ``faces``, ``method``, ``area_m2``, ``extent_m``.
-    frame : (4, 4) list
-        Scan 0's camera frame -> output frame.
-    poses : list of (4, 4) lists
-        Each scan's camera frame -> output frame.
-    timings : dict
-        Seconds per stage and ``total_s``.
-    notes : list of str
-    output : str or None
-        The written mesh file.
-    """
-
-    scans: list[dict[str, Any]] = field(default_factory=list)
-    pairs: list[dict[str, Any]] = field(default_factory=list)
-    stages: StageCounts = field(default_factory=StageCounts)
-    mode: str = ""
-    up: str = ""
-    settings: dict[str, Any] = field(default_factory=dict)
-    mesh: dict[str, Any] = field(default_factory=dict)
-    frame: list[list[float]] = field(default_factory=list)
-    poses: list[list[list[float]]] = field(default_factory=list)
-    timings: dict[str, float] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-    output: str | None = None
-
-    def to_dict(self) -> dict[str, object]:
-        """Plain JSON types."""
-        return asdict(self)
-
-    def text(self) -> str:
-        """A printable summary."""
-        s = self.stages
-        lines = [
-            f"reconstructed {len(self.scans)} scans ({self.mode}); up: {self.up}",
-            (
-                f"points: {s.input} input -> {s.downsampled} used -> {s.statistical} after statistical filter -> "
-                f"{s.consistent} confirmed by other scans -> {s.fused} fused -> {s.radius} after radius filter"
-            ),
-        ]
-        fit = [scan["fitness"] for scan in self.scans if scan["fitness"] is not None]
-        rmse = [scan["rmse_m"] for scan in self.scans if scan["rmse_m"] is not None]
-        if fit:
-            loops = sum(p["kind"] == "loop" and p["accepted"] for p in self.pairs)
-            lines.append(
-                f"registration: fitness min {min(fit):.3f} / mean {np.mean(fit):.3f}, inlier RMSE max "
-                f"{max(rmse) * 1000:.3g} mm; {loops} loop closures"
-            )
-        for scan in self.scans:
-            f = "-" if scan["fitness"] is None else f"{scan['fitness']:.3f}"
-            r = "-" if scan["rmse_m"] is None else f"{scan['rmse_m'] * 1000:.3g} mm"
-            lines.append(
-                f"  {scan['name']}: {scan['points']} points, {scan['used']} used, {scan['consistent']} kept; "
-                f"fitness {f}, RMSE {r}"
-            )
-        m = self.mesh
-        if m:
-            lines.append(
-                f"mesh ({m['method']}): {m['vertices']} vertices, {m['faces']} faces, "
-                f"extent {' x '.join(f'{e * 1000:.0f}' for e in m['extent_m'])} mm"
-            )
-        lines.append("time: " + ", ".join(f"{k[:-2]} {v:.2f} s" for k, v in self.timings.items()))
-        lines += [f"note: {n}" for n in self.notes]
-        if self.output:
-            lines.append(f"wrote {self.output}")
-        return "\n".join(lines)
 
 
 @dataclass
@@ -186,6 +88,8 @@ class Reconstruction:
         Scan 0's camera frame -> output frame.
     registration : Registration
     report : ReconstructionReport
+    seen : SeenDirections or None
+        The directions the scans saw the object from, output frame.
     """
 
     mesh: Any
@@ -194,6 +98,7 @@ class Reconstruction:
     frame: NDArray[np.float64]
     registration: Registration
     report: ReconstructionReport
+    seen: SeenDirections | None = None
 
 
 def check_scan(scan: Scan, min_points: int = MIN_POINTS) -> None:
@@ -276,6 +181,8 @@ class Scales:
         Consistency radius.
     trim : float
         Poisson trim distance.
+    bottom_band : float
+        Height above the table plane of the points that make the footprint.
     """
 
     voxel: float
@@ -283,6 +190,7 @@ class Scales:
     support: int
     radius: float
     trim: float
+    bottom_band: float
 
     @classmethod
     def of(cls, settings: ReconstructSettings, scans: Sequence[Scan]) -> Scales:
@@ -298,7 +206,8 @@ class Scales:
         support = (2 if n >= 4 else min(1, n - 1)) if settings.min_support is None else int(settings.min_support)
         radius = voxel if settings.consistency_radius is None else float(settings.consistency_radius)
         trim = 2.0 * voxel if settings.trim_distance is None else float(settings.trim_distance)
-        return cls(voxel, fuse, support, radius, trim)
+        band = 3.0 * fuse if settings.bottom_band is None else float(settings.bottom_band)
+        return cls(voxel, fuse, support, radius, trim, band)
 
 
 def filter_scans(scans: Sequence[Scan], settings: ReconstructSettings) -> tuple[list[Scan], list[NDArray[np.bool_]]]:
@@ -371,9 +280,9 @@ def fuse_scans(scans: Sequence[Scan], poses: Sequence[NDArray[np.float64]], scal
 
 
 def mesh_surface(
-    cloud: FusedCloud, settings: ReconstructSettings, scales: Scales
+    cloud: FusedCloud, settings: ReconstructSettings, scales: Scales, keep: ScanVisibility | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.uint8]]:
-    """The surface of the fused cloud: vertices (V, 3) metres, faces (F, 3), vertex colours (V, 3) uint8."""
+    """The surface of the fused cloud: vertices (V, 3) metres, faces (F, 3), vertex colours (V, 3) uint8 (``keep``: Poisson's)."""
     if settings.method == "poisson":
         vertices, faces = poisson_mesh(
             cloud.points,
@@ -381,6 +290,7 @@ def mesh_surface(
             depth=settings.poisson_depth,
             density_quantile=settings.density_quantile,
             trim_distance=scales.trim,
+            keep=keep,
         )
     else:
         vertices, faces = ball_pivot_mesh(cloud.points, cloud.normals, point_spacing(cloud.points))
@@ -389,14 +299,38 @@ def mesh_surface(
     return vertices, faces, transfer_colors(vertices, cloud.points, cloud.colors)
 
 
+def output_frame(registration: Registration, cloud: FusedCloud) -> tuple[NDArray[np.float64], str]:
+    """The upright frame (:func:`~viewvote.reconstruct.turntable.table_frame`): scan-0 camera frame -> output frame, and how."""
+    axis = point = None
+    if registration.table_axis is not None:
+        axis, point = registration.table_axis, registration.table_point
+    return table_frame(
+        registration.poses, cloud.points, axis, point, source=f"table axis of the {registration.mode} registration"
+    )
+
+
+def with_bottom(
+    cloud: FusedCloud, frame: NDArray[np.float64], scans: Sequence[Scan], registration: Registration, scales: Scales
+) -> tuple[FusedCloud, BottomCap | None, ScanVisibility]:
+    """The cloud with its footprint on the table plane added, the cap, and what the scans saw (:mod:`.bottom`)."""
+    cap = bottom_cap(cloud.points, cloud.colors, frame, scales.fuse, scales.bottom_band)
+    keep = ScanVisibility([s.points for s in scans], registration.poses, frame, 2.0 * scales.fuse, cap)
+    if cap is None:
+        return cloud, None, keep
+    points, colors = np.vstack([cloud.points, cap.points]), np.vstack([cloud.colors, cap.colors])
+    labels, normals = np.concatenate([cloud.labels, cloud.labels[cap.nearest]]), np.vstack([cloud.normals, cap.normals])
+    return replace(cloud, points=points, colors=colors, labels=labels, normals=normals), cap, keep
+
+
 def to_output_frame(
     registration: Registration,
     cloud: FusedCloud,
     vertices: NDArray[np.float64],
     faces: NDArray[np.int64],
     vertex_colors: NDArray[np.uint8],
+    upright: tuple[NDArray[np.float64], str] | None = None,
 ) -> tuple[NDArray[np.float64], str, Any, PointCloud]:
-    """Turn the result upright (:func:`~viewvote.reconstruct.turntable.table_frame`).
+    """Turn the result upright (:func:`output_frame`, or ``upright`` when it was found already).
 
     Returns
     -------
@@ -409,12 +343,7 @@ def to_output_frame(
     cloud : PointCloud
         The fused cloud in the output frame (float32, RGBA, normals).
     """
-    axis = point = None
-    if registration.table_axis is not None:
-        axis, point = registration.table_axis, registration.table_point
-    frame, up_how = table_frame(
-        registration.poses, cloud.points, axis, point, source=f"table axis of the {registration.mode} registration"
-    )
+    frame, up_how = output_frame(registration, cloud) if upright is None else upright
     mesh = to_trimesh(transform_points(vertices, frame), faces, vertex_colors)
     rgba = np.hstack([cloud.colors, np.full((len(cloud.points), 1), 255, np.uint8)])
     normals = (cloud.normals @ frame[:3, :3].T).astype(np.float32)
@@ -483,6 +412,8 @@ def _settings_record(settings: ReconstructSettings, scales: Scales, angles: list
         "max_points_per_scan": s.max_points_per_scan,
         "loop_closures": s.loop_closures,
         "table_axis_given": s.table_axis is not None,
+        "close_bottom": s.close_bottom,
+        "bottom_band_m": scales.bottom_band,
     }
 
 
@@ -512,6 +443,7 @@ def reconstruct_scans(
     *,
     output: str | os.PathLike[str] | None = None,
     progress: ProgressCallback | None = None,
+    registration: Registration | None = None,
 ) -> Reconstruction:
     """Reconstruct a coloured mesh from turntable scans (see the module docstring for the steps).
 
@@ -525,6 +457,9 @@ def reconstruct_scans(
         Write the mesh there (.ply or .obj), atomically, after everything succeeded.
     progress : callable, optional
         ``progress(stage, done, total)``.
+    registration : Registration, optional
+        The registration of these scans with these settings (an earlier result's): reused instead of
+        registering again, e.g. to compare surface options on the same poses.
 
     Returns
     -------
@@ -552,17 +487,26 @@ def reconstruct_scans(
     filtered, masks = filter_scans(scan_list, settings)
     stages.statistical = sum(len(s) for s in filtered)
     clock.lap("statistical_s")
-    registration = register_scans(filtered, settings.with_changes(voxel_size=scales.voxel), progress=progress)
+    if registration is None:
+        registration = register_scans(filtered, settings.with_changes(voxel_size=scales.voxel), progress=progress)
+    elif len(registration.poses) != len(filtered):
+        raise SettingsError(f"the registration given has {len(registration.poses)} poses for {len(filtered)} scans")
     notes += registration.notes
     clock.lap("register_s")
     cloud = fuse_scans(filtered, registration.poses, scales, settings.orient)
     stages.consistent, stages.fused, stages.radius = cloud.consistent, cloud.fused, len(cloud.points)
     clock.lap("fuse_s")
-    vertices, faces, vertex_colors = mesh_surface(cloud, settings, scales)
+    upright = output_frame(registration, cloud)
+    closed = with_bottom(cloud, upright[0], filtered, registration, scales) if settings.close_bottom else (cloud, None, None)
+    vertices, faces, vertex_colors = mesh_surface(closed[0], settings, scales, closed[2])
     clock.lap("surface_s")
 
-    frame, up_how, mesh, out_cloud = to_output_frame(registration, cloud, vertices, faces, vertex_colors)
+    frame, up_how, mesh, out_cloud = to_output_frame(registration, cloud, vertices, faces, vertex_colors, upright)
+    if settings.close_bottom:  # the object stands on the table: nothing lies below its plane
+        mesh.vertices[:, 2] = np.maximum(mesh.vertices[:, 2], 0.0)
+    cap = closed[1]
     out_poses = [frame @ p for p in registration.poses]
+    seen = SeenDirections.from_cameras(np.array([p[:3, 3] for p in out_poses]), mesh.bounds.mean(axis=0), settings.turntable)
     report = ReconstructionReport(
         scans=_scan_rows(scan_list, input_counts, masks, cloud, registration),
         pairs=_pair_rows(registration, [s.name for s in scan_list]),
@@ -580,13 +524,16 @@ def reconstruct_scans(
         frame=frame.tolist(),
         poses=[p.tolist() for p in out_poses],
         notes=notes,
+        bottom=None if cap is None else cap.summary(),
+        seen=seen.to_dict(),
     )
     if output is not None:
         clock.restart()
         report.output = str(write_mesh(mesh, output))
+        report.seen_output = str(write_seen(seen, seen_path(output)))
         clock.lap("write_s")
     report.timings = {**clock.timings, "total_s": time.perf_counter() - clock.start}
-    return Reconstruction(mesh, out_cloud, out_poses, frame, registration, report)
+    return Reconstruction(mesh, out_cloud, out_poses, frame, registration, report, seen)
 
 
 def reconstruct(

@@ -170,6 +170,12 @@ class ReconstructSettings(RegistrationSettings):
         Poisson vertices below this density quantile are trimmed.
     trim_distance : float or None
         Poisson vertices farther than this from the fused points are trimmed, metres (None: 2 voxels).
+    close_bottom : bool
+        Close the unseen bottom on the table plane: the object's footprint (the lowest fused points
+        projected onto the plane, filled) is added as points with downward normals before meshing
+        (:func:`~viewvote.reconstruct.bottom.bottom_cap`).
+    bottom_band : float or None
+        Fused points up to this height above the table plane make the footprint, metres (None: 3 fused voxels).
     """
 
     max_points_per_scan: int = setting(DEFAULT_MAX_POINTS_PER_SCAN, "larger scans are voxel-downsampled first", ge=MIN_POINTS)
@@ -190,6 +196,12 @@ class ReconstructSettings(RegistrationSettings):
     density_quantile: float = setting(0.02, "Poisson vertices below this density quantile are trimmed", cli=False, ge=0, lt=1)
     trim_distance: float | None = setting(
         None, "Poisson vertices farther than this from the points are trimmed, metres (default: 2 voxels)", cli=False, gt=0
+    )
+    close_bottom: bool = setting(
+        True, "close the unseen bottom on the table plane (fill the footprint before meshing); off: leave it open"
+    )
+    bottom_band: float | None = setting(
+        None, "points this close to the table plane make the footprint, metres (default: 3 fused voxels)", cli=False, gt=0
     )
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +106,7 @@ def poisson_mesh(
     density_quantile: float = 0.02,
     trim_distance: float | None = None,
     min_component: float = 0.02,
+    keep: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Screened Poisson surface of an oriented cloud, trimmed.
 
@@ -120,6 +122,9 @@ def poisson_mesh(
         Vertices farther than this from every point are removed too (metres).
     min_component : float
         Components with fewer triangles than this share of the largest one are removed.
+    keep : callable, optional
+        ``keep(vertices) -> (V,) bool``: vertices to keep although the density or distance would trim
+        them (those no scan could have seen, :class:`~viewvote.reconstruct.bottom.ScanVisibility`).
 
     Returns
     -------
@@ -139,6 +144,8 @@ def poisson_mesh(
 
         d, _ = cKDTree(np.asarray(points, np.float64)).query(np.asarray(mesh.vertices), k=1)
         remove |= d > trim_distance
+    if keep is not None and remove.any():
+        remove[remove] = ~keep(np.asarray(mesh.vertices)[remove])
     mesh.remove_vertices_by_mask(remove)
     clean_mesh(mesh, min_component)
     return np.asarray(mesh.vertices, np.float64).copy(), np.asarray(mesh.triangles, np.int64).copy()

@@ -519,19 +519,7 @@ def _summary_markdown(study: Mapping[str, Any], parts: Mapping[str, list[Row]]) 
         {**r, "accuracy": _pct(r["accuracy"]), "ci_low": _pct(r["ci_low"]), "ci_high": _pct(r["ci_high"])}
         for r in summary_table(parts["summary"])
     ]
-    columns = (
-        "network",
-        "views",
-        "render",
-        "aggregation",
-        "n",
-        "correct",
-        "accuracy",
-        "ci_low",
-        "ci_high",
-        "general",
-        "n_failed",
-    )
+    columns = tuple(c for c in SUMMARY_COLUMNS if c != "confidence")
     headers = ["Network", "Views", "Render", "Aggregation", "Objects", "Correct", "Accuracy (%)"]
     headers += ["95 % CI low (%)", "95 % CI high (%)", "Correct but general", "Failed"]
     if rows:

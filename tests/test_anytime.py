@@ -272,9 +272,9 @@ def test_cli_options_are_the_rule_fields():
     assert args.stop_when_confident and cli.settings_from_args(StoppingRule, args) == rule
 
 
-def test_classify_until_confident_keeps_the_views_used_only(frypan_path, lite0, renderer):
+def test_classify_until_confident_keeps_the_views_used_only(frypan_path, lite0):
     rule = StoppingRule(alpha=1e-6, max_views=11)  # stops inside the second batch of 4 views
-    result = classify_until_confident(frypan_path, lite0, rule=rule, batch_size=4, renderer=renderer, target="frying pan")
+    result = classify_until_confident(frypan_path, lite0, rule=rule, batch_size=4, target="frying pan")
     n = result.views["stopped_after"]
     assert n == result.n_views == len(result.predictions.azimuth) <= 11
     assert result.views["n_views"] == 420 and result.views["stopping"]["rule"] == rule.to_dict()

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from viewvote.aggregate import AGGREGATIONS
 from viewvote.evaluate import evaluate_model
 from viewvote.store import ResultStore
 from viewvote.study import StudyFileError, load_study, run_study, suite_path
@@ -62,7 +63,7 @@ models = ["pkg:pybullet_data/duck.obj@y"]
     assert [n.runtime for n in study.networks] == ["auto", "torch"]
     assert [len(v) for v in study.views] == [42, 4 * 4]
     assert len(study.combinations) == 2 * 2 * 1
-    assert study.aggregations == ("majority", "soft", "log")
+    assert study.aggregations == tuple(AGGREGATIONS)  # none listed: every aggregation, the paper's majority first
     assert study.negatives is not None and study.negatives.models[0].up == "y"
     assert Path(study.negatives.models[0].files[0]).name == "duck.obj"
     assert len(study.negatives.photos) >= 10 and all(Path(p).is_file() for p in study.negatives.photos)

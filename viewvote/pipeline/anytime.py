@@ -124,7 +124,8 @@ def classify_until_confident(
         if progress:
             progress(STAGE, 0, len(path))
         # iter_scores is a generator: closing it stops the inference thread and drops the batches rendered ahead
-        scored = typing.cast(Scored, iter_scores(net, rendered(), batch_size, DEFAULT_PREFETCH))
+        frames = rendered()
+        scored = typing.cast(Scored, iter_scores(net, frames, batch_size, DEFAULT_PREFETCH))
         try:
             for batch, scores in scored:
                 used = anytime.add(scores, batch.views)
@@ -136,6 +137,7 @@ def classify_until_confident(
                     break
         finally:
             scored.close()
+            frames.close()  # the renderer's batch generator ends here, while its GL context is still alive
         timings["render_classify_s"] = time.perf_counter() - clock
     stopping = anytime.stopping()
     predictions = Predictions.from_views(anytime.probabilities.astype(np.float32), net, anytime.views)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import time
 import typing
-from collections.abc import Callable, Generator, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -112,7 +112,7 @@ def classify_until_confident(
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
         gl = classifier.renderer()
 
-        def rendered() -> Iterator[RenderBatch]:
+        def rendered() -> Generator[RenderBatch, None, None]:
             first = min(rule.min_views, len(path))  # no look before min_views: one batch
             for part, size in ((path[:first], first), (path[first:], batch_size)):
                 for batch in gl.iter_batches(mesh, part, settings, batch_size=max(1, size)):

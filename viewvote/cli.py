@@ -64,59 +64,34 @@ from .study.cli import add_study_parser
 
 
 def cmd_classify(args: argparse.Namespace) -> int:
-    options = view_options(args)
+    options: dict[str, typing.Any] = view_options(args)
     options["views"] = seen_views(args, options["views"])  # a reconstruction's seen directions, when recorded beside it
+    classify: typing.Callable[..., typing.Any] = classify_model
+    if args.stop_when_confident:  # the views in a moving camera's order until the leading class is clear
+        if args.store:
+            print(f"{PROG}: warning: --store is not used with --stop-when-confident (nothing is stored)", file=sys.stderr)
+        classify = classify_until_confident
+        options.update(rule=settings_from_args(StoppingRule, args), batch_size=min(args.batch_size, STOP_BATCH))
+    else:
+        options.update(store=args.store, batch_size=args.batch_size)
+    progress = Progress(args.quiet)
+    try:
+        result = classify(
+            args.model,
+            max_points=args.max_points,
+            network=args.network,
+            weights=args.weights,
+            runtime=args.runtime,
+            target=args.target,
+            out_dir=args.out,
+            save_views=args.save_views,
+            progress=progress,
+            **options,
+        )
+    finally:
+        progress.close()
     if args.stop_when_confident:
-        return classify_stopping(args, options)
-    progress = Progress(args.quiet)
-    try:
-        result = classify_model(
-            args.model,
-            max_points=args.max_points,
-            network=args.network,
-            weights=args.weights,
-            runtime=args.runtime,
-            target=args.target,
-            batch_size=args.batch_size,
-            out_dir=args.out,
-            save_views=args.save_views,
-            progress=progress,
-            store=args.store,
-            **options,
-        )
-    finally:
-        progress.close()
-    print(result.summary())
-    if args.out:
-        print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")
-    if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
-    return 0
-
-
-def classify_stopping(args: argparse.Namespace, options: dict[str, typing.Any]) -> int:
-    """``classify --stop-when-confident``: the views in a moving camera's order until the leading class is clear."""
-    if args.store:
-        print(f"{PROG}: warning: --store is not used with --stop-when-confident: a stopped run is not stored", file=sys.stderr)
-    progress = Progress(args.quiet)
-    try:
-        result = classify_until_confident(
-            args.model,
-            network=args.network,
-            rule=settings_from_args(StoppingRule, args),
-            target=args.target,
-            max_points=args.max_points,
-            weights=args.weights,
-            runtime=args.runtime,
-            batch_size=min(args.batch_size, STOP_BATCH),
-            out_dir=args.out,
-            save_views=args.save_views,
-            progress=progress,
-            **options,
-        )
-    finally:
-        progress.close()
-    print(Stopping.from_dict(typing.cast(dict[str, typing.Any], result.views["stopping"])).text())
+        print(Stopping.from_dict(typing.cast(dict[str, typing.Any], result.views["stopping"])).text())
     print(result.summary())
     if args.out:
         print(f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'predictions.npz'}")

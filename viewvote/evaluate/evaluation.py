@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic, write_json_atomic
-from ..aggregate import VOTES, majority_vote, vote_counts
+from ..aggregate import VOTES, vote_counts
 from ..errors import SettingsError, ViewvoteError
 from ..negatives import list_negative_files, read_rgb
 from ..networks import display_name, get_network_spec, resolve_target
@@ -211,7 +211,8 @@ def evaluate_network(
     neg = np.concatenate([s.predictions.target_score(classes) for s in negatives])
     summary = summarize(pos, neg)
     interval = bootstrap_interval(pos, neg, p.azimuth_index, n_boot=n_boot, seed=seed, best=summary.best) if n_boot > 0 else None
-    labeling = majority_vote(p.probabilities, p.labels).label
+    labels = {name: vote(p).label for name, vote in VOTES.items()}
+    labeling = labels["majority"]  # the paper's most common labeling
     return NetworkEvaluation(
         network=network,
         display_name=display_name(network),
@@ -226,7 +227,7 @@ def evaluate_network(
         interval=interval,
         labeling=labeling,
         row=row_from_best(network, summary.best, labeling, interval),
-        labels={name: vote(p).label for name, vote in VOTES.items()},
+        labels=labels,
     )
 
 

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from .._clock import process_age_s
 from .._files import NpzRowWriter, files_sha256
-from ..aggregate import VOTES, majority_vote, soft_vote
+from ..aggregate import VOTES
 from ..classify import Predictions, classify_images, iter_scores
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
@@ -236,7 +236,6 @@ def views_record(
     duration_s : float
         Seconds it took to compute.
     """
-    p, labels = predictions.probabilities, predictions.labels
     return {
         "kind": "views",
         "model_path": source.name,
@@ -247,8 +246,7 @@ def views_record(
         "duration_s": duration_s,
         "result": {
             "label": VOTES[DEFAULT_AGGREGATION](predictions).label,
-            "majority": majority_vote(p, labels).label,
-            "soft": soft_vote(p, labels).label,
+            **{name: VOTES[name](predictions).label for name in ("majority", "soft")},
             "model": dict(model_summary),
         },
     }

@@ -263,3 +263,16 @@ def test_the_class_tree_is_built_from_wordnet_once_and_read_back_from_the_cache(
     class_tree.cache_clear()
     assert class_tree(IMAGENET_1K).classes == built.classes
     class_tree.cache_clear()
+
+
+def test_concurrent_first_lookups_read_wordnet_one_at_a_time(labels):
+    """The app resolves targets in several threads; nltk's reader misread its files when they raced."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    wordnet._reader.cache_clear()
+    label_rules._hierarchy.cache_clear()
+    names = ["pan", "dog", "bottle", "n03063599", "all:cup", "bear", "apple", "vessel"]
+    with ThreadPoolExecutor(len(names)) as pool:
+        found = list(pool.map(lambda name: resolve_target(name, labels, IMAGENET_1K), names))
+    assert found == [resolve_target(name, labels, IMAGENET_1K) for name in names]
+    assert len(found[1]) == 118 and all(found)

@@ -208,6 +208,11 @@ class _Hierarchy:
 @cache
 def _hierarchy(label_set: LabelSet) -> _Hierarchy:
     """Build (once) the inverted hypernym index of a label set; reads WordNet."""
+    with wordnet.READ_LOCK:
+        return _build_hierarchy(label_set)
+
+
+def _build_hierarchy(label_set: LabelSet) -> _Hierarchy:
     memo: dict[str, frozenset[str]] = {}
     seen: dict[str, Synset] = {}
     below: dict[str, list[int]] = {}
@@ -269,7 +274,8 @@ def class_tree(label_set: LabelSet) -> ClassTree:
             return _tree(
                 tuple(saved["names"].tolist()), tuple(saved["wnids"].tolist()), saved["sizes"], saved["members"], len(wnids)
             )
-    names, node_wnids, sets = _build_tree(label_set, wnids)
+    with wordnet.READ_LOCK:
+        names, node_wnids, sets = _build_tree(label_set, wnids)
     sizes, members = np.array([len(c) for c in sets], np.int64), np.array([c for s in sets for c in s], np.int64)
     write_npz_atomic(path, names=np.array(names), wnids=np.array(node_wnids), sizes=sizes, members=members)
     return _tree(names, node_wnids, sizes, members, len(wnids))
@@ -506,9 +512,9 @@ def match_name(name: str, labels: Sequence[str], label_set: LabelSet | None = No
             return exact
         raise unknown_name("class", name, labels)
     exact = [Match(m.name, m.index, m.label, m.how, wnid=wnids[m.index]) for m in exact]
-    return sorted(
-        _dedupe(_wordnet_matches(name, exact, labels, label_set, wnids, everything)), key=lambda m: (m.how != "exact", m.index)
-    )
+    with wordnet.READ_LOCK:
+        found = _wordnet_matches(name, exact, labels, label_set, wnids, everything)
+    return sorted(_dedupe(found), key=lambda m: (m.how != "exact", m.index))
 
 
 def match_target(target: str | Sequence[str], labels: Sequence[str], label_set: LabelSet | None = None) -> list[Match]:

@@ -8,7 +8,8 @@ resolve targets such as ``'dog'`` to the dog breeds of a label set.
 The database is the one Debian's ``wordnet-base`` installs in ``/usr/share/wordnet`` (or the
 folder named by WordNet's own ``WNSEARCHDIR`` variable); nltk's :class:`WordNetCorpusReader` reads
 it directly, no ``nltk.download`` needed. Nothing is read at import time; the reader is built on
-first use (about 2 s) and cached.
+first use (about 2 s) and cached. nltk's reader shares its open files and caches between threads, so
+every read holds :data:`READ_LOCK` (the app resolves targets in several threads at once).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import threading
 import warnings
 from functools import lru_cache
 from pathlib import Path
@@ -28,6 +30,8 @@ if TYPE_CHECKING:
     from nltk.corpus.reader.wordnet import Synset, WordNetCorpusReader
 
 WORDNET_DIRS: tuple[str, ...] = ("/usr/share/wordnet",)
+READ_LOCK = threading.RLock()
+"""Held by every read of WordNet: concurrent reads through nltk's reader misread its files."""
 """Where to look for the database when ``WNSEARCHDIR`` is not set (Debian's ``wordnet-base``)."""
 
 INSTALL_HINT = "apt-get install wordnet-base"
@@ -132,7 +136,8 @@ def get_wordnet() -> WordNetCorpusReader:
     reason = missing_reason()
     if reason is not None:
         raise WordNetUnavailableError(f"{reason}; exact class names work without it")
-    return _reader(str(wordnet_dir()))
+    with READ_LOCK:
+        return _reader(str(wordnet_dir()))
 
 
 @lru_cache(maxsize=4)

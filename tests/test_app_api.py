@@ -409,6 +409,41 @@ def test_queue_limit_and_cancel_exception() -> None:
     assert issubclass(JobCancelled, Exception)
 
 
+def test_jobs_submitted_at_once_run_in_the_order_they_were_created() -> None:
+    order: list[int] = []
+    q = JobQueue(lambda payload, progress: order.append(payload), isolate=False, max_pending=64)
+    threads = [threading.Thread(target=q.submit, args=(f"job {i}", {}, i)) for i in range(32)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    created = [int(j.title.split()[1]) for j in reversed(q.list())]  # list() is newest first
+    q.start()
+    try:
+        deadline = time.monotonic() + 30
+        while len(order) < 32 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert order == created
+    finally:
+        q.stop()
+
+
+def test_concurrent_first_requests_load_a_model_once(tmp_path: Path) -> None:
+    """Previews of one model requested at once share one load (each used to load a 4096 px scan anew)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from viewvote.app.library import Library
+
+    library = Library(tmp_path)
+    sample = library.samples()[0]
+    with ThreadPoolExecutor(4) as pool:
+        models = list(pool.map(lambda _: library.load(sample, "z"), range(4)))
+        glbs = list(pool.map(lambda _: library.preview_glb(sample, "z"), range(4)))
+    assert all(m is models[0] for m in models)
+    assert len(set(glbs)) == 1 and glbs[0].stat().st_size > 0
+    assert sorted(p.name for p in glbs[0].parent.iterdir() if p.name.startswith("preview")) == ["preview-z.glb"]
+
+
 def test_evaluation_of_two_networks_is_ranked(client: TestClient) -> None:
     """Two networks in one job: one ranked table, one block per network, each with its own input size."""
     tiny = {"azimuth_step": 120, "polar_step": 60, "max_polar": 120}  # 3 x 3 = 9 views

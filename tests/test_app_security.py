@@ -7,8 +7,14 @@ from __future__ import annotations
 
 import io
 import json
+import re
+import secrets
+import socket
 import stat
 import struct
+import sys
+import tempfile
+import time
 import zipfile
 from pathlib import Path
 
@@ -19,7 +25,7 @@ pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not i
 from fastapi.testclient import TestClient
 
 from viewvote.app.schemas import AppLimits
-from viewvote.app.server import create_app
+from viewvote.app.server import create_app, serve_in_thread
 from viewvote.app.uploads import MiB, UploadError, UploadLimits, safe_extract, sniff_image, sniff_model
 
 pytestmark = pytest.mark.filterwarnings("ignore::viewvote.MissingTextureWarning")  # bare OBJ uploads: reported in info
@@ -358,3 +364,351 @@ def test_loopback_by_default_and_a_warning_elsewhere(
     serve("0.0.0.0", 0, store=tmp_path / "b.db")
     out = capsys.readouterr()
     assert bound[1][0] == "0.0.0.0" and "warning" in out.err and "not on loopback" in out.err
+
+
+def test_configuring_the_server_leaves_other_log_handlers_open() -> None:
+    """uvicorn's own dictConfig closed every installed handler; absl's (network libraries install it) closes its stream.
+
+    Under pytest that stream was the capture file, and closing it killed the test run.
+    """
+    import logging
+
+    from absl import logging as absl_logging
+
+    from viewvote.app.server import uvicorn_config
+
+    absl_logging.use_absl_handler()
+    handler = absl_logging.get_absl_handler()
+    stream, handler.python_handler.stream = handler.python_handler.stream, io.StringIO()
+    try:
+        uvicorn_config(object(), AppLimits())
+        assert not handler.python_handler.stream.closed
+    finally:
+        handler.python_handler.stream = stream
+        logging.getLogger().removeHandler(handler)
+
+
+# -- limits on a real server: headers, bodies, time, concurrency -------------------------------------
+
+SLOW_LIMITS = AppLimits(
+    upload=UploadLimits(max_upload_bytes=4 * MiB),
+    max_json_bytes=64 * 1024,
+    body_read_timeout_s=1.0,
+    header_timeout_s=1.5,
+    max_concurrent_uploads=2,
+)
+ABSOLUTE_PATH = re.compile(r"(?<![\w:/.])/(?!api/|static/)[\w.~-]+/")
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory):
+    """A real uvicorn (the app's own configuration) on 127.0.0.1, a free port; (host, port, app state)."""
+    root = tmp_path_factory.mktemp("live")
+    app = create_app(root / "viewvote.db", root / "uploads", SLOW_LIMITS, start_worker=False)
+    with serve_in_thread(app, SLOW_LIMITS) as url:
+        host, port = url.removeprefix("http://").rsplit(":", 1)
+        yield host, int(port), app.fastapi.state.viewvote
+
+
+def connect(live: tuple, timeout: float = 10.0) -> socket.socket:
+    sock = socket.create_connection(live[:2], timeout=timeout)
+    sock.settimeout(timeout)
+    return sock
+
+
+def head(method: str, path: str, headers: dict[str, str] | None = None) -> bytes:
+    lines = [f"{method} {path} HTTP/1.1", "Host: 127.0.0.1", *(f"{k}: {v}" for k, v in (headers or {}).items())]
+    return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
+
+
+def read_response(sock: socket.socket) -> tuple[int, dict[str, str], bytes]:
+    """Status, headers and body of one HTTP/1.1 response (the body by its Content-Length, or to the close)."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        chunk = sock.recv(65536)
+        if not chunk:
+            raise ConnectionError(f"closed before a response: {data[:200]!r}")
+        data += chunk
+    top, body = data.split(b"\r\n\r\n", 1)
+    status_line, *header_lines = top.decode("latin-1").split("\r\n")
+    headers = {k.strip().lower(): v.strip() for k, v in (line.split(":", 1) for line in header_lines)}
+    length = int(headers.get("content-length", "-1"))
+    while length < 0 or len(body) < length:
+        chunk = sock.recv(65536)
+        if not chunk:
+            break
+        body += chunk
+    return int(status_line.split()[1]), headers, body
+
+
+def closed_within(sock: socket.socket, seconds: float) -> bool:
+    """Whether the server closes ``sock`` within ``seconds`` (whatever it sends before)."""
+    sock.settimeout(seconds)
+    try:
+        while sock.recv(65536):
+            pass
+    except TimeoutError:
+        return False
+    except ConnectionResetError:
+        pass
+    return True
+
+
+def assert_healthy(live: tuple) -> None:
+    with connect(live) as sock:
+        sock.sendall(head("GET", "/api/health"))
+        status, _, body = read_response(sock)
+    assert status == 200 and json.loads(body)["ok"] is True
+
+
+def test_oversize_and_too_many_headers_get_4xx(live: tuple) -> None:
+    cases = {
+        "one 100 KiB header": {"X-Big": "a" * 100 * 1024},
+        "500 headers of 200 bytes": {f"X-H{i}": "b" * 200 for i in range(500)},
+        "300 small headers": {f"X-S{i}": "c" for i in range(300)},
+    }
+    for what, headers in cases.items():
+        with connect(live) as sock:
+            sock.sendall(head("GET", "/api/health", headers))
+            status, _, _ = read_response(sock)
+        assert status in (400, 431), what
+    assert_healthy(live)
+
+
+@pytest.mark.parametrize(
+    "path", ["/api/jobs", "/api/views", "/api/preview", "/api/models?name=a.obj", "/api/negatives", "/api/negatives/bundled"]
+)
+def test_every_body_over_its_limit_is_refused_before_it_is_read(live: tuple, path: str) -> None:
+    """A declared 50 MiB body gets 413 at once: the server answers after 1 KiB, and keeps no file."""
+    with connect(live, timeout=5) as sock:
+        sock.sendall(head("POST", path, {"Content-Type": "application/json", "Content-Length": str(50 * MiB)}) + b"{" * 1024)
+        start = time.monotonic()
+        status, _, body = read_response(sock)
+    assert status == 413 and time.monotonic() - start < 2, body
+    assert json.loads(body)["status"] == 413 and "too large" in json.loads(body)["error"]
+    assert not list((live[2].library.tmp_dir).iterdir())
+    assert_healthy(live)
+
+
+def test_chunked_json_body_over_the_limit_is_cut_off(live: tuple) -> None:
+    with connect(live) as sock:
+        sock.sendall(head("POST", "/api/jobs", {"Content-Type": "application/json", "Transfer-Encoding": "chunked"}))
+        chunk = b" " * 16384
+        for _ in range(5):  # 80 KiB > the 64 KiB limit, with no length declared
+            sock.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+        status, _, body = read_response(sock)
+    assert status == 413 and "too large" in json.loads(body)["error"]
+
+
+def test_50_mb_json_job_request_is_refused_with_413(client: TestClient) -> None:
+    big = b'{"model": "sample-frying_pan", "target": "' + b"x" * (50 * MiB) + b'"}'
+    assert_json_error(client.post("/api/jobs", content=big, headers={"content-type": "application/json"}), 413, "too large")
+
+
+def test_a_stalled_upload_gets_408_and_leaves_no_file(live: tuple) -> None:
+    tmp_dir = live[2].library.tmp_dir
+    with connect(live) as sock:
+        sock.sendall(head("POST", "/api/models?name=slow.obj", {"Content-Length": "100000"}) + b"v 0 0 0\n" * 100)
+        start = time.monotonic()
+        status, _, body = read_response(sock)
+        waited = time.monotonic() - start
+    assert status == 408 and 0.9 < waited < 5, (status, waited)
+    assert "stalled" in json.loads(body)["error"]
+    assert not list(tmp_dir.iterdir())  # the partial upload is removed
+    with connect(live) as sock:  # a JSON body that stalls too
+        sock.sendall(head("POST", "/api/views", {"Content-Type": "application/json", "Content-Length": "100"}) + b'{"views"')
+        status, _, _ = read_response(sock)
+    assert status == 408
+    assert_healthy(live)
+
+
+def test_a_trickling_upload_is_cut_off_by_the_read_timeout(live: tuple) -> None:
+    """Slow loris: a byte every 0.3 s keeps each read under the timeout, so the limit is per read; stalling ends it."""
+    with connect(live) as sock:
+        sock.sendall(head("POST", "/api/models?name=drip.obj", {"Content-Length": "1000"}))
+        for _ in range(5):
+            sock.sendall(b"v")
+            time.sleep(0.3)
+        status, _, _ = read_response(sock)  # then nothing: 408 after the timeout
+    assert status == 408
+
+
+def test_slow_headers_are_cut_off(live: tuple) -> None:
+    with connect(live) as sock:
+        sock.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # and never the blank line
+        start = time.monotonic()
+        assert closed_within(sock, 5.0)
+        assert 1.0 < time.monotonic() - start < 5.0
+    with connect(live) as sock:  # an idle connection without any request is closed too
+        assert closed_within(sock, 5.0)
+    assert_healthy(live)
+
+
+def test_a_long_response_outlives_the_header_timeout(live: tuple) -> None:
+    """The header timeout ends connections that send no request, not a response in progress (``Connection: close`` too)."""
+    job = live[2].jobs.submit("idle", {}, None)  # no worker: it stays queued, and its event stream stays open
+    try:
+        with connect(live) as sock:
+            sock.sendall(head("GET", f"/api/jobs/{job.id}/events", {"Connection": "close"}))
+            assert not closed_within(sock, SLOW_LIMITS.header_timeout_s + 1.5)
+    finally:
+        live[2].jobs.cancel(job.id)
+
+
+def test_uploads_beyond_the_concurrency_cap_get_503_at_once(live: tuple, obj_text: bytes) -> None:
+    state = live[2]
+    cap = SLOW_LIMITS.max_concurrent_uploads
+    stalled = [connect(live) for _ in range(cap)]
+    try:
+        for sock in stalled:
+            sock.sendall(head("POST", "/api/models?name=hold.obj", {"Content-Length": "100000"}) + b"v 0 0 0\n")
+        deadline = time.monotonic() + 5
+        while state.uploads_active < cap and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert state.uploads_active == cap
+        extra = [connect(live) for _ in range(3)]
+        for sock in extra:
+            sock.sendall(head("POST", "/api/models?name=more.obj", {"Content-Length": str(len(obj_text))}) + obj_text)
+        for sock in extra:
+            start = time.monotonic()
+            status, _, body = read_response(sock)
+            assert status == 503 and time.monotonic() - start < 0.9, body
+            assert "uploads are in progress" in json.loads(body)["error"]
+            sock.close()
+        assert [read_response(sock)[0] for sock in stalled] == [408] * cap
+    finally:
+        for sock in stalled:
+            sock.close()
+    assert state.uploads_active == 0
+    with connect(live) as sock:  # the places are free again
+        sock.sendall(head("POST", "/api/models?name=after.obj", {"Content-Length": str(len(obj_text))}) + obj_text)
+        assert read_response(sock)[0] == 201
+
+
+# -- ids, listings and paths in messages ------------------------------------------------------------
+
+
+JOB_ROUTES = (("GET", ""), ("DELETE", ""), ("GET", "/result"), ("GET", "/events"), ("GET", "/download/result.json"))
+
+
+def test_unknown_sequential_and_near_miss_ids_are_all_the_same_404(client: TestClient) -> None:
+    real = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": {"azimuth_step": 120}}).json()["id"]
+    flip = "A" if real[-1] != "A" else "B"
+    near = [real[:-1] + flip, real[:-1], real + "A", real.upper() if real.upper() != real else real.lower(), real[1:] + real[0]]
+    sequential = ["0", "1", "2", "42", "00000000000000000000001"]
+    unknown = [secrets.token_urlsafe(16) for _ in range(3)]
+    for job_id in near + sequential + unknown:
+        for method, suffix in JOB_ROUTES:
+            response = client.request(method, f"/api/jobs/{job_id}{suffix}")
+            assert response.status_code == 404, (job_id, suffix)
+            assert response.json() == {"error": f"unknown job id {job_id!r}", "status": 404}
+    for run_id in ["1", "2", real[:12], secrets.token_hex(6)]:
+        assert client.get(f"/api/runs/{run_id}").status_code == 404
+    client.delete(f"/api/jobs/{real}")
+
+
+def test_the_job_listing_holds_public_state_only(client: TestClient) -> None:
+    """No accounts: every client of a loopback server is its one user, so /api/jobs lists every remembered
+    job, but only what the client sent and the job's progress: no payload, no server path, no traceback."""
+    job = client.post("/api/jobs", json={"model": "sample-frying_pan", "views": {"azimuth_step": 120}}).json()
+    listed = client.get("/api/jobs").json()["jobs"]
+    assert job["id"] in {j["id"] for j in listed}
+    allowed = {"id", "title", "params", "status", "stage", "done", "total", "stages_done", "error", "created", "started"}
+    allowed |= {"finished", "version", "cancel_requested", "result_url", "downloads", "run_ids"}
+    for entry in listed:
+        assert set(entry) <= allowed and "payload" not in json.dumps(entry)
+        assert not ABSOLUTE_PATH.search(json.dumps(entry)), entry
+    client.delete(f"/api/jobs/{job['id']}")
+
+
+def test_no_server_path_in_any_error_message(client: TestClient, root: Path, obj_text: bytes) -> None:
+    """Bad uploads, unknown ids, a model that fails to load, an internal error: no absolute path in any answer."""
+    store = root / "store" / "uploads"
+    answers = [
+        client.post("/api/models?name=/etc/passwd", content=b"solid x\nendsolid x\n"),
+        client.post("/api/models?name=bad.obj", content=b"v 0 0 0\nv nan 1 1\nf 1 2 3\n"),
+        client.post("/api/models?name=x.zip", content=b"PK\x03\x04" + b"\0" * 100),
+        client.post("/api/negatives", content=b"not an image"),
+        client.get("/api/models/does-not-exist"),
+        client.get(f"/api/models/{'a' * 24}/preview.glb"),
+        client.get("/api/runs/0123456789ab/download/result.json"),
+        client.get("/api/studies/0123456789ab/report"),
+        client.post("/api/jobs", json={"model": "../../etc/passwd"}),
+        client.get("/api/targets?network=nope&target=cup"),
+    ]
+    model = client.post("/api/models?name=gone.obj", content=obj_text).json()["id"]
+    files = store / "models" / model / "files"
+    obj = next(files.glob("*.obj"))
+    obj.unlink()
+    answers.append(client.get(f"/api/models/{model}/preview.glb?up=x"))  # the file is gone: a loader error
+    answers.append(client.post("/api/preview", json={"model": model, "count": 1, "up": "y"}))
+    intact = client.post("/api/models?name=intact.obj", content=obj_text).json()["id"]
+    (store / "models" / intact / "preview-x.glb").mkdir()  # a folder where the cached preview goes: a write error
+    unwritable = client.get(f"/api/models/{intact}/preview.glb?up=x")
+    assert unwritable.status_code in (422, 500) and "preview-x.glb" in unwritable.json()["error"], unwritable.text
+    meta = store / "models" / intact / "meta.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "files": 5}))  # a broken record: an internal error
+    internal = TestClient(client.app, base_url="http://127.0.0.1", raise_server_exceptions=False).get(f"/api/models/{intact}")
+    assert internal.status_code == 500 and "internal error (TypeError)" in internal.json()["error"], internal.text
+    answers += [unwritable, internal]
+    assert client.get("/api/models").status_code == 200  # the broken record is left out of the list
+    home, temp = str(Path.home()), tempfile.gettempdir()
+    for answer in answers:
+        assert answer.status_code >= 400 and set(answer.json()) == {"error", "status"}, answer.text
+        text = answer.json()["error"]
+        for secret in (str(root), home, temp, sys.prefix, "site-packages"):
+            assert secret not in text, text
+        assert not ABSOLUTE_PATH.search(text), text
+    assert answers[-3].json()["error"] == "gone.obj: no such file"
+
+
+def test_failed_jobs_name_no_server_path(tmp_path: Path, obj_text: bytes) -> None:
+    """A real job (in a thread of the server) whose model file vanished fails with the file's name only."""
+    app = create_app(tmp_path / "viewvote.db", tmp_path / "uploads", LIMITS, isolate_jobs=False)
+    with TestClient(app, base_url="http://127.0.0.1") as c:
+        model = c.post("/api/models?name=vanish.obj", content=obj_text).json()["id"]
+        for path in (tmp_path / "uploads" / "models" / model / "files").glob("*.obj"):
+            path.unlink()
+        job = c.post("/api/jobs", json={"model": model, "views": {"azimuth_step": 120, "polar_step": 90}}).json()
+        deadline = time.monotonic() + 120
+        while (state := c.get(f"/api/jobs/{job['id']}").json())["status"] not in ("done", "failed", "cancelled"):
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+    assert state["status"] == "failed" and ".obj" in state["error"], state
+    assert str(tmp_path) not in state["error"] and not ABSOLUTE_PATH.search(state["error"]), state["error"]
+
+
+def test_scrub_paths() -> None:
+    from viewvote.app.jobs import public_message
+
+    assert public_message("cannot load '/tmp/x/uploads/abc/model.obj': bad") == "cannot load 'model.obj': bad"
+    assert public_message("/root/.cache/viewvote/w.pt: no such file\n  at line 3") == "w.pt: no such file at line 3"
+    assert public_message("see /api/jobs/abc and http://127.0.0.1:8000/static/app.js") == (
+        "see /api/jobs/abc and http://127.0.0.1:8000/static/app.js"
+    )
+    assert public_message("in ~/models/x/m.ply (a/b/c.obj)") == "in m.ply (a/b/c.obj)"
+
+
+# -- headers of every kind of response --------------------------------------------------------------
+
+
+def test_nosniff_and_a_strict_script_policy_everywhere(client: TestClient) -> None:
+    responses = {
+        "page": client.get("/"),
+        "script": client.get("/static/app.js"),
+        "style": client.get("/static/app.css"),
+        "schema": client.get("/api/openapi.json"),
+        "error": client.get("/api/jobs/nope"),
+        "missing static": client.get("/static/nope.js"),
+        "refused host": client.get("/api/health", headers={"host": "evil.example"}),
+    }
+    assert responses["script"].headers["content-type"].startswith(("text/javascript", "application/javascript"))
+    assert responses["style"].headers["content-type"].startswith("text/css")
+    for what, response in responses.items():
+        assert response.headers["x-content-type-options"] == "nosniff", what
+        policy = dict(p.strip().split(" ", 1) for p in response.headers["content-security-policy"].split(";") if p.strip())
+        assert policy["script-src"] == "'self'" and policy["default-src"] == "'self'", what
+        assert "unsafe-inline" not in policy["script-src"] and "unsafe-eval" not in policy["script-src"], what
+        assert policy["object-src"] == "'none'" and policy["frame-ancestors"] == "'none'", what
+    page = responses["page"].text  # the policy holds the page's own scripts: none inline, no handler attributes
+    assert not re.search(r"<script(?![^>]*\bsrc=)[^>]*>", page) and not re.search(r"\son[a-z]+\s*=", page)

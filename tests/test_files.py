@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import resource
+
 import numpy as np
 import pytest
 
-from viewvote._files import NpzRowWriter
+from viewvote._files import FileWriteError, NpzRowWriter, ensure_writable_folder, write_bytes_atomic, write_npz_atomic
 
 
 def test_rows_streamed_into_an_npz_read_back_as_one_array(tmp_path):
@@ -32,3 +34,28 @@ def test_an_incomplete_or_failed_stream_leaves_no_file(tmp_path):
         w.append(np.ones((3, 2)))
         raise RuntimeError("the run stopped")
     assert list(tmp_path.iterdir()) == []  # no temporary file either
+
+
+def test_a_write_that_fails_names_its_file_and_leaves_nothing(tmp_path):
+    blocker = tmp_path / "a file"
+    blocker.write_text("not a folder")
+    with pytest.raises(FileWriteError, match=rf"^cannot write {blocker}/x.json: {blocker} is a file, not a folder$") as caught:
+        write_bytes_atomic(blocker / "x.json", b"{}")
+    assert isinstance(caught.value, OSError) and caught.value.filename == str(blocker / "x.json")
+    with pytest.raises(FileWriteError, match=rf"^cannot write {blocker}/out: "):
+        ensure_writable_folder(blocker / "out")
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, hard))  # files beyond 4 kB fail with EFBIG, as on a full disk
+    try:
+        noise = np.random.default_rng(0).random((100, 100))
+        with pytest.raises(FileWriteError, match=r"big.npz: File too large$"):
+            write_npz_atomic(tmp_path / "big.npz", x=noise)
+        with (
+            pytest.raises(FileWriteError, match=r"rows.npz: File too large$"),
+            NpzRowWriter(tmp_path / "rows.npz", "x", (100, 100), float) as w,
+        ):
+            for row in noise:
+                w.append(row[None])
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a file"]  # no temporary file, no half file

@@ -213,7 +213,7 @@ def test_failed_insert_leaves_no_row_and_no_file(store: ResultStore, monkeypatch
         raise sqlite3.OperationalError("disk I/O error")
 
     monkeypatch.setattr(ResultStore, "_insert_run", boom)
-    with pytest.raises(sqlite3.OperationalError):
+    with pytest.raises(StoreError, match=rf"^cannot write the store {store.path}: disk I/O error$"):
         put(store, views_key())
     monkeypatch.undo()
     assert store.list_runs() == []

@@ -36,11 +36,16 @@ def _predictions(store_path: Path, keys: list[str]) -> dict[str, np.ndarray]:
 
 
 def _views_runs(store_path: Path) -> dict[str, tuple[str, str]]:
-    """cache key -> (run id, created) of every views run, read with sqlite3 itself."""
+    """cache key -> (run id, created) of every views run, read with sqlite3 itself (none while the store is being made)."""
     if not store_path.exists():
         return {}
-    with sqlite3.connect(store_path) as db:
-        return {k: (i, c) for i, k, c in db.execute("SELECT id, cache_key, created FROM runs WHERE kind = 'views'")}
+    try:
+        with sqlite3.connect(f"file:{store_path}?mode=ro", uri=True) as db:
+            return {k: (i, c) for i, k, c in db.execute("SELECT id, cache_key, created FROM runs WHERE kind = 'views'")}
+    except sqlite3.OperationalError as exc:  # created by the study, its tables not yet committed
+        if "no such table" not in str(exc):
+            raise
+        return {}
 
 
 # -- the study file -------------------------------------------------------------------------------
@@ -318,18 +323,35 @@ def test_a_study_on_a_cluster_survives_a_killed_worker_with_identical_prediction
 # -- resume -----------------------------------------------------------------------------------------------
 
 
+def _as_in_a_terminal() -> None:
+    """The child's Ctrl-C as in a terminal's foreground job, though pytest may run with SIGINT ignored.
+
+    A shell without job control starts a background job (``pytest ... &``, as CI scripts do) with
+    SIGINT ignored; its children inherit that, Python then installs no KeyboardInterrupt handler,
+    and the study ignores the test's SIGINT and finishes all its tasks.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 def test_an_interrupted_study_resumes_without_computing_a_finished_task_again(tmp_path, study_objects, write_study):
     path = write_study(tmp_path, study_objects, ONE_NETWORK)
     store, out = tmp_path / "v.db", tmp_path / "out"
     command = [BIN / "viewvote", "study", path, "--out", out, "--workers", "1", "--store", store, "-q"]
-    first = subprocess.Popen(command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        command,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_as_in_a_terminal,
+    )
     deadline = time.monotonic() + 300
     while not _views_runs(store) and time.monotonic() < deadline and first.poll() is None:
-        time.sleep(0.2)
+        time.sleep(0.02)
     os.killpg(first.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole process group
     _, err = first.communicate(timeout=120)
-    assert first.returncode == 130, err
+    assert first.returncode == 130, (len(_views_runs(store)), err)
     assert "interrupted" in err and not (out / "study.json").exists()
     before = _views_runs(store)
     assert 1 <= len(before) < 3

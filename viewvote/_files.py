@@ -1,4 +1,12 @@
-"""Atomic file writes (a reader never sees a half-written result), and file contents' SHA-256."""
+"""Atomic file writes (a reader never sees a half-written result), and file contents' SHA-256.
+
+Every write goes to a temporary file beside its target, is flushed to disk and renamed onto the
+target (``os.replace``), so a reader sees the old file or the new one, never half of one. A write
+that fails -- a full disk, a read-only folder, a file size limit -- removes its temporary file and
+raises :class:`FileWriteError`: one line that names the target and the reason. A process killed
+mid-write leaves at most a hidden ``.<name>.<random>.tmp`` beside the target, which no reader takes
+for a result (see :func:`is_temporary`).
+"""
 
 from __future__ import annotations
 
@@ -7,14 +15,54 @@ import json
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
+
+from .errors import ViewvoteError
 
 if TYPE_CHECKING:
     from hashlib import _Hash
 
 _CHUNK = 1 << 20  # bytes read at a time while hashing
+
+TEMPORARY_SUFFIX = ".tmp"
+"""The suffix of the temporary files of atomic writes (``.<target name>.<random>.tmp``)."""
+
+
+class FileWriteError(ViewvoteError, OSError):
+    """A result that could not be written (full disk, read-only folder, file size limit); nothing was left behind.
+
+    An ``OSError`` too, with the ``errno`` and ``filename`` of the failure, so code that handled
+    the ``OSError`` of a write still does.
+    """
+
+    def __str__(self) -> str:  # OSError would print "[Errno N] ..." with several arguments
+        return str(self.args[0]) if self.args else ""
+
+
+def write_error(path: str | os.PathLike[str], exc: OSError) -> FileWriteError:
+    """A :class:`FileWriteError` for a failed write of ``path``: ``cannot write PATH: REASON``."""
+    if isinstance(exc, FileWriteError):
+        return exc
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if isinstance(exc, FileExistsError) and exc.filename and not os.path.isdir(exc.filename):  # mkdir of a file's name
+        reason = f"{os.fsdecode(exc.filename)} is a file, not a folder"
+    error = FileWriteError(f"cannot write {os.fspath(path)}: {reason}")
+    error.errno, error.strerror, error.filename = exc.errno, exc.strerror, os.fspath(path)
+    return error
+
+
+def is_temporary(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is the temporary file of an atomic write (never a result)."""
+    name = Path(path).name
+    return name.startswith(".") and name.endswith(TEMPORARY_SUFFIX)
+
+
+def _remove(path: Path) -> None:
+    """Remove ``path`` if it is there, ignoring errors (a cleanup must not hide the failure it cleans up after)."""
+    with suppress(OSError):
+        path.unlink(missing_ok=True)
 
 
 @contextmanager
@@ -23,20 +71,44 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     The temporary file lives in the same folder, so the final ``os.replace`` is atomic on
     POSIX file systems. On an exception the temporary file is removed and ``path`` keeps
-    its previous content.
+    its previous content; an ``OSError`` (a full disk, a read-only folder) becomes a
+    :class:`FileWriteError` that names ``path``.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; results are for sharing
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=TEMPORARY_SUFFIX, dir=target.parent)
+    except OSError as exc:
+        raise write_error(target, exc) from None
     tmp_path = Path(tmp)
     try:
+        os.close(fd)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; results are for sharing
         yield tmp_path
         os.replace(tmp_path, target)
+    except OSError as exc:
+        raise write_error(target, exc) from None
     finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        _remove(tmp_path)
+
+
+def ensure_writable_folder(folder: str | os.PathLike[str]) -> Path:
+    """Create ``folder`` and check that a file can be made in it, before long work whose results go there.
+
+    Raises
+    ------
+    FileWriteError
+        ``cannot write FOLDER: Read-only file system`` (or the reason it cannot be written).
+    """
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".viewvote-write-check.", suffix=TEMPORARY_SUFFIX, dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise write_error(path, exc) from None
+    return path
 
 
 def _umask() -> int:
@@ -127,14 +199,21 @@ class NpzRowWriter:
 
         self.path, self.shape, self.dtype = Path(path), tuple(shape), np.dtype(dtype)
         self.rows = 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=TEMPORARY_SUFFIX, dir=self.path.parent)
+            os.close(fd)
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         self._tmp = Path(tmp)
-        self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
-        self._member = self._zip.open(f"{name}.npy", "w", force_zip64=True)
-        header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
-        np.lib.format.write_array_header_2_0(self._member, header)
+        try:
+            self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True)
+            self._member = self._zip.open(f"{name}.npy", "w", force_zip64=True)
+            header = {"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": self.shape}
+            np.lib.format.write_array_header_2_0(self._member, header)
+        except OSError as exc:
+            _remove(self._tmp)
+            raise write_error(self.path, exc) from None
 
     def __enter__(self) -> NpzRowWriter:
         return self
@@ -149,23 +228,46 @@ class NpzRowWriter:
         block = np.ascontiguousarray(rows, dtype=self.dtype)
         if block.shape[1:] != self.shape[1:] or self.rows + len(block) > self.shape[0]:
             raise ValueError(f"{self.path.name}: rows of shape {block.shape} after {self.rows} do not fit {self.shape}")
-        self._member.write(block.tobytes())
+        try:
+            self._member.write(block.tobytes())
+        except OSError as exc:
+            self.close(commit=False)
+            raise write_error(self.path, exc) from None
         self.rows += len(block)
 
     def close(self, commit: bool = True) -> bool:
-        """Finish: the file appears at ``path`` when ``commit`` and every row was written; returns whether it did."""
+        """Finish: the file appears at ``path`` when ``commit`` and every row was written; returns whether it did.
+
+        Raises
+        ------
+        FileWriteError
+            If the complete file cannot be written (nothing is left at ``path`` or beside it).
+        """
         if self._zip.fp is None:  # closed already
             return self.path.is_file() and self.rows == self.shape[0]
         complete = commit and self.rows == self.shape[0]
         try:
-            self._member.close()
-            self._zip.close()
+            try:
+                self._member.close()
+                self._zip.close()
+            except OSError:
+                self._abandon()
+                if complete:
+                    raise
             if complete:
                 os.chmod(self._tmp, 0o666 & ~_umask())
                 with open(self._tmp, "rb+") as f:
                     os.fsync(f.fileno())
                 os.replace(self._tmp, self.path)
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         finally:
-            if self._tmp.exists():
-                self._tmp.unlink()
+            _remove(self._tmp)
         return complete
+
+    def _abandon(self) -> None:
+        """Close the temporary file whatever state the archive is in (after a failed write)."""
+        fp, self._zip.fp = self._zip.fp, None
+        if fp is not None:
+            with suppress(OSError, ValueError):
+                fp.close()

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
-from ._files import write_json_atomic
+from ._files import ensure_writable_folder, write_json_atomic
 from .anytime import Stopping, StoppingRule
 from .app import serve
 from .app.uploads import MiB, UploadLimits
@@ -154,6 +154,8 @@ def cmd_networks(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.out:
+        ensure_writable_folder(args.out)  # fails now, not after the evaluation
     progress = Progress(args.quiet)
     try:
         evaluation = evaluate_model(
@@ -407,7 +409,11 @@ def _show_warning(message: Warning | str, category: type[Warning], *args: object
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``viewvote`` with ``argv`` (default: the command line); returns the exit status."""
+    """Run ``viewvote`` with ``argv`` (default: the command line); returns the exit status.
+
+    0: done; 1: a file that cannot be read or written (a full disk, a read-only folder); 2: bad input
+    (one line naming the file or value); 130: interrupted (rerun the same command to resume).
+    """
     use_passive_openmp()  # this process's own setting, before anything imports torch
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -416,7 +422,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except ViewvoteError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, OSError) else 2  # 1: the machine (a full disk, a read-only folder); 2: the input
+    except OSError as exc:  # a file that cannot be read or written, outside viewvote's own checks
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"{PROG}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130

@@ -16,8 +16,16 @@ of a views run's images (thumbnails) lie in the same folder, named after the run
 
 Crash safety: :meth:`ResultStore.put_predictions` writes the ``.npz`` atomically *first* and only
 then inserts the row, in one transaction with the counters. A process killed in between leaves
-at most an unreferenced ``.npz`` (see :meth:`ResultStore.orphan_files`), never a row that points
-to a missing or half-written file.
+at most an unreferenced ``.npz`` or a hidden temporary file (see :meth:`ResultStore.orphan_files`),
+never a row that points to a missing or half-written file.
+
+Damage: each row keeps the SHA-256 of its ``.npz`` (``predictions_sha256``). A file that is gone,
+truncated, or replaced by another one (another run's predictions) is never served: a lookup by
+key treats the row as stale -- deletes it and misses, so the run is computed again -- and
+:meth:`ResultStore.load_predictions` raises :class:`StoreError`. A database file that is not an
+SQLite database, or is damaged, is refused with a :class:`StoreError` naming it ("... is not a
+viewvote store"); one that cannot be written (a full disk, a read-only folder) with a
+:class:`StoreWriteError`. In every case the message is one line that names the file.
 """
 
 from __future__ import annotations
@@ -42,13 +50,12 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from ._files import write_npz_atomic
+from ._files import file_sha256, is_temporary, write_npz_atomic
+from ._sqlite import COLUMNS, COUNTERS, SCHEMA_VERSION, StoreError, open_database, store_error
+from ._sqlite import StoreWriteError as StoreWriteError  # raised by the store, importable from here
 from .classify import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
 from .settings import DEFAULT_STORE
-
-SCHEMA_VERSION = 1
-"""``PRAGMA user_version`` of the stores this module writes."""
 
 PREDICTION_KINDS = ("views", "negatives")
 """Kinds of run that carry predictions; ``'evaluation'`` runs carry a summary instead."""
@@ -58,58 +65,9 @@ SUMMARY_KINDS = ("evaluation", "study")
 
 RUN_KINDS = (*PREDICTION_KINDS, *SUMMARY_KINDS)
 
-COUNTERS = ("renders", "classifications", "cache_hits")
-"""``renders``: views runs computed; ``classifications``: views or negatives predictions
-computed; ``cache_hits``: predictions served from the store."""
-
 _THUMBNAILS_PREFIX = "thumbnails-"
 
 _VERSIONED_PACKAGES = ("numpy", "torch", "torchvision", "moderngl", "trimesh", "viewvote")
-
-_SCHEMA = (
-    """CREATE TABLE IF NOT EXISTS runs (
-        id TEXT PRIMARY KEY,
-        kind TEXT NOT NULL,
-        created TEXT NOT NULL,
-        duration_s REAL,
-        cache_key TEXT UNIQUE,
-        model_path TEXT,
-        model_sha256 TEXT,
-        settings_json TEXT,
-        network TEXT,
-        weights_id TEXT,
-        versions_json TEXT,
-        predictions_path TEXT,
-        n_images INTEGER,
-        result_json TEXT)""",
-    "CREATE INDEX IF NOT EXISTS runs_kind_created ON runs (kind, created)",
-    "CREATE TABLE IF NOT EXISTS counters (name TEXT PRIMARY KEY, value INTEGER NOT NULL DEFAULT 0)",
-    """CREATE TABLE IF NOT EXISTS evaluation_inputs (
-        evaluation_id TEXT NOT NULL,
-        run_id TEXT NOT NULL,
-        PRIMARY KEY (evaluation_id, run_id))""",
-)
-
-_COLUMNS = (
-    "id",
-    "kind",
-    "created",
-    "duration_s",
-    "cache_key",
-    "model_path",
-    "model_sha256",
-    "settings_json",
-    "network",
-    "weights_id",
-    "versions_json",
-    "predictions_path",
-    "n_images",
-    "result_json",
-)
-
-
-class StoreError(ViewvoteError):
-    """A store that cannot be used: written by a newer viewvote, or a run's file is gone."""
 
 
 class UnknownRunError(ViewvoteError, KeyError):
@@ -167,6 +125,8 @@ class RunRecord:
     n_images: int | None
     result: Any = None
     inputs: tuple[str, ...] = field(default=())
+    predictions_sha256: str | None = None
+    """SHA-256 of the ``.npz`` (``None`` for evaluations and for rows written before it was kept)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types (``inputs`` as a list)."""
@@ -192,6 +152,7 @@ class RunRecord:
             n_images=row["n_images"],
             result=_loads(row["result_json"]),
             inputs=inputs,
+            predictions_sha256=row["predictions_sha256"] if "predictions_sha256" in row.keys() else None,
         )
 
 
@@ -294,21 +255,21 @@ class ResultStore:
 
     Several processes (or several ``ResultStore`` objects) may use one file at once: writes are
     serialised by SQLite (WAL mode), and the same cache key written twice keeps one row.
+
+    Raises
+    ------
+    StoreError
+        If ``path`` is not a viewvote store (another file, a damaged database) or was written by
+        a newer viewvote.
+    StoreWriteError
+        If the store cannot be created or written (a read-only or full file system).
     """
 
     def __init__(self, path: str | os.PathLike[str] = DEFAULT_STORE, *, timeout_s: float = 30.0) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.root = self.path.parent
         self.predictions_dir = self.root / f"{self.path.stem}.predictions"
-        self._conn: sqlite3.Connection | None = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
-        self._conn.row_factory = sqlite3.Row
-        try:
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._init_schema()
-        except BaseException:
-            self.close()
-            raise
+        self._conn: sqlite3.Connection | None = open_database(self.path, timeout_s)
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -338,32 +299,33 @@ class ResultStore:
 
     @contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
-        """``BEGIN IMMEDIATE`` ... commit, or roll back on any exception."""
+        """``BEGIN IMMEDIATE`` ... commit, or roll back on any exception (SQLite's as :class:`StoreError`)."""
         conn = self._db
         conn.execute("BEGIN IMMEDIATE")
-        with conn:  # commits on success, rolls back on an exception
-            yield conn
-
-    def _init_schema(self) -> None:
-        with self._transaction() as conn:
-            version = conn.execute("PRAGMA user_version").fetchone()[0]
-            if version > SCHEMA_VERSION:
-                raise StoreError(
-                    f"the store {self.path} has schema version {version}; this viewvote reads "
-                    f"up to {SCHEMA_VERSION}, upgrade viewvote"
-                )
-            for statement in _SCHEMA:
-                conn.execute(statement)
-            conn.executemany("INSERT OR IGNORE INTO counters (name, value) VALUES (?, 0)", [(c,) for c in COUNTERS])
-            if version < SCHEMA_VERSION:
-                conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        try:
+            with conn:  # commits on success, rolls back on an exception
+                yield conn
+        except sqlite3.Error as exc:  # the commit (a full disk), or an error outside execute
+            if conn.in_transaction:
+                conn.rollback()
+            raise store_error(self.path, exc) from None
 
     # -- predictions ---------------------------------------------------------------------------
 
     def has_key(self, key: str) -> bool:
-        """Whether predictions are stored under ``key`` (a row whose ``.npz`` exists), without reading them."""
+        """Whether predictions are stored under ``key``: a row whose ``.npz`` is there and intact, without decoding it.
+
+        A row whose file is gone, or whose file's checksum differs from the recorded one, is stale:
+        it is deleted (as :meth:`get_predictions` does), so the run is computed again.
+        """
         row = self._db.execute("SELECT * FROM runs WHERE cache_key = ?", (key,)).fetchone()
-        return row is not None and self._npz_path(RunRecord._from_row(row)).is_file()
+        if row is None:
+            return False
+        record = RunRecord._from_row(row)
+        if self._intact(record):
+            return True
+        self._delete_stale(record)
+        return False
 
     def get_predictions(self, key: str) -> tuple[RunRecord, Predictions] | None:
         """The stored run and predictions under ``key``, or ``None`` (a miss).
@@ -449,6 +411,7 @@ class ResultStore:
         final = self.root / relative
         predictions.save(final)
         try:
+            values["predictions_sha256"] = file_sha256(final)
             existing = self._commit_prediction_row(values)
         except BaseException:
             final.unlink(missing_ok=True)
@@ -470,7 +433,7 @@ class ResultStore:
             row = conn.execute("SELECT * FROM runs WHERE cache_key = ?", (values["cache_key"],)).fetchone()
             if row is not None:
                 record = RunRecord._from_row(row)
-                if self._npz_path(record).is_file():
+                if self._intact(record):
                     return record
                 conn.execute("DELETE FROM runs WHERE id = ?", (record.id,))  # stale: replace it
             if not self._insert_run(conn, values):
@@ -480,10 +443,10 @@ class ResultStore:
 
     def _insert_run(self, conn: sqlite3.Connection, values: dict[str, Any]) -> bool:
         """``INSERT`` one ``runs`` row; ``False`` if its cache key was already there."""
-        names = ", ".join(_COLUMNS)
-        marks = ", ".join("?" for _ in _COLUMNS)
+        names = ", ".join(COLUMNS)
+        marks = ", ".join("?" for _ in COLUMNS)
         cursor = conn.execute(
-            f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT (cache_key) DO NOTHING", [values[c] for c in _COLUMNS]
+            f"INSERT INTO runs ({names}) VALUES ({marks}) ON CONFLICT (cache_key) DO NOTHING", [values[c] for c in COLUMNS]
         )
         return cursor.rowcount == 1
 
@@ -508,14 +471,32 @@ class ResultStore:
     def _npz_path(self, record: RunRecord) -> Path:
         return self.root / (record.predictions_path or "")
 
+    def _intact(self, record: RunRecord) -> bool:
+        """Whether the run's ``.npz`` is there and has the recorded checksum (rows without one: is there)."""
+        path = self._npz_path(record)
+        if record.predictions_path is None or not path.is_file():
+            return False
+        if record.predictions_sha256 is None:  # written by a viewvote that did not keep checksums
+            return True
+        try:
+            return file_sha256(path) == record.predictions_sha256
+        except OSError:
+            return False
+
     def _read_npz(self, record: RunRecord) -> Predictions | None:
+        """The run's predictions, or ``None`` when its file is gone, damaged or not the one it wrote."""
         path = self._npz_path(record)
         if record.predictions_path is None or not path.is_file():
             return None
         try:
-            return Predictions.load(path)
+            if record.predictions_sha256 is not None and file_sha256(path) != record.predictions_sha256:
+                return None  # truncated, or replaced by another file (another run's predictions)
+            predictions = Predictions.load(path)
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # damaged by something else
             return None
+        if record.n_images is not None and len(predictions) != record.n_images:
+            return None
+        return predictions
 
     def _delete_stale(self, record: RunRecord) -> None:
         with self._transaction() as conn:
@@ -603,6 +584,7 @@ class ResultStore:
             "predictions_path": None,
             "n_images": None,
             "result_json": _dumps(dict(summary)),
+            "predictions_sha256": None,
         }
         with self._transaction() as conn:
             self._insert_run(conn, values)
@@ -663,11 +645,11 @@ class ResultStore:
     # -- housekeeping --------------------------------------------------------------------------
 
     def orphan_files(self, min_age_s: float = 3600.0) -> list[Path]:
-        """``.npz`` files in the predictions folder that no run points to.
+        """``.npz`` files in the predictions folder that no run points to, and temporary files of killed writes.
 
         Thumbnails belong to the run of their cache key; they are orphans once that run is gone.
         Only files older than ``min_age_s`` are listed, so a file that another process has
-        written but not yet committed is not mistaken for an orphan.
+        written but not yet committed (or is still writing) is not mistaken for an orphan.
         """
         if not self.predictions_dir.is_dir():
             return []
@@ -677,11 +659,8 @@ class ResultStore:
             for r in self._db.execute("SELECT cache_key FROM runs WHERE cache_key IS NOT NULL")
         }
         cutoff = time.time() - min_age_s
-        return sorted(
-            p
-            for p in self.predictions_dir.glob("*.npz")
-            if f"{self.predictions_dir.name}/{p.name}" not in referenced and p.stat().st_mtime <= cutoff
-        )
+        candidates = [p for p in self.predictions_dir.iterdir() if p.suffix == ".npz" or is_temporary(p)]
+        return sorted(p for p in candidates if f"{self.predictions_dir.name}/{p.name}" not in referenced and _mtime(p) <= cutoff)
 
     def remove_orphans(self, min_age_s: float = 3600.0) -> list[Path]:
         """Delete :meth:`orphan_files` (left by killed processes); returns what was deleted."""
@@ -706,3 +685,11 @@ def _increment(conn: sqlite3.Connection, name: str, by: int = 1) -> None:
     conn.execute(
         "INSERT INTO counters (name, value) VALUES (?, ?) ON CONFLICT (name) DO UPDATE SET value = value + ?", (name, by, by)
     )
+
+
+def _mtime(path: Path) -> float:
+    """``path``'s modification time; infinitely young when it is gone (removed by another process meanwhile)."""
+    try:
+        return path.stat().st_mtime
+    except OSError:
+        return float("inf")

@@ -15,6 +15,7 @@ rotated in 6 deg steps, as on the paper's turntable).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,8 @@ from .errors import SettingsError
 from .settings import LAYOUTS, as_floats, check_options, setting
 
 GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
+MAX_VIEWS = 100_000
+"""Most views a sphere may hold (the Fibonacci layout's ``n_views`` bound; 0.5 deg grid steps give 259,920)."""
 
 
 @dataclass(frozen=True)
@@ -101,13 +104,18 @@ def camera_up(azimuth_deg: float, polar_deg: float) -> NDArray[np.float64]:
     return np.array([-math.cos(p) * math.cos(a), -math.cos(p) * math.sin(a), math.sin(p)])
 
 
-def _grid_angles(step: float, stop: float, inclusive: bool) -> list[float]:
-    if step <= 0:
+def _grid_count(step: float, stop: float, inclusive: bool) -> int:
+    """How many angles ``0, step, 2 step ...`` up to ``stop`` (included when ``inclusive``) the grid holds."""
+    if not step > 0:
         raise SettingsError(f"angle step must be positive, got {step}")
     count = math.floor(stop / step + 1e-9)
     if not inclusive and math.isclose(count * step, stop, abs_tol=1e-9):
         count -= 1
-    return [round(i * step, 9) for i in range(count + 1)]
+    return count + 1
+
+
+def _grid_angles(step: float, stop: float, inclusive: bool) -> list[float]:
+    return [round(i * step, 9) for i in range(_grid_count(step, stop, inclusive))]
 
 
 @dataclass(frozen=True)
@@ -149,9 +157,25 @@ class ViewSphere:
         as_floats(self)
         if not 0 <= self.min_polar <= self.max_polar <= 180:
             raise SettingsError(f"polar range must satisfy 0 <= min <= max <= 180, got {self.min_polar}..{self.max_polar}")
+        if self.radius is not None and not (isinstance(self.radius, numbers.Real) and math.isfinite(self.radius)):
+            raise SettingsError(f"camera radius must be a finite number, got {self.radius!r}")
         if self.radius is not None and self.radius <= 1.0:
             raise SettingsError(f"camera radius {self.radius} is inside the object's unit sphere")
+        try:
+            center = np.asarray(self.center, dtype=np.float64)
+        except (TypeError, ValueError):
+            center = np.full(1, np.nan)
+        if center.shape != (3,) or not np.isfinite(center).all():
+            raise SettingsError(f"center must be three finite numbers, got {self.center!r}")
         check_options(self)  # the choices and bounds declared on the fields above
+        if self.layout == "grid":
+            polar_range = self.max_polar - self.min_polar
+            count = _grid_count(self.azimuth_step, 360.0, False) * _grid_count(self.polar_step, polar_range, True)
+            if count > MAX_VIEWS:
+                raise SettingsError(
+                    f"the grid of azimuth step {self.azimuth_step:g} and polar step {self.polar_step:g} holds {count} views "
+                    f"(limit {MAX_VIEWS})"
+                )
 
     @property
     def azimuths(self) -> list[float]:

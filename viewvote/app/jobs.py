@@ -8,22 +8,36 @@ replaced for the next job. Whatever a job raises is caught and recorded on that 
 (``failed``, with a one-line message). ``isolate=False`` runs jobs in a thread of the server
 instead (for runners that cannot be pickled). Job ids come from :func:`secrets.token_urlsafe`
 and cannot be guessed.
+
+With a ``journal`` file the queue writes every job's public state there (atomically, on each
+change of status; bounded to the remembered jobs) and reads it back at start: a job that was
+queued or running when the server stopped (killed, crashed, power cut) shows as ``failed`` with
+the reason, and a finished job keeps its result reference (its runs are in the store), so its
+links keep working after a restart. Nothing stays ``running`` for ever.
+
+Every message a client sees passes :func:`public_message`: one line, with server paths cut to
+their last part (a loader error about ``/tmp/.../uploads/abc/model.obj`` names ``model.obj``).
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import multiprocessing
 import queue
+import re
 import secrets
+import signal
 import threading
 import time
 import traceback
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+from .._files import write_json_atomic
 from ..errors import ViewvoteError
 from ..settings import ProgressCallback, use_passive_openmp
 
@@ -34,6 +48,24 @@ FINISHED = (DONE, FAILED, CANCELLED)
 
 Runner = Callable[[Any, ProgressCallback], Any]
 """``runner(payload, progress) -> result``: what a job calls."""
+
+STOPPED_RUNNING = "the server stopped while this job ran; start it again"
+STOPPED_QUEUED = "the server stopped before this job ran; start it again"
+JOURNAL_VERSION = 1
+
+# An absolute POSIX path (or one under ~): a run of "/"-separated parts not preceded by a word
+# character, a colon or a slash (so URLs and relative names stay), and not the app's own routes.
+_PATH = re.compile(r"(?<![\w/.:~-])~?/(?!api/|static/)(?:[^\s'\"`:,;()\[\]<>|]+/)+([^\s'\"`:,;()\[\]<>|/]*)")
+
+
+def scrub_paths(text: str) -> str:
+    """``text`` with every absolute path replaced by its last part (``/tmp/x/uploads/a/m.obj`` -> ``m.obj``)."""
+    return _PATH.sub(lambda m: m.group(1) or "...", text)
+
+
+def public_message(text: str, limit: int = 500) -> str:
+    """One line of at most ``limit`` characters, without server paths: what a client may read."""
+    return " ".join(scrub_paths(str(text)).split())[:limit]
 
 
 class JobCancelled(Exception):
@@ -128,10 +160,18 @@ class JobQueue:
     cancel_grace_s : float
         How long a cancelled job in a worker process may take to reach its next progress
         report before the worker is killed.
+    journal : path, optional
+        A JSON file of the jobs' public states (see the module docstring); read at start.
     """
 
     def __init__(
-        self, runner: Runner, max_pending: int = 16, keep_finished: int = 200, isolate: bool = True, cancel_grace_s: float = 20.0
+        self,
+        runner: Runner,
+        max_pending: int = 16,
+        keep_finished: int = 200,
+        isolate: bool = True,
+        cancel_grace_s: float = 20.0,
+        journal: str | Path | None = None,
     ) -> None:
         self.runner = runner
         self.max_pending = max_pending
@@ -143,6 +183,51 @@ class JobQueue:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._worker: _WorkerProcess | None = None
+        self.journal = Path(journal) if journal is not None else None
+        if self.journal is not None:
+            self._load_journal()
+
+    # -- the journal -----------------------------------------------------------------------------
+
+    def _load_journal(self) -> None:
+        """Read the journal: finished jobs as they were, queued and running ones as failed."""
+        assert self.journal is not None
+        try:
+            data = json.loads(self.journal.read_text(encoding="utf-8"))
+            entries = data["jobs"] if isinstance(data, dict) and data.get("version") == JOURNAL_VERSION else []
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            log.warning("the job journal %s is unreadable (%s); starting without it", self.journal, exc)
+            return
+        changed = False
+        for entry in entries:
+            try:
+                job = _job_from_entry(entry)
+            except (KeyError, TypeError, ValueError):
+                continue
+            if job.status in (QUEUED, RUNNING):
+                job.status, job.error = FAILED, STOPPED_RUNNING if job.status == RUNNING else STOPPED_QUEUED
+                job.finished, job.version = time.time(), job.version + 1
+                changed = True
+            self._jobs[job.id] = job
+        self._forget_old()
+        if changed:
+            self._save()
+
+    def _save(self) -> None:
+        """Forget the oldest finished jobs beyond ``keep_finished`` and write the journal.
+
+        Called with the lock held, on each change of a job's status.
+        """
+        self._forget_old()
+        if self.journal is None:
+            return
+        entries = [{**job.snapshot(), "result": job.result if job.status == DONE else None} for job in self._jobs.values()]
+        try:
+            write_json_atomic(self.journal, {"version": JOURNAL_VERSION, "jobs": entries})
+        except (OSError, TypeError, ValueError) as exc:  # a full disk must not fail the job itself
+            log.warning("cannot write the job journal %s: %s", self.journal, exc)
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -177,7 +262,8 @@ class JobQueue:
             job = Job(secrets.token_urlsafe(16), title, params, payload)
             self._jobs[job.id] = job
             self._forget_old()
-        self._queue.put(job)
+            self._save()
+            self._queue.put(job)  # inside the lock: two jobs submitted at once run in the order of their creation
         return job
 
     def get(self, job_id: str) -> Job:
@@ -198,6 +284,7 @@ class JobQueue:
         with self._lock:
             if job.status == QUEUED:
                 self._finish(job, CANCELLED)
+                self._save()
             elif job.status == RUNNING:
                 job.cancel_requested.set()
                 job.version += 1
@@ -233,9 +320,11 @@ class JobQueue:
                     continue
                 job.status, job.started = RUNNING, time.time()
                 job.version += 1
+                self._save()
             outcome = self._run_isolated(job) if self.isolate else self._run_here(job)
             with self._lock:
                 self._finish(job, *outcome)
+                self._save()
 
     def _run_here(self, job: Job) -> tuple[str, str | None, Any]:
         def progress(stage: str, done: int, total: int) -> None:
@@ -258,7 +347,7 @@ class JobQueue:
         try:
             worker.send(("run", job.id, job.payload))
         except Exception as exc:  # the payload does not pickle, or the pipe broke
-            reason = f"{type(exc).__name__}: {_one_line(str(exc))}"
+            reason = f"{type(exc).__name__}: {public_message(str(exc))}"
             return FAILED, f"the job could not be handed to the worker process ({reason})", None
         cancel_sent: float | None = None
         while True:
@@ -274,13 +363,40 @@ class JobQueue:
             if message[0] == "progress":
                 self._record(job, *message[1:])
             elif message[0] == "died":
-                return (
-                    FAILED,
-                    f"the worker process stopped unexpectedly (exit code {message[1]}); it is restarted for the next job",
-                    None,
-                )
+                return FAILED, _died_message(message[1]), None
             else:
                 return message[0], message[1], message[2]
+
+
+def _died_message(exit_code: int | None) -> str:
+    """Why a job failed whose worker process ended under it (a crash, the OOM killer, a ``kill -9``)."""
+    if exit_code is not None and exit_code < 0:
+        try:
+            how = f"was killed by signal {signal.Signals(-exit_code).name}"
+        except ValueError:
+            how = f"was killed by signal {-exit_code}"
+    else:
+        how = f"stopped unexpectedly (exit code {exit_code})"
+    return f"the job's worker process {how}; it is restarted for the next job"
+
+
+def _job_from_entry(entry: dict[str, Any]) -> Job:
+    """A :class:`Job` from its journal entry (no payload: it is never run again)."""
+    job = Job(str(entry["id"]), str(entry["title"]), dict(entry["params"]), None)
+    job.status = str(entry["status"])
+    if job.status not in (QUEUED, RUNNING, *FINISHED):
+        raise ValueError(f"unknown status {job.status!r}")
+    job.stage, job.done, job.total = str(entry.get("stage", "")), int(entry.get("done", 0)), int(entry.get("total", 0))
+    job.stages_done = int(entry.get("stages_done", 0))
+    job.error = None if entry.get("error") is None else str(entry["error"])
+    job.result = entry.get("result") if job.status == DONE else None
+    job.created = float(entry.get("created", time.time()))
+    job.started = None if entry.get("started") is None else float(entry["started"])
+    job.finished = None if entry.get("finished") is None else float(entry["finished"])
+    job.version = int(entry.get("version", 0))
+    if job.status == DONE and not isinstance(job.result, dict):
+        job.status, job.error = FAILED, "the job's result reference was lost"
+    return job
 
 
 def _outcome_of(exc: BaseException, job_id: str) -> tuple[str, str | None, Any]:
@@ -288,11 +404,11 @@ def _outcome_of(exc: BaseException, job_id: str) -> tuple[str, str | None, Any]:
     if isinstance(exc, JobCancelled):
         return CANCELLED, None, None
     if isinstance(exc, ViewvoteError):
-        return FAILED, _one_line(str(exc)) or type(exc).__name__, None
+        return FAILED, public_message(str(exc)) or type(exc).__name__, None
     if isinstance(exc, KeyboardInterrupt):  # the user stopping the server, not the job failing
         raise exc
     log.error("job %s failed:\n%s", job_id, "".join(traceback.format_exception(exc)))
-    return FAILED, f"{type(exc).__name__}: {_one_line(str(exc))}", None
+    return FAILED, f"{type(exc).__name__}: {public_message(str(exc))}", None
 
 
 class _WorkerProcess:
@@ -371,8 +487,6 @@ def _worker_main(conn: Any, runner: Runner) -> None:
         try:
             conn.send(outcome)
         except Exception as exc:  # a result that does not pickle
-            conn.send((FAILED, f"the job's result could not be returned ({type(exc).__name__}: {_one_line(str(exc))})", None))
-
-
-def _one_line(text: str, limit: int = 500) -> str:
-    return " ".join(text.split())[:limit]
+            conn.send(
+                (FAILED, f"the job's result could not be returned ({type(exc).__name__}: {public_message(str(exc))})", None)
+            )

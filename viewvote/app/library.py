@@ -52,6 +52,8 @@ ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 SAMPLE_PREFIX = "sample-"
 BUNDLED_NEGATIVES = "bundled"
 PREVIEW_MAX_POINTS = 300_000
+MAX_CONCURRENT_LOADS = 2
+"""Most models the server loads (or turns into a preview GLB) at once; further requests wait."""
 
 
 class NotFoundError(ViewvoteError):
@@ -184,6 +186,10 @@ class Library:
             folder.mkdir(parents=True, exist_ok=True)
         self._lock = threading.RLock()
         self._loaded: OrderedDict[tuple[str, str], Model3D] = OrderedDict()
+        # One load or preview build per model at a time, and few at once: concurrent first requests
+        # for a 4096 px scan each loaded it (the load benchmark saw the server grow to 3.3 GB).
+        self._building: dict[tuple[str, str], threading.Lock] = {}
+        self._build_slots = threading.BoundedSemaphore(MAX_CONCURRENT_LOADS)
 
     # -- models ----------------------------------------------------------------------------------
 
@@ -209,8 +215,8 @@ class Library:
         for meta in sorted(self.models_dir.glob("*/meta.json")):
             try:
                 entries.append(self._upload_entry(meta.parent.name))
-            except (NotFoundError, OSError, ValueError, KeyError):
-                continue  # a half-removed or foreign folder
+            except (NotFoundError, OSError, ValueError, KeyError, TypeError):
+                continue  # a half-removed, broken or foreign folder
         return sorted(entries, key=lambda e: e.created, reverse=True)
 
     def list_models(self) -> list[ModelEntry]:
@@ -264,7 +270,8 @@ class Library:
             else:
                 paths = [place_single_model(upload, files_dir, name or "")]
             up = default_up(paths)
-            model = load_model(paths, up=up)
+            with self._build_slots:
+                model = load_model(paths, up=up)
             info = {**model_info(model), "missing_textures": self._missing_textures(paths)}
             label = display_name(name, paths[0].name)
             if label.lower().endswith(".zip") and len(label) > 4:
@@ -299,24 +306,32 @@ class Library:
         if up not in UP_AXES:
             raise UploadError(f"unknown up axis {up!r}; use one of {', '.join(UP_AXES)}")
         key = (entry.id, up)
-        with self._lock:
-            if key in self._loaded:
-                self._loaded.move_to_end(key)
-                return self._loaded[key]
-        model = load_model(entry.paths, up=up)
-        with self._lock:
-            self._loaded[key] = model
-            while len(self._loaded) > 3:
-                self._loaded.popitem(last=False)
+        with self._building_lock(key):
+            with self._lock:
+                if key in self._loaded:
+                    self._loaded.move_to_end(key)
+                    return self._loaded[key]
+            with self._build_slots:
+                model = load_model(entry.paths, up=up)
+            with self._lock:
+                self._loaded[key] = model
+                while len(self._loaded) > 3:
+                    self._loaded.popitem(last=False)
         return model
+
+    def _building_lock(self, key: tuple[str, str]) -> threading.Lock:
+        with self._lock:
+            return self._building.setdefault(key, threading.Lock())
 
     def preview_glb(self, entry: ModelEntry, up: str) -> Path:
         """A GLB of the normalised model (Z up, inside the unit sphere) for the 3D preview, cached."""
         target = entry.folder / f"preview-{up}.glb"
-        if not target.is_file():
-            model = self.load(entry, up)
-            data = model_glb(model)
-            write_bytes_atomic(target, data)
+        with self._building_lock((entry.id, f"glb-{up}")):
+            if not target.is_file():
+                model = self.load(entry, up)
+                with self._build_slots:
+                    data = model_glb(model)
+                write_bytes_atomic(target, data)
         return target
 
     def id_for_path(self, path: str) -> str | None:

@@ -12,7 +12,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Query, Request
 from fastapi.responses import FileResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
@@ -25,7 +25,7 @@ from ..render import RenderSettings
 from ..settings import DEFAULT_UP, LAYOUTS, LIGHTS, PROJECTIONS, UP_AXES, UpAxis
 from ..store import ResultStore
 from ..views import ViewSphere
-from .jobs import FINISHED, Job
+from .jobs import FINISHED, Job, public_message
 from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
 from .schemas import JobRequest, PreviewRequest, StudyList, ViewParams, ViewsRequest
@@ -94,8 +94,32 @@ def _add_page_routes(app: FastAPI) -> None:
         )
 
 
+UPLOAD_BODY: dict[str, Any] = {
+    "requestBody": {
+        "required": True,
+        "description": "The file's bytes (its type is read from them, not from a name or a header).",
+        "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+    }
+}
+"""The OpenAPI description of an upload's body (the routes read it as a stream, not through a model)."""
+
+
+def _binary(*media_types: str, description: str = "The file.") -> dict[int | str, dict[str, Any]]:
+    """The OpenAPI description of a 200 answer that is a file of one of ``media_types``."""
+    return {
+        200: {"description": description, "content": {m: {"schema": {"type": "string", "format": "binary"}} for m in media_types}}
+    }
+
+
+DOWNLOAD_RESPONSE = _binary("application/json", "text/csv", "text/html", description="A result file (``what``).")
+
+
 async def _receive(request: Request, state: AppState) -> Path:
-    """The request body in a temporary file of the library (bounded by the upload limit)."""
+    """The request body in a temporary file of the library.
+
+    Bounded by the upload limit (413) and, per chunk, by the read timeout of
+    :class:`~viewvote.app.security.BodyGuardMiddleware` (408); a partial file is removed.
+    """
     limit = state.limits.upload.max_upload_bytes
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
@@ -110,18 +134,23 @@ def _add_model_routes(app: FastAPI, state: AppState) -> None:
     def list_models() -> dict[str, Any]:
         return clean({"models": [m.to_dict() for m in state.library.list_models()]})
 
-    @app.post("/api/models", status_code=201)
-    async def upload_model(request: Request, name: str | None = None) -> dict[str, Any]:
+    @app.post("/api/models", status_code=201, openapi_extra=UPLOAD_BODY)
+    async def upload_model(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """The body is the file itself: a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, OBJ or point cloud."""
-        tmp = await _receive(request, state)
-        entry = await run_in_threadpool(state.library.add_model, tmp, name)
+        with state.upload_slot():
+            tmp = await _receive(request, state)
+            entry = await run_in_threadpool(state.library.add_model, tmp, name)
         return clean(entry.to_dict())
 
     @app.get("/api/models/{model_id}")
     def get_model(model_id: str) -> dict[str, Any]:
         return clean(state.library.get_model(model_id).to_dict())
 
-    @app.get("/api/models/{model_id}/preview.glb")
+    @app.get(
+        "/api/models/{model_id}/preview.glb",
+        response_class=Response,
+        responses=_binary("model/gltf-binary", description="A GLB for the 3D view."),
+    )
     def preview_glb(model_id: str, up: UpAxis = DEFAULT_UP) -> FileResponse:
         entry = state.library.get_model(model_id)
         return FileResponse(state.library.preview_glb(entry, up), media_type="model/gltf-binary")
@@ -138,19 +167,21 @@ def _add_model_routes(app: FastAPI, state: AppState) -> None:
     def list_negatives() -> dict[str, Any]:
         return {"sets": [s.to_dict() for s in state.library.list_negative_sets()]}
 
-    @app.post("/api/negatives", status_code=201)
-    async def new_negatives(request: Request, name: str | None = None) -> dict[str, Any]:
+    @app.post("/api/negatives", status_code=201, openapi_extra=UPLOAD_BODY)
+    async def new_negatives(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """The body is one image (PNG, JPEG, WebP, BMP) or a zip of images; makes a new set."""
-        tmp = await _receive(request, state)
-        entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, None)
+        with state.upload_slot():
+            tmp = await _receive(request, state)
+            entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, None)
         return {**entry.to_dict(), "skipped": skipped}
 
-    @app.post("/api/negatives/{set_id}")
-    async def add_negatives(set_id: str, request: Request, name: str | None = None) -> dict[str, Any]:
+    @app.post("/api/negatives/{set_id}", openapi_extra=UPLOAD_BODY)
+    async def add_negatives(set_id: str, request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """Add one image or a zip of images to the set ``set_id``."""
         state.library.get_negative_set(set_id)
-        tmp = await _receive(request, state)
-        entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, set_id)
+        with state.upload_slot():
+            tmp = await _receive(request, state)
+            entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, set_id)
         return {**entry.to_dict(), "skipped": skipped}
 
 
@@ -174,7 +205,7 @@ def _add_network_routes(app: FastAPI) -> None:
         try:
             return clean({"ok": True, **label_module.describe_target(target, spec.labels, spec.classes)})
         except ViewvoteError as exc:  # an answer, not a failure: the page shows it while typing
-            return {"ok": False, "target": target, "error": str(exc)}
+            return {"ok": False, "target": target, "error": public_message(str(exc))}
 
 
 def _spec_or_404(name: str) -> Any:
@@ -194,6 +225,12 @@ def _add_job_routes(app: FastAPI, state: AppState) -> None:
 
     @app.get("/api/jobs")
     def list_jobs() -> dict[str, Any]:
+        """Every remembered job, newest first: what its client sent, its progress and its links.
+
+        The app has no accounts: every client of a loopback server is its one user, so the list
+        is not per client. It never holds a job's payload (server paths), a traceback or a path
+        in an error; a job id is a random 128-bit token and unknown ids all get the same 404.
+        """
         return {"jobs": [state.job_json(j) for j in state.jobs.list()]}
 
     @app.get("/api/jobs/{job_id}")
@@ -204,7 +241,11 @@ def _add_job_routes(app: FastAPI, state: AppState) -> None:
     def cancel_job(job_id: str) -> dict[str, Any]:
         return state.job_json(state.jobs.cancel(job_id))
 
-    @app.get("/api/jobs/{job_id}/events")
+    @app.get(
+        "/api/jobs/{job_id}/events",
+        response_class=StreamingResponse,
+        responses=_binary("text/event-stream", description="One `job` event per change."),
+    )
     async def job_events(job_id: str) -> StreamingResponse:
         """Server-sent events: one ``job`` event per change, until the job has finished."""
         job = state.jobs.get(job_id)
@@ -220,7 +261,7 @@ def _add_job_routes(app: FastAPI, state: AppState) -> None:
         result = state.results.result(job.result)
         return {**result, "downloads": state.job_json(job)["downloads"]}
 
-    @app.get("/api/jobs/{job_id}/download/{what}")
+    @app.get("/api/jobs/{job_id}/download/{what}", response_class=Response, responses=DOWNLOAD_RESPONSE)
     def job_download(job_id: str, what: str) -> Response:
         job = state.done_job(job_id)
         return _download(state, job.result, what, job.result.get("id") or job_id[:12])
@@ -264,11 +305,15 @@ def _add_run_routes(app: FastAPI, state: AppState) -> None:
         reference = ref(run_id)
         return {**state.results.result(reference), "downloads": state.run_links(run_id, reference)}
 
-    @app.get("/api/runs/{run_id}/download/{what}")
+    @app.get("/api/runs/{run_id}/download/{what}", response_class=Response, responses=DOWNLOAD_RESPONSE)
     def run_download(run_id: str, what: str) -> Response:
         return _download(state, ref(run_id), what, run_id)
 
-    @app.get("/api/runs/{run_id}/images/{index}")
+    @app.get(
+        "/api/runs/{run_id}/images/{index}",
+        response_class=Response,
+        responses=_binary("image/png", description="A view thumbnail."),
+    )
     def run_image(run_id: str, index: int) -> Response:
         check_id(run_id, "run")
         return Response(
@@ -282,7 +327,11 @@ def _add_study_routes(app: FastAPI, state: AppState) -> None:
         """Past studies (``viewvote study``) in the store, newest first."""
         return state.studies()
 
-    @app.get("/api/studies/{study_id}/report", response_class=FileResponse)
+    @app.get(
+        "/api/studies/{study_id}/report",
+        response_class=FileResponse,
+        responses=_binary("text/html", description="The study report."),
+    )
     def study_report(study_id: str) -> FileResponse:
         """The study's self-contained ``report.html``, from the path its record holds (never one from the client)."""
         path = state.study_report(study_id)

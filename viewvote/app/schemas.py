@@ -9,6 +9,7 @@ app's API without a copy here. Every model forbids unknown fields.
 
 from __future__ import annotations
 
+import math
 import typing
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
@@ -41,6 +42,22 @@ class AppLimits:
         Most views a live preview renders.
     max_bootstrap : int
         Most bootstrap replicates per network.
+    max_json_bytes : int
+        Largest body of a request that is not an upload (JSON): refused with 413 from its
+        ``Content-Length`` before it is read, or as soon as a streamed body passes it.
+    body_read_timeout_s : float
+        Longest wait for the next chunk of a request body (a stalled or slow-loris upload gets
+        408 and its partial file is removed).
+    max_concurrent_uploads : int
+        Most uploads received or processed at once; one more is answered 503 at once.
+    header_timeout_s : float
+        Longest time a connection may take to send a request's headers (the server closes it).
+    keep_alive_s : int
+        How long an idle kept-alive connection stays open (uvicorn's ``timeout_keep_alive``).
+    max_connections : int
+        Most open connections (uvicorn's ``limit_concurrency``; beyond it 503).
+    max_journal_jobs : int
+        Finished jobs kept in the job journal (and in memory).
     """
 
     upload: UploadLimits = field(default_factory=UploadLimits)
@@ -50,6 +67,13 @@ class AppLimits:
     max_pending_jobs: int = 16
     max_preview_views: int = 12
     max_bootstrap: int = 2000
+    max_json_bytes: int = 1024 * 1024
+    body_read_timeout_s: float = 30.0
+    max_concurrent_uploads: int = 4
+    header_timeout_s: float = 10.0
+    keep_alive_s: int = 5
+    max_connections: int = 100
+    max_journal_jobs: int = 200
 
 
 # -- request models derived from the settings dataclasses ----------------------------------------------
@@ -93,9 +117,16 @@ class _ViewParams(_Strict):
         Raises
         ------
         UploadError
-            More than ``max_views`` views (422).
+            More than ``max_views`` views (422), told from the steps before any angle is listed
+            (a step of 1e-300 degrees would otherwise list more angles than memory holds).
         """
-        sphere = ViewSphere(**self.model_dump())
+        values = self.model_dump()
+        if values.get("layout", "grid") == "grid":
+            span = max(0.0, values["max_polar"] - values["min_polar"])
+            estimate = (360.0 / values["azimuth_step"]) * (span / values["polar_step"] + 1)
+            if not math.isfinite(estimate) or estimate > 2 * max_views + 720:
+                raise UploadError(f"about {estimate:.3g} views are too many (limit {max_views}); use larger steps", 422)
+        sphere = ViewSphere(**values)
         if len(sphere) > max_views:
             raise UploadError(f"{len(sphere)} views are too many (limit {max_views}); use larger steps", 422)
         return sphere
@@ -160,6 +191,36 @@ class JobRequest(_Strict):
     negatives: list[str] = Field(default_factory=list, max_length=64)
     negative_models: list[NegativeModelParam] = Field(default_factory=list, max_length=32)
     bootstrap: int = Field(200, ge=0)
+
+
+# -- errors ------------------------------------------------------------------------------------------
+
+
+class ErrorBody(_Strict):
+    """Every error the app answers: one line of text and the HTTP status again."""
+
+    error: str = Field(description="What went wrong, one line, without server paths.")
+    status: int = Field(description="The HTTP status of the response.")
+
+
+ERROR_STATUSES = {
+    400: "A malformed request, a foreign ``Host`` or an empty upload.",
+    403: "A cross-origin or opaque-origin write.",
+    404: "An unknown id, name or download.",
+    405: "A method the path does not have.",
+    408: "The request body stalled for longer than the read timeout.",
+    409: "The job has not finished (no result yet).",
+    413: "The request body is over its limit.",
+    415: "An upload of an unsupported type.",
+    431: "Too many request headers.",
+    422: "A request that does not validate, or an upload or job request that is refused.",
+    429: "Too many jobs are waiting.",
+    503: "Too many uploads or connections at once; try again shortly.",
+}
+"""The error statuses any route may answer with (declared in the OpenAPI schema, all as :class:`ErrorBody`)."""
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {"model": ErrorBody, "description": text} for status, text in ERROR_STATUSES.items()
+}
 
 
 # -- the app's answers about past studies ------------------------------------------------------------

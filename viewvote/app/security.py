@@ -1,17 +1,24 @@
 """The app's guards: ``Host`` and ``Origin`` checks, security headers, and the JSON of every error.
 
+* at most :data:`MAX_HEADERS` request headers of :data:`MAX_HEADER_BYTES` in all (431 beyond);
 * ``Host`` must be a loopback name when the app is bound to loopback (no DNS rebinding), and a
   state-changing request from another origin is refused (no cross-site uploads or jobs);
 * every response carries a strict Content-Security-Policy and the usual hardening headers (a route
   may set a stricter policy of its own for one document: :data:`REPORT_CSP` for a study's report);
-* every error is JSON ``{"error": message, "status": status}`` with a fitting status.
+* request bodies are bounded before they are read (:class:`BodyGuardMiddleware`): a declared
+  ``Content-Length`` over the route's limit is refused with 413 at once, a JSON body is read at
+  most to its limit, and a body that stalls longer than the read timeout gets 408;
+* every error is JSON ``{"error": message, "status": status}`` with a fitting status and without
+  server paths (:func:`~viewvote.app.jobs.public_message`).
 """
 
 from __future__ import annotations
 
+import asyncio
 import ipaddress
 import logging
-from collections.abc import Awaitable, Callable
+import re
+from collections.abc import Awaitable, Callable, Mapping, MutableMapping
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -21,13 +28,18 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import ViewvoteError
 from ..store import UnknownRunError
-from .jobs import QueueFullError, UnknownJobError
+from .jobs import QueueFullError, UnknownJobError, public_message
 from .library import NotFoundError
 from .results import NoSuchDownloadError
 from .uploads import UploadError
 
 log = logging.getLogger("viewvote.app")
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
+MAX_HEADERS = 100
+"""Most request headers (more: 431)."""
+MAX_HEADER_BYTES = 32 * 1024
+"""Largest total size of the request headers (more: 431; h11 refuses a request head that arrives
+in pieces beyond 64 KiB with 400 before the app sees it, see :func:`viewvote.app.server.uvicorn_config`)."""
 _CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
     "connect-src 'self' data: blob:; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'"
@@ -50,9 +62,11 @@ _SECURITY_HEADERS = [
 # -- errors -----------------------------------------------------------------------------------------
 
 
-def error_response(status: int, message: str) -> JSONResponse:
-    """The JSON every error gets: ``{"error": message, "status": status}``."""
-    return JSONResponse({"error": " ".join(str(message).split()) or "error", "status": status}, status_code=status)
+def error_response(status: int, message: str, headers: Mapping[str, str] | None = None) -> JSONResponse:
+    """The JSON every error gets: ``{"error": message, "status": status}`` (one line, no server paths)."""
+    return JSONResponse(
+        {"error": public_message(message, 1000) or "error", "status": status}, status_code=status, headers=headers
+    )
 
 
 def _status_of(exc: Exception) -> int:
@@ -76,7 +90,7 @@ def _validation_message(exc: RequestValidationError) -> str:
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return error_response(exc.status_code, str(exc.detail))
+        return error_response(exc.status_code, str(exc.detail), exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -90,6 +104,114 @@ def install_error_handlers(app: FastAPI) -> None:
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
         log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
         return error_response(500, f"internal error ({type(exc).__name__}): {exc}")
+
+
+# -- request bodies ----------------------------------------------------------------------------------
+
+UPLOAD_ROUTE = re.compile(r"^/api/(?:models|negatives(?:/[^/]+)?)$")
+"""The routes whose body is a file, streamed to disk by the route itself (bounded by the upload limit)."""
+
+
+class _Refused(Exception):
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class BodyGuardMiddleware:
+    """Bound every request body in size and in time.
+
+    An upload (``POST`` to :data:`UPLOAD_ROUTE`) may be up to ``max_upload_bytes`` and is streamed
+    by its route; any other body is read here, at most ``max_json_bytes`` of it, and handed on
+    whole. A declared ``Content-Length`` over the limit is refused with 413 before anything is
+    read. Waiting for the next chunk of any body is bounded by ``read_timeout_s``: a stalled
+    body gets 408 (an upload's partial file is removed by its route).
+
+    Parameters
+    ----------
+    app : ASGI app
+    max_json_bytes, max_upload_bytes : int
+    read_timeout_s : float
+    """
+
+    def __init__(self, app: Any, max_json_bytes: int, max_upload_bytes: int, read_timeout_s: float) -> None:
+        self.app = app
+        self.max_json_bytes = max_json_bytes
+        self.max_upload_bytes = max_upload_bytes
+        self.read_timeout_s = read_timeout_s
+
+    async def __call__(
+        self, scope: dict[str, Any], receive: Callable[[], Awaitable[Any]], send: Callable[[Any], Awaitable[None]]
+    ) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        upload = scope["method"] == "POST" and UPLOAD_ROUTE.match(scope["path"]) is not None
+        limit = self.max_upload_bytes if upload else self.max_json_bytes
+        declared = next((v for k, v in scope.get("headers", []) if k.lower() == b"content-length"), None)
+        if declared is not None and declared.strip().isdigit() and int(declared) > limit:
+            what = "upload" if upload else "request body"
+            await error_response(413, f"{what} too large: {int(declared)} bytes (limit {limit} bytes)")(scope, receive, send)
+            return
+        timed = _TimedReceive(receive, self.read_timeout_s)
+        if upload:
+            await self.app(scope, timed, send)
+            return
+        try:
+            body = await timed.read_all(limit)
+        except _Refused as exc:
+            await error_response(exc.status, str(exc))(scope, receive, send)
+            return
+        replayed = False
+
+        async def replay() -> Any:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+
+class _TimedReceive:
+    """``receive`` with a bound on the wait for each chunk of the body (none once the body is complete)."""
+
+    def __init__(self, receive: Callable[[], Awaitable[Any]], timeout_s: float) -> None:
+        self.receive = receive
+        self.timeout_s = timeout_s
+        self.body_done = False
+
+    async def __call__(self) -> Any:
+        if self.body_done:
+            return await self.receive()
+        try:
+            message = await asyncio.wait_for(self.receive(), self.timeout_s)
+        except TimeoutError:
+            self.body_done = True
+            raise UploadError(f"the request body stalled for more than {self.timeout_s:g} s; send it again", 408) from None
+        if message["type"] != "http.request" or not message.get("more_body", False):
+            self.body_done = True
+        return message
+
+    async def read_all(self, limit: int) -> bytes:
+        """The whole body, at most ``limit`` bytes (:class:`_Refused` 413 beyond, 408 on a stall, 400 on a disconnect)."""
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            try:
+                message = await self()
+            except UploadError as exc:
+                raise _Refused(exc.status, str(exc)) from None
+            if message["type"] == "http.disconnect":
+                raise _Refused(400, "the client went away before sending its request body")
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > limit:
+                raise _Refused(413, f"request body too large: more than {limit} bytes (limit {limit} bytes)")
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                return b"".join(chunks)
 
 
 # -- host, origin and headers ------------------------------------------------------------------------
@@ -116,6 +238,7 @@ class GuardMiddleware:
     def __init__(self, app: Any, allowed_hosts: tuple[str, ...] | None) -> None:
         self.app = app
         self.allowed_hosts = None if allowed_hosts is None else {h.lower() for h in allowed_hosts}
+        self.fastapi: Any = None  # set by create_app: the FastAPI app inside
 
     async def __call__(
         self, scope: dict[str, Any], receive: Callable[[], Awaitable[Any]], send: Callable[[Any], Awaitable[None]]
@@ -123,19 +246,27 @@ class GuardMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
-        host = headers.get("host", "")
-        refusal = self._refusal(scope["method"], host, headers.get("origin"))
-        if refusal is not None:
-            await error_response(*refusal)(scope, receive, send)
-            return
 
-        async def send_with_headers(message: dict[str, Any]) -> None:
+        async def send_with_headers(message: MutableMapping[str, Any]) -> None:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 present = {bytes(k).lower() for k, _ in headers}  # a header the route set wins (a report's own CSP)
                 message["headers"] = headers + [(k, v) for k, v in _SECURITY_HEADERS if k not in present]
             await send(message)
+
+        raw_headers = scope.get("headers", [])
+        size = sum(len(k) + len(v) for k, v in raw_headers)
+        if len(raw_headers) > MAX_HEADERS or size > MAX_HEADER_BYTES:
+            what = f"request headers over the limits: {len(raw_headers)} headers, {size} bytes"
+            refused = error_response(431, f"{what} (limits {MAX_HEADERS} headers, {MAX_HEADER_BYTES} bytes)")
+            await refused(scope, receive, send_with_headers)
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in raw_headers}
+        host = headers.get("host", "")
+        refusal = self._refusal(scope["method"], host, headers.get("origin"))
+        if refusal is not None:
+            await error_response(*refusal)(scope, receive, send_with_headers)
+            return
 
         await self.app(scope, receive, send_with_headers)
 

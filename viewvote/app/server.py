@@ -9,36 +9,55 @@ rendering, classifying, evaluating, the store, the report). Security rules, all 
 * loopback by default; binding elsewhere prints a warning;
 * ``Host`` must be a loopback name when bound to loopback (no DNS rebinding), and a state-changing
   request from another origin is refused (no cross-site uploads or jobs);
-* request bodies are bounded, file types are read from the bytes, zips are extracted safely;
+* request bodies are bounded in size and in time (413, 408), uploads in number at once (503),
+  request headers in size (h11's limit, 400) and in time (:class:`HeaderTimeoutH11Protocol`);
+  file types are read from the bytes, zips are extracted safely;
 * clients name samples, models, negative sets, jobs and runs only by id, never by path; request
   models (:mod:`~viewvote.app.schemas`) forbid unknown fields;
-* every error is JSON ``{"error": message}`` with a fitting status; a failing job only fails itself.
+* every error is JSON ``{"error": message, "status": status}`` with a fitting status and no
+  server paths; a failing job only fails itself, and the job journal (``<upload dir>/jobs.json``)
+  keeps the jobs' states over a restart.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import logging
 import os
 import socket
 import sys
 import threading
-from collections.abc import AsyncIterator
+import time
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from .. import __version__
 from ..errors import ViewvoteError
 from ..settings import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_STORE
 from .routes import install_routes
-from .schemas import AppLimits
-from .security import LOOPBACK_NAMES, GuardMiddleware, install_error_handlers, is_loopback
+from .schemas import ERROR_RESPONSES, AppLimits
+from .security import LOOPBACK_NAMES, BodyGuardMiddleware, GuardMiddleware, install_error_handlers, is_loopback
 from .state import AppState, network_table
 from .uploads import MiB
 
-__all__ = ["AppLimits", "AppState", "GuardMiddleware", "create_app", "is_loopback", "serve"]
+__all__ = [
+    "AppLimits",
+    "AppState",
+    "BodyGuardMiddleware",
+    "GuardMiddleware",
+    "HeaderTimeoutH11Protocol",
+    "create_app",
+    "is_loopback",
+    "serve",
+    "serve_in_thread",
+    "uvicorn_config",
+]
 
 
 def _default_upload_dir(store_path: Path) -> Path:
@@ -74,13 +93,13 @@ def create_app(
     Returns
     -------
     ASGI app
-        The FastAPI app wrapped in :class:`GuardMiddleware`; the FastAPI app is its ``.app``
-        and the :class:`AppState` is ``.app.state.viewvote``.
+        The FastAPI app wrapped in :class:`BodyGuardMiddleware` and :class:`GuardMiddleware`; the
+        FastAPI app is its ``.fastapi`` and the :class:`AppState` is ``.fastapi.state.viewvote``
+        (``.app.app`` is the FastAPI app too).
     """
     store = Path(store_path)
-    state = AppState(
-        store, Path(upload_dir) if upload_dir is not None else _default_upload_dir(store), limits or AppLimits(), isolate_jobs
-    )
+    limits = limits or AppLimits()
+    state = AppState(store, Path(upload_dir) if upload_dir is not None else _default_upload_dir(store), limits, isolate_jobs)
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -92,12 +111,123 @@ def create_app(
 
     # no Swagger UI: it loads from a CDN, and the app works offline under a strict CSP
     app = FastAPI(
-        title="viewvote", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None, openapi_url="/api/openapi.json"
+        title="viewvote",
+        version=__version__,
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
+        openapi_url="/api/openapi.json",
+        responses=ERROR_RESPONSES,
     )
     app.state.viewvote = state
     install_error_handlers(app)
     install_routes(app, state)
-    return GuardMiddleware(app, allowed_hosts)
+    bodies = BodyGuardMiddleware(app, limits.max_json_bytes, limits.upload.max_upload_bytes, limits.body_read_timeout_s)
+    guarded = GuardMiddleware(bodies, allowed_hosts)
+    guarded.fastapi = app
+    return guarded
+
+
+class HeaderTimeoutH11Protocol(H11Protocol):
+    """uvicorn's h11 protocol with a bound on the time a client may take to send a request's headers.
+
+    uvicorn closes idle kept-alive connections (``timeout_keep_alive``) but waits for ever for
+    headers that trickle in (a slow-loris client holds a connection without sending a request).
+    Here a connection that has not sent a complete request head ``header_timeout_s`` seconds
+    after it opened, or after its previous response, is closed. Set by :func:`uvicorn_config`.
+    """
+
+    header_timeout_s = 10.0
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm_header_timer()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        self._arm_header_timer()
+
+    def _arm_header_timer(self) -> None:
+        timer = getattr(self, "_header_timer", None)
+        if timer is not None:
+            timer.cancel()
+        self._header_timer = self.loop.call_later(self.header_timeout_s, self._header_timeout)
+
+    def _header_timeout(self) -> None:
+        # A request in progress (its body arriving, its response streaming) keeps its connection.
+        waiting = self.cycle is None or self.cycle.response_complete
+        if waiting and not self.transport.is_closing():
+            self.transport.close()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        timer = getattr(self, "_header_timer", None)
+        if timer is not None:
+            timer.cancel()
+        super().connection_lost(exc)
+
+
+def uvicorn_config(app: Any, limits: AppLimits, **options: Any) -> Any:
+    """The :class:`uvicorn.Config` the app is served with: its timeouts and connection bounds chosen here.
+
+    * ``timeout_keep_alive`` = ``limits.keep_alive_s``: idle kept-alive connections close;
+    * a request head must arrive within ``limits.header_timeout_s`` (:class:`HeaderTimeoutH11Protocol`);
+    * ``h11_max_incomplete_event_size`` 64 KiB: a larger request head (too many or too large
+      headers) is answered 400 and the connection closed;
+    * ``limit_concurrency`` = ``limits.max_connections``: beyond it 503;
+    * a graceful shutdown waits at most 3 s for open requests;
+    * ``log_config=None``: uvicorn's own ``logging.config.dictConfig`` would close every handler
+      already installed, and absl's handler (absl comes with the network libraries) closes
+      ``sys.stderr`` with it; uvicorn's warnings go to a handler of its logger instead.
+    """
+    import uvicorn
+
+    uvicorn_log = logging.getLogger("uvicorn")
+    if not uvicorn_log.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("viewvote app: %(levelname)s: %(message)s"))
+        uvicorn_log.addHandler(handler)
+
+    protocol = type("AppH11Protocol", (HeaderTimeoutH11Protocol,), {"header_timeout_s": limits.header_timeout_s})
+    settings: dict[str, Any] = {
+        "log_level": "warning",
+        "log_config": None,
+        "timeout_graceful_shutdown": 3,
+        "timeout_keep_alive": limits.keep_alive_s,
+        "h11_max_incomplete_event_size": 64 * 1024,
+        "limit_concurrency": limits.max_connections,
+        "http": protocol,
+        "lifespan": "on",
+    }
+    return uvicorn.Config(app, **{**settings, **options})
+
+
+@contextlib.contextmanager
+def serve_in_thread(app: Any, limits: AppLimits | None = None, host: str = "127.0.0.1") -> Iterator[str]:
+    """Serve ``app`` with uvicorn (:func:`uvicorn_config`) on a free port of ``host`` in a thread (tests, benchmarks).
+
+    Yields
+    ------
+    str
+        The base URL, ``http://127.0.0.1:<port>``; the server stops (and the app's lifespan ends) on exit.
+    """
+    import uvicorn
+
+    sock = _bind(host, 0)
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn_config(app, limits or AppLimits()))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="viewvote-uvicorn", daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 30
+        while not server.started:
+            if not thread.is_alive() or time.monotonic() > deadline:
+                raise ViewvoteError("the app's server did not start")
+            time.sleep(0.02)
+        yield f"http://{host}:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()
 
 
 def _bind(host: str, port: int) -> socket.socket:
@@ -173,7 +303,7 @@ def serve(
         import webbrowser
 
         threading.Timer(1.0, webbrowser.open, args=(url,)).start()
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=3))
+    server = uvicorn.Server(uvicorn_config(app, limits))
     try:
         server.run(sockets=[sock])
     finally:

@@ -7,7 +7,9 @@ API: previews rendered here, jobs resolved to server paths and queued, runs read
 from __future__ import annotations
 
 import base64
+import contextlib
 import threading
+from collections.abc import Iterator
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,8 @@ from .studies import list_studies, study_report
 from .uploads import UploadError
 
 DOWNLOADS = ("result.json", "table.csv", "views.csv", "report.html")
+JOURNAL = "jobs.json"
+"""The job journal's file name in the upload folder (see :mod:`viewvote.app.jobs`)."""
 MAX_PREVIEW_SIZE = 512
 """Largest side of a preview image, pixels."""
 
@@ -61,11 +65,41 @@ class AppState:
         self.limits = limits
         self.library = Library(upload_dir, limits.upload)
         self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
-        self.jobs = JobQueue(run_job, max_pending=limits.max_pending_jobs, isolate=isolate_jobs)
+        self.jobs = JobQueue(
+            run_job,
+            max_pending=limits.max_pending_jobs,
+            keep_finished=limits.max_journal_jobs,
+            isolate=isolate_jobs,
+            journal=Path(upload_dir) / JOURNAL,
+        )
+        self._uploads_lock = threading.Lock()
+        self.uploads_active = 0
         # The previews are the only OpenGL work in the server process (jobs render in their own
         # process); viewvote's renderers share one context per process, so one preview at a time.
         self.preview_lock = threading.Lock()
         ResultStore(store_path).close()  # fail at start-up on an unusable store
+
+    # -- uploads --------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def upload_slot(self) -> Iterator[None]:
+        """Hold one of ``limits.max_concurrent_uploads`` places while an upload is received and processed.
+
+        Raises
+        ------
+        UploadError
+            503 at once when every place is taken.
+        """
+        with self._uploads_lock:
+            if self.uploads_active >= self.limits.max_concurrent_uploads:
+                limit = self.limits.max_concurrent_uploads
+                raise UploadError(f"{self.uploads_active} uploads are in progress (limit {limit}); try again shortly", 503)
+            self.uploads_active += 1
+        try:
+            yield
+        finally:
+            with self._uploads_lock:
+                self.uploads_active -= 1
 
     # -- models and previews --------------------------------------------------------------------
 

@@ -11,11 +11,14 @@ ratio, counted on the bytes actually inflated rather than on the sizes the archi
 
 from __future__ import annotations
 
+import lzma
 import os
 import re
 import shutil
 import stat
+import struct
 import zipfile
+import zlib
 from collections.abc import AsyncIterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -31,6 +34,20 @@ _SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 # Model files in a zip, strongest first: OBJ parts win over a stray .txt (often a readme).
 _MODEL_PRIORITY = ((".obj",), (".glb", ".gltf"), (".ply",), (".stl",), (".off",), (".pcd", ".npy", ".xyz", ".pts"), (".txt",))
 _IMAGE_MAGIC = ((b"\x89PNG\r\n\x1a\n", ".png"), (b"\xff\xd8\xff", ".jpg"), (b"BM", ".bmp"))
+# What zipfile raises for a broken archive or member: its own errors, and those of the decompressors and of struct
+# that it lets through (a corrupt deflate stream is a zlib.error, a bad header field a struct.error or ValueError).
+_ZIP_ERRORS = (
+    zipfile.BadZipFile,
+    zipfile.LargeZipFile,
+    OSError,
+    EOFError,
+    RuntimeError,
+    NotImplementedError,
+    ValueError,
+    zlib.error,
+    lzma.LZMAError,
+    struct.error,
+)
 
 
 class UploadError(ViewvoteError):
@@ -317,8 +334,8 @@ def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]
     """
     try:
         archive = zipfile.ZipFile(zip_path)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise UploadError(f"not a readable zip archive ({exc})", 415) from exc
+    except _ZIP_ERRORS as exc:  # UnicodeDecodeError (a member name that is not UTF-8) is a ValueError
+        raise UploadError(f"not a readable zip archive ({_one_line(exc)})", 415) from exc
     dest.mkdir(parents=True, exist_ok=True)
     try:
         with archive:
@@ -365,8 +382,13 @@ def _copy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, 
                 if size > info.file_size or budget[0] < 0:
                     raise UploadError(f"zip member {info.filename!r} inflates beyond its declared or allowed size", 413)
                 out.write(chunk)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, RuntimeError, NotImplementedError) as exc:
-        raise UploadError(f"zip member {info.filename!r} cannot be extracted ({exc})") from exc
+    except _ZIP_ERRORS as exc:
+        raise UploadError(f"zip member {info.filename!r} cannot be extracted ({_one_line(exc)})") from exc
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception as one short line for a message."""
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
 
 
 # -- models and images out of an upload ---------------------------------------------------------

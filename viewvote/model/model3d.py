@@ -12,6 +12,7 @@ import hashlib
 import math
 import os
 import re
+import stat
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -27,11 +28,21 @@ if TYPE_CHECKING:
 from .._files import hash_file
 from ..errors import ModelLoadError, SettingsError
 from ..settings import DEFAULT_UP, UP_AXES
-from .pointcloud import DEFAULT_MAX_POINTS, POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
+from .pointcloud import (
+    DEFAULT_MAX_POINTS,
+    POINT_SUFFIXES,
+    PointCloud,
+    PointCloudNoteWarning,
+    check_ply_header,
+    read_point_cloud,
+    voxel_downsample,
+)
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
 SUFFIXES = MESH_SUFFIXES + POINT_SUFFIXES
 MAX_TEXTURE_SIZE = 4096
+MAX_ASSET_BYTES = 1 << 30
+"""Largest file a model may pull in beside itself (an MTL, a texture, a glTF buffer), bytes."""
 
 
 class MissingTextureWarning(UserWarning):
@@ -181,6 +192,30 @@ _MTLLIB = re.compile(rb"^mtllib[ \t]+(.+?)\s*$", re.MULTILINE)
 _MAP = re.compile(r"^\s*map_Kd\s+(.+?)\s*$", re.MULTILINE)
 
 
+def _regular_file(path: Path) -> bool:
+    """Whether ``path`` is a regular file (not a folder, FIFO or device) that can be stat-ed; never raises."""
+    try:
+        return stat.S_ISREG(path.stat().st_mode)
+    except (OSError, ValueError):  # too long a name, a NUL byte, no permission
+        return False
+
+
+def _asset(folder: Path, name: str) -> Path | None:
+    """The regular file ``name`` inside ``folder`` (no escape by ``..``, an absolute path or a link), or None."""
+    try:
+        root = folder.resolve()
+        candidate = (root / name).resolve()
+    except (OSError, ValueError, RuntimeError):
+        return None
+    return candidate if candidate.is_relative_to(root) and _regular_file(candidate) else None
+
+
+def _mtl_files(obj_path: Path) -> list[tuple[str, Path | None]]:
+    """The MTL files an OBJ names: (name as written, the file inside the OBJ's folder or None)."""
+    names = [m.group(1).decode("utf-8", "replace") for m in _MTLLIB.finditer(obj_path.read_bytes())]
+    return [(name, _asset(obj_path.parent, name)) for name in names]
+
+
 def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
     """Texture files that an OBJ's materials name but that do not exist.
 
@@ -189,10 +224,9 @@ def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
     list of (mtl file, texture name) pairs.
     """
     missing: list[tuple[Path, str]] = []
-    for match in _MTLLIB.finditer(obj_path.read_bytes()):
-        mtl = obj_path.parent / match.group(1).decode("utf-8", "replace")
-        if not mtl.is_file():
-            missing.append((obj_path, mtl.name))
+    for name, mtl in _mtl_files(obj_path):
+        if mtl is None:
+            missing.append((obj_path, Path(name).name or name))
             continue
         for tex in _MAP.findall(mtl.read_text("utf-8", "replace")):
             name = tex.split()[-1]  # options such as "-s 1 1 1" come before the file name
@@ -205,11 +239,14 @@ def texture_file(mtl: Path, name: str) -> Path | None:
     """The texture file ``name`` of material file ``mtl`` as trimesh finds it, or None.
 
     The name relative to the MTL's folder, else its file name alone in that folder (exporters
-    write absolute paths of their author's machine, which trimesh falls back from).
+    write absolute paths of their author's machine, which trimesh falls back from). Only regular
+    files inside that folder count, as for trimesh: a name that leads out of it (``..``, an
+    absolute path, a link) or to a folder, FIFO or device is no texture.
     """
-    for candidate in (mtl.parent / name, mtl.parent / Path(name.replace("\\", "/")).name):
-        if candidate.is_file():
-            return candidate
+    for candidate in (name.strip(), name.strip().lstrip("/"), Path(name.replace("\\", "/")).name):
+        found = _asset(mtl.parent, candidate) if candidate else None
+        if found is not None:
+            return found
     return None
 
 
@@ -222,9 +259,8 @@ def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
     for path in map(Path, paths):
         files.append(path)
         if path.suffix.lower() == ".obj" and path.is_file():
-            for match in _MTLLIB.finditer(path.read_bytes()):
-                mtl = path.parent / match.group(1).decode("utf-8", "replace")
-                if mtl.is_file():
+            for _, mtl in _mtl_files(path):
+                if mtl is not None:
                     files.append(mtl)
                     textures = (texture_file(mtl, t.split()[-1]) for t in _MAP.findall(mtl.read_text("utf-8", "replace")))
                     files += [t for t in textures if t is not None]
@@ -243,25 +279,51 @@ def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
     return _file_hash(source_files(path_list))
 
 
+def _resolver(path: Path) -> trimesh.resolvers.FilePathResolver:
+    """trimesh's resolver for the files beside ``path``, serving regular files of at most :data:`MAX_ASSET_BYTES` only.
+
+    trimesh's own opens whatever exists under the folder: a FIFO named as a texture blocks the load forever.
+    """
+    from trimesh.resolvers import FilePathResolver
+
+    class _RegularFiles(FilePathResolver):
+        def get(self, name: str) -> bytes:
+            for candidate in (name.strip(), name.strip().lstrip("/"), os.path.split(name)[-1]):
+                try:
+                    found = self.absolute(candidate)
+                except (ValueError, OSError, RuntimeError):
+                    continue
+                if _regular_file(found) and found.stat().st_size <= MAX_ASSET_BYTES:
+                    return found.read_bytes()
+            raise FileNotFoundError(name)
+
+    return _RegularFiles(str(path))
+
+
 def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(path), process=False)
+        loaded = trimesh.load(str(path), process=False, resolver=_resolver(path))
     except Exception as exc:  # trimesh raises many types for corrupt files
         raise ModelLoadError(
             f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
         ) from exc
     if isinstance(loaded, trimesh.Scene):
         meshes = []
-        for node in loaded.graph.nodes_geometry:
-            transform, geometry_name = loaded.graph[node]
-            geometry = loaded.geometry[geometry_name]
-            if isinstance(geometry, trimesh.Trimesh):
-                mesh = geometry.copy()
-                mesh.apply_transform(transform)
-                mesh.metadata["name"] = geometry_name
-                meshes.append(mesh)
+        try:
+            for node in loaded.graph.nodes_geometry:
+                transform, geometry_name = loaded.graph[node]
+                geometry = loaded.geometry[geometry_name]
+                if isinstance(geometry, trimesh.Trimesh):
+                    mesh = _copy_geometry(geometry, path)
+                    mesh.apply_transform(transform)
+                    mesh.metadata["name"] = geometry_name
+                    meshes.append(mesh)
+        except Exception as exc:  # a scene graph of broken transforms or geometry trimesh parsed
+            raise ModelLoadError(
+                f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
+            ) from exc
         return meshes
     if isinstance(loaded, trimesh.Trimesh):
         return [loaded]
@@ -270,12 +332,43 @@ def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
     raise ModelLoadError(f"{path}: holds no triangle mesh (trimesh read a {type(loaded).__name__})")
 
 
+_TEXTURE_ATTRIBUTES = (
+    "image",
+    "baseColorTexture",
+    "normalTexture",
+    "emissiveTexture",
+    "metallicRoughnessTexture",
+    "occlusionTexture",
+)
+
+
+def _copy_geometry(geometry: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
+    """``geometry.copy()``; a texture that does not decode (the copy decodes it) is dropped with a warning."""
+    try:
+        return geometry.copy()
+    except (OSError, ValueError, SyntaxError) as exc:
+        material = getattr(geometry.visual, "material", None)
+        for name in _TEXTURE_ATTRIBUTES:
+            if getattr(material, name, None) is not None:
+                setattr(material, name, None)
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        warnings.warn(f"{path}: a texture does not decode ({why}); rendering untextured", MissingTextureWarning, stacklevel=3)
+        return geometry.copy()
+
+
 def _image_array(image: object) -> NDArray[np.uint8] | None:
     if image is None:
         return None
     from PIL import Image
 
     if not isinstance(image, Image.Image):
+        return None
+    try:
+        image.load()  # a truncated or corrupt texture fails here, not in the renderer
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+        name = image.info.get("file_path", "texture")
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        warnings.warn(f"texture {name!r} does not decode ({why}); rendering untextured", MissingTextureWarning, stacklevel=2)
         return None
     if image.mode not in ("RGB", "RGBA"):
         image = image.convert("RGBA" if "A" in image.mode or image.mode == "P" else "RGB")
@@ -316,6 +409,8 @@ def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> 
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0 or len(vertices) == 0:
         return None
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"face vertex indices outside 0..{len(vertices) - 1}")
     normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
     visual: Any = mesh.visual  # ColorVisuals or TextureVisuals, told apart by .kind below
     uv = vertex_colors = texture = None
@@ -323,8 +418,10 @@ def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> 
     if visual.kind == "texture" or getattr(visual, "uv", None) is not None:
         base_color, texture = _material(visual)
         raw_uv = getattr(visual, "uv", None)
-        if raw_uv is not None and len(raw_uv) == len(vertices) and texture is not None:
-            uv = np.asarray(raw_uv, dtype=np.float32)
+        raw_uv = None if raw_uv is None else np.asarray(raw_uv, dtype=np.float32)
+        uv_fits = raw_uv is not None and raw_uv.ndim == 2 and raw_uv.shape[0] == len(vertices) and raw_uv.shape[1] >= 2
+        if raw_uv is not None and uv_fits and texture is not None:
+            uv = np.nan_to_num(raw_uv[:, :2], nan=0.0, posinf=0.0, neginf=0.0)  # "vt u v w": w dropped; "vt u" is no UV
         else:
             texture = None
     elif visual.kind in ("vertex", "face"):
@@ -397,7 +494,7 @@ def load_model(
             raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
         if path.stat().st_size == 0:
             raise ModelLoadError(f"{path}: file is empty")
-        if suffix in POINT_SUFFIXES or (suffix == ".ply" and _ply_has_no_faces(path)):
+        if suffix in POINT_SUFFIXES or (suffix == ".ply" and check_ply_header(path).get("face", 0) == 0):
             clouds.append(_rotated_cloud(_limited(read_point_cloud(path), max_points, path), rotation))
             continue
         if suffix == ".obj":
@@ -405,7 +502,9 @@ def load_model(
                 warnings.warn(
                     f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2
                 )
-        file_parts = [p for p in (_part_from_trimesh(m, rotation) for m in _trimesh_meshes(path)) if p is not None]
+        if suffix == ".ply":
+            check_ply_header(path)
+        file_parts = _file_parts(path, rotation)
         if not file_parts:
             raise ModelLoadError(f"{path}: contains no triangles")
         for part in file_parts:
@@ -416,12 +515,17 @@ def load_model(
     return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), digest, up))
 
 
-def _ply_has_no_faces(path: Path) -> bool:
-    """True for a PLY whose header declares no faces (a point cloud)."""
-    with open(path, "rb") as f:
-        header = f.read(4096).split(b"end_header")[0].decode("ascii", "replace")
-    faces = re.search(r"element\s+face\s+(\d+)", header)
-    return faces is None or int(faces.group(1)) == 0
+def _file_parts(path: Path, rotation: NDArray[np.float64]) -> list[MeshPart]:
+    """The mesh parts of one file; what trimesh read but cannot be turned into parts is a :class:`ModelLoadError`."""
+    meshes = _trimesh_meshes(path)
+    try:
+        return [p for p in (_part_from_trimesh(m, rotation) for m in meshes) if p is not None]
+    except ModelLoadError:
+        raise
+    except Exception as exc:  # trimesh computes normals and visuals lazily, from what it parsed
+        raise ModelLoadError(
+            f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
+        ) from exc
 
 
 def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:

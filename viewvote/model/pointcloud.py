@@ -6,6 +6,7 @@ A scanner's cloud is kept as points (no meshing): :class:`PointCloud` travels in
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from dataclasses import dataclass
@@ -18,6 +19,9 @@ from ..errors import ModelLoadError
 
 POINT_SUFFIXES = (".pcd", ".xyz", ".txt", ".npy", ".pts")
 DEFAULT_MAX_POINTS = 2_000_000
+MAX_PCD_VALUES = 4096
+MAX_PLY_HEADER_BYTES = 1 << 20
+"""Most values per point a PCD header may declare (the sum of its COUNTs; PCL's largest descriptors hold a few hundred)."""
 
 
 class PointCloudNoteWarning(UserWarning):
@@ -54,6 +58,7 @@ def _as_rgba(colors: NDArray[np.floating] | NDArray[np.integer]) -> NDArray[np.u
     """RGB(A) in 0..1 floats or 0..255 integers -> (N, 4) uint8."""
     c = np.asarray(colors)
     if c.dtype.kind == "f":
+        c = np.nan_to_num(c, nan=0.0, posinf=255.0, neginf=0.0)  # a NaN colour is black, not a cast warning
         c = np.clip(c * 255.0 if c.max(initial=0) <= 1.0 else c, 0, 255).round()
     c = c.astype(np.uint8)
     if c.shape[1] == 3:
@@ -81,13 +86,19 @@ def _from_columns(data: NDArray[np.float64], path: Path) -> PointCloud:
             colors = rest
     elif rest.shape[1] == 4:
         colors = rest
-    return _cloud(points, colors, normals)
+    return _cloud(points, colors, normals, path)
 
 
-def _cloud(points: NDArray[np.floating], colors: NDArray | None, normals: NDArray | None) -> PointCloud:
+def _cloud(points: NDArray[np.floating], colors: NDArray | None, normals: NDArray | None, path: Path | None = None) -> PointCloud:
     pts = np.asarray(points, np.float32)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ModelLoadError(f"{path or 'point cloud'}: expected (N, 3) coordinates, got shape {pts.shape}")
+    if colors is not None and (np.ndim(colors) != 2 or np.shape(colors)[1] < 3 or len(colors) != len(pts)):
+        colors = None  # colour fields of another shape (a vector per point) are not colours
     rgba = _as_rgba(colors) if colors is not None else _grey(len(pts))
     nrm = np.asarray(normals, np.float32) if normals is not None else None
+    if nrm is not None and nrm.shape != pts.shape:
+        nrm = None
     return PointCloud(pts, rgba, nrm)
 
 
@@ -126,6 +137,7 @@ def read_pcd(path: Path) -> PointCloud:
         mode = header["DATA"][0].lower()
     except (KeyError, ValueError, IndexError) as exc:
         raise ModelLoadError(f"{path}: not a PCD file (bad header: {exc})") from exc
+    _check_pcd_header(path, fields, sizes, types, counts, n, mode, len(raw) - offset)
     columns: list[str] = []
     dtype = []
     for name, size, kind, count in zip(fields, sizes, types, counts, strict=False):
@@ -155,7 +167,46 @@ def read_pcd(path: Path) -> PointCloud:
     normals = None
     if {"normal_x", "normal_y", "normal_z"} <= set(values):
         normals = np.stack([values["normal_x"], values["normal_y"], values["normal_z"]], axis=1)
-    return _cloud(points, colors, normals)
+    return _cloud(points, colors, normals, path)
+
+
+def _check_pcd_header(
+    path: Path, fields: list[str], sizes: list[int], types: list[str], counts: list[int], n: int, mode: str, data_bytes: int
+) -> None:
+    """Refuse a PCD header whose counts are inconsistent or claim more data than the file holds (before allocating)."""
+    if not (len(fields) == len(sizes) == len(types) == len(counts)) or not fields:
+        raise ModelLoadError(
+            f"{path}: not a PCD file (bad header: {len(fields)} FIELDS, {len(sizes)} SIZE, {len(types)} TYPE, "
+            f"{len(counts)} COUNT)"
+        )
+    if any(size not in (1, 2, 4, 8) for size in sizes) or any(count < 1 for count in counts):
+        raise ModelLoadError(f"{path}: not a PCD file (bad header: SIZE {sizes}, COUNT {counts})")
+    if sum(counts) > MAX_PCD_VALUES:
+        raise ModelLoadError(f"{path}: PCD header declares {sum(counts)} values per point (limit {MAX_PCD_VALUES})")
+    if n < 0:
+        raise ModelLoadError(f"{path}: PCD header declares {n} points")
+    row = sum(size * count for size, count in zip(sizes, counts, strict=True))
+    if mode == "binary" and n * row > data_bytes:
+        raise ModelLoadError(f"{path}: PCD header declares {n} points of {row} bytes, but the file holds {data_bytes} data bytes")
+
+
+def _npy_fits(path: Path) -> None:
+    """Refuse an NPY file whose header claims more data than the file holds (before numpy allocates it)."""
+    with open(path, "rb") as f:
+        try:
+            version = np.lib.format.read_magic(f)
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = read_header(f, max_header_size=10_000)
+        except (ValueError, SyntaxError, TypeError, EOFError, OverflowError, UnicodeDecodeError) as exc:
+            raise ModelLoadError(f"{path}: not an NPY file ({' '.join(str(exc).split())[:200]})") from exc
+        data_bytes = path.stat().st_size - f.tell()
+    if dtype.hasobject:
+        raise ModelLoadError(f"{path}: NPY file holds Python objects, not numbers")
+    claimed = math.prod(shape) * dtype.itemsize
+    if claimed > data_bytes:
+        raise ModelLoadError(
+            f"{path}: NPY header declares shape {shape} of {dtype} ({claimed} bytes), but the file holds {data_bytes}"
+        )
 
 
 def read_point_cloud(path: str | Path) -> PointCloud:
@@ -172,6 +223,7 @@ def read_point_cloud(path: str | Path) -> PointCloud:
         if suffix == ".pcd":
             cloud = read_pcd(path)
         elif suffix == ".npy":
+            _npy_fits(path)
             array = np.load(path, allow_pickle=False)
             if array.dtype.names:
                 names = array.dtype.names
@@ -179,7 +231,9 @@ def read_point_cloud(path: str | Path) -> PointCloud:
                 if len(pick) < 3:
                     raise ModelLoadError(f"{path}: structured array without x, y, z fields")
                 colors = np.stack([array[c] for c in ("red", "green", "blue")], 1) if "red" in names else None
-                cloud = _cloud(np.stack([array[c] for c in pick], 1), colors, None)
+                cloud = _cloud(np.stack([array[c] for c in pick], 1), colors, None, path)
+            elif array.ndim == 0 or array.size == 0:
+                raise ModelLoadError(f"{path}: contains no points (array of shape {array.shape})")
             else:
                 cloud = _from_columns(np.asarray(array, np.float64).reshape(len(array), -1), path)
         elif suffix == ".ply":
@@ -200,18 +254,68 @@ def read_point_cloud(path: str | Path) -> PointCloud:
     return _drop_non_finite(cloud, path)
 
 
+_PLY_SIZES = {
+    **dict.fromkeys(("char", "uchar", "int8", "uint8"), 1),
+    **dict.fromkeys(("short", "ushort", "int16", "uint16", "float16"), 2),
+    **dict.fromkeys(("int", "uint", "int32", "uint32", "float", "float32"), 4),
+    **dict.fromkeys(("int64", "uint64", "double", "float64"), 8),
+}
+
+
+def check_ply_header(path: Path) -> dict[str, int]:
+    """The element counts a PLY header declares (``{'vertex': V, 'face': F}``), checked against the file's size.
+
+    A header that claims more elements than the file's bytes can hold (``element vertex 10^12`` in a
+    small file) is refused before a reader allocates them. Each element needs at least the bytes of
+    its scalar properties and list counts (binary) or one character per property (ASCII).
+
+    Raises
+    ------
+    ModelLoadError
+        No ``end_header`` in the first MiB, or counts the file cannot hold.
+    """
+    with open(path, "rb") as f:
+        head = f.read(MAX_PLY_HEADER_BYTES)
+    end = re.search(rb"end_header[ \t]*\r?\n", head)
+    if end is None:
+        raise ModelLoadError(f"{path}: not a PLY file (no end_header in its first {MAX_PLY_HEADER_BYTES // 1024} KiB)")
+    data_bytes = path.stat().st_size - end.end()
+    binary = re.search(rb"^format[ \t]+binary", head[: end.start()], re.MULTILINE) is not None
+    declared: list[tuple[str, int, int]] = []  # (element, count, bytes per element at least)
+    for line in head[: end.start()].decode("ascii", "replace").splitlines():
+        words = line.split()
+        if words[:1] == ["element"]:
+            if len(words) != 3 or not words[2].isdigit():
+                raise ModelLoadError(f"{path}: not a PLY file (bad header line {line.strip()[:80]!r})")
+            declared.append((words[1], int(words[2]), 0))
+        elif words[:1] == ["property"] and declared:
+            kind = words[2] if len(words) > 2 and words[1] == "list" else words[1] if len(words) > 1 else ""
+            name, count, size = declared[-1]
+            declared[-1] = (name, count, size + (_PLY_SIZES.get(kind, 1) if binary else 1))
+    counts: dict[str, int] = {}
+    for name, count, _ in declared:
+        counts[name] = counts.get(name, 0) + count
+    need = sum(count * max(size, 1) for _, count, size in declared)
+    if need > data_bytes:
+        what = ", ".join(f"{n} {name}" for name, n in counts.items())
+        raise ModelLoadError(f"{path}: PLY header declares {what}, more than its {data_bytes} data bytes can hold")
+    return counts
+
+
 def _read_ply_points(path: Path) -> PointCloud:
     import trimesh
 
+    check_ply_header(path)
     loaded = trimesh.load(str(path), process=False)
     if not isinstance(loaded, trimesh.PointCloud):
         raise ModelLoadError(f"{path}: holds a mesh, not a point cloud")
     colors = np.asarray(loaded.colors) if loaded.colors is not None and len(loaded.colors) == len(loaded.vertices) else None
     normals = None
     element = (loaded.metadata or {}).get("_ply_raw", {}).get("vertex", {}).get("data")
-    if element is not None and all(k in element.dtype.names for k in ("nx", "ny", "nz")):
-        normals = np.stack([element["nx"], element["ny"], element["nz"]], axis=1)
-    return _cloud(np.asarray(loaded.vertices), colors, normals)
+    names = getattr(getattr(element, "dtype", None), "names", None) or (tuple(element) if isinstance(element, dict) else ())
+    if element is not None and all(k in names for k in ("nx", "ny", "nz")):  # a structured array (binary) or a dict (ASCII)
+        normals = np.stack([np.asarray(element["nx"]), np.asarray(element["ny"]), np.asarray(element["nz"])], axis=1)
+    return _cloud(np.asarray(loaded.vertices), colors, normals, path)
 
 
 def _drop_non_finite(cloud: PointCloud, path: Path) -> PointCloud:

@@ -12,13 +12,19 @@ workers need viewvote installed, no shared file system. A worker that dies mid-t
 that task, which the scheduler runs again on another worker (up to
 ``distributed.scheduler.allowed-failures`` times); the results are the same bits, because a
 task's output depends only on its inputs and the worker's runtime settings (set here:
-``VIEWVOTE_THREADS`` = cores / workers, passive OpenMP).
+``VIEWVOTE_THREADS`` = cores / workers, passive OpenMP). A task whose scattered files were lost with
+their worker is submitted again with the files scattered anew, up to :data:`MAX_ATTEMPTS` times, so a
+study survives workers killed again and again. A scheduler that is lost mid-study (killed, its
+machine gone) ends the study with a :class:`ClusterLostError`: the tasks finished so far are in the
+result store, and the same command run again resumes from there.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Hashable, Iterator
+from contextlib import suppress
 from typing import Any, Self
 
 from .._extras import available
@@ -40,8 +46,20 @@ Task = ViewsTask | PhotosTask
 Submitted = tuple[Task, Hashable, Hashable | None]
 """A task with the keys of its file bundle and weights bytes."""
 
-MAX_ATTEMPTS = 3
-"""Submissions of a task whose scattered input was lost with a worker."""
+_QUIET_LOGGERS = ("distributed.client",)
+"""Loggers silenced below CRITICAL while a study runs: a lost scheduler is reported once, as a :class:`ClusterLostError`,
+not as the client's tracebacks of its attempts to reconnect."""
+
+MAX_ATTEMPTS = 6
+"""Submissions of a task whose scattered input was lost with a worker (each loss gives the task a new key,
+so the scheduler's ``allowed-failures`` count starts again: this bounds a task that kills every worker)."""
+
+
+class ClusterLostError(ViewvoteError, ConnectionError):
+    """The Dask scheduler was lost mid-study; the tasks finished so far are in the result store (rerun to resume)."""
+
+    def __str__(self) -> str:  # OSError would print "[Errno N] ..." with several arguments
+        return str(self.args[0]) if self.args else ""
 
 
 def _runner(task: Task) -> Callable[..., TaskOutput]:
@@ -107,10 +125,14 @@ class DaskCluster:
         self._pending: dict[str, tuple[Any, Submitted, int]] = {}
         """Dask key -> (future, what was submitted, attempt)."""
         self.description = ""
+        self._log_levels: dict[str, int] = {}
 
     def __enter__(self) -> Self:
         from distributed import Client, LocalCluster
 
+        for name in _QUIET_LOGGERS:
+            self._log_levels[name] = logging.getLogger(name).level
+            logging.getLogger(name).setLevel(logging.CRITICAL)
         try:
             if self.address is not None:
                 self._client = Client(self.address, timeout="20s")
@@ -141,12 +163,27 @@ class DaskCluster:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._pending and self._client is not None:
-            self._client.cancel([future for future, _, _ in self._pending.values()])
+        lost = self._client is not None and self._client.status not in ("running", "newly-created")
+        if self._pending and self._client is not None and not lost:
+            with suppress(OSError):
+                self._client.cancel([future for future, _, _ in self._pending.values()])
         for part in (self._client, self._cluster):
             if part is not None:
-                part.close()
+                with suppress(OSError, RuntimeError):  # a lost scheduler: nothing is left to close there
+                    part.close(timeout=5) if lost else part.close()
         self._client = self._cluster = None
+        for name, level in self._log_levels.items():
+            logging.getLogger(name).setLevel(level)
+
+    def _lost(self, exc: BaseException | None = None) -> ClusterLostError:
+        """The error of a scheduler that can no longer be reached."""
+        where = self.address or "of the local cluster"
+        reason = f": {type(exc).__name__}: {exc}" if exc is not None and str(exc) else ""
+        what = f"the Dask scheduler {where} has no workers left" if self._connected() else f"lost the Dask scheduler {where}"
+        return ClusterLostError(f"{what}{reason}; the finished tasks are in the result store, rerun the same command to resume")
+
+    def _connected(self) -> bool:
+        return self._client is not None and self._client.status == "running"
 
     @property
     def n_workers(self) -> int:
@@ -197,17 +234,36 @@ class DaskCluster:
         """
         from distributed import as_completed
 
-        pending = as_completed([future for future, _, _ in self._pending.values()])
-        for future in pending:
+        try:
+            pending = as_completed([future for future, _, _ in self._pending.values()])
+            for future in pending:
+                output = self._output(future, pending)
+                if output is not None:
+                    yield output
+        except ClusterLostError:
+            raise
+        except OSError as exc:  # the connection to the scheduler (distributed's CommClosedError, a timeout)
+            raise self._lost(exc) from None
+
+    def _output(self, future: Any, pending: Any) -> TaskOutput | None:
+        """The output of a finished ``future``; ``None`` when it was submitted again (added to ``pending``)."""
+        try:
             _, submitted, attempt = self._pending.pop(future.key)
             if future.status == "finished":
-                yield future.result()
-            elif future.status == "cancelled" and attempt < MAX_ATTEMPTS:  # its scattered input was lost with a worker
+                return future.result()
+            if future.status == "cancelled" and not self._connected():  # cancelled because the scheduler is gone
+                raise self._lost()
+            if future.status == "cancelled" and attempt < MAX_ATTEMPTS:  # its scattered input was lost with a worker
                 pending.add(self._submit(submitted, attempt + 1))
-            else:
-                exc = future.exception() if future.status == "error" else None
-                reason = f"{type(exc).__name__}: {exc}" if exc is not None else f"the task was {future.status}"
-                yield TaskOutput(submitted[0].key, error=reason)
+                return None
+            exc = future.exception() if future.status == "error" else None
+            reason = (
+                f"{type(exc).__name__}: {exc}"
+                if exc is not None
+                else f"its worker was lost {attempt} times (killed, or out of memory); rerun the study to try it again"
+            )
+            return TaskOutput(submitted[0].key, error=reason)
+        finally:
             future.release()
 
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._files import write_json_atomic
+from .._files import ensure_writable_folder, write_json_atomic
 from ..aggregate import VOTES, vote_counts
 from ..classify import Predictions
 from ..evaluate.metrics import summarize
@@ -206,7 +206,7 @@ def run_study(
     """
     start = time.perf_counter()
     study = study if isinstance(study, Study) else load_study(study)
-    out = Path(out_dir)
+    out = ensure_writable_folder(out_dir)  # a read-only or missing folder fails now, not after the work
     plan = plan_study(study, batch_size)
     errors: dict[str, TaskOutput] = {}
     outputs: dict[str, TaskOutput] = {}
@@ -246,7 +246,6 @@ def run_study(
         data = _study_data(
             results, plan, errors, outputs, fresh, {**clock, "busy_s": busy, "total_s": time.perf_counter() - start}
         )
-        out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(out / "study.json", data)
         files = [out / "study.json", *write_study_report(data, out)]
         inputs = [t["run"] for t in data["tasks"] if t.get("run")]

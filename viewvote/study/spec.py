@@ -206,7 +206,8 @@ class _Checker:
         self.problems: list[str] = []
 
     def problem(self, text: str) -> None:
-        self.problems.append(text)
+        """Record one problem; it stays one line whatever names it quotes (a file name may hold a newline)."""
+        self.problems.append(" ".join(text.splitlines()) if "\n" in text or "\r" in text else text)
 
     def file(self, entry: object, where: str) -> str | None:
         """The absolute path of a file entry (relative to the study file, or ``pkg:``), None when missing."""
@@ -214,13 +215,21 @@ class _Checker:
             self.problem(f"{where}: a file must be a non-empty string, got {entry!r}")
             return None
         if entry.startswith(PACKAGE_PREFIX):
-            found = package_path(entry)
+            try:
+                found = package_path(entry)
+            except (OSError, ValueError):  # too long a name
+                found = None
             if found is None:
                 self.problem(f"{where}: {entry} is not a file of an installed package (is the package installed?)")
                 return None
             return os.fspath(found)
-        path = (self.base / entry).resolve()
-        if not path.is_file():
+        try:
+            path = (self.base / entry).resolve()
+            exists = path.is_file()
+        except (OSError, ValueError) as exc:  # a NUL byte, too long a name, a loop of links
+            self.problem(f"{where}: unusable file name {entry[:80]!r} ({' '.join(str(exc).split())[:80]})")
+            return None
+        if not exists:
             self.problem(f"{where}: missing file {entry}")
             return None
         return os.fspath(path)
@@ -281,7 +290,9 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     except FileNotFoundError:
         raise StudyFileError(file, ["no such study file"]) from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise StudyFileError(file, [f"not a readable TOML file: {exc}"]) from None
+        raise StudyFileError(file, [f"not a readable TOML file: {' '.join(str(exc).split())}"]) from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise StudyFileError(file, ["not a readable TOML file: arrays or tables nested too deeply"]) from None
     check.unknown_keys(data, _TOP_KEYS, "top level")
     default_runtime = data.get("runtime", DEFAULT_RUNTIME)
     if default_runtime not in RUNTIMES:
@@ -429,6 +440,8 @@ def _negatives(check: _Checker, value: object, networks: Sequence[StudyNetwork],
             photos += map(os.fspath, list_negative_files(check.base / source))
         except ViewvoteError as exc:
             check.problem(f"negatives.photos: {exc}")
+        except (OSError, ValueError) as exc:  # a NUL byte, too long a name
+            check.problem(f"negatives.photos: unusable path {source[:80]!r} ({' '.join(str(exc).split())[:80]})")
     models = _models(check, value.get("models"), "negatives.models", networks, need_labels=False)
     for model in models:
         if model.name in object_names:

@@ -51,6 +51,7 @@ from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
 from .networks import get_network, list_networks
 from .pipeline import ClassificationResult, classify_model, classify_until_confident, render_model
 from .render import Renderer, RenderSettings, render_views
+from .scene import SceneResult, SceneSettings, label_scene
 from .study import StudyResult, load_study, run_study
 from .views import View, ViewSphere
 
@@ -70,6 +71,8 @@ __all__ = [
     "RenderError",
     "RenderSettings",
     "Renderer",
+    "SceneResult",
+    "SceneSettings",
     "SettingsError",
     "StoppingRule",
     "StudyResult",
@@ -87,6 +90,7 @@ __all__ = [
     "evaluate_model",
     "get_network",
     "hierarchy_vote",
+    "label_scene",
     "list_networks",
     "load_model",
     "load_study",

@@ -49,6 +49,7 @@ from .reconstruct.settings import ReconstructSettings
 from .reconstruct.simulate import ScanSettings
 from .render import contact_sheet, save_views, write_png
 from .report import build_html_report, report_sections, write_evaluation
+from .scene.cli import add_scene_parser
 from .settings import (
     DEFAULT_BATCH_SIZE,
     DEFAULT_BOOTSTRAP,
@@ -262,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_app,
         _add_networks,
         add_study_parser,
+        add_scene_parser,
     ):
         add(sub)
     return parser

@@ -5,7 +5,8 @@ against the bundled photos, checks the paper's table and the labels, moves the t
 and checks that the counts stay consistent (TP + FN = the views, TN + FP = the negatives, both
 falling as the threshold rises, and equal to the server's at the best threshold), opens the view
 grid and the sphere, and checks keyboard use, the empty and error states, a phone-sized layout
-and that the page logs no console errors. Screenshots go to ``test-artifacts/app/``.
+and that the page logs no console errors; in the scene mode, labels a sample scene and opens an
+object by clicking it in the 3D view. Screenshots go to ``test-artifacts/app/``.
 """
 
 from __future__ import annotations
@@ -336,4 +337,56 @@ def test_error_states(context, server: str) -> None:
     page.screenshot(path=str(ARTIFACTS / "08-errors.png"), full_page=False)
     # the refused upload and job answer 4xx, which the browser itself logs; nothing else may be logged
     assert all("status of 4" in e for e in console.errors), console.errors
+    page.close()
+
+
+def test_scene_mode_runs_a_scene_and_opens_an_object(context, server: str, root: Path) -> None:
+    """Scene mode: pick the sample scene of two frying pans, label it on 9 views per object, click one in the 3D view,
+    then upload a scene and a file that is none."""
+    page, console = open_page(context, server)
+    page.click("#mode-scene")
+    assert page.locator("#scene-section").is_visible() and not page.locator("#setup").is_visible()
+    page.select_option("#scene-select", "sample-frying_pans")
+    page.fill("#scene-azimuth-step", "120")
+    page.fill("#scene-polar-step", "45")
+    page.click("#scene-run")
+    page.wait_for_selector("#scene-objects button[data-x]", timeout=240_000)
+    buttons = page.locator("#scene-objects button[data-object]")
+    assert buttons.count() == 2
+    assert page.locator("#scene-legend").inner_text().count("support") == 1
+    assert {a.inner_text() for a in page.locator("#scene-downloads a").all()} >= {"scene.json", "Labelled PLY"}
+    # a click on the object in the 3D view (raycast on its points, else its box) opens its panel
+    target = buttons.nth(1)
+    object_id = target.get_attribute("data-object")
+    label = target.inner_text().split(": ", 1)[1].rsplit(" (", 1)[0]
+    canvas = page.locator("#scene-viewer canvas")
+    canvas.scroll_into_view_if_needed()
+    time.sleep(0.8)  # the smooth scroll
+    box = canvas.bounding_box()
+    page.mouse.click(box["x"] + float(target.get_attribute("data-x")), box["y"] + float(target.get_attribute("data-y")))
+    sync_api.expect(page.locator("#scene-object h2")).to_have_text(f"Object {object_id}")
+    assert page.locator("#scene-object-label").inner_text().strip() == label
+    assert target.get_attribute("aria-pressed") == "true"
+    assert page.locator("#scene-object-views figure").count() == 9
+    assert page.locator("#scene-object-votes tbody tr").count() >= 7  # every aggregation's vote
+    assert page.locator("#scene-object-topk tbody tr").count() == 5
+    wait_until(page, "[...document.querySelectorAll('#scene-object-views img')].every(i => i.complete && i.naturalWidth > 0)")
+    captions = page.locator("#scene-object-views figcaption .label").all_inner_texts()
+    assert len(captions) == 9 and all(captions)
+    page.screenshot(path=str(ARTIFACTS / "09-scene.png"), full_page=True)
+    # uploads: the sample's own cached scan is a scene; bytes of no scene are refused with the server's reason
+    ply = (root / "viewvote.uploads" / "scene-samples" / "frying_pans" / "scene.ply").read_bytes()
+    page.set_input_files("#scene-file", files=[{"name": "pans.ply", "mimeType": "application/octet-stream", "buffer": ply}])
+    page.wait_for_selector("#scene-upload-status.ok", timeout=60_000)
+    sync_api.expect(page.locator("#scene-select option:checked")).to_have_text("pans.ply")
+    junk = b"\x89PNG\r\n\x1a\n" + b"\0" * 64
+    page.set_input_files("#scene-file", files=[{"name": "scene.ply", "mimeType": "application/octet-stream", "buffer": junk}])
+    page.wait_for_selector("#scene-upload-status.error")
+    assert "unsupported file type" in page.locator("#scene-upload-status").inner_text()
+    page.set_viewport_size({"width": 390, "height": 844})  # the scene mode fits a phone too
+    assert page.evaluate("document.documentElement.scrollWidth - window.innerWidth") <= 0
+    page.set_viewport_size({"width": 1400, "height": 1000})
+    page.click("#mode-object")
+    assert page.locator("#setup").is_visible()
+    assert all("status of 415" in e for e in console.errors), console.errors  # the browser logs the refused upload
     page.close()

@@ -67,16 +67,18 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield url
 
 
-KNOWN_MODEL = "sample-frying_pan"
+KNOWN_IDS = {"model": "sample-frying_pan", "scene": "sample-frying_pans"}
+"""The bundled sample model and sample scene, by the body field and the path parameter (``<key>_id``) that name them."""
 
 
 def with_known_model(case, use: bool):
-    """``case`` naming the bundled sample model (so that previews render and jobs queue) when ``use``."""
+    """``case`` naming the bundled sample model and scene (so that previews render and jobs queue) when ``use``."""
     if use:
-        if isinstance(case.body, dict) and "model" in case.body:
-            case.body = {**case.body, "model": KNOWN_MODEL}
-        if case.path_parameters and "model_id" in case.path_parameters:
-            case.path_parameters = {**case.path_parameters, "model_id": KNOWN_MODEL}
+        for key, known in KNOWN_IDS.items():
+            if isinstance(case.body, dict) and key in case.body:
+                case.body = {**case.body, key: known}
+            if case.path_parameters and f"{key}_id" in case.path_parameters:
+                case.path_parameters = {**case.path_parameters, f"{key}_id": known}
     return case
 
 
@@ -92,7 +94,7 @@ def test_api_conforms_to_its_schema(server: str) -> None:
     assert len(ops) >= 25, [op.label for op in ops]
     for operation, mode in itertools.product(ops, MODES):
         strategy = operation.as_strategy(mode)
-        if mode is schemathesis.GenerationMode.POSITIVE:  # half the valid requests name a model that exists
+        if mode is schemathesis.GenerationMode.POSITIVE:  # half the valid requests name a model and a scene that exist
             strategy = st.tuples(strategy, st.booleans()).map(lambda pair: with_known_model(*pair))
 
         @given(case=strategy)

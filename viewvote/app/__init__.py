@@ -1,4 +1,5 @@
-"""viewvote's local web app: upload or pick a model, set the view sphere, run networks, read the results.
+"""viewvote's local web app: upload or pick a model, set the view sphere, run networks, read the results;
+or, in its scene mode, upload or pick a scene and see every object labelled.
 
 ``serve(host, port, store)`` runs it (``viewvote app``); ``create_app(store_path, upload_dir, limits)``
 builds the ASGI app. It needs the ``app`` extra (FastAPI, uvicorn; ``pip install 'viewvote[app]'``);

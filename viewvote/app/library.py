@@ -1,6 +1,7 @@
-"""The app's catalogue of 3D models and negative image sets, kept on disk by id.
+"""The app's catalogue of 3D models, negative image sets and scenes, kept on disk by id.
 
-Clients name models and negative sets only by id: a bundled sample (``sample-frying_pan``),
+Clients name models, negative sets and scenes only by id: a bundled sample (``sample-frying_pan``,
+a sample scene ``sample-table``),
 an uploaded model or set (an unguessable ``secrets.token_urlsafe`` id), or the bundled photo
 set (``bundled``). Ids are checked against :data:`ID_PATTERN` before they touch a path, and
 every server-side path is built here, never taken from a request.
@@ -12,6 +13,9 @@ Layout under the upload folder::
     samples/<name>/preview-<up>.glb           previews of the bundled samples
     negatives/bundled/images/*.png            the bundled photos (written on first use)
     negatives/<id>/meta.json, images/NNNNN.*  an uploaded negative set
+    scenes/<id>/meta.json, files/...          an uploaded scene (a cloud, a mesh, or a zip of scans)
+    scene-samples/<name>/scene.ply            a sample scene, simulated by the first job that picks it
+    scene-results/<id>/...                    a scene job's outputs (see :mod:`viewvote.app.scenes`)
     tmp/                                      request bodies while they arrive
 """
 
@@ -34,11 +38,15 @@ from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ViewvoteError
 from ..model.examples import EXAMPLES
 from ..model.model3d import Model3D, load_model, missing_textures
+from ..model.pointcloud import POINT_SUFFIXES
 from ..negatives import write_negative_folder
 from ..settings import UP_AXES
+from .scenes import SAMPLE_SCENES, SampleScene, sample_available
 from .uploads import (
+    MODEL_SUFFIXES,
     UploadError,
     UploadLimits,
+    content_matches_suffix,
     display_name,
     is_zip,
     model_files_in,
@@ -173,8 +181,81 @@ class NegativeSet:
         }
 
 
+@dataclass
+class SceneEntry:
+    """A scene the app can label.
+
+    Attributes
+    ----------
+    id : str
+    name : str
+    kind : {'sample', 'upload'}
+    paths : list of Path
+        The scene's file(s) on the server (never sent to clients); a sample's once generated.
+    folder : Path
+    sample : SampleScene or None
+    available : bool
+        False for a sample whose objects are not installed.
+    """
+
+    id: str
+    name: str
+    kind: str
+    paths: list[Path]
+    folder: Path
+    files: list[str] = field(default_factory=list)
+    created: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    sample: SampleScene | None = None
+    available: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        """What clients see: no server paths."""
+        return {
+            "id": self.id,
+            "name": self.name,
+            "kind": self.kind,
+            "files": self.files,
+            "created": self.created,
+            "info": self.info,
+            "available": self.available,
+        }
+
+
+def scene_files_in(files: list[Path], root: Path) -> list[Path]:
+    """The scene file(s) of an extracted zip: one mesh or point cloud, or several point-cloud scans.
+
+    Raises
+    ------
+    UploadError
+        No scene file, a mix of meshes and scans or several meshes, or a file whose content is not its type.
+    """
+    candidates = sorted(f for f in files if f.suffix.lower() in MODEL_SUFFIXES)
+    candidates = [f for f in candidates if f.suffix.lower() != ".txt" or content_matches_suffix(f)]  # a readme is no scan
+    if not candidates:
+        raise UploadError(f"the zip holds no scene ({', '.join(sorted(MODEL_SUFFIXES))})", 415)
+    for f in candidates:
+        if not content_matches_suffix(f):
+            raise UploadError(f"{f.relative_to(root)}: the content is not a {f.suffix[1:].upper()} file", 415)
+    if len(candidates) == 1:
+        return candidates
+    scans = [f for f in candidates if f.suffix.lower() in POINT_SUFFIXES or (f.suffix.lower() == ".ply" and _ply_cloud(f))]
+    if len(scans) != len(candidates):
+        names = ", ".join(str(f.relative_to(root)) for f in candidates[:5])
+        raise UploadError(
+            f"the zip holds several files of which some are meshes ({names}); upload one mesh, or point-cloud scans"
+        )
+    return scans
+
+
+def _ply_cloud(path: Path) -> bool:
+    from ..scene.cloud import _ply_has_no_faces
+
+    return _ply_has_no_faces(path)
+
+
 class Library:
-    """Models and negative sets under one folder (see the module docstring)."""
+    """Models, negative sets and scenes under one folder (see the module docstring)."""
 
     def __init__(self, root: str | Path, limits: UploadLimits | None = None) -> None:
         self.root = Path(root)
@@ -182,7 +263,10 @@ class Library:
         self.models_dir = self.root / "models"
         self.negatives_dir = self.root / "negatives"
         self.tmp_dir = self.root / "tmp"
-        for folder in (self.models_dir, self.negatives_dir, self.tmp_dir):
+        self.scenes_dir = self.root / "scenes"
+        self.scene_samples_dir = self.root / "scene-samples"
+        self.scene_results_dir = self.root / "scene-results"
+        for folder in (self.models_dir, self.negatives_dir, self.tmp_dir, self.scenes_dir, self.scene_results_dir):
             folder.mkdir(parents=True, exist_ok=True)
         self._lock = threading.RLock()
         self._loaded: OrderedDict[tuple[str, str], Model3D] = OrderedDict()
@@ -368,6 +452,128 @@ class Library:
             index = int(p.stem) if p.stem.isdigit() else -1
             return entry.names[index] if 0 <= index < len(entry.names) else p.name
         return entry.name
+
+    # -- scenes ----------------------------------------------------------------------------------
+
+    def scene_samples(self) -> list[SceneEntry]:
+        return [self._scene_sample(sample) for sample in SAMPLE_SCENES]
+
+    def _scene_sample(self, sample: SampleScene) -> SceneEntry:
+        folder = self.scene_samples_dir / sample.name
+        cloud = folder / "scene.ply"
+        return SceneEntry(
+            f"{SAMPLE_PREFIX}{sample.name}",
+            sample.title,
+            "sample",
+            [cloud] if cloud.is_file() else [],
+            folder,
+            ["scene.ply"],
+            sample=sample,
+            available=sample_available(sample),
+        )
+
+    def list_scenes(self) -> list[SceneEntry]:
+        """The sample scenes, then the uploaded ones (newest first)."""
+        entries = []
+        for meta in sorted(self.scenes_dir.glob("*/meta.json")):
+            try:
+                entries.append(self._scene_upload(meta.parent.name))
+            except (NotFoundError, OSError, ValueError, KeyError, TypeError):
+                continue
+        return self.scene_samples() + sorted(entries, key=lambda e: e.created, reverse=True)
+
+    def get_scene(self, scene_id: str) -> SceneEntry:
+        """The scene ``scene_id``; :class:`NotFoundError` for anything else."""
+        check_id(scene_id, "scene")
+        for sample in SAMPLE_SCENES:
+            if scene_id == f"{SAMPLE_PREFIX}{sample.name}":
+                return self._scene_sample(sample)
+        return self._scene_upload(scene_id)
+
+    def _scene_upload(self, scene_id: str) -> SceneEntry:
+        folder = self.scenes_dir / scene_id
+        meta_file = folder / "meta.json"
+        if not meta_file.is_file():
+            raise NotFoundError(f"unknown scene id {scene_id!r}")
+        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        files = folder / "files"
+        return SceneEntry(
+            scene_id,
+            meta["name"],
+            "upload",
+            [files / p for p in meta["files"]],
+            folder,
+            list(meta["files"]),
+            meta.get("created", ""),
+            meta.get("info", {}),
+        )
+
+    def add_scene(self, upload: Path, name: str | None) -> SceneEntry:
+        """Turn a received body (a point cloud, a mesh, or a zip of one of them or of several scans) into a scene.
+
+        The file type is read from the content; the scene is read once
+        (:func:`viewvote.scene.load_scene`, default settings) to prove that it loads. On any
+        failure nothing is kept.
+
+        Raises
+        ------
+        UploadError
+            Unsupported content, an unsafe or oversized zip.
+        ModelLoadError, SceneError
+            A file that has a signature but does not load, scans that do not register.
+        """
+        from ..scene import load_scene
+
+        scene_id = new_id()
+        folder = self.scenes_dir / scene_id
+        files_dir = folder / "files"
+        try:
+            if is_zip(upload):
+                paths = scene_files_in(safe_extract(upload, files_dir, self.limits), files_dir)
+            else:
+                paths = [place_single_model(upload, files_dir, name or "")]
+            with self._build_slots:
+                try:
+                    cloud = load_scene(paths if len(paths) > 1 else paths[0])
+                except ViewvoteError:
+                    raise
+                except Exception as exc:  # a reader's own error about a malformed file
+                    reason = " ".join(str(exc).split())[:200] or type(exc).__name__
+                    raise UploadError(f"the scene does not load ({type(exc).__name__}: {reason})", 422) from exc
+            if len(cloud) == 0:
+                raise UploadError("the scene holds no points", 422)
+            extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
+            info = {
+                "n_points": len(cloud),
+                "n_files": len(paths),
+                "extent": [round(float(x), 4) for x in extent],
+                "viewpoint": cloud.viewpoint is not None,
+            }
+            label = display_name(name, paths[0].name)
+            if label.lower().endswith(".zip") and len(label) > 4:
+                label = label[:-4]
+            meta = {
+                "id": scene_id,
+                "name": label,
+                "files": [str(p.relative_to(files_dir)) for p in paths],
+                "created": _now(),
+                "info": info,
+            }
+            write_json_atomic(folder / "meta.json", meta)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        finally:
+            upload.unlink(missing_ok=True)
+        return self._scene_upload(scene_id)
+
+    def scene_result_dir(self, result_id: str) -> Path:
+        """The folder of a scene result (:class:`NotFoundError` when there is none)."""
+        check_id(result_id, "scene result")
+        folder = self.scene_results_dir / result_id
+        if not (folder / "scene.json").is_file():
+            raise NotFoundError(f"unknown scene result {result_id!r}")
+        return folder
 
     # -- negatives -------------------------------------------------------------------------------
 

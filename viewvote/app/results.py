@@ -36,6 +36,7 @@ from ..report import classification_sections, render_html, report_sections
 from ..settings import DEFAULT_AGGREGATION, ProgressCallback
 from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
+from .scenes import ScenePayload, run_scene_job
 
 THUMBNAIL = 160
 Names = Callable[[str], str]
@@ -68,8 +69,10 @@ class JobPayload:
         return bool(self.negative_folders or self.negative_models)
 
 
-def run_job(payload: JobPayload, progress: ProgressCallback) -> dict[str, Any]:
-    """Run one job through the viewvote API; returns a reference to its runs in the store."""
+def run_job(payload: JobPayload | ScenePayload, progress: ProgressCallback) -> dict[str, Any]:
+    """Run one job through the viewvote API; returns a reference to its runs in the store (or to a scene result)."""
+    if isinstance(payload, ScenePayload):
+        return run_scene_job(payload, progress)
     if payload.is_evaluation:
         evaluation = evaluate_model(
             list(payload.model_paths),

@@ -1,7 +1,9 @@
 """The app's HTTP endpoints: each converts a request into calls of :class:`~viewvote.app.state.AppState`
 (and so of viewvote's API) and the answer into JSON, a file or a stream of server-sent events.
 
-Clients name samples, models, negative sets, jobs, runs and studies only by id, never by path.
+Clients name samples, models, negative sets, scenes, jobs, runs and studies only by id, never by path.
+The scene mode: ``/api/scenes`` (list, upload), ``/api/scene-jobs`` (label one), and a scene job's
+result, downloads and object views under ``/api/jobs/{id}`` (see :mod:`viewvote.app.scenes`).
 """
 
 from __future__ import annotations
@@ -22,13 +24,14 @@ from ..errors import UnknownNameError, ViewvoteError
 from ..networks import get_network_spec, wordnet
 from ..networks import labels as label_module
 from ..render import RenderSettings
+from ..scene.settings import SUPPORTS
 from ..settings import DEFAULT_UP, LAYOUTS, LIGHTS, PROJECTIONS, UP_AXES, UpAxis
 from ..store import ResultStore
 from ..views import ViewSphere
 from .jobs import FINISHED, Job, public_message
 from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
-from .schemas import JobRequest, PreviewRequest, StudyList, ViewParams, ViewsRequest
+from .schemas import JobRequest, PreviewRequest, SceneJobRequest, SceneParams, StudyList, ViewParams, ViewsRequest
 from .security import REPORT_CSP
 from .state import DOWNLOADS, AppState, cameras, network_table
 from .uploads import UploadError, receive_to_file
@@ -42,6 +45,7 @@ def install_routes(app: FastAPI, state: AppState) -> None:
     _add_model_routes(app, state)
     _add_network_routes(app)
     _add_job_routes(app, state)
+    _add_scene_routes(app, state)
     _add_run_routes(app, state)
     _add_study_routes(app, state)
 
@@ -72,6 +76,7 @@ def _add_page_routes(app: FastAPI) -> None:
                 "layouts": list(LAYOUTS),
                 "projections": list(PROJECTIONS),
                 "lights": list(LIGHTS),
+                "scene_supports": list(SUPPORTS),
                 "views": ViewSphere().to_dict(),
                 "render": RenderSettings().to_dict(),
                 "defaults": {  # what a new job starts with: the request models' own defaults
@@ -80,6 +85,7 @@ def _add_page_routes(app: FastAPI) -> None:
                     "bootstrap": JobRequest.model_fields["bootstrap"].default,
                     "networks": JobRequest.model_fields["networks"].get_default(call_default_factory=True),
                     "preview_count": PreviewRequest.model_fields["count"].default,
+                    "scene": SceneParams().model_dump(),
                 },
                 "limits": {
                     "max_upload_bytes": limits.upload.max_upload_bytes,
@@ -88,6 +94,8 @@ def _add_page_routes(app: FastAPI) -> None:
                     "max_networks": limits.max_networks,
                     "max_negative_images": limits.upload.max_negative_images,
                     "max_bootstrap": limits.max_bootstrap,
+                    "max_scene_points": limits.max_scene_points,
+                    "max_scene_points_shown": limits.max_scene_points_shown,
                 },
                 "wordnet": wordnet.missing_reason() is None,
             }
@@ -111,7 +119,9 @@ def _binary(*media_types: str, description: str = "The file.") -> dict[int | str
     }
 
 
-DOWNLOAD_RESPONSE = _binary("application/json", "text/csv", "text/html", description="A result file (``what``).")
+DOWNLOAD_RESPONSE = _binary(
+    "application/json", "text/csv", "text/html", "image/png", "application/octet-stream", description="A result file (``what``)."
+)
 
 
 async def _receive(request: Request, state: AppState) -> Path:
@@ -257,14 +267,14 @@ def _add_job_routes(app: FastAPI, state: AppState) -> None:
 
     @app.get("/api/jobs/{job_id}/result")
     def job_result(job_id: str) -> dict[str, Any]:
-        job = state.done_job(job_id)
-        result = state.results.result(job.result)
-        return {**result, "downloads": state.job_json(job)["downloads"]}
+        """A finished job's result: a classification's or evaluation's, or a scene's (``kind`` 'scene')."""
+        return state.job_result(state.done_job(job_id))
 
     @app.get("/api/jobs/{job_id}/download/{what}", response_class=Response, responses=DOWNLOAD_RESPONSE)
     def job_download(job_id: str, what: str) -> Response:
-        job = state.done_job(job_id)
-        return _download(state, job.result, what, job.result.get("id") or job_id[:12])
+        data, media_type, stem = state.job_download(state.done_job(job_id), what)
+        name = f"viewvote-{stem}-{what}"
+        return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 async def _job_stream(state: AppState, job: Job) -> AsyncIterator[str]:
@@ -280,6 +290,41 @@ async def _job_stream(state: AppState, job: Job) -> AsyncIterator[str]:
         if ticks % 60 == 0:
             yield ": keep-alive\n\n"
         await asyncio.sleep(0.25)
+
+
+def _add_scene_routes(app: FastAPI, state: AppState) -> None:
+    @app.get("/api/scenes")
+    def list_scenes() -> dict[str, Any]:
+        """The sample scenes (``available`` false where their scans are not installed) and the uploaded ones."""
+        return clean({"scenes": [s.to_dict() for s in state.library.list_scenes()]})
+
+    @app.post("/api/scenes", status_code=201, openapi_extra=UPLOAD_BODY)
+    async def upload_scene(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
+        """The body is the scene: a point cloud (PLY, PCD, XYZ, NPY), a mesh, or a zip of one of them or of several scans."""
+        with state.upload_slot():
+            tmp = await _receive(request, state)
+            entry = await run_in_threadpool(state.library.add_scene, tmp, name)
+        return clean(entry.to_dict())
+
+    @app.get("/api/scenes/{scene_id}")
+    def get_scene(scene_id: str) -> dict[str, Any]:
+        return clean(state.library.get_scene(scene_id).to_dict())
+
+    @app.post("/api/scene-jobs", status_code=202)
+    def submit_scene(request: SceneJobRequest) -> dict[str, Any]:
+        """Queue a scene job: the support, the objects and each object's label (``GET /api/jobs/{id}/result`` when done)."""
+        payload, entry = state.scene_payload(request)
+        title = f"label the scene {entry.name} with {', '.join(payload.settings.networks)}"
+        return state.job_json(state.jobs.submit(title, request.model_dump(), payload))
+
+    @app.get(
+        "/api/jobs/{job_id}/objects/{object_id}/views/{index}",
+        response_class=Response,
+        responses=_binary("image/png", description="A rendered view of one object of a scene."),
+    )
+    def scene_view(job_id: str, object_id: int, index: int) -> Response:
+        png = state.scene_view(state.done_job(job_id), object_id, index)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=86400, immutable"})
 
 
 def _download(state: AppState, ref: dict[str, Any], what: str, stem: str) -> Response:

@@ -1,7 +1,8 @@
 """The app's request models and limits.
 
-:data:`ViewParams` and :data:`RenderParams` are derived from the settings dataclasses
-(:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`): one field per
+:data:`ViewParams`, :data:`RenderParams` and :data:`SceneParams` are derived from the settings dataclasses
+(:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
+:class:`~viewvote.scene.SceneSettings`): one field per
 dataclass field that its :func:`viewvote.settings.setting` exposes to the app, with the same
 name, default, description, choices (``Literal``) and bounds, so that a new setting reaches the
 app's API without a copy here. Every model forbids unknown fields.
@@ -16,7 +17,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
+from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..render import RenderSettings
+from ..scene.settings import SceneSettings
 from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UpAxis, option_of, settings_fields
 from ..views import ViewSphere
 from .uploads import UploadError, UploadLimits
@@ -58,6 +61,17 @@ class AppLimits:
         Most open connections (uvicorn's ``limit_concurrency``; beyond it 503).
     max_journal_jobs : int
         Finished jobs kept in the job journal (and in memory).
+    max_scene_points : int
+        Most points of a scene job (its ``max_points`` and ``mesh_points``; larger scenes are
+        voxel-downsampled to ``max_points`` first).
+    max_scene_objects : int
+        Most objects one scene job classifies (more: it fails after the segmentation).
+    max_scene_points_shown : int
+        Most points of a scene result sent to the page's 3D view (a seeded sample).
+    max_ransac_iterations : int
+        Most RANSAC iterations per plane fit of a scene job.
+    max_vocabulary : int
+        Most words of a scene job's vocabulary.
     """
 
     upload: UploadLimits = field(default_factory=UploadLimits)
@@ -74,6 +88,11 @@ class AppLimits:
     keep_alive_s: int = 5
     max_connections: int = 100
     max_journal_jobs: int = 200
+    max_scene_points: int = DEFAULT_MAX_POINTS
+    max_scene_objects: int = 64
+    max_scene_points_shown: int = 200_000
+    max_ransac_iterations: int = 100_000
+    max_vocabulary: int = 1000
 
 
 # -- request models derived from the settings dataclasses ----------------------------------------------
@@ -110,6 +129,23 @@ def settings_model(cls: type, base: type[_Strict], doc: str) -> Any:
     return create_model(base.__name__.lstrip("_"), __base__=base, __doc__=doc, __module__=__name__, **fields)
 
 
+def _check_grid(azimuth_step: float, polar_step: float, min_polar: float, max_polar: float, max_views: int) -> None:
+    """Refuse (422) a grid of far more than ``max_views`` views, told from its steps before any angle is listed.
+
+    A step of 1e-300 degrees would otherwise list more angles than memory holds.
+    """
+    span = max(0.0, max_polar - min_polar)
+    estimate = (360.0 / azimuth_step) * (span / polar_step + 1)
+    if not math.isfinite(estimate) or estimate > 2 * max_views + 720:
+        raise UploadError(f"about {estimate:.3g} views are too many (limit {max_views}); use larger steps", 422)
+
+
+def _check_views(sphere: ViewSphere, max_views: int) -> ViewSphere:
+    if len(sphere) > max_views:
+        raise UploadError(f"{len(sphere)} views are too many (limit {max_views}); use larger steps", 422)
+    return sphere
+
+
 class _ViewParams(_Strict):
     def sphere(self, max_views: int) -> ViewSphere:
         """The :class:`~viewvote.views.ViewSphere` of these fields (the others keep their defaults).
@@ -117,19 +153,12 @@ class _ViewParams(_Strict):
         Raises
         ------
         UploadError
-            More than ``max_views`` views (422), told from the steps before any angle is listed
-            (a step of 1e-300 degrees would otherwise list more angles than memory holds).
+            More than ``max_views`` views (422), told from the steps before any angle is listed.
         """
         values = self.model_dump()
         if values.get("layout", "grid") == "grid":
-            span = max(0.0, values["max_polar"] - values["min_polar"])
-            estimate = (360.0 / values["azimuth_step"]) * (span / values["polar_step"] + 1)
-            if not math.isfinite(estimate) or estimate > 2 * max_views + 720:
-                raise UploadError(f"about {estimate:.3g} views are too many (limit {max_views}); use larger steps", 422)
-        sphere = ViewSphere(**values)
-        if len(sphere) > max_views:
-            raise UploadError(f"{len(sphere)} views are too many (limit {max_views}); use larger steps", 422)
-        return sphere
+            _check_grid(values["azimuth_step"], values["polar_step"], values["min_polar"], values["max_polar"], max_views)
+        return _check_views(ViewSphere(**values), max_views)
 
 
 class _RenderParams(_Strict):
@@ -147,15 +176,50 @@ class _RenderParams(_Strict):
         return RenderSettings(**values)
 
 
+class _SceneParams(_Strict):
+    def settings(self, limits: AppLimits) -> SceneSettings:
+        """The :class:`~viewvote.scene.SceneSettings` of these fields, within ``limits``.
+
+        Raises
+        ------
+        UploadError
+            422 for more points, views per object, pixels, networks, RANSAC iterations or
+            vocabulary words than ``limits`` allow.
+        SettingsError
+            Fields that the settings refuse together (no network, an empty vocabulary).
+        """
+        values = self.model_dump()
+        for name in ("max_points", "mesh_points"):
+            if values[name] > limits.max_scene_points:
+                raise UploadError(f"{name} {values[name]} is above the limit of {limits.max_scene_points} points", 422)
+        if values["size"] is not None and values["size"] > limits.max_image_size:
+            raise UploadError(f"image size {values['size']} is above the limit of {limits.max_image_size} pixels", 422)
+        if values["ransac_iterations"] > limits.max_ransac_iterations:
+            raise UploadError(f"ransac_iterations is above the limit of {limits.max_ransac_iterations}", 422)
+        networks = list(dict.fromkeys(values["networks"]))
+        if len(networks) > limits.max_networks:
+            raise UploadError(f"{len(networks)} networks are too many for one job (limit {limits.max_networks})", 422)
+        if values["vocabulary"] is not None and len(values["vocabulary"]) > limits.max_vocabulary:
+            raise UploadError(f"the vocabulary has more than {limits.max_vocabulary} words", 422)
+        _check_grid(values["azimuth_step"], values["polar_step"], 0.0, values["max_polar"], limits.max_views)
+        settings = SceneSettings(**{**values, "networks": tuple(networks)})
+        _check_views(settings.view_sphere(), limits.max_views)
+        return settings
+
+
 if TYPE_CHECKING:  # mypy sees the base classes; the fields are made at run time from the dataclasses
     ViewParams = _ViewParams
     RenderParams = _RenderParams
+    SceneParams = _SceneParams
 else:
     ViewParams = settings_model(ViewSphere, _ViewParams, "The view sphere (see :class:`viewvote.ViewSphere`).")
     RenderParams = settings_model(
         RenderSettings,
         _RenderParams,
         "How views are rendered (see :class:`viewvote.RenderSettings`); ``size`` None = the network's input size.",
+    )
+    SceneParams = settings_model(
+        SceneSettings, _SceneParams, "How a scene is labelled (see :class:`viewvote.scene.SceneSettings`)."
     )
 
 
@@ -191,6 +255,13 @@ class JobRequest(_Strict):
     negatives: list[str] = Field(default_factory=list, max_length=64)
     negative_models: list[NegativeModelParam] = Field(default_factory=list, max_length=32)
     bootstrap: int = Field(200, ge=0)
+
+
+class SceneJobRequest(_Strict):
+    """Label every object of a scene (an uploaded one or a sample, by id)."""
+
+    scene: str = Field(max_length=64)
+    settings: SceneParams = Field(default_factory=SceneParams)
 
 
 # -- errors ------------------------------------------------------------------------------------------

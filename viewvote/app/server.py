@@ -12,7 +12,7 @@ rendering, classifying, evaluating, the store, the report). Security rules, all 
 * request bodies are bounded in size and in time (413, 408), uploads in number at once (503),
   request headers in size (h11's limit, 400) and in time (:class:`HeaderTimeoutH11Protocol`);
   file types are read from the bytes, zips are extracted safely;
-* clients name samples, models, negative sets, jobs and runs only by id, never by path; request
+* clients name samples, models, negative sets, scenes, jobs and runs only by id, never by path; request
   models (:mod:`~viewvote.app.schemas`) forbid unknown fields;
 * every error is JSON ``{"error": message, "status": status}`` with a fitting status and no
   server paths; a failing job only fails itself, and the job journal (``<upload dir>/jobs.json``)

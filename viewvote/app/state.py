@@ -24,9 +24,11 @@ from ..render import Renderer, encode_png, render_views
 from ..store import ResultStore
 from ..views import ViewSphere
 from .jobs import DONE, Job, JobQueue
-from .library import Library, ModelEntry
-from .results import JobPayload, Results, clean, run_job
-from .schemas import AppLimits, JobRequest, PreviewRequest, StudyList
+from .library import Library, ModelEntry, NotFoundError, SceneEntry, new_id
+from .results import JobPayload, NoSuchDownloadError, Results, clean, run_job
+from .scenes import DOWNLOADS as SCENE_DOWNLOADS
+from .scenes import ScenePayload, scene_download, scene_result, scene_view_png
+from .schemas import AppLimits, JobRequest, PreviewRequest, SceneJobRequest, StudyList
 from .studies import list_studies, study_report
 from .uploads import UploadError
 
@@ -164,6 +166,28 @@ class AppState:
         )
         return payload, entry
 
+    def scene_payload(self, request: SceneJobRequest) -> tuple[ScenePayload, SceneEntry]:
+        """Check a scene job request completely (scene id, networks, vocabulary, limits) and resolve it to server paths."""
+        entry = self.library.get_scene(request.scene)
+        if not entry.available:
+            raise UploadError(f"the sample scene {entry.name!r} needs the realscan suite's scans (pip install 'viewvote[bench]')")
+        settings = request.settings.settings(self.limits)
+        specs = [get_network_spec(name) for name in settings.networks]
+        for word in settings.vocabulary or ():
+            resolve_target(word, specs[0].labels, specs[0].classes)
+        out = self.library.scene_results_dir / new_id()
+        payload = ScenePayload(
+            tuple(str(p) for p in entry.paths) if entry.sample is None else (),
+            entry.sample,
+            str(entry.folder),
+            settings,
+            str(out),
+            self.limits.max_scene_objects,
+            self.limits.max_scene_points_shown,
+            entry.name,
+        )
+        return payload, entry
+
     def job_json(self, job: Job) -> dict[str, Any]:
         """A job's public state, with links once it is done."""
         data = job.snapshot()
@@ -171,12 +195,43 @@ class AppState:
             base = f"/api/jobs/{job.id}"
             data["result_url"] = f"{base}/result"
             data["downloads"] = {what: f"{base}/download/{what}" for what in self._downloads(job.result)}
-            data["run_ids"] = [job.result["id"]] if job.result["kind"] == "evaluation" else job.result["ids"]
+            kind = job.result["kind"]
+            data["kind"] = kind
+            data["run_ids"] = [job.result["id"]] if kind == "evaluation" else [] if kind == "scene" else job.result["ids"]
         return data
 
-    @staticmethod
-    def _downloads(ref: dict[str, Any]) -> list[str]:
+    def _downloads(self, ref: dict[str, Any]) -> list[str]:
+        if ref["kind"] == "scene":
+            try:
+                folder = self.library.scene_result_dir(ref["id"])
+            except NotFoundError:
+                return []
+            return [w for w in SCENE_DOWNLOADS if (folder / w).is_file()]
         return [w for w in DOWNLOADS if w != "table.csv" or ref["kind"] == "evaluation"]
+
+    def job_result(self, job: Job) -> dict[str, Any]:
+        """A finished job's result JSON (a scene's, or the runs' of a classification or evaluation), with its downloads."""
+        links = self.job_json(job)["downloads"]
+        if job.result["kind"] == "scene":
+            return scene_result(self.library.scene_result_dir(job.result["id"]), links)
+        return {**self.results.result(job.result), "downloads": links}
+
+    def job_download(self, job: Job, what: str) -> tuple[bytes, str, str]:
+        """``(bytes, media type, file name stem)`` of one download of a finished job."""
+        ref = job.result
+        if ref["kind"] == "scene":
+            data, media_type = scene_download(self.library.scene_result_dir(ref["id"]), what)
+            return data, media_type, f"scene-{ref['id']}"
+        if what not in DOWNLOADS:
+            raise NoSuchDownloadError(f"unknown download {what[:40]!r}; use one of {', '.join(DOWNLOADS)}")
+        data, media_type = self.results.download(ref, what)
+        return data, media_type, ref.get("id") or job.id[:12]
+
+    def scene_view(self, job: Job, object_id: int, index: int) -> bytes:
+        """The PNG of view ``index`` of object ``object_id`` of a finished scene job."""
+        if job.result["kind"] != "scene":
+            raise NoSuchDownloadError(f"job {job.id} is no scene job; it has no objects")
+        return scene_view_png(self.library.scene_result_dir(job.result["id"]), object_id, index)
 
     def run_links(self, run_id: str, ref: dict[str, Any]) -> dict[str, str]:
         return {what: f"/api/runs/{run_id}/download/{what}" for what in self._downloads(ref)}

@@ -1,7 +1,8 @@
 // viewvote's page: set up a run, follow its jobs, and read the results. Everything it shows comes
 // from the JSON API; the only arithmetic done here is counting scores against the threshold
-// the slider sets (TP/FN/TN/FP and the rates), so that moving it is instant.
-import { Viewer } from './viewer.js';
+// the slider sets (TP/FN/TN/FP and the rates), so that moving it is instant. The scene mode labels
+// a scene (a job like the others) and shows its objects in a three.js view, coloured by label.
+import { SceneViewer, Viewer } from './viewer.js';
 import { ThresholdChart } from './charts.js';
 
 const $ = (id) => document.getElementById(id);
@@ -26,6 +27,11 @@ const state = {
   sphereViewer: null,
   sphereModelId: null,
   autoTarget: null,       // the target the page filled in from a sample (replaced when the model changes)
+  scenes: [],
+  sceneJob: null,         // the id of the scene job this page started last
+  sceneResult: null,
+  sceneJobId: null,       // the job whose scene result is shown
+  sceneViewer: null,
 };
 
 // -- small helpers ----------------------------------------------------------------------------------
@@ -479,9 +485,10 @@ function updateJob(job) {
   const before = state.jobs.get(job.id);
   state.jobs.set(job.id, job);
   renderJobs();
+  if (job.id === state.sceneJob) showSceneProgress(job);
   if (job.status === 'done' && before?.status !== 'done' && state.ownJobs.has(job.id)) {
-    openJobResult(job.id);
-    loadRuns();
+    if (job.kind === 'scene') openSceneResult(job.id);
+    else { openJobResult(job.id); loadRuns(); }
   }
   if (job.status === 'failed' && before?.status !== 'failed' && state.ownJobs.has(job.id)) {
     alertBox(`The job “${job.title}” failed: ${job.error}`);
@@ -509,7 +516,7 @@ function renderJobs() {
       job.status === 'running' ? h('progress', { max: Math.max(1, job.total), value: job.done, 'aria-label': `Progress of ${job.title}` }) : null,
       h('span', { class: `job-stage ${job.status === 'failed' ? 'error' : ''}`, text: jobStage(job) }),
       h('div', { class: 'job-actions' },
-        job.status === 'done' ? h('button', { type: 'button', class: 'small', onclick: () => openJobResult(job.id), text: 'Show result' }) : null,
+        job.status === 'done' ? h('button', { type: 'button', class: 'small', onclick: () => (job.kind === 'scene' ? openSceneResult(job.id) : openJobResult(job.id)), text: 'Show result' }) : null,
         active ? h('button', { type: 'button', class: 'small danger', onclick: () => cancelJob(job.id), text: 'Cancel' }) : null));
   }));
 }
@@ -857,6 +864,212 @@ async function loadStudies() {
   }
 }
 
+// -- scenes ---------------------------------------------------------------------------------------
+
+function setMode(mode) {
+  document.body.dataset.mode = mode;
+  $('mode-object').setAttribute('aria-pressed', String(mode !== 'scene'));
+  $('mode-scene').setAttribute('aria-pressed', String(mode === 'scene'));
+  if (mode === 'scene') {
+    if (!state.sceneViewer) {
+      state.sceneViewer = new SceneViewer($('scene-viewer'));
+      bindScenePicking(state.sceneViewer);
+    }
+    state.sceneViewer.resize();
+  } else {
+    viewer.resize();
+  }
+}
+
+function describeScene(s) {
+  if (s.kind === 'sample') return s.available ? 'A simulated scan (one fixed depth camera), made by the first job that picks it.' : 'Needs the realscan suite\'s scans: pip install \'viewvote[bench]\'.';
+  const i = s.info || {};
+  const parts = [];
+  if (i.n_points) parts.push(`${i.n_points.toLocaleString()} points`);
+  if (i.n_files > 1) parts.push(`${i.n_files} scans`);
+  if (i.extent) parts.push(`${i.extent.map((x) => x.toFixed(2)).join(' × ')} (file units)`);
+  if (s.files?.length) parts.push(s.files.join(', '));
+  return parts.join(' · ') || 'Uploaded scene';
+}
+
+async function loadScenes(selectId) {
+  const { scenes } = await api('/api/scenes');
+  state.scenes = scenes;
+  const groups = [['sample', 'Sample scenes'], ['upload', 'Your scenes']];
+  $('scene-select').replaceChildren(...groups.map(([kind, label]) => {
+    const items = scenes.filter((s) => s.kind === kind);
+    return items.length ? h('optgroup', { label }, items.map((s) => h('option', { value: s.id, text: s.available ? s.name : `${s.name} (not installed)`, disabled: !s.available }))) : null;
+  }).filter(Boolean));
+  const keep = selectId || $('scene-select').value || scenes.find((s) => s.available)?.id;
+  if (keep) $('scene-select').value = keep;
+  showSceneInfo();
+}
+
+function showSceneInfo() {
+  const scene = state.scenes.find((s) => s.id === $('scene-select').value);
+  $('scene-info').textContent = scene ? describeScene(scene) : 'No scene.';
+}
+
+async function uploadScene(file) {
+  if (!file) return;
+  const mb = (file.size / 1048576).toFixed(1);
+  const limit = state.config?.limits?.max_upload_bytes;
+  if (limit && file.size > limit) {
+    setStatus('scene-upload-status', `${file.name} is ${mb} MB; the limit is ${(limit / 1048576).toFixed(0)} MB.`, 'error');
+    return;
+  }
+  setStatus('scene-upload-status', `Uploading and reading ${file.name} (${mb} MB)…`);
+  try {
+    const entry = await api(`/api/scenes?name=${encodeURIComponent(file.name)}`, { method: 'POST', body: file });
+    await loadScenes(entry.id);
+    setStatus('scene-upload-status', `Uploaded ${entry.name}: ${describeScene(entry)}`, 'ok');
+  } catch (error) {
+    setStatus('scene-upload-status', `Upload refused: ${error.message}`, 'error');
+  } finally {
+    $('scene-file').value = '';
+  }
+}
+
+function sceneSettings() {
+  const settings = {
+    support: $('scene-support').value,
+    networks: [$('scene-network').value],
+    azimuth_step: numberField('scene-azimuth-step'),
+    polar_step: numberField('scene-polar-step'),
+    max_polar: numberField('scene-max-polar'),
+    min_points: Math.round(numberField('scene-min-points')),
+  };
+  const words = $('scene-vocabulary').value.split(',').map((w) => w.trim()).filter(Boolean);
+  if (words.length) settings.vocabulary = words;
+  return settings;
+}
+
+async function submitScene(event) {
+  event.preventDefault();
+  let request;
+  try {
+    request = { scene: $('scene-select').value, settings: sceneSettings() };
+  } catch (error) { setStatus('scene-run-status', error.message, 'error'); return; }
+  if (!request.scene) { setStatus('scene-run-status', 'Choose or upload a scene.', 'error'); return; }
+  $('scene-run').disabled = true;
+  setStatus('scene-run-status', '');
+  try {
+    const job = await api('/api/scene-jobs', { method: 'POST', json: request });
+    state.ownJobs.add(job.id);
+    state.sceneJob = job.id;
+    updateJob(job);
+    follow(job.id);
+  } catch (error) {
+    setStatus('scene-run-status', `Not started: ${error.message}`, 'error');
+    $('scene-run').disabled = false;
+  }
+}
+
+function showSceneProgress(job) {
+  const bar = $('scene-progress');
+  const active = job.status === 'running' || job.status === 'queued';
+  bar.hidden = !active;
+  bar.max = Math.max(1, job.total);
+  bar.value = job.done;
+  $('scene-run').disabled = active;
+  setStatus('scene-run-status', jobStage(job), job.status === 'failed' ? 'error' : job.status === 'done' ? 'ok' : '');
+}
+
+async function openSceneResult(jobId) {
+  try {
+    const result = await api(`/api/jobs/${encodeURIComponent(jobId)}/result`);
+    setMode('scene');
+    showSceneResult(jobId, result);
+  } catch (error) { alertBox(`Scene result: ${error.message}`); }
+}
+
+const rgbCss = (c) => `rgb(${c[0]}, ${c[1]}, ${c[2]})`;
+
+function swatch(color) {
+  const s = h('span', { class: 'swatch', 'aria-hidden': 'true' });
+  s.style.background = rgbCss(color);
+  return s;
+}
+
+function showSceneResult(jobId, result) {
+  state.sceneResult = result;
+  state.sceneJobId = jobId;
+  const p = result.points;
+  $('scene-meta').textContent = `${result.scene} · ${result.n_points.toLocaleString()} points (${p.n_shown.toLocaleString()} shown) · support: ${result.support.kind} · ${result.n_objects} object${result.n_objects === 1 ? '' : 's'} · ${result.networks.join(', ')}, ${result.aggregation} vote`;
+  $('scene-downloads').replaceChildren(...Object.entries(result.downloads || {}).map(([what, url]) =>
+    h('a', { href: url, download: '', text: { 'scene.json': 'scene.json', 'scene_labels.ply': 'Labelled PLY', 'scene.png': 'Picture', 'objects.png': 'Views sheet' }[what] || what })));
+  $('scene-legend').replaceChildren(
+    ...p.label_names.map((name, i) => h('span', {}, swatch(p.label_colors[i]), name)),
+    h('span', {}, swatch([170, 170, 170]), 'support'), h('span', {}, swatch([215, 215, 215]), 'no object'));
+  state.sceneViewer.setScene(p, result.objects);
+  state.sceneViewer.showBoxes($('scene-boxes').checked);
+  $('scene-objects').replaceChildren(...result.objects.map((o) => h('li', {},
+    h('button', { type: 'button', class: 'small', 'data-object': o.id, 'aria-pressed': 'false', onclick: () => selectSceneObject(o.id) },
+      swatch(o.color), `${o.id}: ${o.label} (${num(o.confidence, 2)})`))));
+  if (!result.objects.length) $('scene-objects').replaceChildren(h('li', { class: 'empty', text: (result.notes || []).join(' ') || 'No objects found on the support.' }));
+  placeObjectMarks();
+  $('scene-object').replaceChildren(h('h2', { text: 'Object' }), h('p', { class: 'empty', text: 'Click an object in the 3D view (or in the list) to see its views and votes.' }));
+  $('scene-section').scrollIntoView({ block: 'start' });
+}
+
+/** Each object's button knows where the object is on the canvas (its box centre, CSS pixels), for tests and tools. */
+function placeObjectMarks() {
+  const positions = state.sceneViewer?.screenPositions() || new Map();
+  for (const button of $('scene-objects').querySelectorAll('button[data-object]')) {
+    const at = positions.get(Number(button.dataset.object));
+    if (at) { button.dataset.x = at[0].toFixed(1); button.dataset.y = at[1].toFixed(1); }
+  }
+}
+
+function bindScenePicking(sceneViewer) {
+  if (!sceneViewer.ok) return;
+  const canvas = sceneViewer.renderer.domElement;
+  let down = null;
+  canvas.addEventListener('pointerdown', (e) => { down = [e.clientX, e.clientY]; });
+  canvas.addEventListener('pointerup', (e) => {
+    if (!down || Math.hypot(e.clientX - down[0], e.clientY - down[1]) > 4) { down = null; return; }
+    down = null;
+    const id = sceneViewer.pick(e.clientX, e.clientY);
+    if (id !== null) selectSceneObject(id);
+  });
+  sceneViewer.controls.addEventListener('change', debounce(placeObjectMarks, 100));
+}
+
+function selectSceneObject(id) {
+  const result = state.sceneResult;
+  const o = result?.objects.find((x) => x.id === id);
+  if (!o) return;
+  state.sceneViewer?.select(id);
+  for (const b of $('scene-objects').querySelectorAll('button[data-object]')) b.setAttribute('aria-pressed', String(Number(b.dataset.object) === id));
+  const size = o.box.size.map((x) => (100 * x).toFixed(1)).join(' × ');
+  const facts = h('ul', { class: 'object-facts' },
+    h('li', { text: `confidence ${num(o.confidence)} (margin ${num(o.margin)}), ${result.aggregation} vote` }),
+    h('li', { text: `segmentation confidence ${num(o.segmentation_confidence, 2)}` }),
+    h('li', { text: `${o.n_points.toLocaleString()} points, box ${size} cm` }),
+    h('li', { text: `approach from above: grasp width ${(100 * o.approach.grasp_width).toFixed(1)} cm` }),
+    o.vocabulary_word ? h('li', { text: `vocabulary word: ${o.vocabulary_word}` }) : null);
+  const topk = h('table', { class: 'scene-table', id: 'scene-object-topk' },
+    h('caption', { class: 'visually-hidden', text: 'Top classes by mean probability' }),
+    h('thead', {}, h('tr', {}, h('th', { scope: 'col', text: 'Top classes' }), h('th', { scope: 'col', class: 'num', text: 'Mean probability' }))),
+    h('tbody', {}, o.top_k.map((t) => h('tr', {}, h('td', { text: t.label }), h('td', { class: 'num', text: num(t.mean_probability, 3) })))));
+  const votes = h('table', { class: 'scene-table', id: 'scene-object-votes' },
+    h('caption', { class: 'visually-hidden', text: 'The label of each aggregation' }),
+    h('thead', {}, h('tr', {}, ['Aggregation', 'Label', 'Score'].map((t, i) => h('th', { scope: 'col', class: i === 2 ? 'num' : '', text: t })))),
+    h('tbody', {}, Object.entries(o.aggregations).map(([name, a]) => h('tr', { 'data-aggregation': name, title: a.title },
+      h('td', { text: `${name}${name === result.aggregation ? ' (the label)' : ''}` }), h('td', { text: a.label }), h('td', { class: 'num', text: num(a.score) })))));
+  const views = h('div', { class: 'object-views', id: 'scene-object-views' }, o.views.map((v, i) => {
+    const alt = `View ${i} of object ${o.id}, azimuth ${deg(v.azimuth)}, polar ${deg(v.polar)}: ${v.top1}`;
+    return h('figure', { class: v.top1 === o.label ? 'hit' : '', 'data-view': i },
+      i < o.n_thumbnails ? h('img', { src: `/api/jobs/${encodeURIComponent(state.sceneJobId)}/objects/${o.id}/views/${i}`, alt, loading: 'lazy', width: 96, height: 96 }) : null,
+      h('figcaption', {}, h('span', { class: 'label', text: v.top1 }), `p ${num(v.top1_p, 2)} · az ${deg(v.azimuth)} · po ${deg(v.polar)}`));
+  }));
+  $('scene-object').replaceChildren(
+    h('h2', { text: `Object ${o.id}` }),
+    h('p', { class: 'object-head', id: 'scene-object-label' }, swatch(o.color), o.label),
+    facts, topk, h('h3', { text: 'Votes per aggregation' }), votes,
+    h('h3', { text: `Its ${o.views.length} views, each with its top-1` }), views);
+}
+
 // -- start ------------------------------------------------------------------------------------------
 
 let viewer;
@@ -913,6 +1126,28 @@ function bindEvents() {
   $('sphere-mode').addEventListener('change', renderSphere);
   $('refresh-runs').addEventListener('click', loadRuns);
   $('refresh-studies').addEventListener('click', loadStudies);
+  $('mode-object').addEventListener('click', () => setMode('object'));
+  $('mode-scene').addEventListener('click', () => setMode('scene'));
+  $('scene-form').addEventListener('submit', submitScene);
+  $('scene-select').addEventListener('change', showSceneInfo);
+  $('scene-file').addEventListener('change', (e) => uploadScene(e.target.files[0]));
+  $('scene-boxes').addEventListener('change', (e) => state.sceneViewer?.showBoxes(e.target.checked));
+  $('scene-reset-view').addEventListener('click', () => { state.sceneViewer?.resetView(); placeObjectMarks(); });
+}
+
+function applySceneDefaults(config) {
+  const scene = config.defaults.scene;
+  fillSelect('scene-support', config.scene_supports, scene.support);
+  $('scene-azimuth-step').value = scene.azimuth_step;
+  $('scene-polar-step').value = scene.polar_step;
+  $('scene-max-polar').value = scene.max_polar;
+  $('scene-min-points').value = scene.min_points;
+}
+
+function fillSceneNetworks() {
+  const preferred = state.config.defaults.scene.networks[0];
+  fillSelect('scene-network', state.networks.map((n) => n.name), preferred,
+    Object.fromEntries(state.networks.map((n) => [n.name, `${n.display_name} (${n.name})`])));
 }
 
 // The form's starting values and bounds come from the server (the settings dataclasses), never from the page.
@@ -944,11 +1179,12 @@ async function start() {
   fillSelect('projection', state.config.projections, state.config.render.projection);
   fillSelect('light', state.config.lights, state.config.render.light);
   $('image-size').max = state.config.limits.max_image_size;
-  const results = await Promise.allSettled([loadModels(), loadNegatives(), loadJobs(), loadRuns(), loadStudies()]);
+  applySceneDefaults(state.config);
+  const results = await Promise.allSettled([loadModels(), loadNegatives(), loadJobs(), loadRuns(), loadStudies(), loadScenes()]);
   for (const r of results) if (r.status === 'rejected') alertBox(r.reason.message);
   if (state.models[0]) await selectModel($('model-select').value);
   updateCameras();
-  try { await loadNetworks(); } catch (error) { $('network-list').replaceChildren(h('p', { class: 'hint error', text: error.message })); }
+  try { await loadNetworks(); fillSceneNetworks(); } catch (error) { $('network-list').replaceChildren(h('p', { class: 'hint error', text: error.message })); }
   document.body.dataset.ready = 'true';
 }
 

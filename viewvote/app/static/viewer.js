@@ -184,3 +184,132 @@ export class Viewer {
     this.points = null;
   }
 }
+
+const BOX_EDGES = [[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7], [0, 4], [1, 5], [2, 6], [3, 7]];
+const BOX_FACES = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]];
+const SUPPORT_GREY = [170, 170, 170], NO_OBJECT = [215, 215, 215];
+
+/**
+ * A labelled scene: its points coloured by their object's label, each object's box outlined, and
+ * picking (a click on an object's points, or else inside its box, names the object).
+ */
+export class SceneViewer extends Viewer {
+  constructor(container) {
+    super(container);
+    if (!this.ok) return;
+    this.guide.visible = false;
+    this.cloud = null;
+    this.boxes = new Map();      // object id -> { lines, hull }
+    this.objectOf = null;        // point index -> object id
+    this.selected = null;
+    this.raycaster = new THREE.Raycaster();
+    this.raycaster.params.Points.threshold = 0.012;
+  }
+
+  /**
+   * Show a scene result's points (``result.points``) and its objects' boxes.
+   * @param {object} points xyz (flat), object, label, label_colors
+   * @param {object[]} objects each with id, box_corners (flat, 8 corners), color
+   */
+  setScene(points, objects) {
+    if (!this.ok) return;
+    this.clearScene();
+    const n = points.object.length;
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute('position', new THREE.Float32BufferAttribute(points.xyz, 3));
+    const colors = new Float32Array(3 * n);
+    const color = new THREE.Color();
+    for (let i = 0; i < n; i += 1) {
+      const label = points.label[i];
+      const rgb = label >= 0 ? points.label_colors[label] : points.object[i] === -1 ? SUPPORT_GREY : NO_OBJECT;
+      color.setRGB(rgb[0] / 255, rgb[1] / 255, rgb[2] / 255, THREE.SRGBColorSpace);
+      colors[3 * i] = color.r; colors[3 * i + 1] = color.g; colors[3 * i + 2] = color.b;
+    }
+    geometry.setAttribute('color', new THREE.BufferAttribute(colors, 3));
+    const size = n > 100000 ? 0.006 : n > 20000 ? 0.009 : 0.014;
+    this.cloud = new THREE.Points(geometry, new THREE.PointsMaterial({ size, vertexColors: true }));
+    this.objectOf = points.object;
+    this.scene.add(this.cloud);
+    for (const o of objects) {
+      const corners = [];
+      for (let k = 0; k < 8; k += 1) corners.push(new THREE.Vector3(o.box_corners[3 * k], o.box_corners[3 * k + 1], o.box_corners[3 * k + 2]));
+      const lines = new THREE.LineSegments(
+        new THREE.BufferGeometry().setFromPoints(BOX_EDGES.flatMap(([a, b]) => [corners[a], corners[b]])),
+        new THREE.LineBasicMaterial({ color: new THREE.Color().setRGB(o.color[0] / 255, o.color[1] / 255, o.color[2] / 255, THREE.SRGBColorSpace) }));
+      const hullGeometry = new THREE.BufferGeometry().setFromPoints(BOX_FACES.flatMap((f) => f.map((k) => corners[k])));
+      const hull = new THREE.Mesh(hullGeometry, new THREE.MeshBasicMaterial({ visible: false, side: THREE.DoubleSide }));
+      lines.userData.objectId = o.id;
+      hull.userData.objectId = o.id;
+      this.scene.add(lines, hull);
+      this.boxes.set(o.id, { lines, hull, corners, color: lines.material.color.clone() });
+    }
+    this.resetView();
+  }
+
+  resetView() {
+    if (!this.ok) return;
+    this.camera.position.set(1.6, -2.4, 1.9);
+    this.controls.target.set(0, 0, 0.1);
+    this.controls.update();
+    this.render();
+  }
+
+  showBoxes(visible) {
+    if (!this.ok) return;
+    for (const { lines } of this.boxes.values()) lines.visible = visible;
+    this.render();
+  }
+
+  /** Outline the selected object's box in black (the others in their label's colour). */
+  select(objectId) {
+    if (!this.ok) return;
+    this.selected = objectId;
+    for (const [id, box] of this.boxes) box.lines.material.color.copy(id === objectId ? new THREE.Color(0x111111) : box.color);
+    this.render();
+  }
+
+  /**
+   * The object under a point of the page (client coordinates), or null: the nearest of the
+   * objects' points under it, else the nearest box it falls in.
+   */
+  pick(clientX, clientY) {
+    if (!this.ok || !this.cloud) return null;
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    const ndc = new THREE.Vector2(((clientX - rect.left) / rect.width) * 2 - 1, -((clientY - rect.top) / rect.height) * 2 + 1);
+    this.raycaster.setFromCamera(ndc, this.camera);
+    for (const hit of this.raycaster.intersectObject(this.cloud)) {
+      const id = this.objectOf[hit.index];
+      if (id >= 0) return id;
+    }
+    const hulls = [...this.boxes.values()].map((b) => b.hull);
+    const hit = this.raycaster.intersectObjects(hulls)[0];
+    return hit ? hit.object.userData.objectId : null;
+  }
+
+  /** Where each object's box centre is on the canvas (CSS pixels from its top left corner), by object id. */
+  screenPositions() {
+    const out = new Map();
+    if (!this.ok) return out;
+    const rect = this.renderer.domElement.getBoundingClientRect();
+    for (const [id, { corners }] of this.boxes) {
+      const centre = corners.reduce((a, c) => a.add(c), new THREE.Vector3()).multiplyScalar(1 / 8).project(this.camera);
+      out.set(id, [((centre.x + 1) / 2) * rect.width, ((1 - centre.y) / 2) * rect.height]);
+    }
+    return out;
+  }
+
+  clearScene() {
+    if (this.cloud) {
+      this.scene.remove(this.cloud);
+      disposeTree(this.cloud);
+      this.cloud = null;
+    }
+    for (const { lines, hull } of this.boxes.values()) {
+      this.scene.remove(lines, hull);
+      disposeTree(lines);
+      disposeTree(hull);
+    }
+    this.boxes.clear();
+    this.selected = null;
+  }
+}

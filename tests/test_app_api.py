@@ -14,12 +14,14 @@ import json
 import threading
 import time
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 fastapi = pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
+from app_client import app_client, wait_done  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from viewvote.aggregate import AGGREGATIONS  # noqa: E402
@@ -42,26 +44,14 @@ def mug_zip(mug_path: Path) -> bytes:
     return buffer.getvalue()
 
 
-def wait_done(client: TestClient, job_id: str, timeout: float = 300.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = client.get(f"/api/jobs/{job_id}").json()
-        if job["status"] in (DONE, FAILED, CANCELLED):
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
-
-
 @pytest.fixture(scope="module")
 def app_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("app")
 
 
 @pytest.fixture(scope="module")
-def client(app_dir: Path):
-    app = create_app(app_dir / "viewvote.db", app_dir / "uploads")
-    with TestClient(app, base_url="http://127.0.0.1") as c:
-        yield c
+def client(app_dir: Path) -> Iterator[TestClient]:
+    yield from app_client(app_dir)
 
 
 @pytest.fixture(scope="module")

@@ -11,18 +11,18 @@ from __future__ import annotations
 
 import io
 import json
-import time
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
+from app_client import app_client, wait_done
 from fastapi.testclient import TestClient
 
-from viewvote.app.jobs import CANCELLED, DONE, FAILED
-from viewvote.app.server import create_app
+from viewvote.app.jobs import DONE
 from viewvote.reconstruct.scan_io import ply_bytes
 from viewvote.scene import SceneResult, SceneSettings, SimulationSettings, label_scene, simulate_scene
 from viewvote.scene.simulate import is_excluded
@@ -33,26 +33,14 @@ N_VIEWS = 9
 OBJECTS = ["red_coffee_mug", "chefmate_8_frypan"]
 
 
-def wait_done(client: TestClient, job_id: str, timeout: float = 240.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = client.get(f"/api/jobs/{job_id}").json()
-        if job["status"] in (DONE, FAILED, CANCELLED):
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
-
-
 @pytest.fixture(scope="module")
 def app_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("scene-app")
 
 
 @pytest.fixture(scope="module")
-def client(app_dir: Path):
-    app = create_app(app_dir / "viewvote.db", app_dir / "uploads")
-    with TestClient(app, base_url="http://127.0.0.1") as c:
-        yield c
+def client(app_dir: Path) -> Iterator[TestClient]:
+    yield from app_client(app_dir)
 
 
 @pytest.fixture(scope="module")

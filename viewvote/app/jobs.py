@@ -76,6 +76,10 @@ class QueueFullError(ViewvoteError):
     """Too many jobs waiting (answered with 429)."""
 
 
+class NoSuchDownloadError(ViewvoteError):
+    """A download that this kind of result does not have (answered with 404)."""
+
+
 class UnknownJobError(ViewvoteError):
     """A job id that is not known (answered with 404)."""
 

@@ -32,15 +32,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ViewvoteError
 from ..model.examples import EXAMPLES
 from ..model.model3d import Model3D, load_model, missing_textures
 from ..model.pointcloud import POINT_SUFFIXES
 from ..negatives import write_negative_folder
+from ..scene import load_scene
+from ..scene.cloud import ply_has_no_faces
 from ..settings import UP_AXES
+from .glb import model_glb
 from .scenes import SAMPLE_SCENES, SampleScene, sample_available
 from .uploads import (
     MODEL_SUFFIXES,
@@ -59,7 +60,6 @@ from .uploads import (
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 SAMPLE_PREFIX = "sample-"
 BUNDLED_NEGATIVES = "bundled"
-PREVIEW_MAX_POINTS = 300_000
 MAX_CONCURRENT_LOADS = 2
 """Most models the server loads (or turns into a preview GLB) at once; further requests wait."""
 
@@ -239,19 +239,13 @@ def scene_files_in(files: list[Path], root: Path) -> list[Path]:
             raise UploadError(f"{f.relative_to(root)}: the content is not a {f.suffix[1:].upper()} file", 415)
     if len(candidates) == 1:
         return candidates
-    scans = [f for f in candidates if f.suffix.lower() in POINT_SUFFIXES or (f.suffix.lower() == ".ply" and _ply_cloud(f))]
+    scans = [f for f in candidates if f.suffix.lower() in POINT_SUFFIXES or (f.suffix.lower() == ".ply" and ply_has_no_faces(f))]
     if len(scans) != len(candidates):
         names = ", ".join(str(f.relative_to(root)) for f in candidates[:5])
         raise UploadError(
             f"the zip holds several files of which some are meshes ({names}); upload one mesh, or point-cloud scans"
         )
     return scans
-
-
-def _ply_cloud(path: Path) -> bool:
-    from ..scene.cloud import _ply_has_no_faces
-
-    return _ply_has_no_faces(path)
 
 
 class Library:
@@ -522,7 +516,6 @@ class Library:
         ModelLoadError, SceneError
             A file that has a signature but does not load, scans that do not register.
         """
-        from ..scene import load_scene
 
         scene_id = new_id()
         folder = self.scenes_dir / scene_id
@@ -664,33 +657,3 @@ class Library:
     def _check_room(self, entry: NegativeSet, n: int) -> None:
         if len(entry.names) + n > self.limits.max_negative_images:
             raise UploadError(f"a negative set holds at most {self.limits.max_negative_images} images", 413)
-
-
-def model_glb(model: Model3D) -> bytes:
-    """The normalised model as GLB bytes (meshes with textures or colours; clouds as points)."""
-    import trimesh
-    from PIL import Image
-
-    scene = trimesh.Scene()
-    for i, part in enumerate(model.parts):
-        scene.add_geometry(_part_mesh(part, trimesh, Image), node_name=f"part{i}")
-    for i, cloud in enumerate(model.clouds):
-        points, colors = cloud.points, cloud.colors
-        if len(points) > PREVIEW_MAX_POINTS:
-            keep = np.random.default_rng(0).choice(len(points), PREVIEW_MAX_POINTS, replace=False)
-            points, colors = points[keep], None if colors is None else colors[keep]
-        scene.add_geometry(trimesh.PointCloud(points, colors=colors), node_name=f"cloud{i}")
-    return scene.export(file_type="glb")
-
-
-def _part_mesh(part: Any, trimesh: Any, image_module: Any) -> Any:
-    color = np.clip(np.asarray(part.base_color) * 255, 0, 255).astype(np.uint8)
-    material = trimesh.visual.material.PBRMaterial(baseColorFactor=color, metallicFactor=0.0, roughnessFactor=1.0)
-    if part.texture is not None and part.uv is not None:
-        material.baseColorTexture = image_module.fromarray(part.texture)
-        visual = trimesh.visual.TextureVisuals(uv=part.uv, material=material)
-    elif part.vertex_colors is not None:
-        visual = trimesh.visual.ColorVisuals(vertex_colors=part.vertex_colors)
-    else:
-        visual = trimesh.visual.TextureVisuals(material=material)
-    return trimesh.Trimesh(part.vertices, part.faces, vertex_normals=part.normals, visual=visual, process=False)

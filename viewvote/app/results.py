@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from ..aggregate import AGGREGATIONS, aggregate_all
-from ..errors import ViewvoteError
 from ..evaluate.evaluation import Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluation_from_store
 from ..evaluate.table import to_csv
 from ..negatives import list_negative_files, read_rgb
@@ -36,6 +35,7 @@ from ..report import classification_sections, render_html, report_sections
 from ..settings import DEFAULT_AGGREGATION, ProgressCallback
 from ..store import ResultStore, RunRecord
 from ..views import ViewSphere, spherical_direction
+from .jobs import NoSuchDownloadError
 from .scenes import ScenePayload, run_scene_job
 
 THUMBNAIL = 160
@@ -43,10 +43,6 @@ Names = Callable[[str], str]
 """Maps a server path found in the store to a name for people."""
 ModelIds = Callable[[str], "str | None"]
 """Maps a server path found in the store to the app's model id (for the 3D preview), if any."""
-
-
-class NoSuchDownloadError(ViewvoteError):
-    """A download that this kind of result does not have (answered with 404)."""
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,13 @@ from .._files import write_bytes_atomic, write_json_atomic
 from ..aggregate import AGGREGATIONS, aggregate_all, vote_counts
 from ..errors import SettingsError, ViewvoteError
 from ..model.examples import EXAMPLES
+from ..reconstruct.scan_io import ply_bytes
+from ..render import encode_png
+from ..scene import SimulationSettings, label_scene, load_scene, simulate_scene
+from ..scene.output import label_colors, label_names, point_labels
+from ..scene.simulate import CatalogueObject, catalogue, is_excluded
 from ..settings import ProgressCallback
+from .jobs import NoSuchDownloadError, scrub_paths
 
 SCENE_FILE = "scene.ply"
 """A sample scene's cloud in its folder."""
@@ -83,7 +89,6 @@ SAMPLE_SCENES = (
 @functools.lru_cache(maxsize=1)
 def suite_pool() -> dict[str, Any]:
     """The simulator's catalogue (:func:`viewvote.scene.simulate.catalogue`): the suite's installed tabletop objects."""
-    from ..scene.simulate import catalogue
 
     try:
         return dict(catalogue())
@@ -93,7 +98,6 @@ def suite_pool() -> dict[str, Any]:
 
 def bundled_pool() -> dict[str, Any]:
     """The bundled example as the simulator's one catalogue object."""
-    from ..scene.simulate import CatalogueObject, is_excluded
 
     example = EXAMPLES[BUNDLED]
     if is_excluded(BUNDLED, [example.path]):
@@ -121,8 +125,6 @@ def generate_sample(sample: SampleScene, folder: Path) -> Path:
     Path
         The PLY (points in the camera's frame, metres; ``truth.json`` beside it names the objects).
     """
-    from ..reconstruct.scan_io import ply_bytes
-    from ..scene import SimulationSettings, simulate_scene
 
     target = folder / SCENE_FILE
     if target.is_file():
@@ -186,7 +188,6 @@ class TooManyObjectsError(ViewvoteError):
 
 def run_scene_job(payload: ScenePayload, progress: ProgressCallback) -> dict[str, Any]:
     """Label a scene (in the job worker) and write its result folder; returns ``{'kind': 'scene', 'id'}``."""
-    from ..scene import label_scene, load_scene
 
     out = Path(payload.out_dir)
     try:
@@ -239,7 +240,6 @@ def _thumbnails(images: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
 
 def write_viewer_files(result: Any, out: Path, max_points: int) -> None:
     """``viewer.json`` (points, boxes, per-view top-1, votes per aggregation) and ``views.npz`` (thumbnails)."""
-    from ..scene.output import label_colors, label_names, point_labels
 
     objects, labels = point_labels(result)
     n = len(result.cloud)
@@ -333,7 +333,6 @@ def scene_result(folder: Path, downloads: dict[str, str]) -> dict[str, Any]:
 
 def _scrubbed(value: Any) -> Any:
     """``value`` with every server path in its strings cut to its last part (:func:`~viewvote.app.jobs.scrub_paths`)."""
-    from .jobs import scrub_paths
 
     if isinstance(value, dict):
         return {k: _scrubbed(v) for k, v in value.items()}
@@ -354,7 +353,6 @@ def _finite(value: Any) -> Any:
 
 def scene_download(folder: Path, what: str) -> tuple[bytes, str]:
     """``(bytes, media type)`` of one of :data:`DOWNLOADS`."""
-    from .results import NoSuchDownloadError
 
     if what not in DOWNLOADS or not (folder / what).is_file():
         raise NoSuchDownloadError(f"unknown download {what[:40]!r}; a scene has {', '.join(DOWNLOADS)}")
@@ -363,8 +361,6 @@ def scene_download(folder: Path, what: str) -> tuple[bytes, str]:
 
 def scene_view_png(folder: Path, object_id: int, index: int) -> bytes:
     """The PNG thumbnail of view ``index`` of object ``object_id``."""
-    from ..render import encode_png
-    from .results import NoSuchDownloadError
 
     with np.load(folder / VIEWS_FILE) as views:
         key = f"object{object_id}"

@@ -28,9 +28,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import ViewvoteError
 from ..store import UnknownRunError
-from .jobs import QueueFullError, UnknownJobError, public_message
+from .jobs import NoSuchDownloadError, QueueFullError, UnknownJobError, public_message
 from .library import NotFoundError
-from .results import NoSuchDownloadError
 from .uploads import UploadError
 
 log = logging.getLogger("viewvote.app")

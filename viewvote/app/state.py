@@ -23,9 +23,9 @@ from ..networks.registry import describe
 from ..render import Renderer, encode_png, render_views
 from ..store import ResultStore
 from ..views import ViewSphere
-from .jobs import DONE, Job, JobQueue
+from .jobs import DONE, Job, JobQueue, NoSuchDownloadError
 from .library import Library, ModelEntry, NotFoundError, SceneEntry, new_id
-from .results import JobPayload, NoSuchDownloadError, Results, clean, run_job
+from .results import JobPayload, Results, clean, run_job
 from .scenes import DOWNLOADS as SCENE_DOWNLOADS
 from .scenes import ScenePayload, scene_download, scene_result, scene_view_png
 from .schemas import AppLimits, JobRequest, PreviewRequest, SceneJobRequest, StudyList

@@ -40,7 +40,7 @@ from .errors import SceneError
 from .settings import SceneSettings
 
 
-def _ply_has_no_faces(path: Path) -> bool:
+def ply_has_no_faces(path: Path) -> bool:
     """True for a PLY whose header declares no faces (a point cloud)."""
     with open(path, "rb") as f:
         header = f.read(4096).split(b"end_header")[0].decode("ascii", "replace")
@@ -160,7 +160,7 @@ def load_scene(paths: SceneInput, settings: SceneSettings | None = None) -> Scen
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES:
         raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
-    if suffix in POINT_SUFFIXES or (suffix == ".ply" and _ply_has_no_faces(path)):
+    if suffix in POINT_SUFFIXES or (suffix == ".ply" and ply_has_no_faces(path)):
         cloud = read_point_cloud(path)
         points = cloud.points.astype(np.float64) * unit
         return SceneCloud(points, cloud.colors[:, :3].copy(), str(path), _camera_viewpoint(points)).limited(max_points)

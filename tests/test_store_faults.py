@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from processes import kill_group
 
 from viewvote._files import FileWriteError, file_sha256, is_temporary
 from viewvote.classify import Predictions
@@ -54,12 +55,7 @@ def processes() -> Iterator[list[subprocess.Popen[str]]]:
     started: list[subprocess.Popen[str]] = []
     yield started
     for proc in started:
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        proc.wait(timeout=30)
+        kill_group(proc)
         for stream in (proc.stdout, proc.stderr):
             if stream is not None:
                 stream.close()

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from processes import kill_group
 
 from viewvote.classify import Predictions
 from viewvote.store import ResultStore
@@ -109,12 +110,7 @@ class Cluster:
 
     def close(self) -> None:
         for proc in self.processes:
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            proc.wait(timeout=30)
+            kill_group(proc)
         self.log.close()
 
 

@@ -27,10 +27,11 @@ import secrets
 import shutil
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ViewvoteError
@@ -248,6 +249,29 @@ def scene_files_in(files: list[Path], root: Path) -> list[Path]:
     return scans
 
 
+_Entry = TypeVar("_Entry", "ModelEntry", "SceneEntry")
+
+
+def _read_meta(folder: Path, unknown: str) -> dict[str, Any]:
+    """An upload folder's ``meta.json``; :class:`NotFoundError` with ``unknown`` where there is none."""
+    meta_file = folder / "meta.json"
+    if not meta_file.is_file():
+        raise NotFoundError(unknown)
+    meta: dict[str, Any] = json.loads(meta_file.read_text(encoding="utf-8"))
+    return meta
+
+
+def _uploaded(root: Path, entry: Callable[[str], _Entry]) -> list[_Entry]:
+    """The entries of the upload folders under ``root``, newest first (half-removed, broken or foreign folders left out)."""
+    entries = []
+    for meta in sorted(root.glob("*/meta.json")):
+        try:
+            entries.append(entry(meta.parent.name))
+        except (NotFoundError, OSError, ValueError, KeyError, TypeError):
+            continue
+    return sorted(entries, key=lambda e: e.created, reverse=True)
+
+
 class Library:
     """Models, negative sets and scenes under one folder (see the module docstring)."""
 
@@ -289,13 +313,7 @@ class Library:
         )
 
     def uploads(self) -> list[ModelEntry]:
-        entries = []
-        for meta in sorted(self.models_dir.glob("*/meta.json")):
-            try:
-                entries.append(self._upload_entry(meta.parent.name))
-            except (NotFoundError, OSError, ValueError, KeyError, TypeError):
-                continue  # a half-removed, broken or foreign folder
-        return sorted(entries, key=lambda e: e.created, reverse=True)
+        return _uploaded(self.models_dir, self._upload_entry)
 
     def list_models(self) -> list[ModelEntry]:
         return self.samples() + self.uploads()
@@ -309,10 +327,7 @@ class Library:
 
     def _upload_entry(self, model_id: str) -> ModelEntry:
         folder = self.models_dir / model_id
-        meta_file = folder / "meta.json"
-        if not meta_file.is_file():
-            raise NotFoundError(f"unknown model id {model_id!r}")
-        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        meta = _read_meta(folder, f"unknown model id {model_id!r}")
         files = folder / "files"
         return ModelEntry(
             model_id,
@@ -468,13 +483,7 @@ class Library:
 
     def list_scenes(self) -> list[SceneEntry]:
         """The sample scenes, then the uploaded ones (newest first)."""
-        entries = []
-        for meta in sorted(self.scenes_dir.glob("*/meta.json")):
-            try:
-                entries.append(self._scene_upload(meta.parent.name))
-            except (NotFoundError, OSError, ValueError, KeyError, TypeError):
-                continue
-        return self.scene_samples() + sorted(entries, key=lambda e: e.created, reverse=True)
+        return self.scene_samples() + _uploaded(self.scenes_dir, self._scene_upload)
 
     def get_scene(self, scene_id: str) -> SceneEntry:
         """The scene ``scene_id``; :class:`NotFoundError` for anything else."""
@@ -486,10 +495,7 @@ class Library:
 
     def _scene_upload(self, scene_id: str) -> SceneEntry:
         folder = self.scenes_dir / scene_id
-        meta_file = folder / "meta.json"
-        if not meta_file.is_file():
-            raise NotFoundError(f"unknown scene id {scene_id!r}")
-        meta = json.loads(meta_file.read_text(encoding="utf-8"))
+        meta = _read_meta(folder, f"unknown scene id {scene_id!r}")
         files = folder / "files"
         return SceneEntry(
             scene_id,

@@ -370,6 +370,41 @@ def simulate_scans(
     )
 
 
+def noisy_depth(
+    depth: NDArray[np.floating], noise: float, outliers: float, rng: np.random.Generator, margin: float = 0.0
+) -> NDArray[np.float64]:
+    """A depth camera's errors on a rendered depth image: Gaussian noise and flying pixels.
+
+    Parameters
+    ----------
+    depth : (H, W) float array
+        Depth along the optical axis, metres; not finite where nothing was hit.
+    noise : float
+        Standard deviation of the noise added to every valid pixel, metres.
+    outliers : float
+        Share of valid pixels replaced by a depth drawn uniformly over the image's depth range.
+    rng : numpy.random.Generator
+    margin : float
+        The range of the outliers grows by this share of the depth range on each side.
+
+    Returns
+    -------
+    (H, W) float64 array
+        A new array; the invalid pixels stay as they were.
+    """
+    noisy: NDArray[np.float64] = np.array(depth, dtype=np.float64)
+    valid = np.isfinite(noisy)
+    if noise > 0:
+        noisy[valid] += rng.normal(0.0, noise, int(valid.sum()))
+    if outliers > 0 and valid.any():
+        rows, cols = np.nonzero(valid)
+        pick = rng.random(len(rows)) < outliers
+        lo, hi = float(noisy[valid].min()), float(noisy[valid].max())
+        spread = margin * (hi - lo)
+        noisy[rows[pick], cols[pick]] = rng.uniform(lo - spread, hi + spread, int(pick.sum()))
+    return noisy
+
+
 def _scan_from_render(
     image: NDArray[np.uint8],
     depth: NDArray[np.float32],
@@ -383,17 +418,7 @@ def _scan_from_render(
     true_angle: float,
 ) -> Scan:
     """Noise, outliers, back-projection and the table cut of one rendered depth image (metres)."""
-    depth = depth.astype(np.float64)
-    valid = np.isfinite(depth)
-    if settings.noise > 0:
-        depth[valid] += rng.normal(0.0, settings.noise, int(valid.sum()))
-    if settings.outliers > 0 and valid.any():
-        rows, cols = np.nonzero(valid)
-        pick = rng.random(len(rows)) < settings.outliers
-        lo, hi = float(depth[valid].min()), float(depth[valid].max())
-        margin = 0.1 * (hi - lo)
-        depth[rows[pick], cols[pick]] = rng.uniform(lo - margin, hi + margin, int(pick.sum()))
-    points, pixels = back_project(depth, intrinsics)
+    points, pixels = back_project(noisy_depth(depth, settings.noise, settings.outliers, rng, margin=0.1), intrinsics)
     height = transform_points(points, pose)[:, 2] - table_z
     keep = height >= settings.table_cut
     colors = image[pixels[keep, 1], pixels[keep, 0]]

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, load_model, normalise
 from ..reconstruct.scans import Intrinsics, back_project, transform_points
-from ..reconstruct.simulate import GL_TO_CV, camera_in_room, rotation_z, translation, view_for_pose
+from ..reconstruct.simulate import GL_TO_CV, camera_in_room, noisy_depth, rotation_z, translation, view_for_pose
 from ..render import Renderer, RenderSettings
 from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
@@ -563,15 +563,7 @@ def _scan_scene(
     truth_images = np.concatenate(ids)
     for i, pose in enumerate(poses):
         rng = np.random.default_rng([settings.seed, 1000 + i])
-        d = depth[i].astype(np.float64) * metres
-        valid = np.isfinite(d)
-        if settings.noise > 0:
-            d[valid] += rng.normal(0.0, settings.noise, int(valid.sum()))
-        if settings.outliers > 0 and valid.any():
-            rows, cols = np.nonzero(valid)
-            pick = rng.random(len(rows)) < settings.outliers
-            lo, hi = float(d[valid].min()), float(d[valid].max())
-            d[rows[pick], cols[pick]] = rng.uniform(lo, hi, int(pick.sum()))
+        d = noisy_depth(depth[i].astype(np.float64) * metres, settings.noise, settings.outliers, rng)
         points, pixels = back_project(d, intrinsics)
         u, v = pixels[:, 0], pixels[:, 1]
         red = truth_images[i][v, u, 0].astype(np.int64)

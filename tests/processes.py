@@ -1,0 +1,16 @@
+"""What the fault tests share: stopping a process they started in its own session, with all it started."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+
+
+def kill_group(proc: subprocess.Popen[str], timeout: float = 30.0) -> None:
+    """SIGKILL ``proc``'s process group (``start_new_session=True``) if it still runs, and reap it."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=timeout)

@@ -201,6 +201,7 @@ def test_a_network_whose_every_task_failed_has_no_accuracy():
         "interval": None,
         "general": 0,
         "n_failed": 2,
+        "n_unlabelled": 0,
     }
     assert summary[1]["accuracy"] == 1.0 and summary[1]["interval"]["high"] == 1.0
     assert summarize_tasks([], AGGREGATIONS) == []

@@ -11,22 +11,17 @@ ratio, counted on the bytes actually inflated rather than on the sizes the archi
 
 from __future__ import annotations
 
-import lzma
 import os
 import re
 import shutil
-import stat
-import struct
 import zipfile
-import zlib
 from collections.abc import AsyncIterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from ..errors import ViewvoteError
+from ..model.archive import ZIP_ERRORS, ArchiveError, ArchiveLimits, MiB, extract_members, one_line
 from ..model.model3d import SUFFIXES as MODEL_SUFFIXES
-
-MiB = 1 << 20
 
 ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a local file header, or an empty archive's end record
 _CHUNK = 1 << 16
@@ -34,20 +29,6 @@ _SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 # Model files in a zip, strongest first: OBJ parts win over a stray .txt (often a readme).
 _MODEL_PRIORITY = ((".obj",), (".glb", ".gltf"), (".ply",), (".stl",), (".off",), (".pcd", ".npy", ".xyz", ".pts"), (".txt",))
 _IMAGE_MAGIC = ((b"\x89PNG\r\n\x1a\n", ".png"), (b"\xff\xd8\xff", ".jpg"), (b"BM", ".bmp"))
-# What zipfile raises for a broken archive or member: its own errors, and those of the decompressors and of struct
-# that it lets through (a corrupt deflate stream is a zlib.error, a bad header field a struct.error or ValueError).
-_ZIP_ERRORS = (
-    zipfile.BadZipFile,
-    zipfile.LargeZipFile,
-    OSError,
-    EOFError,
-    RuntimeError,
-    NotImplementedError,
-    ValueError,
-    zlib.error,
-    lzma.LZMAError,
-    struct.error,
-)
 
 
 class UploadError(ViewvoteError):
@@ -281,44 +262,6 @@ def is_zip(path: Path) -> bool:
     return _head(path, 4) in ZIP_MAGIC
 
 
-def _member_path(info: zipfile.ZipInfo) -> PurePosixPath:
-    """The member's name as a safe relative path, or an :class:`UploadError`."""
-    raw = info.filename
-    name = raw.replace("\\", "/")
-    if "\x00" in name or len(name) > 1024:
-        raise UploadError(f"zip member {raw[:80]!r}: invalid name")
-    if name.startswith("/") or re.match(r"^[A-Za-z]:", name):
-        raise UploadError(f"zip member {raw!r}: absolute paths are not allowed")
-    parts = [p for p in name.split("/") if p not in ("",)]
-    if any(p in (".", "..") for p in parts):
-        raise UploadError(f"zip member {raw!r}: '..' and '.' components are not allowed")
-    if not parts or any(len(p) > 255 for p in parts):
-        raise UploadError(f"zip member {raw[:80]!r}: invalid name")
-    return PurePosixPath(*parts)
-
-
-def _check_member(info: zipfile.ZipInfo, limits: UploadLimits) -> None:
-    mode = info.external_attr >> 16
-    if stat.S_ISLNK(mode):
-        raise UploadError(f"zip member {info.filename!r} is a symbolic link; links are not allowed")
-    kind = stat.S_IFMT(mode)  # 0 when the archiver stored no Unix file type (Windows tools, bare permissions)
-    if kind and kind not in (stat.S_IFREG, stat.S_IFDIR):
-        raise UploadError(f"zip member {info.filename!r} is not a regular file")
-    if info.flag_bits & 0x1:
-        raise UploadError(f"zip member {info.filename!r} is encrypted")
-    if info.file_size > MiB and info.file_size > limits.max_compression_ratio * max(info.compress_size, 1):
-        raise UploadError(
-            f"zip member {info.filename!r} inflates {info.file_size / max(info.compress_size, 1):.0f}x "
-            f"(limit {limits.max_compression_ratio:.0f}x): refusing a possible zip bomb",
-            413,
-        )
-
-
-def _skipped(path: PurePosixPath) -> bool:
-    """Resource forks and hidden files that archivers add (``__MACOSX/``, ``.DS_Store``)."""
-    return path.parts[0] == "__MACOSX" or any(p.startswith(".") for p in path.parts)
-
-
 def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]:
     """Extract a zip into ``dest`` under the rules of this module's docstring.
 
@@ -334,8 +277,8 @@ def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]
     """
     try:
         archive = zipfile.ZipFile(zip_path)
-    except _ZIP_ERRORS as exc:  # UnicodeDecodeError (a member name that is not UTF-8) is a ValueError
-        raise UploadError(f"not a readable zip archive ({_one_line(exc)})", 415) from exc
+    except ZIP_ERRORS as exc:  # UnicodeDecodeError (a member name that is not UTF-8) is a ValueError
+        raise UploadError(f"not a readable zip archive ({one_line(exc)})", 415) from exc
     dest.mkdir(parents=True, exist_ok=True)
     try:
         with archive:
@@ -346,49 +289,11 @@ def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]
 
 
 def _extract_all(archive: zipfile.ZipFile, dest: Path, limits: UploadLimits) -> list[Path]:
-    infos = archive.infolist()
-    if len(infos) > limits.max_zip_files:
-        raise UploadError(f"the zip holds {len(infos)} entries (limit {limits.max_zip_files})", 413)
-    planned = [(info, _member_path(info)) for info in infos]
-    for info, _ in planned:
-        _check_member(info, limits)
-    if sum(info.file_size for info, _ in planned) > limits.max_unzipped_bytes:
-        raise UploadError(f"the zip inflates to more than {limits.max_unzipped_bytes // MiB} MiB", 413)
-    root = dest.resolve()
-    written: list[Path] = []
-    budget = [limits.max_unzipped_bytes]
-    for info, relative in planned:
-        if info.is_dir() or _skipped(relative):
-            continue
-        target = (root / relative).resolve()
-        if root not in target.parents:
-            raise UploadError(f"zip member {info.filename!r} leaves the upload folder")
-        if target.exists():
-            raise UploadError(f"zip member {info.filename!r} appears twice")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        _copy_member(archive, info, target, budget)
-        written.append(target)
-    return written
-
-
-def _copy_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, budget: list[int]) -> None:
-    """Inflate one member, counting real bytes against its declared size and the total budget."""
-    size = 0
+    rules = ArchiveLimits(limits.max_zip_files, limits.max_unzipped_bytes, limits.max_compression_ratio)
     try:
-        with archive.open(info) as src, open(target, "xb") as out:
-            while chunk := src.read(_CHUNK):
-                size += len(chunk)
-                budget[0] -= len(chunk)
-                if size > info.file_size or budget[0] < 0:
-                    raise UploadError(f"zip member {info.filename!r} inflates beyond its declared or allowed size", 413)
-                out.write(chunk)
-    except _ZIP_ERRORS as exc:
-        raise UploadError(f"zip member {info.filename!r} cannot be extracted ({_one_line(exc)})") from exc
-
-
-def _one_line(exc: BaseException) -> str:
-    """An exception as one short line for a message."""
-    return " ".join(str(exc).split())[:200] or type(exc).__name__
+        return extract_members(archive, archive.infolist(), dest, rules)
+    except ArchiveError as exc:
+        raise UploadError(str(exc).replace("extraction folder", "upload folder"), 413 if exc.too_large else 422) from exc
 
 
 # -- models and images out of an upload ---------------------------------------------------------

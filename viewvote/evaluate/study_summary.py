@@ -7,6 +7,7 @@ rows, so ``run_study`` can store them in ``study.json`` and the report can show 
 * :func:`summarize_tasks` -- the ``summary`` list: accuracy of each network x settings x
   aggregation over the objects, with its Wilson 95 % interval.
 * :func:`ring_success` -- the ``rings`` list: view success per polar ring, pooled over objects.
+* :func:`category_summary` -- the ``categories`` list: accuracy per category of the objects.
 * :func:`confusions` -- the ``confusions`` list: what each wrongly labelled object was called.
 * :func:`failures` -- the ``failures`` list: the tasks that raised, with their errors.
 * :func:`object_rows` -- the long per object x network x aggregation table.
@@ -14,7 +15,9 @@ rows, so ``run_study`` can store them in ``study.json`` and the report can show 
 * :func:`to_csv`, :func:`to_markdown` -- any such rows as CSV or a Markdown table.
 
 A task failed when its ``error`` is not null; failed tasks are left out of every count and
-share and are counted in ``n_failed``. Rates are fractions in ``[0, 1]``.
+share and are counted in ``n_failed``. A task whose ``labelled`` is false (an object with a
+category but no accepted class) is left out of the label accuracy, rings and confusions and is
+counted in ``n_unlabelled``. Rates are fractions in ``[0, 1]``.
 
 Groups are ordered by the network's first appearance in ``tasks``, then by the views index,
 then by the render index (both ascending), then by the aggregation order given.
@@ -37,6 +40,7 @@ __all__ = [
     "SUMMARY_COLUMNS",
     "Task",
     "aggregations_of",
+    "category_summary",
     "confusions",
     "failures",
     "object_rows",
@@ -55,6 +59,7 @@ CONFIDENCE = 0.95
 
 OBJECT_COLUMNS: tuple[str, ...] = (
     "object",
+    "category",
     "network",
     "views",
     "render",
@@ -91,6 +96,11 @@ Setting = tuple[str, int, int]
 
 def _failed(task: Task) -> bool:
     return task.get("error") is not None
+
+
+def _scored(task: Task) -> bool:
+    """A successful task of an object with accepted labels: what the label accuracy counts."""
+    return not _failed(task) and task.get("labelled", True) is not False
 
 
 def _setting(task: Task) -> Setting:
@@ -157,30 +167,82 @@ def summarize_tasks(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[
     """
     out: list[dict[str, Any]] = []
     for (network, views, render), group in _by_setting(tasks).items():
-        ok = [t for t in group if not _failed(t)]
-        n_failed = len(group) - len(ok)
+        ok = [t for t in group if _scored(t)]
+        n_failed = sum(_failed(t) for t in group)
         for aggregation in aggregations:
-            n = len(ok)
-            correct = sum(_correct(t, aggregation) for t in ok)
-            general = sum(bool((t.get("general") or {}).get(aggregation)) for t in ok)
-            interval = None
-            if n:
-                low, high = wilson_interval(correct, n, CONFIDENCE)
-                interval = {"low": low, "high": high, "confidence": CONFIDENCE, "method": "wilson"}
             out.append(
                 {
                     "network": network,
                     "views": views,
                     "render": render,
                     "aggregation": aggregation,
-                    "n": n,
-                    "correct": correct,
-                    "accuracy": correct / n if n else None,
-                    "interval": interval,
-                    "general": general,
+                    **_accuracy(ok, aggregation),
                     "n_failed": n_failed,
+                    "n_unlabelled": len(group) - len(ok) - n_failed,
                 }
             )
+    return out
+
+
+def _accuracy(scored: Sequence[Task], aggregation: str) -> dict[str, Any]:
+    """``n``, ``correct``, ``accuracy``, ``interval`` (Wilson) and ``general`` of ``scored`` tasks under ``aggregation``."""
+    n = len(scored)
+    correct = sum(_correct(t, aggregation) for t in scored)
+    interval = None
+    if n:
+        low, high = wilson_interval(correct, n, CONFIDENCE)
+        interval = {"low": low, "high": high, "confidence": CONFIDENCE, "method": "wilson"}
+    return {
+        "n": n,
+        "correct": correct,
+        "accuracy": correct / n if n else None,
+        "interval": interval,
+        "general": sum(bool((t.get("general") or {}).get(aggregation)) for t in scored),
+    }
+
+
+def category_summary(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[dict[str, Any]]:
+    """The ``categories`` list: the label accuracy of each category's objects.
+
+    Parameters
+    ----------
+    tasks : sequence of dict
+        The task entries; those without a ``category`` are left out.
+    aggregations : sequence of str
+
+    Returns
+    -------
+    list of dict
+        One per (network, views, render, category, aggregation), categories in order of first
+        appearance: the keys, ``members`` (successful tasks of the category, labelled or not),
+        ``n``, ``correct``, ``accuracy``, ``interval`` and ``general`` as in
+        :func:`summarize_tasks`, and ``called`` (what the wrongly labelled ones were called,
+        most frequent first, as ``{label: count}``).
+    """
+    out: list[dict[str, Any]] = []
+    for (network, views, render), group in _by_setting(tasks).items():
+        categories = list(dict.fromkeys(str(t["category"]) for t in group if t.get("category")))
+        for category in categories:
+            members = [t for t in group if t.get("category") == category and not _failed(t)]
+            scored = [t for t in members if _scored(t)]
+            for aggregation in aggregations:
+                called: dict[str, int] = {}
+                for task in scored:
+                    if not _correct(task, aggregation):
+                        label = str((task.get("labels") or {}).get(aggregation))
+                        called[label] = called.get(label, 0) + 1
+                out.append(
+                    {
+                        "network": network,
+                        "views": views,
+                        "render": render,
+                        "category": category,
+                        "aggregation": aggregation,
+                        "members": len(members),
+                        **_accuracy(scored, aggregation),
+                        "called": dict(sorted(called.items(), key=lambda kv: (-kv[1], kv[0]))),
+                    }
+                )
     return out
 
 
@@ -230,7 +292,7 @@ def ring_success(tasks: Sequence[Task]) -> list[dict[str, Any]]:
     for (network, views, render), group in _by_setting(tasks).items():
         pooled: dict[float, list[float]] = {}  # polar -> [accepted views, views, objects]
         for task in group:
-            if _failed(task):
+            if not _scored(task):
                 continue
             for polar, share, n in _ring_counts(task):
                 acc = pooled.setdefault(polar, [0.0, 0.0, 0.0])
@@ -266,12 +328,13 @@ def confusions(tasks: Sequence[Task], aggregations: Sequence[str] | None = None)
     -------
     list of dict
         ``object``, ``network``, ``views``, ``render``, ``aggregation``, ``label`` (what the
-        object was called) and ``accepted`` (the labels that would have been right); in task
-        order, then aggregation order. Failed tasks are left out.
+        object was called), ``accepted`` (the labels that would have been right) and
+        ``category`` (None when the object has none); in task order, then aggregation order.
+        Failed tasks and objects without accepted labels are left out.
     """
     out: list[dict[str, Any]] = []
     for task in tasks:
-        if _failed(task):
+        if not _scored(task):
             continue
         network, views, render = _setting(task)
         names = list(task.get("correct", {})) if aggregations is None else list(aggregations)
@@ -286,6 +349,7 @@ def confusions(tasks: Sequence[Task], aggregations: Sequence[str] | None = None)
                         "aggregation": aggregation,
                         "label": task.get("labels", {}).get(aggregation),
                         "accepted": list(task.get("accepted", [])),
+                        "category": task.get("category"),
                     }
                 )
     return out
@@ -319,8 +383,9 @@ def object_rows(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[dict
     -------
     list of dict
         One row per task and aggregation, in task order then aggregation order:
-        ``object``, ``network``, ``views``, ``render``, ``aggregation``; ``label`` (the
-        aggregated label) and ``correct`` (bool); ``target_top1_share`` and
+        ``object``, ``category`` (None when it has none), ``network``, ``views``, ``render``,
+        ``aggregation``; ``label`` (the aggregated label) and ``correct`` (bool; None for an
+        object without accepted labels); ``target_top1_share`` and
         ``mean_target_score`` (fractions, per task, so equal across its aggregations);
         ``overall_success`` and ``view_success`` (the paper's Table 3-9 figures, fractions)
         for tasks with negatives, None otherwise; ``error`` (None unless the task failed).
@@ -330,17 +395,19 @@ def object_rows(tasks: Sequence[Task], aggregations: Sequence[str]) -> list[dict
     for task in tasks:
         network, views, render = _setting(task)
         failed = _failed(task)
+        scored = _scored(task)
         paper = None if failed else task.get("paper")
         for aggregation in aggregations:
             rows.append(
                 {
                     "object": task["object"],
+                    "category": task.get("category"),
                     "network": network,
                     "views": views,
                     "render": render,
                     "aggregation": aggregation,
                     "label": None if failed else task.get("labels", {}).get(aggregation),
-                    "correct": None if failed else _correct(task, aggregation),
+                    "correct": _correct(task, aggregation) if scored else None,
                     "target_top1_share": None if failed else _float_or_none(task.get("target_top1_share")),
                     "mean_target_score": None if failed else _float_or_none(task.get("mean_target_score")),
                     "overall_success": None if paper is None else _float_or_none(paper.get("overall_success")),

@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 from .._files import hash_file
 from ..errors import ModelLoadError, SettingsError
 from ..settings import DEFAULT_UP, UP_AXES
+from .archive import ARCHIVE_SUFFIXES, materialize, whole_archive_error
 from .pointcloud import (
     DEFAULT_MAX_POINTS,
     POINT_SUFFIXES,
@@ -256,7 +257,7 @@ def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
     Missing MTL or texture files are left out (they warn at load time).
     """
     files: list[Path] = []
-    for path in map(Path, paths):
+    for path in map(materialize, paths):
         files.append(path)
         if path.suffix.lower() == ".obj" and path.is_file():
             for _, mtl in _mtl_files(path):
@@ -272,8 +273,8 @@ def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
 
     It identifies the model in caches: a changed texture changes it too.
     """
-    path_list = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
-    for path in map(Path, path_list):
+    path_list = [materialize(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+    for path in path_list:
         if not path.is_file():
             raise ModelLoadError(f"{path}: no such file")
     return _file_hash(source_files(path_list))
@@ -453,7 +454,9 @@ def load_model(
     paths : path or sequence of paths
         Meshes: OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, STL, OFF. Point clouds:
         PLY without faces, PCD, XYZ/TXT/PTS columns, NPY. Several files are merged into one
-        model (e.g. a bottle's body, label and cork, or several scans).
+        model (e.g. a bottle's body, label and cork, or several scans). A file inside a zip
+        archive (a Sweet Home 3D catalog ``.sh3f`` or a ``.zip``) is ``ARCHIVE!/MEMBER``
+        (:mod:`viewvote.model.archive`: extracted once into the cache).
     up : {'x', 'y', 'z', '-x', '-y', '-z'}
         The file's up axis; it is turned onto +Z so that polar angle 0 looks down on the
         object's top. GSO scans are ``'z'``, many OBJ exports (and glTF) ``'y'``.
@@ -480,7 +483,7 @@ def load_model(
     MissingTextureWarning
         A material's texture file is missing; that part renders in its material colour.
     """
-    path_list = [Path(paths)] if isinstance(paths, (str, os.PathLike)) else [Path(p) for p in paths]
+    path_list = [materialize(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
     if not path_list:
         raise ModelLoadError("no model file given")
     rotation = rotation_to_z(up)
@@ -490,6 +493,8 @@ def load_model(
         if not path.is_file():
             raise ModelLoadError(f"{path}: no such file")
         suffix = path.suffix.lower()
+        if suffix in ARCHIVE_SUFFIXES:
+            raise whole_archive_error(path)
         if suffix not in SUFFIXES:
             raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
         if path.stat().st_size == 0:

@@ -190,6 +190,32 @@ def synset_of_wnid(wnid: str) -> Synset | None:
         return get_wordnet().synset_from_pos_and_offset("n", int(wnid.strip()[1:]))
 
 
+SYNSET_NAME = re.compile(r"^[a-z0-9_.'-]+\.n\.\d{2}$")
+
+
+def noun_synset(name: str) -> Synset:
+    """The noun synset named ``name`` (``'chair.n.01'``).
+
+    Raises
+    ------
+    UnknownNameError
+        Not of the form ``lemma.n.NN``, or WordNet has no such synset (the message lists the word's senses).
+    WordNetUnavailableError
+        WordNet is not installed.
+    """
+    text = name.strip().lower()
+    if not SYNSET_NAME.match(text):
+        raise UnknownNameError(f"{name!r} is not a WordNet noun synset name such as 'chair.n.01'")
+    wn = get_wordnet()
+    with READ_LOCK:
+        try:
+            return wn.synset(text)
+        except Exception:  # nltk raises WordNetError (or ValueError) for an unknown lemma or sense
+            senses = [s.name() for s in wn.synsets(text.rsplit(".", 2)[0], "n")]
+    hint = f"; its senses: {', '.join(senses[:8])}" if senses else ""
+    raise UnknownNameError(f"WordNet has no noun synset {name!r}{hint}")
+
+
 def noun_synsets(name: str) -> list[Synset]:
     """The noun senses of ``name`` (case-insensitive; spaces or underscores; plurals via morphy).
 

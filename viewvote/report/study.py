@@ -26,6 +26,7 @@ from ..evaluate.study_summary import (
     OBJECT_COLUMNS,
     SUMMARY_COLUMNS,
     aggregations_of,
+    category_summary,
     confusions,
     failures,
     object_rows,
@@ -35,6 +36,7 @@ from ..evaluate.study_summary import (
     to_csv,
     to_markdown,
 )
+from ..settings import DEFAULT_AGGREGATION
 from .figures import _Display
 from .html import ImageSource, ReportSection, build_html_report
 
@@ -52,7 +54,8 @@ __all__ = [
     "write_study_report",
 ]
 
-CONFUSION_COLUMNS = ("object", "network", "views", "render", "aggregation", "label", "accepted")
+CONFUSION_COLUMNS = ("object", "category", "network", "views", "render", "aggregation", "label", "accepted")
+CATEGORY_COLUMNS = ("network", "views", "render", "category", "aggregation", "members", "n", "correct", "accuracy")
 _YES, _NO = "\N{CHECK MARK}", "\N{BALLOT X}"
 _NO_DATA = "no successful tasks"
 Row = dict[str, Any]
@@ -80,14 +83,15 @@ def _aggregations(study: Mapping[str, Any]) -> list[str]:
 
 
 def study_parts(study: Mapping[str, Any]) -> dict[str, list[Row]]:
-    """The study's ``summary``, ``rings``, ``confusions``, ``failures`` and ``objects`` rows.
+    """The study's ``summary``, ``categories``, ``rings``, ``confusions``, ``failures`` and ``objects`` rows.
 
-    The first four are taken from ``study`` where it holds them and computed from its tasks
+    The first five are taken from ``study`` where it holds them and computed from its tasks
     otherwise; ``objects`` is always :func:`~viewvote.evaluate.study_summary.object_rows`.
     """
     tasks, aggregations = _tasks(study), _aggregations(study)
     computed = {
         "summary": lambda: summarize_tasks(tasks, aggregations),
+        "categories": lambda: category_summary(tasks, aggregations),
         "rings": lambda: ring_success(tasks),
         "confusions": lambda: confusions(tasks, aggregations),
         "failures": lambda: failures(tasks),
@@ -397,6 +401,37 @@ def _accuracy_section(parts: Mapping[str, list[Row]], images: Sequence[tuple[str
     return ReportSection("Accuracy", text=text, rows=rows, images=images)
 
 
+def _headline_aggregation(aggregations: Sequence[str]) -> str | None:
+    """The aggregation whose labels the per-category table shows: the default one when the study has it."""
+    return DEFAULT_AGGREGATION if DEFAULT_AGGREGATION in aggregations else next(iter(aggregations), None)
+
+
+def _category_section(study: Mapping[str, Any], parts: Mapping[str, list[Row]], several: bool) -> ReportSection | None:
+    aggregation = _headline_aggregation(_aggregations(study))
+    chosen = [c for c in parts["categories"] if c["aggregation"] == aggregation]
+    if not chosen:
+        return None
+    rows = [
+        {
+            "network": c["network"],
+            **({"views #": c["views"], "render #": c["render"]} if several else {}),
+            "category": c["category"],
+            "members": c["members"],
+            "with ImageNet labels": c["n"],
+            "correct": c["correct"],
+            "accuracy (%)": _pct(c.get("accuracy")),
+            "95 % CI (%)": _ci_text(c.get("interval")),
+            "wrong ones called": ", ".join(f"{label} ({n})" for label, n in list(c["called"].items())[:3]),
+        }
+        for c in chosen
+    ]
+    text = (
+        f"The {aggregation} vote's accuracy over each category's objects that have accepted labels "
+        "(members without an ImageNet class are counted in 'members' only)."
+    )
+    return ReportSection("Accuracy per category", text=text, rows=rows)
+
+
 def _rings_section(parts: Mapping[str, list[Row]], images: Sequence[tuple[str, ImageSource]], several: bool) -> ReportSection:
     rows = [
         {
@@ -426,6 +461,8 @@ def _object_section(study: Mapping[str, Any], several: bool) -> ReportSection:
         for aggregation in aggregations:
             if failed:
                 row[aggregation] = "failed"
+            elif task.get("labelled") is False:
+                row[aggregation] = (task.get("labels") or {}).get(aggregation, "")
             else:
                 label = (task.get("labels") or {}).get(aggregation, "")
                 row[aggregation] = f"{_YES if (task.get('correct') or {}).get(aggregation) else _NO} {label}"
@@ -476,9 +513,11 @@ def _sections(study: Mapping[str, Any], images: Sequence[tuple[str, str, ImageSo
     several = len(_settings_of(_tasks(study))) > 1
     accuracy = [(caption, image) for stem, caption, image in images if stem.startswith("accuracy")]
     rings = [(caption, image) for stem, caption, image in images if stem == "rings"]
+    by_category = _category_section(study, parts, several)
     return [
         _overview(study, parts),
         _accuracy_section(parts, accuracy, several),
+        *([by_category] if by_category is not None else []),
         _rings_section(parts, rings, several),
         _object_section(study, several),
         _confusion_section(parts, several),
@@ -539,7 +578,8 @@ def write_study_report(study: Mapping[str, Any], out_dir: str | os.PathLike[str]
     out_dir : path
         Gets ``summary.md`` (the accuracy table in percent), ``summary.csv``
         (:func:`~viewvote.evaluate.study_summary.summary_table`), ``objects.csv``
-        (:func:`~viewvote.evaluate.study_summary.object_rows`), ``confusions.csv``, ``figures/accuracy``
+        (:func:`~viewvote.evaluate.study_summary.object_rows`), ``confusions.csv``, ``categories.csv``
+        (with categories: :func:`~viewvote.evaluate.study_summary.category_summary`), ``figures/accuracy``
         and ``figures/rings`` as ``.png`` and ``.svg`` (further settings add
         ``figures/accuracy_views<v>_render<r>``) and ``report.html``. The CSV files hold
         fractions, under the field names of ``study.json``.
@@ -557,6 +597,8 @@ def write_study_report(study: Mapping[str, Any], out_dir: str | os.PathLike[str]
         "objects.csv": to_csv(parts["objects"], OBJECT_COLUMNS),
         "confusions.csv": to_csv(parts["confusions"], CONFUSION_COLUMNS),
     }
+    if parts["categories"]:
+        tables["categories.csv"] = to_csv(parts["categories"], CATEGORY_COLUMNS)
     written = []
     for name, text in tables.items():
         write_bytes_atomic(out / name, text.encode("utf-8"))

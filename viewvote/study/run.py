@@ -26,7 +26,7 @@ from .._files import ensure_writable_folder, write_json_atomic
 from ..aggregate import VOTES, vote_counts
 from ..classify import Predictions
 from ..evaluate.metrics import summarize
-from ..evaluate.study_summary import confusions, failures, ring_success, summarize_tasks
+from ..evaluate.study_summary import category_summary, confusions, failures, ring_success, summarize_tasks
 from ..networks import get_network_spec, resolve_target
 from ..networks.registry import weights_id_for
 from ..pipeline.classifier import ModelSource, photos_key, views_key, views_record
@@ -362,29 +362,27 @@ def _study_data(
                 entries.append(entry)
                 continue
             run_id, predictions = stored[obj.name]
-            others = []
-            if study.negatives and study.negatives.other_objects:
+            others: list[Predictions] = []
+            if study.negatives and study.negatives.other_objects and obj.labels:
                 others = [
                     stored[o.name][1]
                     for o in study.objects
                     if o.name != obj.name and o.name in stored and not set(classes[o.name]) & set(classes[obj.name])
                 ]
-            entries.append(
-                {
-                    **entry,
-                    "run": run_id,
-                    **scores_of(
-                        predictions,
-                        classes[obj.name],
-                        study.aggregations,
-                        [*negatives, *others] if study.negatives else None,
-                    ),
-                }
+            scores = scores_of(
+                predictions,
+                classes[obj.name],
+                study.aggregations,
+                [*negatives, *others] if study.negatives and obj.labels else None,
             )
+            if not obj.labels:  # no accepted class: nothing to share or score, only the labels it got
+                scores.update(target_top1_share=None, mean_target_score=None, top1_share_by_polar={})
+            entries.append({**entry, "run": run_id, **scores})
     return {
         "study": study.to_dict(),
         "tasks": entries,
         "summary": summarize_tasks(entries, list(study.aggregations)),
+        "categories": category_summary(entries, list(study.aggregations)) if study.categories else [],
         "rings": ring_success(entries),
         "confusions": confusions(entries),
         "failures": [*failures(entries), *negative_failures],
@@ -404,6 +402,8 @@ def _base_entry(
     output = outputs.get(task.key)
     return {
         "object": obj.name,
+        "category": obj.category,
+        "labelled": bool(obj.labels),
         "network": network.name,
         "runtime": network.runtime,
         "views": combination.views,

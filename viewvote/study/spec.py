@@ -11,11 +11,14 @@ useful one::
     [negatives]                  # optional
     photos = ["photos/"]         # folders or files; "bundled": the photos bundled with installed packages
     models = ["duck.obj@y"]      # "path[@up]" or {name = "duck", files = ["duck.obj"], up = "y"}
+    [categories]                 # optional: category word -> WordNet noun synset
+    cup = "cup.n.01"
     [[objects]]
     name = "mug"
     files = ["mug/mug.obj"]
     up = "z"
     labels = ["coffee mug", "cup"]
+    category = "cup"             # one of [categories]; an object with a category may have no labels
 
 Beyond it: a network may be a table ``{name = "...", runtime = "torch", weights = "w.pt"}``; a
 top-level ``runtime`` sets the default runtime; ``[render]`` / ``[[render]]`` tables hold
@@ -25,7 +28,14 @@ render = 0}, ...]`` lists the combinations to run instead of their product (``vi
 ``render`` index the tables); ``[negatives] other_objects = true`` adds, to each object's
 negatives, the views of the study's objects that share no accepted class with it. A file may
 be given as ``"pkg:<package>/<path>"``: a file inside an installed Python package (the
-benchmark suites' models).
+benchmark suites' models), ``"sh3f:<catalog>/<member>"`` a model of a Sweet Home 3D furniture
+catalog on :func:`~viewvote.model.sh3f.catalog_dirs`, and ``"ARCHIVE!/MEMBER"`` a file inside a
+zip archive (:mod:`viewvote.model.archive`).
+
+An object's ``labels`` (accepted classes) are what its label accuracy is measured against; its
+``category`` (a word of ``[categories]``) is what recognition by example is measured against. An
+object with a category but no labels (ImageNet has no class for it) is rendered and classified
+like the others, serves as a negative, and is left out of the label accuracy.
 
 :func:`load_study` collects every problem (unknown network or class, missing file, duplicate name,
 bad setting) and raises one :class:`StudyFileError` that lists them, one per line.
@@ -43,8 +53,12 @@ from typing import Any, TypeVar
 from .._extras import package_file
 from ..aggregate import VOTES
 from ..errors import ViewvoteError, closest_names
+from ..model.archive import archive_member_path, materialize, split_archive_path
+from ..model.sh3f import PREFIX as SH3F_PREFIX
+from ..model.sh3f import resolve_reference
 from ..negatives import bundled_photo_files, list_negative_files
 from ..networks import get_network_spec, resolve_target
+from ..networks.wordnet import noun_synset
 from ..render import RenderSettings
 from ..settings import DEFAULT_RUNTIME, DEFAULT_UP, RUNTIMES, UP_AXES
 from ..views import ViewSphere
@@ -65,9 +79,10 @@ _TOP_KEYS = (
     "render",
     "combinations",
     "negatives",
+    "categories",
     "objects",
 )
-_OBJECT_KEYS = ("name", "files", "up", "labels", "what", "source", "licence", "attribution")
+_OBJECT_KEYS = ("name", "files", "up", "labels", "category", "what", "source", "licence", "attribution")
 _NEGATIVE_KEYS = ("photos", "models", "other_objects")
 
 S = TypeVar("S")
@@ -95,9 +110,12 @@ class StudyModel:
     up : str
         The files' up axis.
     labels : tuple of str
-        The accepted labels as written (class names, WNIDs or WordNet words); empty for negatives.
+        The accepted labels as written (class names, WNIDs or WordNet words); empty for negatives
+        and for objects that have only a category.
     info : dict
         Free-text fields kept from the file (``what``, ``source``, ``licence``, ``attribution``).
+    category : str or None
+        The object's category (a key of :attr:`Study.categories`).
     """
 
     name: str
@@ -105,9 +123,13 @@ class StudyModel:
     up: str = DEFAULT_UP
     labels: tuple[str, ...] = ()
     info: Mapping[str, str] = field(default_factory=dict)
+    category: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "files": list(self.files), "up": self.up, "labels": list(self.labels), **self.info}
+        out = {"name": self.name, "files": list(self.files), "up": self.up, "labels": list(self.labels)}
+        if self.category is not None:
+            out["category"] = self.category
+        return {**out, **self.info}
 
 
 @dataclass(frozen=True)
@@ -164,6 +186,13 @@ class Study:
     aggregations: tuple[str, ...]
     negatives: StudyNegatives | None = None
     description: str = ""
+    categories: Mapping[str, str] = field(default_factory=dict)
+    """Category word -> WordNet noun synset name (``'chair'`` -> ``'chair.n.01'``)."""
+
+    @property
+    def labelled(self) -> tuple[StudyModel, ...]:
+        """The objects with accepted labels: those the label accuracy counts."""
+        return tuple(o for o in self.objects if o.labels)
 
     def to_dict(self) -> dict[str, Any]:
         """The study's settings as plain JSON types (``study.json``'s ``study``)."""
@@ -178,6 +207,7 @@ class Study:
             "combinations": [{"network": c.network, "views": c.views, "render": c.render} for c in self.combinations],
             "objects": [o.to_dict() for o in self.objects],
             "negatives": None if self.negatives is None else self.negatives.to_dict(),
+            "categories": dict(self.categories),
         }
 
 
@@ -223,6 +253,8 @@ class _Checker:
                 self.problem(f"{where}: {entry} is not a file of an installed package (is the package installed?)")
                 return None
             return os.fspath(found)
+        if entry.startswith(SH3F_PREFIX) or split_archive_path(entry) is not None:
+            return self.archive_member(entry, where)
         try:
             path = (self.base / entry).resolve()
             exists = path.is_file()
@@ -233,6 +265,21 @@ class _Checker:
             self.problem(f"{where}: missing file {entry}")
             return None
         return os.fspath(path)
+
+    def archive_member(self, entry: str, where: str) -> str | None:
+        """The extracted file of ``sh3f:<catalog>/<member>`` or ``ARCHIVE!/MEMBER`` (relative to the study file)."""
+        try:
+            if entry.startswith(SH3F_PREFIX):
+                reference = resolve_reference(entry)
+            else:
+                archive, member = split_archive_path(entry) or (Path(entry), "")
+                reference = archive_member_path(self.base / archive, member)
+            return os.fspath(materialize(reference))
+        except ViewvoteError as exc:
+            self.problem(f"{where}: {exc}")
+        except (OSError, ValueError) as exc:  # a NUL byte, too long a name
+            self.problem(f"{where}: unusable file name {entry[:80]!r} ({' '.join(str(exc).split())[:80]})")
+        return None
 
     def strings(self, value: object, where: str) -> list[str]:
         items = [value] if isinstance(value, str) else value
@@ -302,7 +349,8 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     aggregations = _aggregations(check, data.get("aggregations"))
     views = check.settings(ViewSphere, data.get("views"), "views")
     renders = check.settings(RenderSettings, data.get("render"), "render")
-    objects = _models(check, data.get("objects"), "objects", networks, need_labels=True)
+    categories = _categories(check, data.get("categories"))
+    objects = _models(check, data.get("objects"), "objects", networks, need_labels=True, categories=categories)
     negatives = _negatives(check, data.get("negatives"), networks, {o.name for o in objects})
     combinations = _combinations(check, data.get("combinations"), networks, len(views), len(renders))
     if check.problems:
@@ -318,6 +366,7 @@ def load_study(path: str | os.PathLike[str]) -> Study:
         aggregations=tuple(aggregations),
         negatives=negatives,
         description=str(data.get("description", "")),
+        categories=categories,
     )
 
 
@@ -367,8 +416,30 @@ def _aggregations(check: _Checker, value: object) -> list[str]:
     return [n for n in dict.fromkeys(names) if n in VOTES]
 
 
+def _categories(check: _Checker, value: object) -> dict[str, str]:
+    """``[categories]``: word -> WordNet noun synset (``'chair.n.01'``), each synset checked in WordNet."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
+        check.problem(f'categories: expected a table of word = "synset.n.NN" strings, got {value!r}')
+        return {}
+    found: dict[str, str] = {}
+    for word, synset in value.items():
+        try:
+            found[word] = noun_synset(synset).name()
+        except ViewvoteError as exc:
+            check.problem(f"categories.{word}: {exc}")
+    return found
+
+
 def _models(
-    check: _Checker, value: object, where: str, networks: Sequence[StudyNetwork], *, need_labels: bool
+    check: _Checker,
+    value: object,
+    where: str,
+    networks: Sequence[StudyNetwork],
+    *,
+    need_labels: bool,
+    categories: Mapping[str, str] | None = None,
 ) -> list[StudyModel]:
     if value is None and not need_labels:
         return []
@@ -400,15 +471,26 @@ def _models(
         if up not in UP_AXES:
             check.problem(f"{label}: unknown up axis {up!r}; expected one of {', '.join(UP_AXES)}")
         labels = check.strings(entry.get("labels", []), f"{label}.labels") if need_labels else []
-        if need_labels and not labels:
-            check.problem(f"{label}: no accepted labels")
+        category = entry.get("category")
+        if category is not None and not isinstance(category, str):
+            check.problem(f"{label}.category: expected a string, got {category!r}")
+            category = None
+        if category is not None and category not in (categories or {}):
+            known = list(categories or {})
+            hint = closest_names(category, known, 1)
+            check.problem(
+                f"{label}: category {category!r} is not one of [categories]"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "" if known else " (the file has no [categories] table)")
+            )
+        if need_labels and not labels and category is None:
+            check.problem(f"{label}: no accepted labels (and no category)")
         for network in networks if labels else ():
             try:
                 resolve_target(labels, get_network_spec(network.name).labels)
             except ViewvoteError as exc:
                 check.problem(f"{label}: {exc} (in {network.name}'s classes)")
         info = {k: str(entry[k]) for k in ("what", "source", "licence", "attribution") if k in entry}
-        models.append(StudyModel(name, tuple(f for f in files if f), up, tuple(labels), info))
+        models.append(StudyModel(name, tuple(f for f in files if f), up, tuple(labels), info, category))
     return models
 
 

@@ -19,11 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
+from viewvote.model.sh3f import decode_properties
+
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import fuzz_model3d  # noqa: E402
 import fuzz_pointcloud  # noqa: E402
+import fuzz_sh3f  # noqa: E402
 import fuzz_spec  # noqa: E402
 import fuzz_uploads  # noqa: E402
 
@@ -215,6 +218,44 @@ def studies() -> None:
     _seed("spec", "small", ".toml", formats, fuzz_spec.EXAMPLE.encode())
 
 
+CATALOGS = Path("/usr/share/sweethome3d/furniture")
+"""Debian's sweethome3d-furniture (apt-get install sweethome3d-furniture)."""
+
+
+def _catalog_text(stem: str, models: tuple[str, ...]) -> tuple[bytes, list[str]]:
+    """The header and the blocks of the items whose ``model`` is in ``models``, verbatim, and those items' folders."""
+    with zipfile.ZipFile(CATALOGS / f"{stem}.sh3f") as archive:
+        data = archive.read("PluginFurnitureCatalog.properties")
+    encoding = "utf-8" if decode_properties(data) == data.decode("utf-8", "replace") else "latin-1"
+    lines = data.decode(encoding).splitlines()
+    header = [line for line in lines if "#" not in line.split("=", 1)[0] or line.startswith("#")][:20]
+    wanted = {
+        line.split("=", 1)[0].split("#")[1] for line in lines if line.startswith("model#") and line.split("=", 1)[1] in models
+    }
+    items = [line for line in lines if "#" in line.split("=", 1)[0] and line.split("=", 1)[0].split("#")[1] in wanted]
+    folders = [m.strip("/").rsplit("/", 1)[0] + "/" for m in models]
+    return "\n".join([*header, *items]).encode(encoding) + b"\n", folders
+
+
+def catalogs() -> None:
+    """Seeds of real Sweet Home 3D catalogs (Debian's sweethome3d-furniture): two small Scopia items with their files."""
+    formats = fuzz_sh3f.FORMATS
+    models = ("/scopia/fleche-tout-droit/fleche-tout-droit.obj", "/scopia/billet-10-euros/billet-10-euros.obj")
+    text, folders = _catalog_text("Scopia", models)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(CATALOGS / "Scopia.sh3f") as source, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+        out.writestr("PluginFurnitureCatalog.properties", text)
+        for info in source.infolist():
+            if any(info.filename.startswith(folder) for folder in folders) and not info.is_dir():
+                out.writestr(info.filename, source.read(info))
+    _seed("sh3f", "catalog_two_items", ".sh3f", formats, buf.getvalue())
+    _seed("sh3f", "properties_scopia", ".properties", formats, text)
+    rotated, _ = _catalog_text(
+        "BlendSwap-CC-0", ("/blendswap-cc-0/headphones/headphones.obj", "/blendswap-cc-0/iphone/iphone.obj")
+    )
+    _seed("sh3f", "properties_rotations", ".properties", formats, rotated)
+
+
 def main() -> None:
     shutil.rmtree(HERE / "corpus", ignore_errors=True)
     (HERE / "corpus").mkdir()
@@ -223,6 +264,7 @@ def main() -> None:
     models(mesh, colors)
     uploads()
     studies()
+    catalogs()
     total = sum(f.stat().st_size for f in (HERE / "corpus").rglob("*") if f.is_file())
     print(f"corpus: {sum(1 for f in (HERE / 'corpus').rglob('*') if f.is_file())} files, {total / 1024:.0f} KiB")
 

@@ -28,8 +28,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-TARGETS = ("pointcloud", "model3d", "uploads", "spec")
-MAX_LEN = {"pointcloud": 64 << 10, "model3d": 64 << 10, "uploads": 64 << 10, "spec": 16 << 10}
+TARGETS = ("pointcloud", "model3d", "uploads", "spec", "sh3f")
+MAX_LEN = {"pointcloud": 64 << 10, "model3d": 64 << 10, "uploads": 64 << 10, "spec": 16 << 10, "sh3f": 64 << 10}
 RSS_LIMIT_MB = 4096
 TIMEOUT_S = 20
 _EXECS = re.compile(r"^#(\d+)\s", re.MULTILINE)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from fuzzing import FUZZ, harness
 
-TARGETS = ("pointcloud", "model3d", "uploads", "spec")
+TARGETS = ("pointcloud", "model3d", "uploads", "spec", "sh3f")
 CASES = [
     pytest.param(target, path, id=f"{kind}/{target}/{path.name}")
     for kind in ("regressions", "corpus")

@@ -123,7 +123,122 @@ def test_the_realscan_suite_ships_as_a_checked_study_file(capsys):
     from viewvote.cli import main
 
     assert main(["study", "--suite", "realscna", "--out", "x"]) == 2
-    assert "unknown benchmark suite 'realscna'; known suites: realscan" in capsys.readouterr().err
+    assert "unknown benchmark suite 'realscna'; known suites: household3d, realscan" in capsys.readouterr().err
+
+
+CATEGORIES = """
+[categories]
+pan = "pan.n.01"
+cup = "cup.n.01"
+"""
+
+
+def test_categories_let_an_object_go_without_labels(tmp_path, study_objects, write_study):
+    objects = [
+        {**study_objects[0], "category": "pan"},
+        {"name": "pan_again", "files": study_objects[0]["files"], "up": "z", "category": "pan"},
+        {**study_objects[1], "category": "cup"},
+    ]
+    study = load_study(write_study(tmp_path, objects, ONE_NETWORK + CATEGORIES))
+    assert study.categories == {"pan": "pan.n.01", "cup": "cup.n.01"}
+    assert [(o.name, o.category, o.labels) for o in study.objects] == [
+        ("frypan", "pan", ("frying pan",)),
+        ("pan_again", "pan", ()),
+        ("mug", "cup", ("coffee mug", "cup")),
+    ]
+    assert [o.name for o in study.labelled] == ["frypan", "mug"]
+    assert study.to_dict()["objects"][1]["category"] == "pan" and study.to_dict()["categories"] == study.categories
+
+
+def test_bad_categories_are_listed_problems(tmp_path, study_objects, write_study):
+    objects = [
+        {**study_objects[0], "category": "pna"},
+        {"name": "nothing", "files": study_objects[0]["files"]},
+        {**study_objects[1], "category": 3},
+    ]
+    head = ONE_NETWORK + '[categories]\npan = "pan.n.01"\nbowl = "bowl.n.99"\nthing = "not a synset"\n'
+    with pytest.raises(StudyFileError) as caught:
+        load_study(write_study(tmp_path, objects, head))
+    text = str(caught.value)
+    for expected in (
+        "categories.bowl: WordNet has no noun synset 'bowl.n.99'; its senses: bowl.n.01",
+        "categories.thing: 'not a synset' is not a WordNet noun synset name",
+        "objects 'frypan': category 'pna' is not one of [categories] (did you mean 'pan'?)",
+        "objects 'nothing': no accepted labels (and no category)",
+        "objects 'mug'.category: expected a string, got 3",
+    ):
+        assert expected in text, (expected, text)
+    with pytest.raises(StudyFileError, match="the file has no \\[categories\\] table"):
+        load_study(write_study(tmp_path, [{**study_objects[0], "category": "pan"}], ONE_NETWORK))
+
+
+def test_members_of_archives_and_catalogs_are_study_files(tmp_path, study_objects, write_study, frypan_path):
+    import zipfile
+
+    from viewvote.model.model3d import source_files
+
+    with zipfile.ZipFile(tmp_path / "pan.zip", "w") as archive:
+        for file in source_files([frypan_path]):
+            archive.write(file, f"pan/{file.name}")
+    objects = [
+        {"name": "zipped", "files": [f"pan.zip!/pan/{frypan_path.name}"], "up": "z", "labels": ["frying pan"]},
+        {"name": "cup", "files": ["sh3f:Scopia/scopia/cup/cup.obj"], "up": "y", "labels": ["cup"]},
+    ]
+    study = load_study(write_study(tmp_path, objects, ONE_NETWORK))
+    assert [Path(o.files[0]).name for o in study.objects] == [frypan_path.name, "cup.obj"]
+    assert all(Path(o.files[0]).is_file() for o in study.objects)
+    bad = [
+        {"name": "a", "files": ["pan.zip!/pan/none.obj"], "labels": ["frying pan"]},
+        {"name": "b", "files": ["sh3f:NoCatalog/x/x.obj"], "labels": ["cup"]},
+        {"name": "c", "files": ["missing.zip!/x.obj"], "labels": ["cup"]},
+    ]
+    with pytest.raises(StudyFileError) as caught:
+        load_study(write_study(tmp_path, bad, ONE_NETWORK))
+    lines = str(caught.value).splitlines()
+    assert len(lines) == 3
+    assert "holds no file 'pan/none.obj'" in lines[0] and "no furniture catalog NoCatalog.sh3f" in lines[1]
+    assert "missing.zip: no such file" in lines[2]
+
+
+@pytest.mark.slow
+def test_a_three_member_household3d_sub_suite_runs_end_to_end(tmp_path):
+    """Two labelled members of two categories and one without an ImageNet class, their real models and Lite0."""
+    import tomllib
+
+    suite = tomllib.loads(suite_path("household3d").read_text("utf-8"))
+    picked = [
+        next(o for o in suite["objects"] if o["category"] == c and bool(o["labels"]) == lab)
+        for c, lab in (("bottle", True), ("chair", True), ("stool", False))
+    ]
+    lines = [ONE_NETWORK.strip(), "[negatives]", 'photos = ["bundled"]', "other_objects = true", "[categories]"]
+    lines += [f'"{o["category"]}" = "{suite["categories"][o["category"]]}"' for o in picked]
+    for o in picked:
+        lines += ["[[objects]]", *(f"{k} = {json.dumps(o[k])}" for k in ("name", "files", "up", "labels", "category"))]
+    path = tmp_path / "sub.toml"
+    path.write_text("\n".join(lines) + "\n")
+    result = run_study(path, tmp_path / "out", workers=0, store=tmp_path / "v.db")
+    data = json.loads((tmp_path / "out" / "study.json").read_text())
+    tasks = {t["object"]: t for t in data["tasks"]}
+    assert len(tasks) == 3 and not result.failures
+    stool = tasks[picked[2]["name"]]
+    assert stool["labelled"] is False and stool["accepted"] == [] and stool["target_top1_share"] is None
+    assert set(stool["labels"]) == set(result.study.aggregations) and stool["paper"] is None
+    for row in data["summary"]:
+        assert row["n"] == 2 and row["n_unlabelled"] == 1
+        assert row["correct"] == sum(tasks[o["name"]]["correct"][row["aggregation"]] for o in picked[:2])
+    assert {c["category"] for c in data["categories"]} == {"bottle", "chair", "stool"}
+    for row in data["categories"]:
+        (member,) = [o for o in picked if o["category"] == row["category"]]
+        assert row["members"] == 1 and row["n"] == (1 if member["labels"] else 0)
+        if member["labels"]:
+            right = tasks[member["name"]]["correct"][row["aggregation"]]
+            assert row["correct"] == int(right) and row["called"] == (
+                {} if right else {tasks[member["name"]]["labels"][row["aggregation"]]: 1}
+            )
+            assert tasks[member["name"]]["paper"]["n_negatives"] > 42  # the photos and both other members' views
+    assert all(c["object"] != stool["object"] for c in data["confusions"])
+    report = (tmp_path / "out" / "report.html").read_text()
+    assert "Accuracy per category" in report and (tmp_path / "out" / "categories.csv").is_file()
 
 
 # -- failures, reuse of evaluate's predictions, the paper's row ------------------------------------------

@@ -122,7 +122,8 @@ class Catalog:
         for item in self.items:
             if wanted in (item.id, item.model):
                 return item
-        hint = closest_names(key, [i.id for i in self.items], 3)
+        short = {item.id.rpartition("#")[2]: item.id for item in self.items}  # 'Blend Swap CC-0#armchair' -> 'armchair'
+        hint = [short[name] for name in closest_names(wanted.rpartition("#")[2], list(short), 3)]
         suggestion = f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else ""
         raise CatalogError(f"{self.path}: no item {key!r} among its {len(self.items)}{suggestion}")
 
@@ -139,8 +140,9 @@ def parse_properties(text: str) -> dict[str, str]:
     an odd number of backslashes (the next line's leading blanks are dropped). The key runs to the
     first unescaped ``=``, ``:`` or blank; blanks, then one ``=`` or ``:``, then blanks follow
     before the value. In keys and values ``\\t``, ``\\n``, ``\\r``, ``\\f`` and ``\\uXXXX`` are
-    escapes and a backslash before any other character stands for that character. A later key
-    replaces an earlier one. Blanks are space, tab and form feed.
+    escapes and a backslash before any other character stands for that character (``\\uXXXX``
+    are UTF-16 code units: a surrogate pair is one character, a lone half becomes U+FFFD). A later
+    key replaces an earlier one. Blanks are space, tab and form feed.
 
     Raises
     ------
@@ -211,7 +213,10 @@ def _unescape(text: str) -> str:
             continue
         out.append(_ESCAPES.get(nxt, nxt))
         i += 2
-    return "".join(out)
+    text = "".join(out)
+    if any("\ud800" <= ch <= "\udfff" for ch in text):  # UTF-16 escapes: join pairs as Java's strings do, replace lone halves
+        text = text.encode("utf-16-le", "surrogatepass").decode("utf-16-le", "replace")
+    return text
 
 
 def decode_properties(data: bytes) -> str:

@@ -10,7 +10,7 @@ from ..cli_options import PROG, add_quiet_option, add_store_option, help_text
 from ..errors import SettingsError
 from ..settings import DEFAULT_BATCH_SIZE
 from .run import StudyProgress, StudyResult, run_study
-from .spec import load_study, suite_path
+from .spec import load_study, suite_names, suite_path
 
 
 class StudyBar:
@@ -88,7 +88,12 @@ def add_study_parser(sub: Any) -> None:
     """The ``study`` sub-command."""
     p = sub.add_parser("study", help="run many objects x networks x settings (a study file or a suite), on Dask")
     p.add_argument("file", nargs="?", default=None, metavar="STUDY.toml", help="the study file (see the README)")
-    p.add_argument("--suite", default=None, metavar="NAME", help="a benchmark suite shipped with viewvote instead ('realscan')")
+    p.add_argument(
+        "--suite",
+        default=None,
+        metavar="NAME",
+        help=f"a benchmark suite shipped with viewvote instead ({', '.join(suite_names())})",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="write study.json, tables, figures and report.html here")
     where = p.add_mutually_exclusive_group()
     where.add_argument(

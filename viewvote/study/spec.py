@@ -217,12 +217,19 @@ def package_path(spec: str) -> Path | None:
     return package_file(package, *relative.split("/")) if package and relative else None
 
 
+SUITES_DIR = Path(__file__).resolve().parent.parent / "data" / "suites"
+
+
+def suite_names() -> list[str]:
+    """The benchmark suites shipped with viewvote (``data/suites/<name>/suite.toml``), sorted."""
+    return sorted(p.parent.name for p in SUITES_DIR.glob("*/suite.toml"))
+
+
 def suite_path(name: str) -> Path:
     """The study file of the benchmark suite ``name`` shipped with viewvote (``data/suites/<name>/suite.toml``)."""
-    suites = Path(__file__).resolve().parent.parent / "data" / "suites"
-    path = suites / name / "suite.toml"
+    path = SUITES_DIR / name / "suite.toml"
     if not path.is_file():
-        known = sorted(p.parent.name for p in suites.glob("*/suite.toml"))
+        known = suite_names()
         hint = f"; known suites: {', '.join(known)}" if known else ""
         raise ViewvoteError(f"unknown benchmark suite {name!r}{hint}")
     return path

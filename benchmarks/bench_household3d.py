@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_answers import Case, accuracy, cases_of, ensemble_cases, score, subset
+from bench_answers import Case, _cell, accuracy, cases_of, ensemble_cases, score, subset
 
 from viewvote import ViewSphere
 from viewvote._files import write_json_atomic
@@ -248,14 +248,6 @@ def analyze(done: Mapping[str, Any], store: ResultStore) -> dict[str, Any]:
 # ---- the README's tables -------------------------------------------------------------------------
 
 
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f}"
-
-
-def _cell(row: Mapping[str, Any]) -> str:
-    return f"{_pct(row['accuracy'])} ({_pct(row['ci_low'])}-{_pct(row['ci_high'])})"
-
-
 def markdown(results: Mapping[str, Any]) -> str:
     aggregations = list(AGGREGATIONS)
     s = results["suite"]
@@ -285,8 +277,11 @@ def markdown(results: Mapping[str, Any]) -> str:
     t = results["timings"]
     lines += ["", "| run | tasks | wall | per task (worker) |", "|---|---:|---:|---:|"]
     for name, row in t.items():
-        busy = row.get("busy_s", 0.0) / max(1, row.get("computed_tasks", row.get("tasks", 1)) or 1)
-        lines.append(f"| {name} | {row.get('tasks', '-')} | {row['wall_s'] / 60:.1f} min | {busy:.1f} s |")
+        if not row.get("computed_tasks"):
+            lines.append(f"| {name} | - | read from the store | |")
+            continue
+        busy = row.get("busy_s", 0.0) / row["computed_tasks"]
+        lines.append(f"| {name} | {row['computed_tasks']} | {row['wall_s'] / 60:.1f} min | {busy:.1f} s |")
     if "views" in results:
         v = results["views"]
         head = "| Lite0 views | majority | soft | **area** | area labels changed | area lost / gained (McNemar p) |"

@@ -17,7 +17,7 @@ H = harness("sh3f")
 SEEDS = seeds("sh3f")
 WORDS = (b"PK\x03\x04", b"PK\x01\x02", b"PK\x05\x06", b"model#", b"modelRotation#", b"\\u", b"\\", b"=", b"#", b"\n")
 PIECES = [*"ab#1=:!\\ \t\f\r\nu0F/é€", "model#1=", "modelRotation#1=", "\\u00"]
-TEXT = st.text(alphabet=st.sampled_from(PIECES), max_size=200)
+TEXT = st.lists(st.sampled_from(PIECES), max_size=80).map("".join)
 
 
 @fuzz_settings(120)

@@ -159,6 +159,12 @@ def test_hostile_members_are_refused_before_anything_is_written(cache, tmp_path)
     assert not [p for p in tmp_path.rglob("*") if p.name in ("evil.txt", "texture.png")]
 
 
+def test_a_hidden_member_is_refused(cache, tmp_path):
+    path = _zip_with(tmp_path / "hidden.zip", [(zipfile.ZipInfo("m/.model.obj"), b"v 0 0 0\n")])
+    with pytest.raises(ArchiveError, match="'m/.model.obj' is a hidden file or a resource fork"):
+        materialize(archive_member_path(path, "m/.model.obj"))
+
+
 def test_a_zip_bomb_is_refused_by_its_ratio_and_by_the_size_limit(cache, tmp_path):
     path = tmp_path / "bomb.zip"
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:

@@ -122,6 +122,30 @@ def test_no_member_is_a_model_kept_for_independent_checks(study: Study, raw: dic
             assert not signatures[obj.name].is_copy_of(kept_signature), f"{obj.name} has the geometry of {model}"
 
 
+REALSCAN_KEPT_OUT = re.compile(r"milk|ketchup|bbq|barbecue|moka|white_yellow_mug|panda|teapot|soccer", re.IGNORECASE)
+
+
+def test_no_member_is_a_copy_of_what_the_realscan_suite_keeps_out(study: Study, signatures, assets: Path):
+    """The realscan suite's kept-out objects, found in the installed asset wheels and pybullet, by file hash and geometry."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("pybullet_data")
+    assert spec is not None and spec.submodule_search_locations, "pybullet is missing: pip install -e '.[test]'"
+    roots = [assets, Path(next(iter(spec.submodule_search_locations)))]
+    kept = [
+        p
+        for root in roots
+        for p in root.rglob("*.obj")
+        if REALSCAN_KEPT_OUT.search(p.relative_to(root).as_posix()) and "collision" not in p.parts
+    ]
+    assert len(kept) >= 20, "the realscan suite's kept-out objects are not where the asset wheels put them"
+    member_hashes = {hashlib.sha256(Path(f).read_bytes()).hexdigest(): o.name for o in study.objects for f in o.files}
+    for path in kept:
+        assert hashlib.sha256(path.read_bytes()).hexdigest() not in member_hashes, path
+        signature = mesh_signature([path])
+        assert not [name for name, s in signatures.items() if s.is_copy_of(signature)], path
+
+
 def test_duplicate_groups_are_collapsed(signatures: dict[str, MeshSignature]):
     keys = Counter(s.key for s in signatures.values())
     assert [name for name, s in signatures.items() if keys[s.key] > 1] == []

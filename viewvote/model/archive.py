@@ -305,6 +305,8 @@ def materialize(path: str | os.PathLike[str], limits: ArchiveLimits | None = Non
                 _extract_once(archive, archive_path, chosen, target, limits)
             except OSError as exc:
                 raise write_error(target, exc) from exc
+    if not (target / member).is_file():  # a hidden file or a resource fork: never extracted
+        raise ArchiveError(f"{archive_path}: {member!r} is a hidden file or a resource fork, which are not extracted")
     return target / member
 
 

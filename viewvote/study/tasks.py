@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from .._files import file_sha256
 from ..classify import classify_images
 from ..errors import ViewvoteError
+from ..model.archive import materialize
 from ..model.model3d import load_model, source_files
 from ..negatives import load_negative_images
 from ..networks import Network, get_network
@@ -82,8 +83,8 @@ class FileBundle:
 
     @classmethod
     def of_model(cls, paths: Sequence[str | os.PathLike[str]]) -> FileBundle:
-        """The bundle of a model's files (:func:`~viewvote.model.model3d.source_files`)."""
-        return cls.of_files(paths, source_files(paths))
+        """The bundle of a model's files (:func:`~viewvote.model.model3d.source_files`; archive members extracted)."""
+        return cls.of_files([materialize(p) for p in paths], source_files(paths))
 
     @property
     def n_bytes(self) -> int:

@@ -161,7 +161,7 @@ def test_hostile_members_are_refused_before_anything_is_written(cache, tmp_path)
 
 def test_a_hidden_member_is_refused(cache, tmp_path):
     path = _zip_with(tmp_path / "hidden.zip", [(zipfile.ZipInfo("m/.model.obj"), b"v 0 0 0\n")])
-    with pytest.raises(ArchiveError, match="'m/.model.obj' is a hidden file or a resource fork"):
+    with pytest.raises(ArchiveError, match=r"'m/\.model\.obj' is a hidden file or a resource fork"):
         materialize(archive_member_path(path, "m/.model.obj"))
 
 

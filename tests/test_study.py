@@ -196,8 +196,13 @@ def test_members_of_archives_and_catalogs_are_study_files(tmp_path, study_object
         load_study(write_study(tmp_path, bad, ONE_NETWORK))
     lines = str(caught.value).splitlines()
     assert len(lines) == 3
-    assert "holds no file 'pan/none.obj'" in lines[0] and "no furniture catalog NoCatalog.sh3f" in lines[1]
-    assert "missing.zip: no such file" in lines[2]
+    for expected in ("holds no file 'pan/none.obj'", "no furniture catalog NoCatalog.sh3f", "missing.zip: no such file"):
+        assert sum(expected in line for line in lines) == 1, (expected, lines)
+    many = [{"name": f"m{i}", "files": [f"sh3f:NoCatalog/x/{i}.obj"], "labels": ["cup"]} for i in range(5)]
+    with pytest.raises(StudyFileError) as caught:
+        load_study(write_study(tmp_path, many, ONE_NETWORK))
+    (line,) = str(caught.value).splitlines()  # a catalog that is not installed is one problem, not one per object
+    assert "objects[0]: no furniture catalog NoCatalog.sh3f" in line and line.endswith("(and 4 more objects of this catalog)")
 
 
 @pytest.mark.slow

@@ -52,6 +52,10 @@ class CatalogError(ModelLoadError):
     """A furniture catalog that cannot be read, or a reference to a model it does not hold."""
 
 
+class CatalogNotFoundError(CatalogError):
+    """A catalog that is on none of :func:`catalog_dirs` (not installed)."""
+
+
 @dataclass(frozen=True)
 class CatalogItem:
     """One piece of furniture of a catalog.
@@ -358,7 +362,7 @@ def find_catalog(stem: str) -> Path:
 
     Raises
     ------
-    CatalogError
+    CatalogNotFoundError
         Not found; the message names the folders searched and how to install the catalogs.
     """
     for folder in catalog_dirs():
@@ -366,7 +370,7 @@ def find_catalog(stem: str) -> Path:
         if candidate.is_file():
             return candidate
     searched = ", ".join(os.fspath(p) for p in catalog_dirs())
-    raise CatalogError(
+    raise CatalogNotFoundError(
         f"no furniture catalog {stem}{SUFFIX} in {searched} "
         f"(install Debian's sweethome3d-furniture, or add its folder to {PATH_VARIABLE})"
     )

@@ -55,7 +55,7 @@ from ..aggregate import VOTES
 from ..errors import ViewvoteError, closest_names
 from ..model.archive import archive_member_path, materialize, split_archive_path
 from ..model.sh3f import PREFIX as SH3F_PREFIX
-from ..model.sh3f import resolve_reference
+from ..model.sh3f import CatalogNotFoundError, resolve_reference
 from ..negatives import bundled_photo_files, list_negative_files
 from ..networks import get_network_spec, resolve_target
 from ..networks.wordnet import noun_synset
@@ -241,6 +241,8 @@ class _Checker:
     def __init__(self, path: Path) -> None:
         self.base = path.parent
         self.problems: list[str] = []
+        self.missing_catalogs: dict[str, list[str]] = {}
+        """A catalog that is not installed -> where it was named (one problem for all, at :meth:`finish`)."""
 
     def problem(self, text: str) -> None:
         """Record one problem; it stays one line whatever names it quotes (a file name may hold a newline)."""
@@ -277,7 +279,11 @@ class _Checker:
         """The extracted file of ``sh3f:<catalog>/<member>`` or ``ARCHIVE!/MEMBER`` (relative to the study file)."""
         try:
             if entry.startswith(SH3F_PREFIX):
-                reference = resolve_reference(entry)
+                try:
+                    reference = resolve_reference(entry)
+                except CatalogNotFoundError as exc:
+                    self.missing_catalogs.setdefault(str(exc), []).append(where)
+                    return None
             else:
                 archive, member = split_archive_path(entry) or (Path(entry), "")
                 reference = archive_member_path(self.base / archive, member)
@@ -287,6 +293,13 @@ class _Checker:
         except (OSError, ValueError) as exc:  # a NUL byte, too long a name
             self.problem(f"{where}: unusable file name {entry[:80]!r} ({' '.join(str(exc).split())[:80]})")
         return None
+
+    def finish(self) -> None:
+        """Add the problems collected per kind (a missing catalog once, with the number of objects that need it)."""
+        for message, places in self.missing_catalogs.items():
+            more = f" (and {len(places) - 1} more objects of this catalog)" if len(places) > 1 else ""
+            self.problem(f"{places[0]}: {message}{more}")
+        self.missing_catalogs.clear()
 
     def strings(self, value: object, where: str) -> list[str]:
         items = [value] if isinstance(value, str) else value
@@ -360,6 +373,7 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     objects = _models(check, data.get("objects"), "objects", networks, need_labels=True, categories=categories)
     negatives = _negatives(check, data.get("negatives"), networks, {o.name for o in objects})
     combinations = _combinations(check, data.get("combinations"), networks, len(views), len(renders))
+    check.finish()
     if check.problems:
         raise StudyFileError(file, check.problems)
     return Study(

@@ -39,15 +39,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_answers import Case, _cell, accuracy, cases_of, ensemble_cases, score, subset
+from bench_answers import Case, _cell, _product, accuracy, cases_of, ensemble_cases, score, subset
 
 from viewvote import ViewSphere
 from viewvote._files import write_json_atomic
 from viewvote.aggregate import AGGREGATIONS
 from viewvote.settings import DEFAULT_AGGREGATION, use_passive_openmp
 from viewvote.store import ResultStore
-from viewvote.study import Study, load_study, run_study, suite_path
-from viewvote.study.spec import Combination
+from viewvote.study import load_study, run_study, suite_path
 
 use_passive_openmp()
 
@@ -57,22 +56,13 @@ SUBSET_AZIMUTH_STEPS = (12.0, 18.0, 24.0, 30.0, 36.0, 60.0)
 """Subsets of the 420-view grid: every azimuth that is a multiple of the step, the grid's 7 rings."""
 
 
-def single_network(study: Study, index: int) -> Study:
-    """``study`` with only its ``index``-th network."""
-    return dataclasses.replace(
-        study,
-        networks=(study.networks[index],),
-        combinations=tuple(Combination(0, v, r) for v in range(len(study.views)) for r in range(len(study.renders))),
-    )
-
-
 def run_studies(store: Path, out: Path, workers: int) -> dict[str, Any]:
     """Each network's suite study, then the 420-view grid of Lite0; ``study.json`` data and wall times."""
     suite = load_study(suite_path("household3d"))
     done: dict[str, Any] = {"suite": {}, "timings": {}}
-    for index, network in enumerate(suite.networks):
+    for network in suite.networks:
         start = time.perf_counter()
-        result = run_study(single_network(suite, index), out / network.name, workers=workers, store=store)
+        result = run_study(_product(suite, networks=(network,)), out / network.name, workers=workers, store=store)
         wall = time.perf_counter() - start
         computed = sum(t["computed"] for t in result.tasks)
         done["suite"][network.name] = result.data
@@ -85,7 +75,7 @@ def run_studies(store: Path, out: Path, workers: int) -> dict[str, Any]:
         }
         print(f"{network.name}: {len(result.tasks)} tasks, {computed} computed, {wall:.0f} s", file=sys.stderr)
     if tuple(suite.views) != (GRID,):
-        grid = dataclasses.replace(single_network(suite, 0), views=(GRID,))
+        grid = _product(suite, networks=suite.networks[:1], views=(GRID,))
         start = time.perf_counter()
         result = run_study(grid, out / "grid420", workers=workers, store=store)
         done["grid420"] = result.data

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import resource
+import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterable
@@ -32,6 +33,14 @@ def work_dir() -> Path:
     if _WORK is None or not _WORK.is_dir():
         _WORK = Path(tempfile.mkdtemp(prefix="viewvote-fuzz-"))
     return _WORK
+
+
+def fresh_folder(name: str) -> Path:
+    """An empty folder ``name`` in :func:`work_dir` (what the previous input left there removed)."""
+    folder = work_dir() / name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir()
+    return folder
 
 
 _WARMED: set[str] = set()

@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import shutil
 import sys
 import zipfile
 from collections.abc import Iterator
@@ -90,9 +89,7 @@ def check(data: bytes) -> None:
 
     _harness.warm_up("sh3f", check)
     suffix, content = _harness.pick(data, FORMATS)
-    folder = _harness.work_dir() / "sh3f"
-    shutil.rmtree(folder, ignore_errors=True)
-    folder.mkdir()
+    folder = _harness.fresh_folder("sh3f")
     path = write_input(folder, "catalog.sh3f", _as_catalog(content) if suffix == ".properties" else content)
     with private_cache(folder / "cache"):
         run_property("read_catalog", lambda: _read(path), name=None, n_bytes=len(content) + (16 << 20), guarded=_harness.GUARDED)

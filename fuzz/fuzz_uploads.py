@@ -10,7 +10,6 @@ one-line message; never another exception, a hang or a blow-up; a file outside t
 
 from __future__ import annotations
 
-import shutil
 import stat
 import sys
 from pathlib import Path
@@ -67,9 +66,7 @@ def check(data: bytes) -> None:
 
     _harness.warm_up("uploads", check)
     suffix, content = _harness.pick(data, FORMATS)
-    folder = _harness.work_dir() / "upload"
-    shutil.rmtree(folder, ignore_errors=True)
-    folder.mkdir()
+    folder = _harness.fresh_folder("upload")
     path = write_input(folder, f"upload{suffix}", content)
     if suffix == ".zip":
         run_property(

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viewvote.model.sh3f import decode_properties
+from viewvote.model.sh3f import decode_properties, find_catalog
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -218,13 +218,9 @@ def studies() -> None:
     _seed("spec", "small", ".toml", formats, fuzz_spec.EXAMPLE.encode())
 
 
-CATALOGS = Path("/usr/share/sweethome3d/furniture")
-"""Debian's sweethome3d-furniture (apt-get install sweethome3d-furniture)."""
-
-
 def _catalog_text(stem: str, models: tuple[str, ...]) -> tuple[bytes, list[str]]:
     """The header and the blocks of the items whose ``model`` is in ``models``, verbatim, and those items' folders."""
-    with zipfile.ZipFile(CATALOGS / f"{stem}.sh3f") as archive:
+    with zipfile.ZipFile(find_catalog(stem)) as archive:
         data = archive.read("PluginFurnitureCatalog.properties")
     encoding = "utf-8" if decode_properties(data) == data.decode("utf-8", "replace") else "latin-1"
     lines = data.decode(encoding).splitlines()
@@ -243,7 +239,7 @@ def catalogs() -> None:
     models = ("/scopia/fleche-tout-droit/fleche-tout-droit.obj", "/scopia/billet-10-euros/billet-10-euros.obj")
     text, folders = _catalog_text("Scopia", models)
     buf = io.BytesIO()
-    with zipfile.ZipFile(CATALOGS / "Scopia.sh3f") as source, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+    with zipfile.ZipFile(find_catalog("Scopia")) as source, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
         out.writestr("PluginFurnitureCatalog.properties", text)
         for info in source.infolist():
             if any(info.filename.startswith(folder) for folder in folders) and not info.is_dir():

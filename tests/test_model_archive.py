@@ -27,6 +27,7 @@ from viewvote.model.archive import (
     split_archive_path,
 )
 from viewvote.model.model3d import model_sha256, source_files
+from viewvote.model.sh3f import find_catalog
 
 
 @pytest.fixture
@@ -110,14 +111,14 @@ def test_concurrent_first_extractions_agree(cache, zipped_frypan, frypan_path):
 
 
 def test_an_sh3f_member_loads_from_the_installed_catalog(cache):
-    model = load_model("/usr/share/sweethome3d/furniture/Scopia.sh3f!/scopia/cup/cup.obj", up="y")
+    model = load_model(archive_member_path(find_catalog("Scopia"), "scopia/cup/cup.obj"), up="y")
     assert model.is_textured and model.n_faces > 100
 
 
 @pytest.mark.parametrize(
     ("member", "message"),
     [
-        ("scans/pan/missing.obj", "holds no file 'scans/pan/missing.obj' \\(1 model files\\); did you mean"),
+        ("scans/pan/missing.obj", "holds no file 'scans/pan/missing.obj' \\(1 .obj files\\); did you mean"),
         ("scans/pan", "holds no file 'scans/pan'"),
     ],
 )
@@ -133,7 +134,10 @@ def test_a_missing_or_broken_archive_and_a_whole_archive_are_refused(cache, tmp_
     (tmp_path / "broken.zip").write_bytes(b"PK\x03\x04 not really")
     with pytest.raises(ArchiveError, match=r"broken\.zip: not a readable zip archive"):
         load_model(f"{tmp_path}/broken.zip!/a.obj")
-    with pytest.raises(ArchiveError, match=r"models\.zip: a zip archive of 1 model files; name one as .*models\.zip!/scans/pan/"):
+    with pytest.raises(
+        ArchiveError,
+        match=r"models\.zip: a zip archive; name the model inside it, as .*models\.zip!/scans/pan/.*\.obj \(it holds ",
+    ):
         load_model(zipped_frypan)
 
 
@@ -207,6 +211,5 @@ def test_render_takes_an_archive_member_on_the_command_line(cache, zipped_frypan
     )
     assert missing.returncode == 2
     assert missing.stderr.strip().splitlines() == [
-        f"viewvote: error: {zipped_frypan}: holds no file 'nope.obj' (1 model files); did you mean "
-        f"'scans/pan/{frypan_path.name}'?"
+        f"viewvote: error: {zipped_frypan}: holds no file 'nope.obj' (1 .obj files); did you mean 'scans/pan/{frypan_path.name}'?"
     ]

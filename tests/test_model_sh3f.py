@@ -17,6 +17,7 @@ import pytest
 from viewvote.model.archive import ArchiveError, materialize
 from viewvote.model.sh3f import (
     CATALOG_FILE,
+    DEFAULT_DIRS,
     PATH_VARIABLE,
     CatalogError,
     decode_properties,
@@ -27,7 +28,8 @@ from viewvote.model.sh3f import (
     up_axis,
 )
 
-CATALOG_DIR = Path("/usr/share/sweethome3d/furniture")
+CATALOG_DIR = Path(DEFAULT_DIRS[0])
+"""Debian's sweethome3d-furniture, which the README's test command installs."""
 CATALOG_SIZES = {"BlendSwap-CC-0": 175, "BlendSwap-CC-BY": 135, "KatorLegaz": 90, "Reallusion": 25, "Scopia": 395}
 """Items per catalog of sweethome3d-furniture 1.8 (its PluginFurnitureCatalog.properties files)."""
 

@@ -35,9 +35,9 @@ KEPT_OUT = (
     ("BlendSwap-CC-0", "Basketball", "blendswap-cc-0/basketball/basketball.obj"),
 )
 """The models kept for independent checks of the project: (catalog, its name in the catalog, its OBJ)."""
-LEFT_OUT = re.compile(
-    r"mailbox|umbrella|barrel|basketball|milk|ketchup|bbq|barbecue|moka|white_yellow_mug|panda|teapot|soccer", re.IGNORECASE
-)
+REALSCAN_KEPT_OUT = re.compile(r"milk|ketchup|bbq|barbecue|moka|white_yellow_mug|panda|teapot|soccer", re.IGNORECASE)
+"""What the realscan suite keeps out (its test's list)."""
+LEFT_OUT = re.compile(rf"mailbox|umbrella|barrel|basketball|{REALSCAN_KEPT_OUT.pattern}", re.IGNORECASE)
 """Those four and everything the realscan suite keeps out: no member's name, file, tags or description may match."""
 
 
@@ -120,9 +120,6 @@ def test_no_member_is_a_model_kept_for_independent_checks(study: Study, raw: dic
         for model, kept_file, kept_model, kept_signature in kept:
             assert file_hash != kept_file and model_sha256(obj.files) != kept_model, f"{obj.name} is {model}"
             assert not signatures[obj.name].is_copy_of(kept_signature), f"{obj.name} has the geometry of {model}"
-
-
-REALSCAN_KEPT_OUT = re.compile(r"milk|ketchup|bbq|barbecue|moka|white_yellow_mug|panda|teapot|soccer", re.IGNORECASE)
 
 
 def test_no_member_is_a_copy_of_what_the_realscan_suite_keeps_out(study: Study, signatures, assets: Path):

@@ -24,7 +24,6 @@ from ..model.archive import ZIP_ERRORS, ArchiveError, ArchiveLimits, MiB, extrac
 from ..model.model3d import SUFFIXES as MODEL_SUFFIXES
 
 ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a local file header, or an empty archive's end record
-_CHUNK = 1 << 16
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 # Model files in a zip, strongest first: OBJ parts win over a stray .txt (often a readme).
 _MODEL_PRIORITY = ((".obj",), (".glb", ".gltf"), (".ply",), (".stl",), (".off",), (".pcd", ".npy", ".xyz", ".pts"), (".txt",))
@@ -61,11 +60,15 @@ class UploadLimits:
     """
 
     max_upload_bytes: int = 512 * MiB
-    max_zip_files: int = 2000
-    max_unzipped_bytes: int = 2048 * MiB
-    max_compression_ratio: float = 200.0
+    max_zip_files: int = ArchiveLimits.max_files
+    max_unzipped_bytes: int = ArchiveLimits.max_bytes
+    max_compression_ratio: float = ArchiveLimits.max_compression_ratio
     max_negative_images: int = 2000
     max_image_pixels: int = 64_000_000
+
+    def archive_limits(self) -> ArchiveLimits:
+        """The zip rules of :mod:`viewvote.model.archive` under these limits."""
+        return ArchiveLimits(self.max_zip_files, self.max_unzipped_bytes, self.max_compression_ratio)
 
 
 def safe_name(name: str, default: str = "upload", max_length: int = 64) -> str:
@@ -289,9 +292,8 @@ def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]
 
 
 def _extract_all(archive: zipfile.ZipFile, dest: Path, limits: UploadLimits) -> list[Path]:
-    rules = ArchiveLimits(limits.max_zip_files, limits.max_unzipped_bytes, limits.max_compression_ratio)
     try:
-        return extract_members(archive, archive.infolist(), dest, rules)
+        return extract_members(archive, archive.infolist(), dest, limits.archive_limits())
     except ArchiveError as exc:
         raise UploadError(str(exc).replace("extraction folder", "upload folder"), 413 if exc.too_large else 422) from exc
 

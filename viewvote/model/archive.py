@@ -35,6 +35,7 @@ import zipfile
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path, PurePosixPath
 
 from .._files import cache_dir, write_error
@@ -45,7 +46,10 @@ MiB = 1 << 20
 SEPARATOR = "!/"
 """Between an archive's path and a member's path inside it."""
 
-ARCHIVE_SUFFIXES = (".zip", ".sh3f")
+ZIP_SUFFIX = ".zip"
+SH3F_SUFFIX = ".sh3f"
+"""A Sweet Home 3D furniture catalog (:mod:`viewvote.model.sh3f`): a zip archive."""
+ARCHIVE_SUFFIXES = (ZIP_SUFFIX, SH3F_SUFFIX)
 """Archives whose members may be named with :data:`SEPARATOR`."""
 
 ZIP_ERRORS = (
@@ -231,26 +235,71 @@ def archive_member_path(archive: str | os.PathLike[str], member: str) -> str:
     return f"{os.fspath(archive)}{SEPARATOR}{member.lstrip('/')}"
 
 
-MODEL_MEMBER_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+def file_identity(path: Path) -> tuple[int, int]:
+    """``(size, mtime_ns)`` of ``path``: what tells a changed file from the one a cache read.
 
-
-def _model_members(names: Sequence[str]) -> list[str]:
-    return [n for n in names if n.lower().endswith(MODEL_MEMBER_SUFFIXES)]
-
-
-def whole_archive_error(path: Path) -> ArchiveError:
-    """The error for an archive given where a model file goes: how to name a model inside it."""
+    Raises
+    ------
+    ArchiveError
+        No such file.
+    """
     try:
-        with open_archive(path) as archive:
-            models = _model_members([i.filename for i in archive.infolist()])
+        st = path.stat()
+    except (OSError, ValueError) as exc:
+        raise ArchiveError(f"{path}: no such file") from exc
+    if not stat.S_ISREG(st.st_mode):
+        raise ArchiveError(f"{path}: no such file")
+    return st.st_size, st.st_mtime_ns
+
+
+@dataclass(frozen=True)
+class _Member:
+    name: str
+    """As stored in the archive (the name ``ZipFile.getinfo`` takes)."""
+    size: int
+    crc: int
+    is_dir: bool
+
+
+@lru_cache(maxsize=16)
+def _index(path: Path, _identity: tuple[int, int]) -> dict[str, _Member]:
+    """The archive's members by normalised name (``/`` separators, no leading or trailing ``/``).
+
+    Cached per file version: a catalog of 2,000 members takes about 9 ms to list, and a study
+    names hundreds of its members.
+    """
+    with open_archive(path) as archive:
+        try:
+            infos = archive.infolist()
+        except ZIP_ERRORS as exc:
+            raise ArchiveError(f"{path}: not a readable zip archive ({one_line(exc)})") from exc
+    return {i.filename.replace("\\", "/").strip("/"): _Member(i.filename, i.file_size, i.CRC, i.is_dir()) for i in infos}
+
+
+def members_like(path: Path, suffixes: Sequence[str]) -> list[str]:
+    """The archive's members whose names end in one of ``suffixes`` (any case), in archive order."""
+    wanted = tuple(s.lower() for s in suffixes)
+    return [n for n, m in _index(path.resolve(), file_identity(path)).items() if not m.is_dir and n.lower().endswith(wanted)]
+
+
+def whole_archive_error(path: Path, model_suffixes: Sequence[str]) -> ArchiveError:
+    """The error for an archive given where a model file goes: how to name a model inside it.
+
+    The example is a member of the first of ``model_suffixes`` that the archive holds (meshes before
+    the ``.txt`` that may be a point cloud or a readme).
+    """
+    try:
+        models = members_like(path, model_suffixes)
     except ArchiveError as exc:
         return exc
-    except ZIP_ERRORS as exc:
-        return ArchiveError(f"{path}: not a readable zip archive ({one_line(exc)})")
     if not models:
-        return ArchiveError(f"{path}: a zip archive without a model file ({', '.join(MODEL_MEMBER_SUFFIXES)})")
-    example = archive_member_path(path, models[0])
-    return ArchiveError(f"{path}: a zip archive of {len(models)} model files; name one as {example}")
+        return ArchiveError(f"{path}: a zip archive without a model file ({', '.join(model_suffixes)})")
+    rank = {suffix.lower(): i for i, suffix in enumerate(model_suffixes)}
+    example = min(models, key=lambda name: rank[Path(name).suffix.lower()])
+    listed = ", ".join(models[:3]) + (f" and {len(models) - 3} more" if len(models) > 3 else "")
+    return ArchiveError(
+        f"{path}: a zip archive; name the model inside it, as {archive_member_path(path, example)} (it holds {listed})"
+    )
 
 
 def materialize(path: str | os.PathLike[str], limits: ArchiveLimits | None = None) -> Path:
@@ -272,53 +321,53 @@ def materialize(path: str | os.PathLike[str], limits: ArchiveLimits | None = Non
     ------
     ArchiveError
         The archive is missing, broken or breaks a rule, or holds no such member (the message
-        names the archive and the closest member names).
+        names the archive and the closest members of the same kind).
     """
     split = split_archive_path(path)
     if split is None:
         return Path(path)
     archive_path, member = split
     member = member.strip("/")
-    limits = limits or ArchiveLimits()
-    with open_archive(archive_path) as archive:
+    names = _index(archive_path.resolve(), file_identity(archive_path))
+    found = names.get(member)
+    if found is None or found.is_dir:
+        kind = Path(member).suffix
+        alike = members_like(archive_path, [kind]) if kind else []
+        hint = closest_names(member, alike, 3) or alike[:3]
+        suggestion = f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else ""
+        raise ArchiveError(f"{archive_path}: holds no file {member!r} ({len(alike)} {kind or 'such'} files){suggestion}")
+    folder = member.rpartition("/")[0]
+    chosen = sorted(
+        (m for n, m in names.items() if not m.is_dir and (not folder or n.startswith(folder + "/"))), key=lambda m: m.name
+    )
+    digest = hashlib.sha256(archive_path.name.encode())
+    for m in chosen:
+        digest.update(f"\0{m.name}\0{m.size}\0{m.crc}".encode())
+    target = cache_dir("archives") / digest.hexdigest()[:24]
+    if not (target / member).is_file():
         try:
-            infos = archive.infolist()
-        except ZIP_ERRORS as exc:
-            raise ArchiveError(f"{archive_path}: not a readable zip archive ({one_line(exc)})") from exc
-        names = {info.filename.replace("\\", "/").strip("/"): info for info in infos}
-        found = names.get(member)
-        if found is None or found.is_dir():
-            models = _model_members(list(names))
-            hint = closest_names(member, models, 3) or models[:3]
-            suggestion = f"; did you mean {', '.join(repr(h) for h in hint)}?" if hint else ""
-            raise ArchiveError(f"{archive_path}: holds no file {member!r} ({len(models)} model files){suggestion}")
-        folder = member.rpartition("/")[0]
-        chosen = [info for name, info in names.items() if not info.is_dir() and (not folder or name.startswith(folder + "/"))]
-        digest = hashlib.sha256(archive_path.name.encode())
-        for info in sorted(chosen, key=lambda i: i.filename):
-            digest.update(f"\0{info.filename}\0{info.file_size}\0{info.CRC}".encode())
-        target = cache_dir("archives") / digest.hexdigest()[:24]
-        if not (target / member).is_file():
-            try:
-                if target.is_dir():  # written whole or not at all: a folder without the member was tampered with
-                    shutil.rmtree(target)
-                _extract_once(archive, archive_path, chosen, target, limits)
-            except OSError as exc:
-                raise write_error(target, exc) from exc
+            if target.is_dir():  # written whole or not at all: a folder without the member was tampered with
+                shutil.rmtree(target)
+            _extract_once(archive_path, [m.name for m in chosen], target, limits or ArchiveLimits())
+        except OSError as exc:
+            raise write_error(target, exc) from exc
     if not (target / member).is_file():  # a hidden file or a resource fork: never extracted
         raise ArchiveError(f"{archive_path}: {member!r} is a hidden file or a resource fork, which are not extracted")
     return target / member
 
 
-def _extract_once(
-    archive: zipfile.ZipFile, archive_path: Path, infos: Sequence[zipfile.ZipInfo], target: Path, limits: ArchiveLimits
-) -> None:
-    """Extract ``infos`` into a fresh folder beside ``target``, then rename it onto ``target``."""
+def _extract_once(archive_path: Path, names: Sequence[str], target: Path, limits: ArchiveLimits) -> None:
+    """Extract the members ``names`` into a fresh folder beside ``target``, then rename it onto ``target``."""
     target.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:
         try:
-            extract_members(archive, infos, scratch, limits)
+            with open_archive(archive_path) as archive:
+                try:
+                    infos = [archive.getinfo(n) for n in names]
+                except KeyError as exc:  # the archive changed since it was listed
+                    raise ArchiveError(f"member {exc} vanished while the archive was read") from None
+                extract_members(archive, infos, scratch, limits)
         except ArchiveError as exc:
             raise ArchiveError(f"{archive_path}: {exc}", exc.too_large) from exc
         try:

@@ -494,7 +494,7 @@ def load_model(
             raise ModelLoadError(f"{path}: no such file")
         suffix = path.suffix.lower()
         if suffix in ARCHIVE_SUFFIXES:
-            raise whole_archive_error(path)
+            raise whole_archive_error(path, SUFFIXES)
         if suffix not in SUFFIXES:
             raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
         if path.stat().st_size == 0:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import re
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -27,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelLoadError, closest_names
-from .archive import ZIP_ERRORS, archive_member_path, one_line, open_archive
+from .archive import SH3F_SUFFIX, ZIP_ERRORS, ArchiveError, archive_member_path, file_identity, one_line, open_archive
 
-SUFFIX = ".sh3f"
+SUFFIX = SH3F_SUFFIX
 PREFIX = "sh3f:"
 """Prefix of a model of a catalog on :func:`catalog_dirs` in a study file: ``sh3f:<catalog stem>/<member>``."""
 
@@ -273,16 +272,11 @@ def read_catalog(path: str | os.PathLike[str]) -> Catalog:
         parse, or an item without a ``model``; one line naming the archive.
     """
     archive_path = Path(path)
-    stat = _stat_key(archive_path)
-    return _read_catalog(archive_path.resolve(), stat)
-
-
-def _stat_key(path: Path) -> tuple[int, int]:
     try:
-        st = path.stat()
-    except (OSError, ValueError) as exc:
-        raise CatalogError(f"{path}: no such catalog ({one_line(exc)})") from exc
-    return st.st_size, st.st_mtime_ns
+        identity = file_identity(archive_path)
+    except ArchiveError as exc:
+        raise CatalogError(f"{archive_path}: no such catalog") from exc
+    return _read_catalog(archive_path.resolve(), identity)
 
 
 @lru_cache(maxsize=16)
@@ -388,13 +382,3 @@ def resolve_reference(reference: str) -> str:
     if not reference.startswith(PREFIX) or not stem or not member:
         raise CatalogError(f"{reference!r}: expected {PREFIX}<catalog>/<path of the model inside it>")
     return archive_member_path(find_catalog(stem), member)
-
-
-def is_catalog(path: str | os.PathLike[str]) -> bool:
-    """Whether ``path`` is a zip archive holding a furniture catalog (never raises)."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            archive.getinfo(CATALOG_FILE)
-    except (KeyError, *ZIP_ERRORS):
-        return False
-    return True

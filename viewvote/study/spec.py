@@ -53,7 +53,7 @@ from typing import Any, TypeVar
 from .._extras import package_file
 from ..aggregate import VOTES
 from ..errors import ViewvoteError, closest_names
-from ..model.archive import archive_member_path, materialize, split_archive_path
+from ..model.archive import materialize, split_archive_path
 from ..model.sh3f import PREFIX as SH3F_PREFIX
 from ..model.sh3f import CatalogNotFoundError, resolve_reference
 from ..negatives import bundled_photo_files, list_negative_files
@@ -284,9 +284,8 @@ class _Checker:
                 except CatalogNotFoundError as exc:
                     self.missing_catalogs.setdefault(str(exc), []).append(where)
                     return None
-            else:
-                archive, member = split_archive_path(entry) or (Path(entry), "")
-                reference = archive_member_path(self.base / archive, member)
+            else:  # ARCHIVE!/MEMBER, the archive relative to the study file
+                reference = os.fspath(self.base / entry)
             return os.fspath(materialize(reference))
         except ViewvoteError as exc:
             self.problem(f"{where}: {exc}")

@@ -84,7 +84,8 @@ class FileBundle:
     @classmethod
     def of_model(cls, paths: Sequence[str | os.PathLike[str]]) -> FileBundle:
         """The bundle of a model's files (:func:`~viewvote.model.model3d.source_files`; archive members extracted)."""
-        return cls.of_files([materialize(p) for p in paths], source_files(paths))
+        files = [materialize(p) for p in paths]
+        return cls.of_files(files, source_files(files))
 
     @property
     def n_bytes(self) -> int:

@@ -22,9 +22,10 @@ SQLITE_HEADER = b"SQLite format 3\x00"
 SCHEMA_VERSION = 1
 """``PRAGMA user_version`` of the stores this module writes."""
 
-COUNTERS = ("renders", "classifications", "cache_hits")
+COUNTERS = ("renders", "classifications", "descriptors", "cache_hits")
 """``renders``: views runs computed; ``classifications``: views or negatives predictions
-computed; ``cache_hits``: predictions served from the store."""
+computed; ``descriptors``: feature runs computed (recognition by example); ``cache_hits``:
+predictions or features served from the store."""
 
 
 _SCHEMA = (

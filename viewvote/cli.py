@@ -26,6 +26,7 @@ from .cli_options import (
     Progress,
     add_model_options,
     add_quiet_option,
+    add_references_option,
     add_runtime_option,
     add_seen_options,
     add_settings_options,
@@ -74,7 +75,9 @@ def cmd_classify(args: argparse.Namespace) -> int:
         classify = classify_until_confident
         options.update(rule=settings_from_args(StoppingRule, args), batch_size=min(args.batch_size, STOP_BATCH))
     else:
-        options.update(store=args.store, batch_size=args.batch_size)
+        options.update(store=args.store, batch_size=args.batch_size, references=args.references)
+    if args.stop_when_confident and args.references:
+        raise ViewvoteError("--references needs every view's features: it does not go with --stop-when-confident")
     progress = Progress(args.quiet)
     try:
         result = classify(
@@ -282,6 +285,7 @@ def _add_classify(sub: Subparsers) -> None:
         "a WordNet word such as 'bottle' or 'dog' matches every class below it ('all:cup' forces that)",
     )
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, help=help_text("views per batch", DEFAULT_BATCH_SIZE))
+    add_references_option(p)
     add_store_option(p, "keep the renders and predictions in this result store and reuse them (default: none)", default=None)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.json and predictions.npz here")
     p.add_argument("--save-views", action="store_true", help="also write every view as PNG under DIR/views")

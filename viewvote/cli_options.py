@@ -19,6 +19,7 @@ from .errors import SettingsError, ViewvoteError
 from .model.model3d import load_model
 from .model.pointcloud import DEFAULT_MAX_POINTS
 from .reconstruct.seen import DEFAULT_SEEN_MARGIN, find_seen, seen_note, seen_sphere
+from .references.library import BUNDLED
 from .render import RenderSettings
 from .settings import DEFAULT_RUNTIME, DEFAULT_STORE, DEFAULT_UP, ONE_TIME_STAGE, RUNTIMES, UP_AXES, option_of, settings_fields
 from .views import ViewSphere
@@ -236,3 +237,14 @@ class Progress:
     def close(self) -> None:
         for bar in self.bars.values():
             bar.close()
+
+
+def add_references_option(parser: argparse.ArgumentParser) -> None:
+    """``--references LIB``: a reference library file, or ``bundled`` (:mod:`viewvote.references`)."""
+    parser.add_argument(
+        "--references",
+        default=None,
+        metavar="LIB",
+        help=f"recognise by example: a reference library (TOML) or '{BUNDLED}' (household3d and realscan categories); "
+        "the label becomes the library's answer, 'unknown' below its calibrated threshold",
+    )

@@ -57,7 +57,7 @@ from .classify import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
 from .settings import DEFAULT_STORE
 
-PREDICTION_KINDS = ("views", "negatives")
+PREDICTION_KINDS = ("views", "negatives", "descriptors")
 """Kinds of run that carry predictions; ``'evaluation'`` runs carry a summary instead."""
 
 SUMMARY_KINDS = ("evaluation", "study")
@@ -427,7 +427,7 @@ class ResultStore:
         Returns the record that already holds the cache key (its file present), else ``None``.
         """
         with self._transaction() as conn:
-            _increment(conn, "classifications")
+            _increment(conn, "descriptors" if values["kind"] == "descriptors" else "classifications")
             if values["kind"] == "views":
                 _increment(conn, "renders")
             row = conn.execute("SELECT * FROM runs WHERE cache_key = ?", (values["cache_key"],)).fetchone()

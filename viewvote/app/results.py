@@ -30,6 +30,8 @@ from ..evaluate.table import to_csv
 from ..negatives import list_negative_files, read_rgb
 from ..networks import display_name, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
+from ..pipeline.api import match_views
+from ..references.library import resolve_library
 from ..render import RenderSettings, encode_png
 from ..report import classification_sections, render_html, report_sections
 from ..settings import DEFAULT_AGGREGATION, ProgressCallback
@@ -59,6 +61,8 @@ class JobPayload:
     negative_models: tuple[tuple[str, str], ...]
     n_boot: int
     store_path: str
+    references: str | None = None
+    """A reference library file, or ``'bundled'``: every network's views are also matched to it."""
 
     @property
     def is_evaluation(self) -> bool:
@@ -86,11 +90,19 @@ def run_job(payload: JobPayload | ScenePayload, progress: ProgressCallback) -> d
         return {"kind": "evaluation", "id": evaluation.id, "n_boot": payload.n_boot}
     source = ModelSource(list(payload.model_paths), payload.up)
     with ViewClassifier(payload.store_path, progress=progress) as classifier:
-        ids = [
-            classifier.classify(source, name, payload.sphere, payload.render, stage=job_stage(name, source)).stored_run.id
-            for name in payload.networks
-        ]
-    return {"kind": "classification", "ids": ids, "target": payload.target}
+        if payload.references is None:
+            ids = [
+                classifier.classify(source, name, payload.sphere, payload.render, stage=job_stage(name, source)).stored_run.id
+                for name in payload.networks
+            ]
+            return {"kind": "classification", "ids": ids, "target": payload.target}
+        library = resolve_library(payload.references, classifier, progress, payload.networks[0])
+        ids, matches = [], {}
+        for name in payload.networks:
+            classified, match = match_views(classifier, library, source, name, payload.sphere, payload.render)
+            ids.append(classified.stored_run.id)
+            matches[name] = {**match.to_dict(), "library": Path(library.path).name}
+    return {"kind": "classification", "ids": ids, "target": payload.target, "references": matches}
 
 
 def _negative_source(folders: Sequence[str]) -> str | list[Path] | None:
@@ -298,6 +310,8 @@ class Results:
                 value = evaluation_result(load_evaluation(store, ref["id"], ref.get("n_boot")), self.names, self.model_ids)
             else:
                 value = classification_result(load_view_sets(store, ref["ids"]), ref.get("target"), self.names, self.model_ids)
+                if ref.get("references"):
+                    value["references"] = clean(ref["references"])
         with self._lock:
             self._json[key] = value
             while len(self._json) > 16:

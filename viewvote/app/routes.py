@@ -46,6 +46,7 @@ def install_routes(app: FastAPI, state: AppState) -> None:
     _add_network_routes(app)
     _add_job_routes(app, state)
     _add_scene_routes(app, state)
+    _add_reference_routes(app, state)
     _add_run_routes(app, state)
     _add_study_routes(app, state)
 
@@ -193,6 +194,25 @@ def _add_model_routes(app: FastAPI, state: AppState) -> None:
             tmp = await _receive(request, state)
             entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, set_id)
         return {**entry.to_dict(), "skipped": skipped}
+
+
+def _add_reference_routes(app: FastAPI, state: AppState) -> None:
+    @app.get("/api/references")
+    def list_references() -> dict[str, Any]:
+        """The reference libraries jobs can be matched to: the bundled one and the uploaded ones."""
+        return clean({"references": [r.to_dict() for r in state.reference_sets.list()]})
+
+    @app.post("/api/references", status_code=201, openapi_extra=UPLOAD_BODY)
+    async def upload_references(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
+        """The body is a zip: one library ``.toml`` at its top and the models and photos it names."""
+        with state.upload_slot():
+            tmp = await _receive(request, state)
+            entry = await run_in_threadpool(state.reference_sets.add, tmp, name)
+        return clean(entry.to_dict())
+
+    @app.get("/api/references/{set_id}")
+    def get_references(set_id: str) -> dict[str, Any]:
+        return clean(state.reference_sets.get(set_id).to_dict())
 
 
 def _add_network_routes(app: FastAPI) -> None:

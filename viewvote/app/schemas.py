@@ -255,6 +255,9 @@ class JobRequest(_Strict):
     negatives: list[str] = Field(default_factory=list, max_length=64)
     negative_models: list[NegativeModelParam] = Field(default_factory=list, max_length=32)
     bootstrap: int = Field(200, ge=0)
+    references: str | None = Field(
+        None, max_length=64, description="A reference library ('bundled' or an uploaded one's id): recognise by example too."
+    )
 
 
 class SceneJobRequest(_Strict):

@@ -25,6 +25,7 @@ from ..store import ResultStore
 from ..views import ViewSphere
 from .jobs import DONE, Job, JobQueue, NoSuchDownloadError
 from .library import Library, ModelEntry, NotFoundError, SceneEntry, new_id
+from .reference_sets import ReferenceSets
 from .results import JobPayload, Results, clean, run_job
 from .scenes import DOWNLOADS as SCENE_DOWNLOADS
 from .scenes import ScenePayload, scene_download, scene_result, scene_view_png
@@ -66,6 +67,7 @@ class AppState:
         self.store_path = store_path
         self.limits = limits
         self.library = Library(upload_dir, limits.upload)
+        self.reference_sets = ReferenceSets(Path(upload_dir) / "references", limits.upload)
         self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
         self.jobs = JobQueue(
             run_job,
@@ -163,7 +165,10 @@ class AppState:
             tuple(others),
             request.bootstrap,
             str(self.store_path),
+            self.reference_sets.get(request.references).path if request.references else None,
         )
+        if payload.references is not None and evaluation:
+            raise UploadError("a reference library goes with a classification, not with an evaluation against negatives")
         return payload, entry
 
     def scene_payload(self, request: SceneJobRequest) -> tuple[ScenePayload, SceneEntry]:

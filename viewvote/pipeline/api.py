@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import Network, resolve_target
+from ..references.library import LibraryInput, ReferenceLibrary, resolve_library
+from ..references.match import Match
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render.renderer import borrowed_renderer
 from ..settings import (
@@ -51,6 +53,7 @@ def classify_model(
     on_render: Callable[[RenderBatch], None] | None = None,
     store: StoreInput | None = None,
     runtime: str = DEFAULT_RUNTIME,
+    references: LibraryInput | None = None,
 ) -> ClassificationResult:
     """Render ``model`` from every view, classify each view and aggregate.
 
@@ -93,6 +96,11 @@ def classify_model(
         there (as :func:`viewvote.evaluate_model` does). None: nothing is stored.
     runtime : str
         Inference runtime of a network given by name (see :mod:`viewvote.networks.runtimes`).
+    references : path, 'bundled', LibrarySpec or ReferenceLibrary, optional
+        A reference library (:mod:`viewvote.references`): the views' features are matched to its
+        references, the result's ``references`` block holds the match and its ``label`` becomes
+        the library's answer (``'unknown'`` below the library's threshold); the network's votes
+        stay beside it. When the library's network is ``network``, one pass gives both.
 
     Returns
     -------
@@ -106,13 +114,56 @@ def classify_model(
     ) as classifier:
         if target:
             resolve_target(target, classifier.labels(network))
-        classified = classifier.classify(
-            source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
-        )
+        library = resolve_library(references, classifier, progress) if references is not None else None
+        match = None
+        if library is None:
+            classified = classifier.classify(
+                source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+            )
+        else:
+            classified, match = match_views(
+                classifier, library, source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+            )
     result = _result(classified, target, start)
+    if library is not None and match is not None:
+        result.references = {**match.to_dict(), **library.summary()}
     if out_dir is not None:
         result.save(out_dir)
     return result
+
+
+def match_views(
+    classifier: ViewClassifier,
+    library: ReferenceLibrary,
+    source: ModelSource,
+    network: str | Network,
+    views: ViewSphere | None,
+    render: RenderSettings | None,
+    *,
+    out_dir: str | os.PathLike[str] | None = None,
+    save_views: bool = False,
+    on_render: Callable[[RenderBatch], None] | None = None,
+) -> tuple[ClassifiedViews, Match]:
+    """Classify ``source``'s views with ``network`` and match their features to ``library``.
+
+    The features come from the library's network: the same pass as the classification when it is
+    ``network``, else a second one (both through the classifier's store). A query whose files are
+    one of the library's references is not matched to that reference.
+    """
+    name = network.name if isinstance(network, Network) else network
+    layer = library.settings.layer
+    if name == library.network:
+        both = classifier.classify_and_describe(
+            source, network, views, render, layer=layer, out_dir=out_dir, save_views=save_views, on_render=on_render
+        )
+        classified, features = both
+        assert classified is not None
+    else:
+        classified = classifier.classify(
+            source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+        )
+        features = classifier.describe(source, library.network, views, layer=layer)
+    return classified, library.match(library.query_descriptor(features), exclude_sha256=[source.sha256])
 
 
 def _weights_of(network: str | Network, weights: str | os.PathLike[str] | None) -> dict[str, str | os.PathLike[str]]:

@@ -6,12 +6,16 @@ import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .._files import write_json_atomic
 from ..aggregate import AGGREGATIONS, TargetSummary, Vote, aggregate_all
 from ..classify import Predictions
 from ..settings import DEFAULT_AGGREGATION
 from ..store import RunRecord
+
+UNKNOWN = "unknown"
+"""The label of a query that a reference library holds nothing like."""
 
 
 @dataclass
@@ -38,6 +42,9 @@ class ClassificationResult:
         Seconds per step (``network_s``, ``load_s``, ``render_classify_s``, ``total_s``).
     run : RunRecord or None
         The result store's views run holding the predictions (None without a store).
+    references : dict or None
+        The match of a reference library (:meth:`viewvote.references.match.Match.to_dict` and the
+        library's summary), when one was given: then :attr:`label` is its answer.
     """
 
     predictions: Predictions
@@ -52,6 +59,7 @@ class ClassificationResult:
     target: TargetSummary | None = None
     timings: dict[str, float] = field(default_factory=dict)
     run: RunRecord | None = None
+    references: dict[str, object] | None = None
 
     @classmethod
     def from_predictions(
@@ -94,7 +102,15 @@ class ClassificationResult:
 
     @property
     def label(self) -> str:
-        """The answer: the label of the default aggregation (:data:`~viewvote.settings.DEFAULT_AGGREGATION`)."""
+        """The answer: a reference library's (``'unknown'`` below its threshold) when one was given,
+        else the label of the default aggregation (:data:`~viewvote.settings.DEFAULT_AGGREGATION`)."""
+        if self.references is not None:
+            return UNKNOWN if self.references.get("unknown") else str(self.references["label"])
+        return self.vote_label
+
+    @property
+    def vote_label(self) -> str:
+        """The network's answer: the label of the default aggregation, with or without a library."""
         return self.aggregations[DEFAULT_AGGREGATION].label
 
     @property
@@ -118,8 +134,17 @@ class ClassificationResult:
         default = AGGREGATIONS[DEFAULT_AGGREGATION]
         shown = (DEFAULT_AGGREGATION, "majority")
         others = "   ".join(f"{name}: {vote.label}" for name, vote in self.aggregations.items() if name not in shown)
-        lines = [
-            f"label: {self.label}  ({default.name}: {default.title})",
+        lines = [f"label: {self.label}  ({default.name}: {default.title})"]
+        if self.references is not None:
+            r: dict[str, Any] = self.references
+            following = ", ".join(f"{x['label']} {x['similarity']:.3f}" for x in r["next"][:3])
+            unknown = f", below the threshold {r['threshold']:.3f}: unknown" if r["unknown"] else ""
+            lines = [
+                f"label: {self.label}  (reference library {r['library']}: {r['label']}, "
+                f"similarity {r['similarity']:.3f}{unknown}; next: {following})",
+                f"network's vote: {self.vote_label}  ({default.name}: {default.title})",
+            ]
+        lines += [
             f"most common labeling (the paper): {self.majority.label} ({votes.get(self.majority.label, 0)}/{n} views)",
             f"other aggregations: {others}",
             "top-5 of the vote histogram:",
@@ -137,6 +162,7 @@ class ClassificationResult:
             "weights": self.weights_id,
             "n_views": self.n_views,
             "label": self.label,
+            "vote_label": self.vote_label,
             "aggregation": DEFAULT_AGGREGATION,
             "labels": {name: vote.label for name, vote in self.aggregations.items()},
             "aggregations": {name: asdict(vote) for name, vote in self.aggregations.items()},
@@ -147,6 +173,7 @@ class ClassificationResult:
             "views": self.views,
             "render": self.render,
             "timings": self.timings,
+            **({"references": self.references} if self.references is not None else {}),
         }
 
     def save(self, out_dir: str | os.PathLike[str]) -> None:

@@ -35,6 +35,7 @@ poses, intrinsics, settings, the table calibration).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from collections.abc import Iterator, Sequence
@@ -44,7 +45,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ModelLoadError, SettingsError
-from ..model.model3d import MeshPart, Model3D, load_model
+from ..model.model3d import MeshPart, Model3D, load_model, normalise
+from ..model.pointcloud import PointCloud
 from ..render import Renderer, RenderSettings
 from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
@@ -180,6 +182,27 @@ class ScanSet:
         if self.model is None:
             raise SettingsError("scan set has no model")
         return ground_truth_mesh(self.model, self.settings.unit)
+
+    def true_cloud(self, n_scans: int | None = None, name: str = "scans") -> Model3D:
+        """The points of the first ``n_scans`` scans (default all) fused with their true poses: a point-cloud model.
+
+        What a scanner that knew its poses would record: a complete cloud of the seen surface from
+        every scan, a one-sided partial scan from one. In the object frame (+Z up), normalised,
+        with the scans' colours; its hash is that of the points and colours.
+
+        Raises
+        ------
+        SettingsError
+            The scans have no true poses or no points.
+        """
+        chosen = [s for s in self.scans[:n_scans] if s.pose is not None and len(s.points)]
+        if not chosen:
+            raise SettingsError("no scan with points and a true pose to fuse")
+        points = np.vstack([transform_points(s.points, s.pose) for s in chosen if s.pose is not None]).astype(np.float32)
+        colors = np.vstack([s.colors[:, :3] for s in chosen]).astype(np.uint8)
+        rgba = np.hstack([colors, np.full((len(colors), 1), 255, np.uint8)])
+        digest = hashlib.sha256(points.tobytes() + colors.tobytes()).hexdigest()
+        return normalise(Model3D([], [PointCloud(points, rgba)], (name,), digest, "z"))
 
     def calibration(self) -> dict[str, list[float]]:
         """The table axis in the camera frame (what a rotary-table scanner's calibration gives)."""

@@ -432,6 +432,29 @@ def _category_section(study: Mapping[str, Any], parts: Mapping[str, list[Row]], 
     return ReportSection("Accuracy per category", text=text, rows=rows)
 
 
+def _references_section(study: Mapping[str, Any], several: bool) -> ReportSection | None:
+    rows = [
+        {
+            "network": r["network"],
+            **({"views #": r["views"], "render #": r["render"]} if several else {}),
+            "objects": r["n"],
+            "right": r["right"],
+            "accuracy (%)": _pct(r["accuracy"]),
+            "95 % CI (%)": f"{100 * r['interval'][0]:.1f}..{100 * r['interval'][1]:.1f}",
+            "marked unknown": r["unknown"],
+        }
+        for r in study.get("references") or []
+    ]
+    if not rows:
+        return None
+    library = (study.get("study") or {}).get("references")
+    text = (
+        f"Every object matched to the reference library {library} by the network's frozen features (the object itself "
+        "left out when it is a reference); right when the answer is its category or one of its accepted labels."
+    )
+    return ReportSection("Recognition by example", text=text, rows=rows)
+
+
 def _rings_section(parts: Mapping[str, list[Row]], images: Sequence[tuple[str, ImageSource]], several: bool) -> ReportSection:
     rows = [
         {
@@ -514,10 +537,12 @@ def _sections(study: Mapping[str, Any], images: Sequence[tuple[str, str, ImageSo
     accuracy = [(caption, image) for stem, caption, image in images if stem.startswith("accuracy")]
     rings = [(caption, image) for stem, caption, image in images if stem == "rings"]
     by_category = _category_section(study, parts, several)
+    by_example = _references_section(study, several)
     return [
         _overview(study, parts),
         _accuracy_section(parts, accuracy, several),
         *([by_category] if by_category is not None else []),
+        *([by_example] if by_example is not None else []),
         _rings_section(parts, rings, several),
         _object_section(study, several),
         _confusion_section(parts, several),

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from ..cli_options import add_quiet_option, add_settings_options, settings_from_args
+from ..cli_options import add_quiet_option, add_references_option, add_settings_options, settings_from_args
 from ..settings import DEFAULT_NETWORK
 from .label import label_scene
 from .settings import SceneSettings
@@ -21,7 +21,8 @@ def cmd_scene(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{stage}: {done}/{total}", file=sys.stderr, flush=True)
 
-    result = label_scene(args.scene if len(args.scene) > 1 else args.scene[0], settings, out_dir=args.out, progress=progress)
+    scene = args.scene if len(args.scene) > 1 else args.scene[0]
+    result = label_scene(scene, settings, out_dir=args.out, progress=progress, references=args.references)
     print(result.summary())
     print(f"wrote {args.out}/scene.json, scene_labels.ply, scene.png" + (", objects.png" if result.objects else ""))
     return 0
@@ -47,6 +48,7 @@ def add_scene_parser(sub: Any) -> None:
         metavar="CLASSES",
         help="the classes that may be in the scene, comma separated ('coffee mug, frying pan'); the votes keep to them",
     )
+    add_references_option(p)
     add_settings_options(p, SceneSettings, "scene")
     add_quiet_option(p)
     p.set_defaults(func=cmd_scene)

@@ -30,6 +30,9 @@ from ..model.model3d import Model3D, normalise
 from ..model.pointcloud import PointCloud
 from ..networks import Network, get_network, resolve_target
 from ..pipeline import ClassificationResult, classify_model
+from ..pipeline.classifier import ViewClassifier
+from ..pipeline.result import UNKNOWN
+from ..references.library import LibraryInput, ReferenceLibrary, resolve_library
 from ..render import RenderBatch, Renderer
 from ..render.renderer import borrowed_renderer
 from ..settings import ProgressCallback
@@ -105,9 +108,15 @@ def _best_and_worst(probabilities: NDArray[np.floating], index: int, n: int = 3)
 
 
 def _classify_object(
-    model: Model3D, networks: list[Network], settings: SceneSettings, renderer: Renderer, vocabulary: dict[str, list[int]] | None
-) -> tuple[ClassificationResult, dict[str, dict[str, object]], NDArray[np.uint8]]:
-    """Classify one object's model with every network; the answer's result, each network's labels, the rendered views."""
+    model: Model3D,
+    networks: list[Network],
+    settings: SceneSettings,
+    renderer: Renderer,
+    vocabulary: dict[str, list[int]] | None,
+    library: ReferenceLibrary | None = None,
+) -> tuple[ClassificationResult, dict[str, dict[str, object]], NDArray[np.uint8], dict[str, object] | None]:
+    """Classify one object's model with every network (and match it to ``library``): the answer's result, each
+    network's labels, the rendered views, the library's match."""
     images: list[NDArray[np.uint8]] = []
     results = []
 
@@ -124,6 +133,7 @@ def _classify_object(
                 renderer=renderer,
                 on_render=keep if k == 0 else None,
                 batch_size=settings.batch_size,
+                references=library if k == 0 else None,
             )
         )
     predictions = [r.predictions for r in results]
@@ -136,7 +146,7 @@ def _classify_object(
         per_network[p.network] = {"label": each.aggregations[settings.aggregation].label, "labels": _labels(each.aggregations)}
     answer_predictions = ensemble(predictions) if len(predictions) > 1 else predictions[0]
     answer = ClassificationResult.from_predictions(answer_predictions, views=results[0].views, render=results[0].render)
-    return answer, per_network, np.concatenate(images) if images else np.zeros((0, 1, 1, 3), np.uint8)
+    return answer, per_network, np.concatenate(images) if images else np.zeros((0, 1, 1, 3), np.uint8), results[0].references
 
 
 def _labels(aggregations: dict[str, Vote]) -> dict[str, str]:
@@ -156,6 +166,7 @@ def label_scene(
     out_dir: str | os.PathLike[str] | None = None,
     renderer: Renderer | None = None,
     progress: ProgressCallback | None = None,
+    references: LibraryInput | None = None,
 ) -> SceneResult:
     """Find the support, segment the objects and label each one by its views.
 
@@ -170,6 +181,9 @@ def label_scene(
         Reuse an OpenGL context.
     progress : callable, optional
         ``progress('objects', done, total)`` after each object.
+    references : path, 'bundled' or ReferenceLibrary, optional
+        A reference library: each object is also matched to it (its ``references``) and its
+        label is the library's answer (see :func:`viewvote.classify_model`).
 
     Returns
     -------
@@ -188,6 +202,10 @@ def label_scene(
     cloud = _scene_cloud(scene, settings)
     timings = {"load_s": time.perf_counter() - start}
     networks = [get_network(name, runtime=settings.runtime) for name in settings.networks]
+    library = None
+    if references is not None:
+        with ViewClassifier() as classifier:
+            library = resolve_library(references, classifier, progress, settings.networks[0])
     vocabulary = vocabulary_classes(settings.vocabulary, networks[0].labels) if settings.vocabulary else None
     t = time.perf_counter()
     viewpoint = None if cloud.viewpoint is None else cloud.viewpoint[:3, 3]
@@ -204,7 +222,7 @@ def label_scene(
             pts = cloud.points[segment.index]
             local = support.to_support_frame(pts)
             model = object_model(local, cloud.colors[segment.index], f"{cloud.name}#object{i}")
-            answer, per_network, images = _classify_object(model, networks, settings, gl, vocabulary)
+            answer, per_network, images, match = _classify_object(model, networks, settings, gl, vocabulary, library)
             vote = answer.aggregations[settings.aggregation]
             word = None
             if vocabulary is not None:
@@ -218,7 +236,7 @@ def label_scene(
             objects.append(
                 SceneObject(
                     i,
-                    vote.label,
+                    vote.label if match is None else (UNKNOWN if match["unknown"] else str(match["label"])),
                     vote.score,
                     vote.margin,
                     segment.confidence,
@@ -236,6 +254,7 @@ def label_scene(
                     images,
                     time.perf_counter() - t_object,
                     answer.predictions,
+                    match,
                 )
             )
             if progress is not None:

@@ -24,6 +24,7 @@ class SceneObject:
     id : int
         Its index (the labelled PLY's ``object``).
     label : str
+        With a reference library, its answer (``'unknown'`` below its threshold); else the vote's.
         The answer (``settings.aggregation`` of the ensemble, or of the one network).
     score : float
         The answer's score (that aggregation's, e.g. the weighted mean probability).
@@ -78,9 +79,12 @@ class SceneObject:
     images: NDArray[np.uint8] | None = field(default=None, repr=False)
     seconds: float = 0.0
     predictions: Predictions | None = field(default=None, repr=False)
+    references: dict[str, object] | None = None
+    """The reference library's match, when one was given (then :attr:`label` is its answer)."""
 
     def to_dict(self) -> dict[str, object]:
         return {
+            **({"references": self.references} if self.references is not None else {}),
             "id": self.id,
             "label": self.label,
             "confidence": self.score,

@@ -58,6 +58,13 @@ def print_summary(result: StudyResult) -> None:
         interval = row["interval"] or {}
         span = f"{interval['low']:.1%}..{interval['high']:.1%}" if interval else ""
         print(f"{row['network'] + where:<28} {row['aggregation']:<12} {row['correct']:>4}/{row['n']:<4} {accuracy:>9}  {span}")
+    for row in result.data.get("references") or []:
+        where = f" v{row['views']}r{row['render']}" if views else ""
+        lo, hi = row["interval"]
+        print(
+            f"{row['network'] + where:<28} {'by example':<12} {row['right']:>4}/{row['n']:<4} {row['accuracy']:>9.1%}  "
+            f"{lo:.1%}..{hi:.1%}  ({row['unknown']} unknown)"
+        )
     for failure in result.failures:
         print(f"{PROG}: warning: {failure['object']} x {failure['network']}: {failure['error']}", file=sys.stderr)
     print(f"wrote {result.out_dir / 'study.json'} and {result.out_dir / 'report.html'}; recorded as study {result.run_id}")

@@ -34,6 +34,7 @@ from ..report.study import write_study_report
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_STORE
 from ..store import ResultStore, RunRecord
 from .cluster import DaskCluster, InProcess, executor
+from .references import Matches, match_objects, references_summary
 from .spec import Combination, Study, StudyModel, StudyNetwork, load_study
 from .tasks import FileBundle, PhotosTask, TaskOutput, ViewsTask, photo_bundle, weights_bytes, weights_digest
 
@@ -213,6 +214,20 @@ def run_study(
     fresh: dict[str, RunRecord] = {}
     """The runs stored by this study (key -> run)."""
     with ResultStore(store) as results:
+        matches: Matches = {}
+        if study.references is not None:  # in this process, in the pass that classifies the objects' views too
+            steps = StudyProgress(
+                0,
+                len(study.objects) * len(study.combinations),
+                where="describing the objects for the reference library in process",
+            )
+
+            def described() -> None:
+                steps.done += 1
+                if progress:
+                    progress(steps)
+
+            matches = match_objects(study, results, described)
         tasks = plan.all_tasks()
         missing = [t for t in tasks.values() if not results.has_key(t.key)]
         state = StudyProgress(len(tasks) - len(missing), len(tasks), cached=len(tasks) - len(missing))
@@ -244,7 +259,7 @@ def run_study(
             progress(state)
         busy = sum(o.duration_s for o in outputs.values())
         data = _study_data(
-            results, plan, errors, outputs, fresh, {**clock, "busy_s": busy, "total_s": time.perf_counter() - start}
+            results, plan, errors, outputs, fresh, {**clock, "busy_s": busy, "total_s": time.perf_counter() - start}, matches
         )
         write_json_atomic(out / "study.json", data)
         files = [out / "study.json", *write_study_report(data, out)]
@@ -322,6 +337,7 @@ def _study_data(
     outputs: dict[str, TaskOutput],
     fresh: dict[str, RunRecord],
     timings: dict[str, float],
+    matches: Matches | None = None,
 ) -> dict[str, Any]:
     """``study.json``: one entry per (object, combination) from the stored predictions, and the summaries."""
     study = plan.study
@@ -357,6 +373,8 @@ def _study_data(
         for obj in study.objects:
             task = plan.views[(obj.name, combination)]
             entry = _base_entry(obj, network, combination, task, [labels[i] for i in classes[obj.name]], outputs)
+            if matches and (obj.name, combination) in matches:
+                entry["references"] = matches[(obj.name, combination)]
             if task.key in errors or obj.name not in stored:
                 entry["error"] = errors[task.key].error if task.key in errors else "the predictions are missing from the store"
                 entries.append(entry)
@@ -383,6 +401,7 @@ def _study_data(
         "tasks": entries,
         "summary": summarize_tasks(entries, list(study.aggregations)),
         "categories": category_summary(entries, list(study.aggregations)) if study.categories else [],
+        "references": references_summary(entries),
         "rings": ring_success(entries),
         "confusions": confusions(entries),
         "failures": [*failures(entries), *negative_failures],

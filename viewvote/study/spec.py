@@ -81,6 +81,7 @@ _TOP_KEYS = (
     "negatives",
     "categories",
     "objects",
+    "references",
 )
 _OBJECT_KEYS = ("name", "files", "up", "labels", "category", "what", "source", "licence", "attribution")
 _NEGATIVE_KEYS = ("photos", "models", "other_objects")
@@ -188,6 +189,9 @@ class Study:
     description: str = ""
     categories: Mapping[str, str] = field(default_factory=dict)
     """Category word -> WordNet noun synset name (``'chair'`` -> ``'chair.n.01'``)."""
+    references: str | None = None
+    """A reference library (its absolute path, or ``'bundled'``): every object is also recognised by
+    example with each classifier of the study, and scored against its category (or its labels)."""
 
     @property
     def labelled(self) -> tuple[StudyModel, ...]:
@@ -208,6 +212,7 @@ class Study:
             "objects": [o.to_dict() for o in self.objects],
             "negatives": None if self.negatives is None else self.negatives.to_dict(),
             "categories": dict(self.categories),
+            "references": self.references,
         }
 
 
@@ -235,7 +240,7 @@ def suite_path(name: str) -> Path:
     return path
 
 
-class _Checker:
+class FileChecker:
     """Collects the problems of one study file while its parts are read."""
 
     def __init__(self, path: Path) -> None:
@@ -350,7 +355,7 @@ def load_study(path: str | os.PathLike[str]) -> Study:
         Listing every problem found, one per line, each naming the file.
     """
     file = Path(path)
-    check = _Checker(file.resolve())
+    check = FileChecker(file.resolve())
     try:
         data = tomllib.loads(file.read_text("utf-8"))
     except FileNotFoundError:
@@ -372,6 +377,7 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     objects = _models(check, data.get("objects"), "objects", networks, need_labels=True, categories=categories)
     negatives = _negatives(check, data.get("negatives"), networks, {o.name for o in objects})
     combinations = _combinations(check, data.get("combinations"), networks, len(views), len(renders))
+    references = _references(check, data.get("references"))
     check.finish()
     if check.problems:
         raise StudyFileError(file, check.problems)
@@ -387,10 +393,31 @@ def load_study(path: str | os.PathLike[str]) -> Study:
         negatives=negatives,
         description=str(data.get("description", "")),
         categories=categories,
+        references=references,
     )
 
 
-def _networks(check: _Checker, value: object, default_runtime: str) -> list[StudyNetwork]:
+def _references(check: FileChecker, value: object) -> str | None:
+    """``references``: ``'bundled'`` or a library file (relative to the study file), checked now."""
+    from ..references.library import BUNDLED, LibraryFileError, load_library
+
+    if value is None:
+        return None
+    if value == BUNDLED:
+        return BUNDLED
+    path = check.file(value, "references")
+    if path is None:
+        return None
+    try:
+        load_library(path)
+    except LibraryFileError as exc:
+        for problem in exc.problems:
+            check.problem(f"references: {exc.path}: {problem}")
+        return None
+    return path
+
+
+def _networks(check: FileChecker, value: object, default_runtime: str) -> list[StudyNetwork]:
     entries = [value] if isinstance(value, (str, dict)) else value
     if not isinstance(entries, list) or not entries:
         check.problem("networks: list at least one network")
@@ -420,7 +447,7 @@ def _networks(check: _Checker, value: object, default_runtime: str) -> list[Stud
     return networks
 
 
-def _aggregations(check: _Checker, value: object) -> list[str]:
+def _aggregations(check: FileChecker, value: object) -> list[str]:
     if value is None:
         return list(VOTES)
     names = check.strings(value, "aggregations")
@@ -436,7 +463,7 @@ def _aggregations(check: _Checker, value: object) -> list[str]:
     return [n for n in dict.fromkeys(names) if n in VOTES]
 
 
-def _categories(check: _Checker, value: object) -> dict[str, str]:
+def _categories(check: FileChecker, value: object) -> dict[str, str]:
     """``[categories]``: word -> WordNet noun synset (``'chair.n.01'``), each synset checked in WordNet."""
     if value is None:
         return {}
@@ -453,7 +480,7 @@ def _categories(check: _Checker, value: object) -> dict[str, str]:
 
 
 def _models(
-    check: _Checker,
+    check: FileChecker,
     value: object,
     where: str,
     networks: Sequence[StudyNetwork],
@@ -522,7 +549,9 @@ def _model_table(entry: object) -> object:
     return {"files": [path], "up": up} if path and up in UP_AXES else {"files": [entry]}
 
 
-def _negatives(check: _Checker, value: object, networks: Sequence[StudyNetwork], object_names: set[str]) -> StudyNegatives | None:
+def _negatives(
+    check: FileChecker, value: object, networks: Sequence[StudyNetwork], object_names: set[str]
+) -> StudyNegatives | None:
     if value is None:
         return None
     if not isinstance(value, dict):
@@ -557,7 +586,7 @@ def _negatives(check: _Checker, value: object, networks: Sequence[StudyNetwork],
 
 
 def _combinations(
-    check: _Checker, value: object, networks: Sequence[StudyNetwork], n_views: int, n_renders: int
+    check: FileChecker, value: object, networks: Sequence[StudyNetwork], n_views: int, n_renders: int
 ) -> list[Combination]:
     if value is None:
         return [Combination(n, v, r) for n in range(len(networks)) for v in range(n_views) for r in range(n_renders)]

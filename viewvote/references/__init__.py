@@ -1,0 +1,1 @@
+"""Recognition by example: frozen networks' features of labelled reference objects, matched to queries."""

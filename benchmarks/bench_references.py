@@ -149,7 +149,7 @@ def category_kshot(
             right[q] += cats[int(scores.argmax())] == categories[q]
     right /= draws
     per = {c: {"n": len(members[c]), "accuracy": float(right[members[c]].mean())} for c in cats}
-    lo, hi = wilson_interval(int(round(right.sum())), n)
+    lo, hi = wilson_interval(round(float(right.sum())), n)
     return {"k": k, "n": n, "accuracy": float(right.mean()), "interval": [lo, hi]}, per
 
 
@@ -169,19 +169,22 @@ def open_set(
     for _ in range(splits):
         known = set(rng.choice(cats, size=len(cats) // 2, replace=False))
         in_library = [i for i, c in enumerate(categories) if c in known]
+        mean = descriptors[in_library].mean(axis=0) if centre else None
+        unit_all = normalise(descriptors[in_library], mean)
+        labels_all = [categories[i] for i in in_library]
+        # calibrated once per split on the whole library (a query in it is left out of the matching only)
+        _, loo_unknown = loo_scores(unit_all, labels_all, None, match)
+        threshold = calibrate_threshold(loo_unknown, share_unknown)
+        thresholds.append(threshold)
+        position = {i: k for k, i in enumerate(in_library)}
         for q in range(len(descriptors)):
-            lib = [i for i in in_library if i != q]
-            mean = descriptors[lib].mean(axis=0) if centre else None
-            unit = normalise(descriptors[lib], mean)
-            labels = [categories[i] for i in lib]
-            _, loo_unknown = loo_scores(unit, labels, None, match)
-            threshold = calibrate_threshold(loo_unknown, share_unknown)
-            thresholds.append(threshold)
+            keep = [k for k, i in enumerate(in_library) if i != q]
+            labels = [labels_all[k] for k in keep]
             distinct = sorted(set(labels))
-            scores = label_similarities(normalise(descriptors[q : q + 1], mean), unit, labels, distinct, match)[0]
+            scores = label_similarities(normalise(descriptors[q : q + 1], mean), unit_all[keep], labels, distinct, match)[0]
             best = int(scores.argmax())
             is_unknown = scores[best] < threshold
-            if categories[q] in known:
+            if q in position:
                 known_n += 1
                 ok = distinct[best] == categories[q]
                 known_right += ok

@@ -28,6 +28,7 @@ from viewvote import Renderer, ViewSphere, load_model
 from viewvote._files import write_json_atomic
 from viewvote.errors import ViewvoteError
 from viewvote.pipeline.classifier import ModelSource, ViewClassifier
+from viewvote.pipeline.describe import describe
 from viewvote.reconstruct import ReconstructSettings, ScanSettings, mesh_to_model, reconstruct_scans, simulate_scans
 from viewvote.settings import use_passive_openmp
 from viewvote.study import load_study, suite_path
@@ -101,7 +102,7 @@ def main() -> None:
             for i, m in enumerate(everyone):
                 t = time.perf_counter()
                 source = ModelSource(m["files"], up=m["up"])
-                features = classifier.describe(source, NETWORK, REFERENCE_SPHERE)
+                features = describe(classifier, source, NETWORK, REFERENCE_SPHERE)
                 done["references"][m["name"]] = {
                     **m,
                     "sha256": source.sha256,
@@ -122,7 +123,7 @@ def main() -> None:
                         row["kinds"][kind] = {"error": model}
                         continue
                     t = time.perf_counter()
-                    classifier.describe(ModelSource(model), NETWORK, QUERY_SPHERE)
+                    describe(classifier, ModelSource(model), NETWORK, QUERY_SPHERE)
                     row["kinds"][kind] = {
                         "sha256": model.sha256,
                         "describe_s": time.perf_counter() - t,

@@ -126,6 +126,26 @@ def study_objects(mug_path: Path, frypan_path: Path, bottle_paths: list[Path]) -
     ]
 
 
+@pytest.fixture(scope="session")
+def three_objects(mug_path: Path, frypan_path: Path, bottle_paths: list[Path]) -> dict[str, tuple[list[str], str]]:
+    return {
+        "mug": ([str(mug_path)], "z"),
+        "frying pan": ([str(frypan_path)], "z"),
+        "wine bottle": ([str(p) for p in bottle_paths], "z"),
+    }
+
+
+@pytest.fixture(scope="session")
+def three_library(tmp_path_factory: pytest.TempPathFactory, three_objects: dict[str, tuple[list[str], str]]) -> Path:
+    folder = tmp_path_factory.mktemp("library")
+    text = ['network = "efficientnet_lite0"', "[views]", "azimuth_step = 60"]
+    for label, (files, up) in three_objects.items():
+        text += ["[[references]]", f'label = "{label}"', f"files = {files!r}".replace("'", '"'), f'up = "{up}"']
+    path = folder / "lib.toml"
+    path.write_text("\n".join(text) + "\n")
+    return path
+
+
 @pytest.fixture
 def write_study():
     """``write_study(folder, objects, head=SMALL_STUDY, tail="")``: a study file of ``objects`` between TOML head and tail."""

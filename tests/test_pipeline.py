@@ -99,7 +99,7 @@ def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_p
         first = classify_model(
             mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, renderer=renderer, on_render=batches.append
         )
-        assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 0}
+        assert store.counters() == {"renders": 1, "classifications": 1, "descriptors": 0, "cache_hits": 0}
         assert first.run is not None and first.run.kind == "views" and first.run.n_images == 28
         thumbs = store.get_thumbnails(first.run.cache_key)
         assert thumbs is not None and thumbs.shape == (28, 112, 112, 3)
@@ -111,7 +111,7 @@ def test_store_serves_the_second_classification(mug_path, lite0, renderer, tmp_p
         second = classify_model(
             mug_path, lite0, sphere, settings, target="coffee mug, cup", store=store, on_render=rendered.append
         )
-        assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 1}
+        assert store.counters() == {"renders": 1, "classifications": 1, "descriptors": 0, "cache_hits": 1}
         assert rendered == [] and second.run == first.run  # read back: no GL context, no rendering
         assert loaded == []  # nor is the mesh loaded: the model summary comes from the stored run
         monkeypatch.setattr(classifier_module, "load_model", load_model)

@@ -8,13 +8,9 @@ import numpy as np
 import pytest
 
 from viewvote.pipeline.classifier import ViewClassifier
-from viewvote.references.library import (
-    LibraryFileError,
-    ReferenceLibrary,
-    ReferenceSettings,
-    build_library,
-    load_library,
-)
+from viewvote.pipeline.describe import describe
+from viewvote.pipeline.references import build_library
+from viewvote.references.library import LibraryFileError, ReferenceLibrary, ReferenceSettings, load_library
 
 
 def _write(folder: Path, text: str) -> Path:
@@ -108,22 +104,6 @@ def test_settings_are_checked() -> None:
         ReferenceLibrary([], [], np.zeros((0, 3)), "n", "w")
 
 
-@pytest.fixture(scope="module")
-def three_objects(mug_path: Path, frypan_path: Path, bottle_paths: list[Path]) -> dict[str, tuple[list[str], str]]:
-    return {"mug": ([str(mug_path)], "z"), "frying pan": ([str(frypan_path)], "z"), "wine bottle": ([str(p) for p in bottle_paths], "z")}
-
-
-@pytest.fixture(scope="module")
-def three_library(tmp_path_factory: pytest.TempPathFactory, three_objects: dict[str, tuple[list[str], str]]) -> Path:
-    folder = tmp_path_factory.mktemp("library")
-    text = ['network = "efficientnet_lite0"', "[views]", "azimuth_step = 60"]
-    for label, (files, up) in three_objects.items():
-        text += ["[[references]]", f'label = "{label}"', f"files = {files!r}".replace("'", '"'), f'up = "{up}"']
-    path = folder / "lib.toml"
-    path.write_text("\n".join(text) + "\n")
-    return path
-
-
 @pytest.mark.slow
 def test_a_real_library_recognises_reconstructions_and_point_clouds(
     three_library: Path, three_objects: dict[str, tuple[list[str], str]], renderer, tmp_path: Path
@@ -147,7 +127,9 @@ def test_a_real_library_recognises_reconstructions_and_point_clouds(
                 "reconstruction": mesh_to_model(reconstruction.mesh, f"{label} reconstruction"),
             }
             for kind, query in queries.items():
-                match = library.match(library.query_descriptor(classifier.describe(ModelSource(query), "efficientnet_lite0", sphere)))
+                match = library.match(
+                    library.query_descriptor(describe(classifier, ModelSource(query), "efficientnet_lite0", sphere))
+                )
                 assert (match.label, match.unknown) == (label, False), f"{label} {kind}: {match}"
                 assert match.similarity > match.ranking[1][1]
 
@@ -156,13 +138,15 @@ def test_a_real_library_recognises_reconstructions_and_point_clouds(
 def test_an_unrelated_real_object_is_unknown_and_the_cli_says_so(three_library: Path, tmp_path: Path) -> None:
     import json
 
+    from viewvote._checker import package_path
     from viewvote.cli import main
-    from viewvote.study.spec import package_path
 
     duck = package_path("pkg:pybullet_data/duck.obj")
     assert duck is not None
     out = tmp_path / "out"
-    code = main(["classify", str(duck), "--up", "y", "--references", str(three_library), "--azimuth-step", "60", "--out", str(out), "-q"])
+    code = main(
+        ["classify", str(duck), "--up", "y", "--references", str(three_library), "--azimuth-step", "60", "--out", str(out), "-q"]
+    )
     assert code == 0
     result = json.loads((out / "result.json").read_text())
     block = result["references"]

@@ -87,7 +87,7 @@ def test_schema_and_layout(store: ResultStore) -> None:
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     assert {"runs", "counters", "evaluation_inputs"} <= tables
-    assert store.counters() == {"renders": 0, "classifications": 0, "cache_hits": 0}
+    assert store.counters() == {"renders": 0, "classifications": 0, "descriptors": 0, "cache_hits": 0}
 
 
 def test_round_trip_and_cache_hit(store: ResultStore) -> None:
@@ -101,7 +101,7 @@ def test_round_trip_and_cache_hit(store: ResultStore) -> None:
     assert record.predictions_path == f"viewvote.predictions/{record.id}.npz"
     assert (store.path.parent / record.predictions_path).is_file()
     assert record.versions["python"] and record.versions["numpy"] == np.__version__
-    assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 0}
+    assert store.counters() == {"renders": 1, "classifications": 1, "descriptors": 0, "cache_hits": 0}
 
     hit = store.get_predictions(key)
     assert hit is not None
@@ -111,7 +111,7 @@ def test_round_trip_and_cache_hit(store: ResultStore) -> None:
     np.testing.assert_allclose(got.probabilities.sum(axis=1), 1.0, rtol=1e-5)
     assert store.counters()["cache_hits"] == 1
     store.get_predictions(key)
-    assert store.counters() == {"renders": 1, "classifications": 1, "cache_hits": 2}
+    assert store.counters() == {"renders": 1, "classifications": 1, "descriptors": 0, "cache_hits": 2}
     assert_same(store.load_predictions(record), predictions)
     assert_same(store.load_predictions(record.id), predictions)
 
@@ -156,7 +156,7 @@ def test_negatives_count_classifications_only(store: ResultStore, tmp_path: Path
         result=None,
     )
     assert record.kind == "negatives" and record.n_images == 3 and record.result is None
-    assert store.counters() == {"renders": 0, "classifications": 1, "cache_hits": 0}
+    assert store.counters() == {"renders": 0, "classifications": 1, "descriptors": 0, "cache_hits": 0}
     with pytest.raises(ValueError, match="unknown prediction run kind 'evaluation'"):
         put(store, "k", kind="evaluation")
 
@@ -218,7 +218,7 @@ def test_failed_insert_leaves_no_row_and_no_file(store: ResultStore, monkeypatch
     monkeypatch.undo()
     assert store.list_runs() == []
     assert npz_files(store) == []
-    assert store.counters() == {"renders": 0, "classifications": 0, "cache_hits": 0}
+    assert store.counters() == {"renders": 0, "classifications": 0, "descriptors": 0, "cache_hits": 0}
     assert store.get_predictions(views_key()) is None
 
 
@@ -279,7 +279,7 @@ def test_two_stores_on_one_file(tmp_path: Path) -> None:
         evaluation = b.add_evaluation({"accuracy": 1.0}, [record.id])
         assert a.get_run(evaluation.id) == evaluation
         assert [r.id for r in a.list_runs()] == [evaluation.id, record.id]
-        assert a.counters() == b.counters() == {"renders": 2, "classifications": 2, "cache_hits": 1}
+        assert a.counters() == b.counters() == {"renders": 2, "classifications": 2, "descriptors": 0, "cache_hits": 1}
 
 
 def test_reopen_keeps_everything(tmp_path: Path) -> None:
@@ -337,7 +337,7 @@ def test_killed_between_write_and_commit(tmp_path: Path) -> None:
     with ResultStore(path) as s:
         assert s.list_runs() == []
         assert s.get_predictions("crash-key") is None
-        assert s.counters() == {"renders": 0, "classifications": 0, "cache_hits": 0}
+        assert s.counters() == {"renders": 0, "classifications": 0, "descriptors": 0, "cache_hits": 0}
         with sqlite3.connect(path) as conn:
             assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         assert s.orphan_files() == []  # too young to be sure it is an orphan

@@ -173,6 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             n_boot=args.bootstrap,
             runtime=args.runtime,
             progress=progress,
+            references=args.references,
             **view_options(args),
         )
     finally:
@@ -187,6 +188,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"most successful network: {evaluation.best_network} (overall success {best.row.overall_success:.1%} "
         f"at threshold {best.row.threshold:.4g}; {len(best.view_scores)} views, {len(best.negative_scores)} negatives)"
     )
+    for network, match in (evaluation.references or {}).items():
+        unknown = " (unknown: below the threshold)" if match["unknown"] else ""
+        print(
+            f"{network} by example: {match['label']}{unknown}, similarity {match['similarity']:.3f}; "
+            f"{match['negatives_unknown']}/{match['n_negatives']} negatives marked unknown"
+        )
     print(f"stored as evaluation {evaluation.id} in {args.store}")
     if args.out:
         write_evaluation(evaluation, args.out, figures=not args.no_figures)
@@ -332,6 +339,7 @@ def _add_evaluate(sub: Subparsers) -> None:
         help="another 3D model whose views are negatives (repeatable; '@y' gives its up axis)",
     )
     p.add_argument("--network", action="append", default=[], help=f"network to evaluate (repeatable; default {DEFAULT_NETWORK})")
+    add_references_option(p)
     add_store_option(p)
     add_runtime_option(p)
     p.add_argument(

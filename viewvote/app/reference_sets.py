@@ -16,11 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from .._checker import PACKAGE_PREFIX
 from .._files import write_json_atomic
 from ..model.sh3f import PREFIX as SH3F_PREFIX
 from ..references.library import BUNDLED, LibraryFileError, bundled_path, load_library
 from ..settings import DEFAULT_NETWORK
-from ..study.spec import PACKAGE_PREFIX
 from .library import NotFoundError, _now, _read_meta, check_id, new_id
 from .uploads import UploadError, UploadLimits, display_name, is_zip, safe_extract
 

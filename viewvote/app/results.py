@@ -31,7 +31,7 @@ from ..negatives import list_negative_files, read_rgb
 from ..networks import display_name, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
 from ..pipeline.api import match_views
-from ..references.library import resolve_library
+from ..pipeline.references import resolve_library
 from ..render import RenderSettings, encode_png
 from ..report import classification_sections, render_html, report_sections
 from ..settings import DEFAULT_AGGREGATION, ProgressCallback

@@ -33,6 +33,11 @@ from ..errors import SettingsError, ViewvoteError
 from ..negatives import list_negative_files, read_rgb
 from ..networks import display_name, get_network_spec, resolve_target
 from ..pipeline import ImageSet, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
+from ..pipeline.api import match_views
+from ..pipeline.describe import describe, describe_photos
+from ..pipeline.references import LibraryInput, resolve_library
+from ..references.descriptors import pool_views
+from ..references.library import ReferenceLibrary
 from ..render import Renderer, RenderSettings
 from ..settings import (
     DEFAULT_AGGREGATION,
@@ -139,6 +144,8 @@ class Evaluation:
     failed_negatives: list[tuple[str, str]] = field(default_factory=list)
     duration_s: float = 0.0
     id: str | None = None
+    references: dict[str, dict[str, Any]] | None = None
+    """Per network, the reference library's match of the object and how many negatives it marks unknown."""
 
     @property
     def best_network(self) -> str:
@@ -161,6 +168,7 @@ class Evaluation:
             "networks": [e.to_dict() for e in self.networks],
             "failed_negatives": [{"path": p, "reason": r} for p, r in self.failed_negatives],
             "duration_s": self.duration_s,
+            **({"references": self.references} if self.references is not None else {}),
         }
 
     def markdown(self) -> str:
@@ -249,6 +257,7 @@ def evaluate_model(
     runtime: str = DEFAULT_RUNTIME,
     renderer: Renderer | None = None,
     progress: ProgressCallback | None = None,
+    references: LibraryInput | None = None,
 ) -> Evaluation:
     """Evaluate each network on ``model``: views against negatives, every threshold.
 
@@ -277,6 +286,10 @@ def evaluate_model(
     runtime : str
         Inference runtime on a cache miss (see :mod:`viewvote.networks.runtimes`); fp32 runtimes
         agree within 1e-4 and share cached predictions, bf16 ones are kept apart.
+    references : path, 'bundled' or ReferenceLibrary, optional
+        A reference library: per network, the object's match (:func:`viewvote.classify_model`'s
+        ``references`` block) and the negatives it marks unknown (each negative model and each
+        photo a query of its own), the library's open-set check on this evaluation's negatives.
 
     Returns
     -------
@@ -293,16 +306,51 @@ def evaluate_model(
             stage = job_stage(name, model_source)
             return classifier.classify(model_source, name, sphere, settings, stage=stage).image_set()
 
+        library = resolve_library(references, classifier, progress) if references is not None else None
         results = []
+        matched: dict[str, dict[str, Any]] = {}
         for name in networks:
-            object_views = views_of(source, name)
+            if library is not None:
+                classified, match = match_views(classifier, library, source, name, sphere, settings)
+                object_views = classified.image_set()
+                matched[name] = {
+                    **match.to_dict(),
+                    **library.summary(),
+                    **_negatives_unknown(classifier, library, others, negatives, sphere, settings),
+                }
+            else:
+                object_views = views_of(source, name)
             negative_sets = [views_of(other, name) for other in others]
             if negatives is not None:
                 negative_sets.append(classifier.classify_photos(negatives, name))
             results.append(
                 evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step, n_boot=n_boot, seed=seed)
             )
-        return _recorded(classifier.result_store, source.name, results, time.perf_counter() - start)
+        return _recorded(classifier.result_store, source.name, results, time.perf_counter() - start, matched if library else None)
+
+
+def _negatives_unknown(
+    classifier: ViewClassifier,
+    library: ReferenceLibrary,
+    others: Sequence[ModelSource],
+    negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None,
+    sphere: ViewSphere,
+    render: RenderSettings,
+) -> dict[str, Any]:
+    """How many of the negatives (each model, each photo a query) the library marks unknown."""
+    layer = library.settings.layer
+    marked = total = 0
+    for other in others:
+        features = describe(classifier, other, library.network, sphere, render, layer=layer)
+        marked += library.match(library.query_descriptor(features), exclude_sha256=[other.sha256]).unknown
+        total += 1
+    if negatives is not None:
+        photos = list_negative_files(negatives)
+        rows = describe_photos(classifier, photos, library.network, layer=layer)
+        for row in rows.features:
+            marked += library.match(pool_views(row[None, :])).unknown
+            total += 1
+    return {"negatives_unknown": marked, "n_negatives": total}
 
 
 def _check_inputs(
@@ -327,10 +375,17 @@ def _check_inputs(
     return sources
 
 
-def _recorded(store: ResultStore, model: str, results: list[NetworkEvaluation], duration_s: float) -> Evaluation:
+def _recorded(
+    store: ResultStore,
+    model: str,
+    results: list[NetworkEvaluation],
+    duration_s: float,
+    references: dict[str, dict[str, Any]] | None = None,
+) -> Evaluation:
     """The evaluation of ``results``, recorded in ``store`` as an ``evaluation`` run with its inputs."""
     failed = [f for s in results[0].negatives for f in s.failed]
-    evaluation = Evaluation(model, results[0].target, results, comparison_table(r.row for r in results), failed, duration_s)
+    table = comparison_table(r.row for r in results)
+    evaluation = Evaluation(model, results[0].target, results, table, failed, duration_s, references=references)
     inputs = [s.run.id for r in results for s in [r.views, *r.negatives]]
     evaluation.id = store.add_evaluation(evaluation.to_dict(), inputs, duration_s).id
     return evaluation

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import Network, resolve_target
-from ..references.library import LibraryInput, ReferenceLibrary, resolve_library
+from ..references.library import ReferenceLibrary
 from ..references.match import Match
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render.renderer import borrowed_renderer
@@ -32,6 +32,8 @@ from ..settings import (
 )
 from ..views import ViewSphere
 from .classifier import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier
+from .describe import classify_and_describe, describe
+from .references import LibraryInput, resolve_library
 from .result import ClassificationResult
 
 
@@ -153,8 +155,8 @@ def match_views(
     name = network.name if isinstance(network, Network) else network
     layer = library.settings.layer
     if name == library.network:
-        both = classifier.classify_and_describe(
-            source, network, views, render, layer=layer, out_dir=out_dir, save_views=save_views, on_render=on_render
+        both = classify_and_describe(
+            classifier, source, network, views, render, layer=layer, out_dir=out_dir, save_views=save_views, on_render=on_render
         )
         classified, features = both
         assert classified is not None
@@ -162,7 +164,7 @@ def match_views(
         classified = classifier.classify(
             source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
         )
-        features = classifier.describe(source, library.network, views, layer=layer)
+        features = describe(classifier, source, library.network, views, layer=layer)
     return classified, library.match(library.query_descriptor(features), exclude_sha256=[source.sha256])
 
 

@@ -29,14 +29,13 @@ from .._clock import process_age_s
 from .._files import NpzRowWriter, files_sha256
 from ..aggregate import VOTES
 from ..classify import Predictions, classify_images, iter_scores
-from ..errors import ImageDecodeError, SettingsError, ViewvoteError
+from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..negatives import NegativeImages, list_negative_files, load_negative_images
 from ..networks import Network, get_network, get_network_spec
 from ..networks.registry import weights_id_for
-from ..references.descriptors import ViewFeatures
-from ..references.features import DEFAULT_LAYER, FEATURE_LAYERS, FeatureRunner, feature_network
+from ..references.features import FeatureRunner, feature_network
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
 from ..settings import DEFAULT_AGGREGATION, DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
@@ -533,163 +532,6 @@ class ViewClassifier:
             self._feature_networks[name] = built or feature_network(name, weights=self.weights.get(name))
         return self._feature_networks[name]
 
-    def describe(
-        self,
-        source: ModelSource | ModelInput,
-        network: str | Network,
-        sphere: ViewSphere | None = None,
-        render: RenderSettings | None = None,
-        *,
-        layer: str = DEFAULT_LAYER,
-        stage: str = STAGE,
-    ) -> ViewFeatures:
-        """The features of every view of ``source`` from ``network``: read from the store, or computed.
-
-        One render and forward pass gives the features of both layers and the class
-        probabilities; all three are stored (the probabilities under the key :meth:`classify`
-        reads, when not there yet), so a later classification of the same views is a store hit.
-
-        Parameters
-        ----------
-        source, network, sphere, render, stage
-            As for :meth:`classify`.
-        layer : {'penultimate', 'logits'}
-            The classifier head's input (D features) or its output (C logits).
-        """
-        return self.classify_and_describe(source, network, sphere, render, layer=layer, stage=stage, need_views=False)[1]
-
-    def classify_and_describe(
-        self,
-        source: ModelSource | ModelInput,
-        network: str | Network,
-        sphere: ViewSphere | None = None,
-        render: RenderSettings | None = None,
-        *,
-        layer: str = DEFAULT_LAYER,
-        stage: str = STAGE,
-        out_dir: str | os.PathLike[str] | None = None,
-        save_views: bool = False,
-        on_render: Callable[[RenderBatch], None] | None = None,
-        need_views: bool = True,
-    ) -> tuple[ClassifiedViews | None, ViewFeatures]:
-        """:meth:`classify` and :meth:`describe` of the same views in one render and forward pass.
-
-        Returns
-        -------
-        classified : ClassifiedViews or None
-            None when ``need_views`` is False and the features were read from the store.
-        features : ViewFeatures
-        """
-        if layer not in FEATURE_LAYERS:
-            raise SettingsError(f"unknown feature layer {layer!r}; use one of {', '.join(FEATURE_LAYERS)}")
-        source = source if isinstance(source, ModelSource) else ModelSource(source)
-        if self.store is None:
-            source.load()
-        sphere = sphere or ViewSphere()
-        render = resolve_render(render, self.input_size(network))
-        name = network.name if isinstance(network, Network) else network
-        weights_id = self.weights_id(network)
-        _, settings = views_key(source, sphere, render, name, weights_id)
-        keys = {
-            each: cache_key("descriptors", source.sha256, {**settings, "layer": each}, name, weights_id)
-            for each in FEATURE_LAYERS
-        }
-        hit = self.store.get_predictions(keys[layer]) if self.store is not None else None
-        if hit is not None:
-            classified = (
-                self.classify(
-                    source, network, sphere, render, stage=stage, out_dir=out_dir, save_views=save_views, on_render=on_render
-                )
-                if need_views
-                else None
-            )
-            return classified, _view_features(hit[1], layer)
-        start = time.perf_counter()
-        net = self.feature_network(network)
-        runner = net.runner
-        assert isinstance(runner, FeatureRunner)
-        runner.take()  # nothing left over from an interrupted pass
-        views = sphere.views()
-        classified = self.classify(
-            source, net, sphere, render, stage=stage, out_dir=out_dir, save_views=save_views, on_render=on_render
-        )
-        taken = runner.take()
-        if len(taken["penultimate"]) != len(views):  # read from the store or resumed from a checkpoint: not every view passed
-            render_and_classify(
-                source.load(),
-                net,
-                views,
-                render,
-                renderer=self.renderer(),
-                batch_size=self.batch_size,
-                progress=self.stage_progress(stage),
-            )
-            taken = runner.take()
-        found = {}
-        for each, values in taken.items():
-            stored = Predictions.of_views(values.astype(np.float16), (each,), name, weights_id, views)
-            found[each] = stored
-            if self.store is not None:
-                self.store.put_predictions(
-                    keys[each],
-                    stored,
-                    kind="descriptors",
-                    model_path=source.name,
-                    model_sha256=source.sha256,
-                    settings={**settings, "layer": each},
-                    network=name,
-                    weights_id=weights_id,
-                    duration_s=time.perf_counter() - start,
-                )
-        return classified, _view_features(found[layer], layer)
-
-    def describe_photos(
-        self, photos: Sequence[str | os.PathLike[str]], network: str, *, layer: str = DEFAULT_LAYER
-    ) -> ViewFeatures:
-        """The features of a set of photos (one row per photo, in order): from the store, or computed.
-
-        Raises
-        ------
-        ImageDecodeError
-            A file is not an image that decodes (named in the message).
-        """
-        files = [Path(p) for p in photos]
-        weights_id = self.weights_id(network)
-        _, config, content = photos_key(files, network, weights_id)
-        keys = {
-            each: cache_key("descriptors", content, {**config, "layer": each}, network, weights_id) for each in FEATURE_LAYERS
-        }
-        hit = self.store.get_predictions(keys[layer]) if self.store is not None else None
-        if hit is not None:
-            return _view_features(hit[1], layer)
-        start = time.perf_counter()
-        decoded = load_negative_images(files)
-        if decoded.failed:
-            path, problem = decoded.failed[0]
-            raise ImageDecodeError(f"{path}: {problem}")
-        net = self.feature_network(network)
-        runner = net.runner
-        assert isinstance(runner, FeatureRunner)
-        runner.take()
-        classify_images(net, decoded.images)
-        found = {}
-        for each, values in runner.take().items():
-            stored = Predictions.of_images(values.astype(np.float16), (each,), network, weights_id)
-            found[each] = stored
-            if self.store is not None:
-                self.store.put_predictions(
-                    keys[each],
-                    stored,
-                    kind="descriptors",
-                    model_path=", ".join(map(str, files)),
-                    model_sha256=content,
-                    settings={**config, "layer": each},
-                    network=network,
-                    weights_id=weights_id,
-                    duration_s=time.perf_counter() - start,
-                )
-        return _view_features(found[layer], layer)
-
     def classify_photos(self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: str) -> ImageSet:
         """The predictions of a set of images (negative photos), through the store (decoded and classified on a miss).
 
@@ -798,10 +640,3 @@ class ViewClassifier:
         """Render the views again only to write them as PNG files (a store hit with ``save_views``)."""
         for batch in self.renderer().iter_batches(source.load(), sphere.views(), render, batch_size=self.batch_size):
             save_views(batch.views, batch.images, folder)
-
-
-def _view_features(stored: Predictions, layer: str) -> ViewFeatures:
-    """The :class:`ViewFeatures` kept in a descriptors run (float16 on disk, float32 here)."""
-    return ViewFeatures(
-        stored.probabilities.astype(np.float32), stored.polar, stored.azimuth, stored.network, stored.weights_id, layer
-    )

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..aggregate import solid_angle_weights
+
 POOLINGS = ("mean", "max")
 """How a model's views become one descriptor: the (area-weighted) mean or the element-wise max."""
 
@@ -148,7 +150,5 @@ class ViewFeatures:
 
     def descriptor(self, how: str = DEFAULT_POOLING, area_weighted: bool = True) -> NDArray[np.float64]:
         """(D,) float64 :func:`pool_views` of these views, area-weighted on the sphere by default."""
-        from ..aggregate import solid_angle_weights
-
         weights = solid_angle_weights(self.polar) if area_weighted else None
         return pool_views(self.features, weights, how)

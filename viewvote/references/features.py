@@ -111,9 +111,7 @@ class FeatureRunner:
         return out
 
 
-def feature_network(
-    network: str | Network, weights: str | os.PathLike[str] | None = None, device: str | None = None
-) -> Network:
+def feature_network(network: str | Network, weights: str | os.PathLike[str] | None = None, device: str | None = None) -> Network:
     """``network`` with a :class:`FeatureRunner` (torch), under the same name and weights id.
 
     Raises

@@ -31,16 +31,18 @@ import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checker import FileChecker
 from .._files import write_npz_atomic
 from ..errors import SettingsError, ViewvoteError
-from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UP_AXES, ProgressCallback, check_options, setting
+from ..networks import get_network_spec
+from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UP_AXES, check_options, setting
 from ..views import ViewSphere
-from .descriptors import DEFAULT_POOLING, POOLINGS, ViewFeatures, centred, pool_views
+from .descriptors import DEFAULT_POOLING, POOLINGS, ViewFeatures, centred
 from .features import DEFAULT_LAYER, FEATURE_LAYERS
 from .match import (
     DEFAULT_MATCH,
@@ -52,9 +54,6 @@ from .match import (
     loo_scores,
     rank_labels,
 )
-
-if TYPE_CHECKING:
-    from ..pipeline.classifier import ViewClassifier
 
 BUNDLED = "bundled"
 """The name of the library viewvote ships (``--references bundled``)."""
@@ -176,8 +175,6 @@ def load_library(path: str | os.PathLike[str]) -> LibrarySpec:
         Every problem, one line each: unreadable TOML, unknown keys, a missing file, an unknown
         network or one without features, a label spelled two ways, one reference listed twice.
     """
-    from ..networks import get_network_spec
-    from ..study.spec import FileChecker
 
     file = Path(path)
     try:
@@ -217,7 +214,7 @@ def load_library(path: str | os.PathLike[str]) -> LibrarySpec:
     )
 
 
-def _references(check: Any, value: object) -> list[Reference]:
+def _references(check: FileChecker, value: object) -> list[Reference]:
     """The ``[[references]]`` entries, checked (see :func:`load_library`)."""
     if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
         check.problem("references: expected one or more [[references]] tables")
@@ -433,68 +430,6 @@ class ReferenceLibrary:
             )
 
 
-def describe_reference(
-    reference: Reference, classifier: ViewClassifier, network: str, views: ViewSphere, layer: str
-) -> tuple[ViewFeatures, str]:
-    """``(features, sha256)`` of one reference's views (a model) or photos, through the classifier's store."""
-    from .._files import files_sha256
-    from ..pipeline.classifier import ModelSource
-
-    if reference.photos:
-        return classifier.describe_photos(reference.photos, network, layer=layer), files_sha256(reference.photos)
-    source = ModelSource(reference.files, reference.up)
-    return classifier.describe(source, network, views, layer=layer, stage=STAGE), source.sha256
-
-
-def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: ProgressCallback | None = None) -> ReferenceLibrary:
-    """Describe every reference of ``spec`` (read back from the classifier's store where it holds them).
-
-    Parameters
-    ----------
-    spec : LibrarySpec
-        From :func:`load_library`.
-    classifier : ViewClassifier
-        Its store keeps the descriptors; its weights mapping may name the library's weights file.
-    progress : callable, optional
-        ``progress('references', done, total)`` after each reference.
-
-    Raises
-    ------
-    ViewvoteError
-        A reference's model or photo does not load (the message names the reference).
-    """
-    if spec.weights is not None:
-        classifier.weights.setdefault(spec.network, spec.weights)
-    descriptors, sha256 = [], []
-    for i, reference in enumerate(spec.references):
-        try:
-            features, digest = describe_reference(reference, classifier, spec.network, spec.views, spec.settings.layer)
-        except ViewvoteError as exc:
-            raise type(exc)(f"{spec.path}: reference {reference.name!r}: {exc}") from exc
-        weights = None if reference.photos else _area(features)
-        descriptors.append(pool_views(features.features, weights, spec.settings.pooling))
-        sha256.append(digest)
-        if progress:
-            progress(STAGE, i + 1, len(spec.references))
-    return ReferenceLibrary(
-        [r.name for r in spec.references],
-        [r.label for r in spec.references],
-        np.stack(descriptors),
-        spec.network,
-        classifier.weights_id(spec.network),
-        spec.settings,
-        spec.views,
-        sha256,
-        path=spec.path,
-    )
-
-
-def _area(features: ViewFeatures) -> NDArray[np.float64]:
-    from ..aggregate import solid_angle_weights
-
-    return solid_angle_weights(features.polar)
-
-
 BUNDLED_SETTINGS = {"layer": DEFAULT_LAYER, "pooling": DEFAULT_POOLING}
 """How the bundled descriptors were made (a library made otherwise cannot use their mean)."""
 
@@ -542,22 +477,6 @@ def bundled_library(network: str = DEFAULT_NETWORK, settings: ReferenceSettings 
     library = ReferenceLibrary.load(path, settings)
     library.path = BUNDLED
     return library
-
-
-LibraryInput = str | os.PathLike[str] | LibrarySpec | ReferenceLibrary
-"""A library file, ``'bundled'``, a checked spec or a built library."""
-
-
-def resolve_library(
-    library: LibraryInput, classifier: ViewClassifier, progress: ProgressCallback | None = None, network: str | None = None
-) -> ReferenceLibrary:
-    """A built library from any :data:`LibraryInput` (a file is checked, then described through ``classifier``)."""
-    if isinstance(library, ReferenceLibrary):
-        return library
-    if isinstance(library, str) and library == BUNDLED:
-        return bundled_library(network or DEFAULT_NETWORK)
-    spec = library if isinstance(library, LibrarySpec) else load_library(library)
-    return build_library(spec, classifier, progress)
 
 
 def with_settings(library: ReferenceLibrary, **changes: Any) -> ReferenceLibrary:

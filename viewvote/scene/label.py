@@ -31,8 +31,9 @@ from ..model.pointcloud import PointCloud
 from ..networks import Network, get_network, resolve_target
 from ..pipeline import ClassificationResult, classify_model
 from ..pipeline.classifier import ViewClassifier
+from ..pipeline.references import LibraryInput, resolve_library
 from ..pipeline.result import UNKNOWN
-from ..references.library import LibraryInput, ReferenceLibrary, resolve_library
+from ..references.library import ReferenceLibrary
 from ..render import RenderBatch, Renderer
 from ..render.renderer import borrowed_renderer
 from ..settings import ProgressCallback

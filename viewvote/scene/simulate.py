@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checker import package_path
 from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, load_model, normalise
 from ..reconstruct.scans import Intrinsics, back_project, transform_points
@@ -42,7 +43,6 @@ from ..render import Renderer, RenderSettings
 from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
 from ..settings import check_options, setting
-from ..study.spec import package_path
 from .cloud import SceneCloud
 
 SUITE = Path(__file__).resolve().parent.parent / "data" / "suites" / "realscan" / "suite.toml"

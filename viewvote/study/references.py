@@ -17,7 +17,9 @@ from typing import Any
 from ..errors import ViewvoteError
 from ..evaluate.intervals import wilson_interval
 from ..pipeline.classifier import ModelSource, ViewClassifier
-from ..references.library import BUNDLED, ReferenceLibrary, build_library, bundled_library, label_key, load_library
+from ..pipeline.describe import describe
+from ..pipeline.references import build_library
+from ..references.library import BUNDLED, ReferenceLibrary, bundled_library, label_key, load_library
 from ..store import ResultStore
 from .spec import Combination, Study
 
@@ -70,7 +72,8 @@ def match_objects(study: Study, store: ResultStore, on_object: Callable[[], None
                 else:
                     source = ModelSource(obj.files, obj.up)
                     try:
-                        features = classifier.describe(
+                        features = describe(
+                            classifier,
                             source,
                             network.name,
                             study.views[combination.views],

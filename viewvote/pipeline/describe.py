@@ -1,0 +1,202 @@
+"""Frozen features of a model's views or of photos, through a :class:`~viewvote.pipeline.classifier.ViewClassifier`.
+
+:func:`describe` gives the features of every view of a model (:class:`~viewvote.references.descriptors.ViewFeatures`),
+read back from the classifier's result store or computed in one render and forward pass with the
+class probabilities (:func:`classify_and_describe` returns both); :func:`describe_photos` the
+features of a set of photos. Both layers (penultimate features and logits) are stored at once,
+as ``descriptors`` runs keyed like the predictions plus the layer.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..classify import Predictions, classify_images
+from ..errors import ImageDecodeError, SettingsError
+from ..negatives import load_negative_images
+from ..networks import Network
+from ..references.descriptors import ViewFeatures
+from ..references.features import DEFAULT_LAYER, FEATURE_LAYERS, FeatureRunner
+from ..render import RenderBatch, RenderSettings
+from ..store import cache_key
+from ..views import ViewSphere
+from .classifier import (
+    STAGE,
+    ClassifiedViews,
+    ModelInput,
+    ModelSource,
+    ViewClassifier,
+    photos_key,
+    render_and_classify,
+    resolve_render,
+    views_key,
+)
+
+
+def describe(
+    classifier: ViewClassifier,
+    source: ModelSource | ModelInput,
+    network: str | Network,
+    sphere: ViewSphere | None = None,
+    render: RenderSettings | None = None,
+    *,
+    layer: str = DEFAULT_LAYER,
+    stage: str = STAGE,
+) -> ViewFeatures:
+    """The features of every view of ``source`` from ``network``: read from the store, or computed.
+
+    One render and forward pass gives the features of both layers and the class
+    probabilities; all three are stored (the probabilities under the key :meth:`ViewClassifier.classify`
+    reads, when not there yet), so a later classification of the same views is a store hit.
+
+    Parameters
+    ----------
+    source, network, sphere, render, stage
+        As for :meth:`ViewClassifier.classify`.
+    layer : {'penultimate', 'logits'}
+        The classifier head's input (D features) or its output (C logits).
+    """
+    return classify_and_describe(classifier, source, network, sphere, render, layer=layer, stage=stage, need_views=False)[1]
+
+
+def classify_and_describe(
+    classifier: ViewClassifier,
+    source: ModelSource | ModelInput,
+    network: str | Network,
+    sphere: ViewSphere | None = None,
+    render: RenderSettings | None = None,
+    *,
+    layer: str = DEFAULT_LAYER,
+    stage: str = STAGE,
+    out_dir: str | os.PathLike[str] | None = None,
+    save_views: bool = False,
+    on_render: Callable[[RenderBatch], None] | None = None,
+    need_views: bool = True,
+) -> tuple[ClassifiedViews | None, ViewFeatures]:
+    """:meth:`ViewClassifier.classify` and :func:`describe` of the same views in one render and forward pass.
+
+    Returns
+    -------
+    classified : ClassifiedViews or None
+        None when ``need_views`` is False and the features were read from the store.
+    features : ViewFeatures
+    """
+    if layer not in FEATURE_LAYERS:
+        raise SettingsError(f"unknown feature layer {layer!r}; use one of {', '.join(FEATURE_LAYERS)}")
+    source = source if isinstance(source, ModelSource) else ModelSource(source)
+    if classifier.store is None:
+        source.load()
+    sphere = sphere or ViewSphere()
+    render = resolve_render(render, classifier.input_size(network))
+    name = network.name if isinstance(network, Network) else network
+    weights_id = classifier.weights_id(network)
+    _, settings = views_key(source, sphere, render, name, weights_id)
+    keys = {
+        each: cache_key("descriptors", source.sha256, {**settings, "layer": each}, name, weights_id) for each in FEATURE_LAYERS
+    }
+    hit = classifier.store.get_predictions(keys[layer]) if classifier.store is not None else None
+    if hit is not None:
+        classified = (
+            classifier.classify(
+                source, network, sphere, render, stage=stage, out_dir=out_dir, save_views=save_views, on_render=on_render
+            )
+            if need_views
+            else None
+        )
+        return classified, _view_features(hit[1], layer)
+    start = time.perf_counter()
+    net = classifier.feature_network(network)
+    runner = net.runner
+    assert isinstance(runner, FeatureRunner)
+    runner.take()  # nothing left over from an interrupted pass
+    views = sphere.views()
+    classified = classifier.classify(
+        source, net, sphere, render, stage=stage, out_dir=out_dir, save_views=save_views, on_render=on_render
+    )
+    taken = runner.take()
+    if len(taken["penultimate"]) != len(views):  # read from the store or resumed from a checkpoint: not every view passed
+        render_and_classify(
+            source.load(),
+            net,
+            views,
+            render,
+            renderer=classifier.renderer(),
+            batch_size=classifier.batch_size,
+            progress=classifier.stage_progress(stage),
+        )
+        taken = runner.take()
+    found = {}
+    for each, values in taken.items():
+        stored = Predictions.of_views(values.astype(np.float16), (each,), name, weights_id, views)
+        found[each] = stored
+        if classifier.store is not None:
+            classifier.store.put_predictions(
+                keys[each],
+                stored,
+                kind="descriptors",
+                model_path=source.name,
+                model_sha256=source.sha256,
+                settings={**settings, "layer": each},
+                network=name,
+                weights_id=weights_id,
+                duration_s=time.perf_counter() - start,
+            )
+    return classified, _view_features(found[layer], layer)
+
+
+def describe_photos(
+    classifier: ViewClassifier, photos: Sequence[str | os.PathLike[str]], network: str, *, layer: str = DEFAULT_LAYER
+) -> ViewFeatures:
+    """The features of a set of photos (one row per photo, in order): from the store, or computed.
+
+    Raises
+    ------
+    ImageDecodeError
+        A file is not an image that decodes (named in the message).
+    """
+    files = [Path(p) for p in photos]
+    weights_id = classifier.weights_id(network)
+    _, config, content = photos_key(files, network, weights_id)
+    keys = {each: cache_key("descriptors", content, {**config, "layer": each}, network, weights_id) for each in FEATURE_LAYERS}
+    hit = classifier.store.get_predictions(keys[layer]) if classifier.store is not None else None
+    if hit is not None:
+        return _view_features(hit[1], layer)
+    start = time.perf_counter()
+    decoded = load_negative_images(files)
+    if decoded.failed:
+        path, problem = decoded.failed[0]
+        raise ImageDecodeError(f"{path}: {problem}")
+    net = classifier.feature_network(network)
+    runner = net.runner
+    assert isinstance(runner, FeatureRunner)
+    runner.take()
+    classify_images(net, decoded.images)
+    found = {}
+    for each, values in runner.take().items():
+        stored = Predictions.of_images(values.astype(np.float16), (each,), network, weights_id)
+        found[each] = stored
+        if classifier.store is not None:
+            classifier.store.put_predictions(
+                keys[each],
+                stored,
+                kind="descriptors",
+                model_path=", ".join(map(str, files)),
+                model_sha256=content,
+                settings={**config, "layer": each},
+                network=network,
+                weights_id=weights_id,
+                duration_s=time.perf_counter() - start,
+            )
+    return _view_features(found[layer], layer)
+
+
+def _view_features(stored: Predictions, layer: str) -> ViewFeatures:
+    """The :class:`ViewFeatures` kept in a descriptors run (float16 on disk, float32 here)."""
+    return ViewFeatures(
+        stored.probabilities.astype(np.float32), stored.polar, stored.azimuth, stored.network, stored.weights_id, layer
+    )

@@ -227,6 +227,34 @@ def related(answer_synset: str, accepted: set[str]) -> bool:
     return False
 
 
+def instance_results(
+    all_refs: NDArray[np.float64],
+    stacked: dict[str, tuple[list[int], NDArray[np.float64]]],
+    members: list[dict[str, Any]],
+    failures: dict[str, list[str]],
+    centre: bool,
+    match: str,
+) -> tuple[dict[str, Any], dict[str, list[tuple[str, str]]]]:
+    """Instance recognition of every query kind (centred and not) and the confused pairs."""
+    if not stacked:
+        return {}, {}
+    inst = instance_recognition(all_refs, stacked, centre, match)
+    for kind in inst:
+        inst[kind]["failed_reconstructions"] = failures.get(kind, [])
+    inst_plain = instance_recognition(all_refs, stacked, False, match)
+    print("instance", inst, flush=True)
+    wrong = {}
+    mean = all_refs.mean(axis=0)
+    for kind, (owners, q) in stacked.items():
+        scores = normalise(q, mean) @ normalise(all_refs, mean).T
+        wrong[kind] = [
+            (members[o]["name"], members[int(b)]["name"])
+            for o, b in zip(owners, scores.argmax(axis=1), strict=True)
+            if int(b) != o
+        ]
+    return {"n_references": len(members), "centred": inst, "not_centred": inst_plain}, wrong
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--store", type=Path, default=Path("/tmp/refs/store.db"))
@@ -244,10 +272,14 @@ def main() -> None:
             for r in store.list_runs("views")
             if float(r.settings["views"]["azimuth_step"]) == REFERENCE_STEP
         }
-    categories_of = {}
+    categories_of: dict[str, str] = {}  # category word -> synset
+    category_of: dict[tuple[str, str], str | None] = {}  # (suite, member) -> its category, read from the suite now
     for suite in ("household3d", "realscan"):
         study = load_study(suite_path(suite))
         categories_of.update(study.categories)
+        category_of.update({(suite, o.name): o.category for o in study.objects})
+    for m in members:
+        m["category"] = category_of[(m["suite"], m["name"])]
     print(f"read {len(features)} feature sets of {len(members)} members in {time.perf_counter() - start:.0f} s", flush=True)
 
     def ref(m: dict[str, Any], layer: str, how: str, step: int = int(REFERENCE_STEP)) -> NDArray[np.float64]:
@@ -308,22 +340,7 @@ def main() -> None:
             queries[kind][1].append(pooled(f, polar, how))
             query_seconds.append(q["describe_s"])
     stacked = {kind: (owners, np.stack(vs)) for kind, (owners, vs) in queries.items()}
-    inst = instance_recognition(all_refs, stacked, centre, match)
-    for kind in inst:
-        inst[kind]["failed_reconstructions"] = failures.get(kind, [])
-    inst_plain = instance_recognition(all_refs, stacked, False, match)
-    result["instance"] = {"n_references": len(members), "centred": inst, "not_centred": inst_plain}
-    print("instance", inst, flush=True)
-    wrong = {}
-    for kind, (owners, q) in stacked.items():
-        mean = all_refs.mean(axis=0)
-        scores = normalise(q, mean) @ normalise(all_refs, mean).T
-        wrong[kind] = [
-            (members[o]["name"], members[int(b)]["name"])
-            for o, b in zip(owners, scores.argmax(axis=1), strict=True)
-            if int(b) != o
-        ]
-    result["instance_confusions"] = wrong
+    result["instance"], result["instance_confusions"] = instance_results(all_refs, stacked, members, failures, centre, match)
 
     # -- category by example, k = 1, 3, 5 --------------------------------------------------------
     d = np.stack([ref(m, layer, how) for m in h3d])
@@ -414,9 +431,9 @@ def main() -> None:
     result["cost"] = {
         "reference_s_median": float(np.median(ref_seconds)),
         "reference_views": 210,
-        "query_s_median": float(np.median(query_seconds)),
+        "query_s_median": float(np.median(query_seconds)) if query_seconds else None,
         "query_views": 105,
-        "library_150_s": float(np.sum(sorted(ref_seconds)[:150]) * 0 + np.mean(ref_seconds) * 150),
+        "library_150_s": float(np.mean(ref_seconds) * 150),
         "runtime": "torch (FeatureRunner), 2 cores",
     }
     result["seconds"] = time.perf_counter() - start

@@ -10,6 +10,8 @@ realscan suites (the kept-out objects are in neither) is described
   point cloud of what a scanner sees); ``partial``: the points of the first scan alone (one side);
   ``reconstruction`` (realscan, and the first member of every household3d category): the 15 scans
   reconstructed with known table angles (:func:`viewvote.reconstruct.reconstruct_scans`).
+  The point clouds are cleaned of outliers per scan as the reconstruction's first stage is
+  (:meth:`~viewvote.reconstruct.simulate.ScanSet.true_cloud`).
 
 The features of both layers are stored; ``queries.json`` beside the store lists every query's
 model hash and the seconds each step took.
@@ -115,9 +117,13 @@ def main() -> None:
             for i, m in enumerate(everyone):
                 if m["name"] in done["queries"]:
                     continue
-                reconstruct = m["suite"] == "realscan" or m["name"] in first_of_category
+                earlier = done.get("queries_reconstruction", {}).get(m["name"])  # kept from a run before the outlier filter
+                reconstruct = (m["suite"] == "realscan" or m["name"] in first_of_category) and earlier is None
                 models, seconds = query_models(m, renderer, reconstruct)
-                row: dict[str, Any] = {"seconds": seconds, "kinds": {}}
+                row: dict[str, Any] = {
+                    "seconds": {**(earlier or {}).get("seconds", {}), **seconds},
+                    "kinds": dict((earlier or {}).get("kinds", {})),
+                }
                 for kind, model in models.items():
                     if isinstance(model, str):
                         row["kinds"][kind] = {"error": model}

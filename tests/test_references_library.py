@@ -10,7 +10,7 @@ import pytest
 from viewvote.pipeline.classifier import ViewClassifier
 from viewvote.pipeline.describe import describe
 from viewvote.pipeline.references import build_library
-from viewvote.references.library import LibraryFileError, ReferenceLibrary, ReferenceSettings, load_library
+from viewvote.references.library import LibraryFileError, ReferenceLibrary, ReferenceSettings, bundled_mean, load_library
 
 
 def _write(folder: Path, text: str) -> Path:
@@ -115,7 +115,8 @@ def test_a_real_library_recognises_reconstructions_and_point_clouds(
     sphere = ViewSphere(azimuth_step=60)
     with ViewClassifier(tmp_path / "store.db", renderer=renderer) as classifier:
         library = build_library(load_library(three_library), classifier)
-        assert len(library) == 3 and library.mean is None  # three references: too few for their own mean
+        assert len(library) == 3  # centred on the bundled library's mean (SimpleShot's base mean), not on their own
+        np.testing.assert_allclose(library.mean, bundled_mean("efficientnet_lite0"))
         for label, (files, up) in three_objects.items():
             model = load_model(files, up=up)
             scan = ScanSettings(n_scans=15, size=128, unit=0.1 * model.scale, up=up, outliers=0.01)

@@ -107,7 +107,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
 # -- request bodies ----------------------------------------------------------------------------------
 
-UPLOAD_ROUTE = re.compile(r"^/api/(?:models|negatives(?:/[^/]+)?)$")
+UPLOAD_ROUTE = re.compile(r"^/api/(?:models|references|negatives(?:/[^/]+)?)$")
 """The routes whose body is a file, streamed to disk by the route itself (bounded by the upload limit)."""
 
 

@@ -52,6 +52,7 @@ from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
 from ..settings import DEFAULT_UP, UP_AXES, check_options, setting
 from ..views import View
+from .filter import statistical_inliers
 from .scans import Intrinsics, Scan, back_project, transform_points
 
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -183,12 +184,16 @@ class ScanSet:
             raise SettingsError("scan set has no model")
         return ground_truth_mesh(self.model, self.settings.unit)
 
-    def true_cloud(self, n_scans: int | None = None, name: str = "scans") -> Model3D:
+    def true_cloud(self, n_scans: int | None = None, name: str = "scans", *, clean: bool = True) -> Model3D:
         """The points of the first ``n_scans`` scans (default all) fused with their true poses: a point-cloud model.
 
         What a scanner that knew its poses would record: a complete cloud of the seen surface from
         every scan, a one-sided partial scan from one. In the object frame (+Z up), normalised,
-        with the scans' colours; its hash is that of the points and colours.
+        with the scans' colours; its hash is that of the points and colours. With ``clean``, each
+        scan's outliers are removed first as the reconstruction's first stage removes them
+        (:func:`~viewvote.reconstruct.filter.statistical_inliers`, its default k = 20, 2.5 sigma): a
+        few far points would otherwise set the cloud's bounding sphere, and the object would be
+        rendered small in a cloud of dots.
 
         Raises
         ------
@@ -198,8 +203,11 @@ class ScanSet:
         chosen = [s for s in self.scans[:n_scans] if s.pose is not None and len(s.points)]
         if not chosen:
             raise SettingsError("no scan with points and a true pose to fuse")
-        points = np.vstack([transform_points(s.points, s.pose) for s in chosen if s.pose is not None]).astype(np.float32)
-        colors = np.vstack([s.colors[:, :3] for s in chosen]).astype(np.uint8)
+        keep = [statistical_inliers(s.points, 20, 2.5) if clean else np.ones(len(s.points), bool) for s in chosen]
+        poses = [s.pose for s in chosen if s.pose is not None]
+        fused = np.vstack([transform_points(s.points[k], pose) for s, k, pose in zip(chosen, keep, poses, strict=True)])
+        points = fused.astype(np.float32)
+        colors = np.vstack([s.colors[k, :3] for s, k in zip(chosen, keep, strict=True)]).astype(np.uint8)
         rgba = np.hstack([colors, np.full((len(colors), 1), 255, np.uint8)])
         digest = hashlib.sha256(points.tobytes() + colors.tobytes()).hexdigest()
         return normalise(Model3D([], [PointCloud(points, rgba)], (name,), digest, "z"))

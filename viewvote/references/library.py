@@ -325,13 +325,36 @@ class ReferenceLibrary:
 
     @property
     def threshold(self) -> float:
-        """The similarity below which a query is ``unknown``: fixed, or calibrated by leave-one-out (once)."""
+        """The similarity below which a query is ``unknown``: fixed, or calibrated (once).
+
+        Calibrated by leave-one-out: each reference with its own label left out is a query of a
+        label the library lacks. A library of fewer than :data:`MIN_OWN_MEAN` references gives too
+        few such scores; the bundled library's references (other objects than this library's,
+        by hash) are added to them as queries the library does not hold, when their descriptors
+        are made like this library's.
+        """
         if self.settings.threshold is not None:
             return float(self.settings.threshold)
         if self._threshold is None:
             _, unknown = loo_scores(self.unit, self.labels, self.groups, self.settings.match)
+            if len(self) < MIN_OWN_MEAN:
+                unknown = np.concatenate([unknown, self.background_scores()])
             self._threshold = calibrate_threshold(unknown, self.settings.unknown_share)
         return self._threshold
+
+    def background_scores(self) -> NDArray[np.float64]:
+        """The best similarity of each bundled reference (not one of this library's files) to this library's labels."""
+        fits = all(getattr(self.settings, k) == v for k, v in BUNDLED_SETTINGS.items())
+        path = bundled_path(self.network)
+        if not fits or not path.is_file() or self.path == BUNDLED:
+            return np.zeros(0)
+        with np.load(path, allow_pickle=False) as z:
+            others = np.asarray(z["descriptors"], np.float64)[~np.isin(z["sha256"], self.sha256)]
+        if not len(others) or others.shape[1] != self.descriptors.shape[1]:
+            return np.zeros(0)
+        query = centred(others, self.mean)
+        labels = self.distinct_labels
+        return label_similarities(query, self.unit, self.labels, labels, self.settings.match).max(axis=1)
 
     def without(self, keep: NDArray[np.bool_] | Sequence[bool]) -> ReferenceLibrary:
         """The library of the references where ``keep`` is True (centred and calibrated anew)."""

@@ -255,6 +255,96 @@ def instance_results(
     return {"n_references": len(members), "centred": inst, "not_centred": inst_plain}, wrong
 
 
+def failure_sheet(
+    store: ResultStore, members: list[dict[str, Any]], descriptors: NDArray[np.float64], path: Path, most: int = 30
+) -> list[dict[str, str]]:
+    """Contact sheet of category by example with every other member as a reference: each wrong query beside
+    its nearest (wrong) reference and its nearest same-category member (one side view each)."""
+    from viewvote.render import contact_sheet, write_png
+
+    n = len(members)
+    mean_all = descriptors.sum(axis=0)
+    thumbs = {}
+    for run in store.list_runs("views"):
+        if float(run.settings["views"]["azimuth_step"]) == REFERENCE_STEP and run.cache_key:
+            thumbs[str(run.model_sha256)] = (store.get_thumbnails(run.cache_key), run)
+    rows, tiles, captions = [], [], []
+    for q in range(n):
+        mean = (mean_all - descriptors[q]) / (n - 1)
+        unit = normalise(descriptors, mean)
+        sims = unit @ unit[q]
+        sims[q] = -np.inf
+        nearest = int(np.argmax(sims))
+        if members[nearest]["category"] == members[q]["category"] or len(rows) >= most:
+            continue
+        own = [i for i in range(n) if i != q and members[i]["category"] == members[q]["category"]]
+        best_own = max(own, key=lambda i: sims[i])
+        rows.append(
+            {
+                "query": members[q]["name"],
+                "category": members[q]["category"],
+                "nearest": members[nearest]["name"],
+                "nearest_category": members[nearest]["category"],
+            }
+        )
+        for i, caption in (
+            (q, f"{members[q]['category']}: {members[q]['name']}"),
+            (nearest, f"-> {members[nearest]['category']}"),
+            (best_own, "same category"),
+        ):
+            images, run = thumbs[members[i]["sha256"]]
+            p = store.load_predictions(run)
+            side = int(np.flatnonzero((np.round(p.polar) == 90) & (p.azimuth_index == 2))[0])
+            tiles.append(images[side])
+            captions.append(caption[:28])
+    if tiles:
+        write_png(path, contact_sheet(np.stack(tiles), columns=6, labels=captions, tile=112))
+    return rows
+
+
+def _pct(x: dict[str, Any]) -> str:
+    lo, hi = x["interval"]
+    return f"{100 * x['share']:.0f} % ({x['k']}/{x['n']}; {100 * lo:.0f}-{100 * hi:.0f})"
+
+
+def tables(result: dict[str, Any]) -> str:
+    """The README's tables (Markdown) of a results file."""
+    out = ["| instance recognition (221 references) | top-1, centred (Wilson 95 %) | not centred |", "|---|---|---|"]
+    for kind, row in result.get("instance", {}).get("centred", {}).items():
+        out.append(f"| {kind} | {_pct(row)} | {_pct(result['instance']['not_centred'][kind])} |")
+    out += ["", "| category by example (household3d, 37 categories) | accuracy (Wilson 95 %) |", "|---|---|"]
+    for k, row in result["category"].items():
+        lo, hi = row["interval"]
+        out.append(f"| k = {k[1:]} reference(s) per category | {100 * row['accuracy']:.0f} % ({100 * lo:.0f}-{100 * hi:.0f}) |")
+    out += [
+        "",
+        "| open set: unknown_share | unknown queries marked unknown | known accuracy | with the threshold | cost (points) |",
+    ]
+    out.append("|---|---|---|---|---|")
+    for row in result["open_set"]:
+        out.append(
+            f"| {row['unknown_share_setting']} | {_pct(row['unknown_marked'])} | {_pct(row['known_accuracy'])} | "
+            f"{_pct(row['known_accuracy_with_threshold'])} | {row['cost_points']:.0f} |"
+        )
+    r = result["realscan_bundled"]
+    out += ["", "| realscan suite (25), same 210 views | right (Wilson 95 %) |", "|---|---|"]
+    for key, title in (
+        ("vote", "ImageNet area vote (accepted labels)"),
+        ("library", "`--references bundled` (accepted labels, WordNet)"),
+        ("library_category", "`--references bundled` (the object's own category)"),
+        ("fused", "fusion: the vote's class when under one of the library's best 3"),
+        ("vote_first", "fusion: the vote's class when under any library label"),
+        ("category_in_library", "ceiling: the object's category has another member in the library"),
+    ):
+        out.append(f"| {title} | {_pct(r[key])} |")
+    out += ["", "| descriptor | k = 1 | k = 5 |", "|---|---|---|"]
+    for row in result["descriptor_choices"]:
+        k1 = "-" if row["k1"] is None else f"{100 * row['k1']:.1f} %"
+        centre = "centred" if row["centre"] else "not centred"
+        out.append(f"| {row['layer']}, {row['pooling']}, {centre}, {row['match']} | {k1} | {100 * row['k5']:.1f} % |")
+    return "\n".join(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--store", type=Path, default=Path("/tmp/refs/store.db"))
@@ -351,6 +441,8 @@ def main() -> None:
         print("k-shot", summary, flush=True)
     result["category"] = kshot
     # and with the point-cloud queries against model references
+    with ResultStore(args.store) as store:
+        result["category_failures"] = failure_sheet(store, h3d, d, RESULTS / "references_failures.png")
     # -- open set ----------------------------------------------------------------------------------
     result["open_set"] = [
         open_set(d, h3d_categories, centre, match, np.random.default_rng(SEED), s, max(2, args.draws // 2))
@@ -392,11 +484,15 @@ def main() -> None:
                 if callable(getattr(IMAGENET_1K, "wnids", None))
                 else None
             )
+        vote_first = answer  # the vote's class when it lies under any of the library's labels, else the library's answer
         if vote_synset is not None:
             for label in top3:
                 if related(categories_of[label], {vote_synset.name()}):
                     fused = label
                     break
+            under = [label for label in distinct if related(categories_of[label], {vote_synset.name()})]
+            if under:
+                vote_first = max(under, key=lambda label: scores[distinct.index(label)])
         rows.append(
             {
                 "name": m["name"],
@@ -411,6 +507,8 @@ def main() -> None:
                 "vote_right": vote_right,
                 "fused": fused,
                 "fused_right": related(categories_of[fused], accepted),
+                "vote_first": vote_first,
+                "vote_first_right": related(categories_of[vote_first], accepted),
                 "left_out": [members[i]["name"] for i, k in enumerate(keep) if not k],
                 "category_in_library": any(labels_all[i] == m["category"] for i in lib_idx),
             }
@@ -421,6 +519,7 @@ def main() -> None:
         "library_category": share(sum(r["category_right"] for r in rows), n),
         "vote": share(sum(r["vote_right"] for r in rows), n),
         "fused": share(sum(r["fused_right"] for r in rows), n),
+        "vote_first": share(sum(r["vote_first_right"] for r in rows), n),
         "category_in_library": share(sum(r["category_in_library"] for r in rows), n),
         "objects": rows,
     }
@@ -438,6 +537,7 @@ def main() -> None:
     }
     result["seconds"] = time.perf_counter() - start
     write_json_atomic(args.out, result)
+    print(tables(result))
     print(f"wrote {args.out}")
 
     if args.write_bundled:

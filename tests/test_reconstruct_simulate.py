@@ -189,3 +189,16 @@ def test_bad_settings_and_files_fail_with_one_line_errors(mug, tmp_path):
         read_scans(tmp_path / "nothing")
     with pytest.raises(SettingsError, match="inside the object"):
         simulate_scans(mug, ScanSettings(n_scans=1, size=32, distance=0.05))
+
+
+def test_true_cloud_fuses_the_scans_and_drops_their_outliers(mug, renderer):
+    settings = ScanSettings(size=SIZE, n_scans=6, noise=0.0, outliers=0.02, seed=3)
+    scans = simulate_scans(mug, settings, renderer=renderer)
+    full, one, raw = scans.true_cloud(name="all"), scans.true_cloud(1, name="one"), scans.true_cloud(clean=False)
+    n_raw = sum(len(s.points) for s in scans)
+    assert len(raw.clouds[0].points) == n_raw and not raw.parts
+    assert 0.95 * n_raw < len(full.clouds[0].points) < n_raw  # about the 2 % outliers are gone
+    assert len(one.clouds[0].points) < len(full.clouds[0].points) / 4  # one side of six
+    # the outliers set the uncleaned cloud's bounding sphere: the object is drawn smaller in it
+    assert raw.scale < 0.8 * full.scale
+    assert full.sha256 == simulate_scans(mug, settings, renderer=renderer).true_cloud().sha256 != one.sha256

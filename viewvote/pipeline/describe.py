@@ -130,22 +130,18 @@ def classify_and_describe(
             progress=classifier.stage_progress(stage),
         )
         taken = runner.take()
-    found = {}
-    for each, values in taken.items():
-        stored = Predictions.of_views(values.astype(np.float16), (each,), name, weights_id, views)
-        found[each] = stored
-        if classifier.store is not None:
-            classifier.store.put_predictions(
-                keys[each],
-                stored,
-                kind="descriptors",
-                model_path=source.name,
-                model_sha256=source.sha256,
-                settings={**settings, "layer": each},
-                network=name,
-                weights_id=weights_id,
-                duration_s=time.perf_counter() - start,
-            )
+    found = _kept(
+        classifier,
+        keys,
+        {
+            each: Predictions.of_views(values.astype(np.float16), (each,), name, weights_id, views)
+            for each, values in taken.items()
+        },
+        model_path=source.name,
+        model_sha256=source.sha256,
+        settings=settings,
+        seconds=time.perf_counter() - start,
+    )
     return classified, _view_features(found[layer], layer)
 
 
@@ -176,23 +172,44 @@ def describe_photos(
     assert isinstance(runner, FeatureRunner)
     runner.take()
     classify_images(net, decoded.images)
-    found = {}
-    for each, values in runner.take().items():
-        stored = Predictions.of_images(values.astype(np.float16), (each,), network, weights_id)
-        found[each] = stored
-        if classifier.store is not None:
+    taken = runner.take()
+    found = _kept(
+        classifier,
+        keys,
+        {each: Predictions.of_images(values.astype(np.float16), (each,), network, weights_id) for each, values in taken.items()},
+        model_path=", ".join(map(str, files)),
+        model_sha256=content,
+        settings=config,
+        seconds=time.perf_counter() - start,
+    )
+    return _view_features(found[layer], layer)
+
+
+def _kept(
+    classifier: ViewClassifier,
+    keys: dict[str, str],
+    features: dict[str, Predictions],
+    *,
+    model_path: str,
+    model_sha256: str,
+    settings: dict[str, object],
+    seconds: float,
+) -> dict[str, Predictions]:
+    """``features`` (layer -> :class:`Predictions`), each put in the classifier's store (if any) under ``keys[layer]``."""
+    if classifier.store is not None:
+        for layer, stored in features.items():
             classifier.store.put_predictions(
-                keys[each],
+                keys[layer],
                 stored,
                 kind="descriptors",
-                model_path=", ".join(map(str, files)),
-                model_sha256=content,
-                settings={**config, "layer": each},
-                network=network,
-                weights_id=weights_id,
-                duration_s=time.perf_counter() - start,
+                model_path=model_path,
+                model_sha256=model_sha256,
+                settings={**settings, "layer": layer},
+                network=stored.network,
+                weights_id=stored.weights_id,
+                duration_s=seconds,
             )
-    return _view_features(found[layer], layer)
+    return features
 
 
 def _view_features(stored: Predictions, layer: str) -> ViewFeatures:

@@ -50,6 +50,9 @@ from .evaluate import Evaluation, evaluate_model
 from .model.model3d import MeshPart, MissingTextureWarning, Model3D, load_model
 from .networks import get_network, list_networks
 from .pipeline import ClassificationResult, classify_model, classify_until_confident, render_model
+from .pipeline.describe import describe
+from .pipeline.references import build_library
+from .references.library import LibraryFileError, ReferenceLibrary, ReferenceSettings, bundled_library, load_library
 from .render import Renderer, RenderSettings, render_views
 from .scene import SceneResult, SceneSettings, label_scene
 from .study import StudyResult, load_study, run_study
@@ -63,11 +66,14 @@ __all__ = [
     "ClassificationResult",
     "Evaluation",
     "ImageDecodeError",
+    "LibraryFileError",
     "MeshPart",
     "MissingTextureWarning",
     "Model3D",
     "ModelLoadError",
     "Predictions",
+    "ReferenceLibrary",
+    "ReferenceSettings",
     "RenderError",
     "RenderSettings",
     "Renderer",
@@ -83,15 +89,19 @@ __all__ = [
     "ViewvoteError",
     "Vote",
     "WeightsUnavailableError",
+    "build_library",
+    "bundled_library",
     "classify_batches",
     "classify_images",
     "classify_model",
     "classify_until_confident",
+    "describe",
     "evaluate_model",
     "get_network",
     "hierarchy_vote",
     "label_scene",
     "list_networks",
+    "load_library",
     "load_model",
     "load_study",
     "log_vote",

@@ -205,6 +205,10 @@ class BrowsingUser(AppUser):
     role = "browse"
     wait_time = between(0.3, 1.5)
 
+    def on_start(self) -> None:
+        super().on_start()
+        self.page_load()  # a browser opens the page first; then the tasks are drawn at random
+
     @task(2)
     def page_load(self) -> None:
         self.get_bytes("/", "/", b"<!DOCTYPE html>")

@@ -172,3 +172,26 @@ azimuth_step = 60
 polar_step = 30
 """
 """Two Lite networks on the OpenVINO runtime and a 42-view sphere (6 azimuths x 7 rings)."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_config_dir(tmp_path_factory: pytest.TempPathFactory) -> Generator[None, None, None]:
+    """Networks a test adds with ``networks add`` go to a folder of its own, never the user's config."""
+    before = os.environ.get("VIEWVOTE_CONFIG")
+    os.environ["VIEWVOTE_CONFIG"] = str(tmp_path_factory.mktemp("config"))
+    yield
+    if before is None:
+        os.environ.pop("VIEWVOTE_CONFIG", None)
+    else:
+        os.environ["VIEWVOTE_CONFIG"] = before
+
+
+@pytest.fixture(scope="session")
+def lite0_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Real EfficientNet-Lite0 exported to every card format (``tests/card_files.py``), each with a card beside it.
+
+    Keys: the formats; values: the card (``.toml``), or for the timm folder the folder (it declares everything).
+    """
+    from card_files import export_all, lite0_module
+
+    return export_all(lite0_module(), tmp_path_factory.mktemp("lite0_files"))

@@ -19,6 +19,8 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "clip": ("open_clip",),
     "yolo": ("ultralytics",),
     "onnx": ("onnxruntime", "onnx", "onnxscript"),
+    "tflite": ("ai_edge_litert",),
+    "hf": ("transformers",),
     "openvino": ("openvino",),
     "reconstruct": ("open3d",),
     "study": ("bokeh",),

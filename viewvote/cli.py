@@ -42,7 +42,8 @@ from .cli_options import (
 from .errors import ViewvoteError
 from .evaluate.evaluation import evaluate_model, evaluation_from_store
 from .model.examples import get_example
-from .networks import describe, fetch
+from .networks import add_network, config_dir, describe, fetch, remove_network
+from .networks.user_networks import describe_registered
 from .pipeline import classify_model, render_model
 from .pipeline.anytime import STOP_BATCH, classify_until_confident
 from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
@@ -143,6 +144,15 @@ def cmd_networks(args: argparse.Namespace) -> int:
         for name in args.names:
             print(f"{name}: {fetch(name)}")
         return 0
+    if args.networks_command == "add":
+        card = add_network(args.card)
+        size = card.preprocessing.input_size
+        print(f"added {card.name} ({card.format}, {card.classes_count} labels, input {size} px) from {card.source}")
+        print(f"  use it as --network {card.name}; registered in {config_dir()}")
+        return 0
+    if args.networks_command == "remove":
+        print(f"removed {args.name} (was {remove_network(args.name)}; its files are left alone)")
+        return 0
     rows = describe()
     if args.kind:
         rows = [r for r in rows if r["kind"] == args.kind]
@@ -154,6 +164,11 @@ def cmd_networks(args: argparse.Namespace) -> int:
             f"{millions:7.1f}M  {r['availability']}"
         )
     print(f"{len(rows)} networks; weights: 'present' = on disk, 'would download' = fetched on first use when online")
+    added = describe_registered()
+    if added:
+        print(f"\nadded with 'viewvote networks add' ({config_dir()}):")
+        for row in added:
+            print(f"  {row['name']:32s} {row['format']:12s} {row['state']}  {row['source']}")
     return 0
 
 
@@ -282,7 +297,11 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_classify(sub: Subparsers) -> None:
     p = sub.add_parser("classify", help="render a model from the view sphere, classify every view and vote")
     add_model_options(p)
-    p.add_argument("--network", default=DEFAULT_NETWORK, help=help_text("network name, see 'viewvote networks'", DEFAULT_NETWORK))
+    p.add_argument(
+        "--network",
+        default=DEFAULT_NETWORK,
+        help=help_text("network name (see 'viewvote networks') or a model card / file", DEFAULT_NETWORK),
+    )
     p.add_argument("--weights", default=None, metavar="PATH", help="weights file instead of the network's default")
     add_runtime_option(p)
     p.add_argument(
@@ -415,6 +434,10 @@ def _add_networks(sub: Subparsers) -> None:
     q.add_argument("--kind", choices=NETWORK_KINDS, default=None)
     q = nets.add_parser("fetch", help="download weights into the library's cache (on a connected machine)")
     q.add_argument("names", nargs="+", metavar="NAME")
+    q = nets.add_parser("add", help="register your own network (a model card, or a model file or folder) by name")
+    q.add_argument("card", metavar="CARD", help="a model card (.toml), a model file with its card beside it, or a model folder")
+    q = nets.add_parser("remove", help="forget a network added with 'networks add' (its files stay)")
+    q.add_argument("name", metavar="NAME")
     p.set_defaults(func=cmd_networks, networks_command="list", kind=None)
 
 

@@ -19,6 +19,7 @@ from typing import Any
 from .._checker import PACKAGE_PREFIX
 from .._files import write_json_atomic
 from ..model.sh3f import PREFIX as SH3F_PREFIX
+from ..networks.cards import looks_like_path
 from ..references.library import BUNDLED, LibraryFileError, bundled_path, load_library
 from ..settings import DEFAULT_NETWORK
 from .library import NotFoundError, _now, _read_meta, check_id, new_id
@@ -137,6 +138,11 @@ class ReferenceSets:
             ]
             if outside:
                 raise UploadError(f"{library_file.name}: names files outside the upload: {', '.join(map(str, outside[:3]))}")
+            if isinstance(data.get("network"), str) and looks_like_path(data["network"]):
+                raise UploadError(
+                    f"{library_file.name}: network {data['network']!r} is a model file; the app runs only registered "
+                    "networks (add your own on the server with 'viewvote networks add CARD')"
+                )
             spec = load_library(library_file)
             meta = {
                 "id": set_id,

@@ -21,8 +21,8 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from ..errors import UnknownNameError, ViewvoteError
-from ..networks import get_network_spec, wordnet
 from ..networks import labels as label_module
+from ..networks import wordnet
 from ..render import RenderSettings
 from ..scene.settings import SUPPORTS
 from ..settings import DEFAULT_UP, LAYOUTS, LIGHTS, PROJECTIONS, UP_AXES, UpAxis
@@ -33,7 +33,7 @@ from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
 from .schemas import JobRequest, PreviewRequest, SceneJobRequest, SceneParams, StudyList, ViewParams, ViewsRequest
 from .security import REPORT_CSP
-from .state import DOWNLOADS, AppState, cameras, network_table
+from .state import DOWNLOADS, AppState, cameras, network_spec, network_table
 from .uploads import UploadError, receive_to_file
 
 STATIC = Path(__file__).parent / "static"
@@ -240,8 +240,8 @@ def _add_network_routes(app: FastAPI) -> None:
 
 def _spec_or_404(name: str) -> Any:
     try:
-        return get_network_spec(name)
-    except UnknownNameError as exc:
+        return network_spec(name)
+    except (UnknownNameError, UploadError) as exc:
         raise NotFoundError(str(exc)) from None
 
 

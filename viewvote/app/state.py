@@ -18,8 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from ..networks import get_network_spec, resolve_target
-from ..networks.registry import describe
+from ..errors import ViewvoteError
+from ..networks import NetworkSpec, get_network_spec, resolve_target
+from ..networks.cards import looks_like_path
+from ..networks.registry import describe, is_builtin, list_networks
+from ..networks.user_networks import registered_cards
 from ..render import Renderer, encode_png, render_views
 from ..store import ResultStore
 from ..views import ViewSphere
@@ -41,11 +44,37 @@ MAX_PREVIEW_SIZE = 512
 
 
 @lru_cache(maxsize=1)
-def network_table() -> tuple[dict[str, Any], ...]:
-    """:func:`viewvote.networks.registry.describe` of every network (computed once: it imports every zoo)."""
-    rows = describe()
+def _zoo_table() -> tuple[dict[str, Any], ...]:
+    """:func:`viewvote.networks.registry.describe` of the zoo (computed once: it imports every zoo)."""
+    rows = describe([name for name in list_networks() if is_builtin(name)])
     order = {"present": 0, "would download": 1}
     return tuple(sorted(rows, key=lambda r: (order.get(str(r["availability"]), 2), r["name"])))
+
+
+def network_table() -> tuple[dict[str, Any], ...]:
+    """Every network: the networks added on the server with ``viewvote networks add`` (read now), then the zoo's."""
+    rows = []
+    for name in sorted(registered_cards()):
+        with contextlib.suppress(ViewvoteError):  # a card whose file is gone is not offered
+            rows += [{**row, "added": True} for row in describe([name])]
+    return (*rows, *_zoo_table())
+
+
+def network_spec(name: str) -> NetworkSpec:
+    """The spec of a network a client names: the zoo's or one added on the server, never a path on the server's disk.
+
+    Raises
+    ------
+    UploadError
+        ``name`` is a path.
+    UnknownNameError
+        No network has that name.
+    """
+    if looks_like_path(name):
+        raise UploadError(
+            f"network {name[:80]!r}: give a network's name (your own are added on the server with 'viewvote networks add')"
+        )
+    return get_network_spec(name)
 
 
 def _data_uri_png(image: NDArray[np.uint8]) -> str:
@@ -134,7 +163,7 @@ class AppState:
         networks = list(dict.fromkeys(request.networks))
         if len(networks) > self.limits.max_networks:
             raise UploadError(f"{len(networks)} networks are too many for one job (limit {self.limits.max_networks})")
-        specs = [get_network_spec(name) for name in networks]
+        specs = [network_spec(name) for name in networks]
         target = (request.target or "").strip() or None
         evaluation = bool(request.negatives or request.negative_models)
         if evaluation and target is None:
@@ -177,7 +206,7 @@ class AppState:
         if not entry.available:
             raise UploadError(f"the sample scene {entry.name!r} needs the realscan suite's scans (pip install 'viewvote[bench]')")
         settings = request.settings.settings(self.limits)
-        specs = [get_network_spec(name) for name in settings.networks]
+        specs = [network_spec(name) for name in settings.networks]
         for word in settings.vocabulary or ():
             resolve_target(word, specs[0].labels, specs[0].classes)
         out = self.library.scene_results_dir / new_id()

@@ -10,6 +10,12 @@ from numpy.typing import NDArray
 
 _RESAMPLE = {"bicubic": 3, "bilinear": 2, "nearest": 0, "lanczos": 1}  # PIL.Image.Resampling values
 
+INTERPOLATIONS = tuple(_RESAMPLE)
+"""The resampling filters a resize may use."""
+
+RESIZE_MODES = ("crop", "stretch")
+"""How an image is fitted to the input: shorter side + centre crop, or both sides stretched to it."""
+
 
 @dataclass(frozen=True)
 class Preprocessing:
@@ -31,6 +37,10 @@ class Preprocessing:
     interpolation : {'bicubic', 'bilinear', 'nearest', 'lanczos'}
     mean, std : tuple of 3 float
         Normalisation of [0, 1] RGB values; ``(0.5, 0.5, 0.5)`` for both gives ``x * 2 - 1``.
+    resize : {'crop', 'stretch'}
+        ``'crop'``: the shorter side resized and centre cropped as above; ``'stretch'``: the whole
+        image resized to ``input_size`` x ``input_size`` (``crop_pct`` unused), as many exported
+        models expect.
     """
 
     input_size: int
@@ -38,6 +48,7 @@ class Preprocessing:
     interpolation: str = "bicubic"
     mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+    resize: str = "crop"
 
     @property
     def resize_size(self) -> int:
@@ -52,6 +63,8 @@ class Preprocessing:
         if image.shape[0] == size and image.shape[1] == size:
             return image
         im = Image.fromarray(np.ascontiguousarray(image))
+        if self.resize == "stretch":
+            return np.asarray(im.resize((size, size), _RESAMPLE[self.interpolation]))
         short = self.resize_size
         # the long side is truncated, as torchvision.transforms.Resize and timm do
         if im.width <= im.height:
@@ -80,10 +93,14 @@ class Preprocessing:
         return self.normalise(self.crop_batch(images))
 
     def to_dict(self) -> dict[str, object]:
-        return {
+        """Its fields as JSON values (``resize`` only when it is not the default, so older cache keys stay valid)."""
+        fields: dict[str, object] = {
             "input_size": self.input_size,
             "crop_pct": self.crop_pct,
             "interpolation": self.interpolation,
             "mean": list(self.mean),
             "std": list(self.std),
         }
+        if self.resize != "crop":
+            fields["resize"] = self.resize
+        return fields

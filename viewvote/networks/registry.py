@@ -15,7 +15,7 @@ import json
 import os
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +31,33 @@ from .spec import NetworkSpec
 from .weights import resolve_weights
 
 _REGISTRY: dict[str, NetworkSpec] = {}
+
+
+class NetworkSource(Protocol):
+    """Networks that are not in the zoo: a user's model cards (see :mod:`.user_networks`)."""
+
+    def resolve(self, name: str) -> NetworkSpec | None:
+        """The spec of ``name`` (a card path, or a name the source knows), None when it is not the source's."""
+        ...
+
+    def names(self) -> list[str]:
+        """The names it knows, for :func:`list_networks`."""
+        ...
+
+
+_SOURCES: list[NetworkSource] = []
+
+
+def register_source(source: NetworkSource) -> None:
+    """Let :func:`get_network_spec` and :func:`list_networks` ask ``source`` for networks beyond the zoo."""
+    _SOURCES.append(source)
+
+
+def is_builtin(name: str) -> bool:
+    """Whether ``name`` is a network of the zoo (every zoo module is imported to know)."""
+    load_zoo()
+    spec = _REGISTRY.get(name)
+    return spec is not None and spec.weights.digest is None
 
 
 def register_network(spec: NetworkSpec) -> NetworkSpec:
@@ -56,19 +83,44 @@ def register_networks(specs: Iterable[NetworkSpec]) -> list[NetworkSpec]:
 
 
 def list_networks() -> list[str]:
-    """Registered network names, sorted."""
+    """Registered network names, sorted: the zoo's and the model cards registered with ``viewvote networks add``."""
     load_zoo()
-    return sorted(_REGISTRY)
+    return sorted(set(_REGISTRY).union(*(source.names() for source in _SOURCES)))
 
 
 def get_network_spec(name: str) -> NetworkSpec:
-    """The spec of a registered network; unknown names get the closest suggestions."""
+    """The spec of a network: a registry name, a registered card's name, or the path of a model card or file.
+
+    Unknown names get the closest suggestions; a card that cannot be used raises its
+    :class:`~.formats.CardError`.
+    """
     key = name.strip().lower().replace("-", "_")
+    if key in _REGISTRY and _REGISTRY[key].weights.digest is None:
+        return _REGISTRY[key]
+    for source in _SOURCES:  # a path, or a card registered by name
+        spec = source.resolve(name)
+        if spec is not None:
+            return spec
     if key not in _REGISTRY:
         load_zoo(until=key)
     if key not in _REGISTRY:
-        raise unknown_name("network", name, _REGISTRY)
+        raise unknown_name("network", name, list_networks())
     return _REGISTRY[key]
+
+
+def register_card_spec(spec: NetworkSpec) -> NetworkSpec:
+    """Put a model card's spec under its name (replacing an earlier version of a card of that name).
+
+    Raises
+    ------
+    ViewvoteError
+        A network of the zoo has that name.
+    """
+    known = _REGISTRY.get(spec.name)
+    if known is not None and known.weights.digest is None:
+        raise ViewvoteError(f"network {spec.name!r} is a built-in network; give the card another name (name = ...)")
+    _REGISTRY[spec.name] = spec
+    return spec
 
 
 def display_name(network: str) -> str:
@@ -368,9 +420,9 @@ def explicit_weights_id(path: str | os.PathLike[str]) -> str:
 
 
 def _configure_threads() -> None:
-    import torch
+    if os.environ.get("VIEWVOTE_THREADS"):  # torch is imported only then: a card's ONNX or TFLite file runs without it
+        import torch
 
-    if os.environ.get("VIEWVOTE_THREADS"):
         torch.set_num_threads(num_threads())
 
 
@@ -378,7 +430,12 @@ def describe(names: Iterable[str] | None = None) -> list[dict[str, object]]:
     """One dict per network (name, display name, source, input size, classes, params, dataset, weights status)."""
     rows = []
     for name in names or list_networks():
-        spec = get_network_spec(name)
+        try:
+            spec = get_network_spec(name)
+        except ViewvoteError:
+            if names:
+                raise
+            continue  # an added card whose file is gone: ``networks list`` shows it with the problem
         rows.append(
             {
                 "name": spec.name,

@@ -20,6 +20,7 @@ from ..classify import Predictions, classify_images
 from ..errors import ImageDecodeError, SettingsError
 from ..negatives import load_negative_images
 from ..networks import Network
+from ..networks.card_runners import FileRunner
 from ..references.descriptors import ViewFeatures
 from ..references.features import DEFAULT_LAYER, FEATURE_LAYERS, FeatureRunner
 from ..render import RenderBatch, RenderSettings
@@ -111,15 +112,14 @@ def classify_and_describe(
         return classified, _view_features(hit[1], layer)
     start = time.perf_counter()
     net = classifier.feature_network(network)
-    runner = net.runner
-    assert isinstance(runner, FeatureRunner)
+    runner = feature_runner(net, layer)
     runner.take()  # nothing left over from an interrupted pass
     views = sphere.views()
     classified = classifier.classify(
         source, net, sphere, render, stage=stage, out_dir=out_dir, save_views=save_views, on_render=on_render
     )
     taken = runner.take()
-    if len(taken["penultimate"]) != len(views):  # read from the store or resumed from a checkpoint: not every view passed
+    if len(taken[layer]) != len(views):  # read from the store or resumed from a checkpoint: not every view passed
         render_and_classify(
             source.load(),
             net,
@@ -168,8 +168,7 @@ def describe_photos(
         path, problem = decoded.failed[0]
         raise ImageDecodeError(f"{path}: {problem}")
     net = classifier.feature_network(network)
-    runner = net.runner
-    assert isinstance(runner, FeatureRunner)
+    runner = feature_runner(net, layer)
     runner.take()
     classify_images(net, decoded.images)
     taken = runner.take()
@@ -217,3 +216,21 @@ def _view_features(stored: Predictions, layer: str) -> ViewFeatures:
     return ViewFeatures(
         stored.probabilities.astype(np.float32), stored.polar, stored.azimuth, stored.network, stored.weights_id, layer
     )
+
+
+def feature_runner(net: Network, layer: str) -> FeatureRunner | FileRunner:
+    """The runner of a feature network that keeps ``layer``.
+
+    Raises
+    ------
+    SettingsError
+        ``layer`` is not one the network gives (a card's ONNX, OpenVINO, TFLite or Keras file gives only its output).
+    """
+    runner = net.runner
+    assert isinstance(runner, (FeatureRunner, FileRunner))
+    if layer not in runner.layers:
+        raise SettingsError(
+            f"network {net.name!r} runs its file in {net.runtime} and gives only its output as features: "
+            f'set layer = "logits" under [descriptor] (or bring a TorchScript, timm or Hugging Face model)'
+        )
+    return runner

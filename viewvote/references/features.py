@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SettingsError
-from ..networks import Network, get_network
+from ..networks import Network, get_network, get_network_spec
+from ..networks.card_runners import TORCH_FORMATS, FileRunner, card_of
 from ..networks.preprocess import Preprocessing
 from ..networks.runners import TORCH_CPU_CHUNK
 
@@ -63,7 +64,11 @@ class FeatureRunner:
         ``'torch'``.
     dimension : int
         D, the penultimate feature width.
+    layers : tuple of str
+        What :meth:`take` returns: :data:`FEATURE_LAYERS`.
     """
+
+    layers = FEATURE_LAYERS
 
     def __init__(self, module: Any, preprocessing: Preprocessing, num_classes: int, device: str = "cpu") -> None:
         import torch
@@ -114,14 +119,24 @@ class FeatureRunner:
 def feature_network(network: str | Network, weights: str | os.PathLike[str] | None = None, device: str | None = None) -> Network:
     """``network`` with a :class:`FeatureRunner` (torch), under the same name and weights id.
 
+    A model card's file that runs in its own runtime (ONNX, OpenVINO IR, TFLite, Keras) keeps its
+    raw output instead (:class:`~viewvote.networks.card_runners.FileRunner`, layer ``'logits'``).
+
     Raises
     ------
     SettingsError
         The network is not a classifier whose torch module ends in a linear head.
     """
-    built = network if isinstance(network, Network) else get_network(network, weights=weights, device=device, runtime="torch")
+    card = None if isinstance(network, Network) else card_of(get_network_spec(network))
+    if isinstance(network, Network):
+        built = network
+    else:  # a card's ONNX, OpenVINO, TFLite or Keras file runs only in its own runtime
+        runtime = "auto" if card is not None and card.format not in TORCH_FORMATS else "torch"
+        built = get_network(network, weights=weights, device=device, runtime=runtime)
     if isinstance(built.runner, FeatureRunner):
         return built
+    if isinstance(built.runner, FileRunner):  # a card's file in its own runtime: its output layer
+        return Network(built.spec, built.runner.keeping_outputs(), built._labels, built.runtime, built.weights_id)
     module = built.module
     if module is None or built.spec.kind != "classifier":
         raise SettingsError(

@@ -40,6 +40,7 @@ from .._checker import FileChecker
 from .._files import write_npz_atomic
 from ..errors import SettingsError, ViewvoteError
 from ..networks import get_network_spec
+from ..networks.cards import looks_like_path
 from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UP_AXES, check_options, setting
 from ..views import ViewSphere
 from .descriptors import DEFAULT_POOLING, POOLINGS, ViewFeatures, centred
@@ -187,8 +188,10 @@ def load_library(path: str | os.PathLike[str]) -> LibrarySpec:
     check.unknown_keys(data, _TOP_KEYS, "library")
     network = data.get("network", DEFAULT_NETWORK)
     if not isinstance(network, str):
-        check.problem(f"network: expected a network name, got {network!r}")
+        check.problem(f"network: expected a network name or a model card, got {network!r}")
         network = DEFAULT_NETWORK
+    elif looks_like_path(network):  # a model card, relative to the library file
+        network = os.fspath((file.parent / network).resolve())
     try:
         spec = get_network_spec(network)
         if spec.kind != "classifier":

@@ -62,7 +62,7 @@ def match_objects(study: Study, store: ResultStore, on_object: Callable[[], None
             classifier.weights.update({network.name: network.weights} if network.weights else {})
             if network.name not in libraries:
                 try:
-                    libraries[network.name] = library_for(study, network.name, classifier)
+                    libraries[network.name] = library_for(study, network.key, classifier)
                 except ViewvoteError as exc:
                     libraries[network.name] = str(exc)
             library = libraries[network.name]

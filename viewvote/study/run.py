@@ -123,10 +123,10 @@ def plan_study(study: Study, batch_size: int = DEFAULT_BATCH_SIZE) -> _Plan:
     models = [*study.objects, *(study.negatives.models if study.negatives else ())]
     plan.sources = {m.name: ModelSource(m.files, m.up) for m in models}
     for index, network in enumerate(study.networks):
-        plan.weights_ids[index] = weights_id_for(get_network_spec(network.name), network.weights, network.runtime)
+        plan.weights_ids[index] = weights_id_for(get_network_spec(network.key), network.weights, network.runtime)
     for combination in study.combinations:
         network = study.networks[combination.network]
-        spec = get_network_spec(network.name)
+        spec = get_network_spec(network.key)
         sphere = study.views[combination.views]
         render = study.renders[combination.render].sized(spec.input_size)
         for model in models:
@@ -302,7 +302,7 @@ def _store_output(results: ResultStore, plan: _Plan, task: ViewsTask | PhotosTas
     """Keep a task's predictions in the store as ``classify --store`` / ``evaluate`` keep theirs; returns the run."""
     assert output.probabilities is not None
     network = task.network
-    spec = get_network_spec(network.name)
+    spec = get_network_spec(network.key)
     index = plan.study.networks.index(network)
     weights_id = plan.weights_ids[index]
     if isinstance(task, ViewsTask):
@@ -351,7 +351,7 @@ def _study_data(
     negative_failures: list[dict[str, Any]] = []
     for combination in study.combinations:
         network = study.networks[combination.network]
-        labels = get_network_spec(network.name).labels
+        labels = get_network_spec(network.key).labels
         stored: dict[str, tuple[str, Predictions]] = {}
         for (name, c), task in plan.views.items():
             if c == combination and task.key not in errors:

@@ -134,9 +134,16 @@ class StudyNetwork:
     name: str
     runtime: str = DEFAULT_RUNTIME
     weights: str | None = None
+    card: str | None = None
+    """The absolute path of the model card (or model file or folder) of a user's own network."""
+
+    @property
+    def key(self) -> str:
+        """What :func:`~viewvote.networks.get_network` takes in any process: the card's path, or the name."""
+        return self.card or self.name
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "runtime": self.runtime, "weights": self.weights}
+        return {"name": self.name, "runtime": self.runtime, "weights": self.weights, "card": self.card}
 
 
 @dataclass(frozen=True)
@@ -314,21 +321,25 @@ def _networks(check: FileChecker, value: object, default_runtime: str) -> list[S
     networks: list[StudyNetwork] = []
     for i, entry in enumerate(entries):
         table = {"name": entry} if isinstance(entry, str) else entry
-        if not isinstance(table, dict) or not isinstance(table.get("name"), str):
-            check.problem(f"networks[{i}]: expected a name or a table with a name, got {entry!r}")
+        if not isinstance(table, dict) or not isinstance(table.get("name", table.get("card")), str):
+            check.problem(f"networks[{i}]: expected a name or a table with a name or a card, got {entry!r}")
             continue
-        check.unknown_keys(table, ("name", "runtime", "weights"), f"networks[{i}]")
+        check.unknown_keys(table, ("name", "card", "runtime", "weights"), f"networks[{i}]")
+        card = os.fspath((check.base / table["card"]).resolve()) if isinstance(table.get("card"), str) else None
         try:
-            name = get_network_spec(table["name"]).name
+            name = get_network_spec(card or table["name"]).name
         except ViewvoteError as exc:
             check.problem(f"networks[{i}]: {exc}")
+            continue
+        if card is not None and "name" in table and table["name"] != name:
+            check.problem(f"networks[{i}]: name {table['name']!r} but the card names its network {name!r}; leave 'name' out")
             continue
         runtime = table.get("runtime", default_runtime)
         if runtime not in RUNTIMES:
             check.problem(f"networks[{i}]: unknown runtime {runtime!r}; expected one of {', '.join(RUNTIMES)}")
             continue
         weights = check.file(table["weights"], f"networks[{i}].weights") if "weights" in table else None
-        network = StudyNetwork(name, runtime, weights)
+        network = StudyNetwork(name, runtime, weights, card)
         if network in networks:
             check.problem(f"networks[{i}]: {name} ({runtime}) is listed twice")
             continue
@@ -422,7 +433,7 @@ def _models(
             check.problem(f"{label}: no accepted labels (and no category)")
         for network in networks if labels else ():
             try:
-                resolve_target(labels, get_network_spec(network.name).labels)
+                resolve_target(labels, get_network_spec(network.key).labels)
             except ViewvoteError as exc:
                 check.problem(f"{label}: {exc} (in {network.name}'s classes)")
         info = {k: str(entry[k]) for k in ("what", "source", "licence", "attribution") if k in entry}

@@ -224,7 +224,7 @@ class WorkerState:
         with self._lock:
             if network not in self._networks:
                 path = self._weights_file(network, weights) if network.weights is not None else None
-                self._networks[network] = get_network(network.name, weights=path, runtime=network.runtime)
+                self._networks[network] = get_network(network.key, weights=path, runtime=network.runtime)
                 self.builds += 1
             return self._networks[network]
 

@@ -69,6 +69,8 @@ class OnnxRunner:
         on_cpu = self.providers[0] == "CPUExecutionProvider"
         self.streams = (streams or num_threads()) if on_cpu else 1
         self._input = session.get_inputs()[0].name
+        batch = session.get_inputs()[0].shape[0]
+        self.batch_limit: int | None = batch if isinstance(batch, int) and batch > 0 else None
         self._output = session.get_outputs()[0].name
         self._single: Any = None  # the single-threaded session for chunks, made on first use
         self._pool: Any = None
@@ -76,18 +78,24 @@ class OnnxRunner:
         self.validation: dict[str, Any] = {}
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
-        x = self.preprocessing.normalise(images)
+        return softmax(self.logits(self.preprocessing.normalise(images)))
+
+    def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The model's first output for a batch of network input (normalised, in the model's own layout)."""
+        if self.batch_limit is not None:  # a file exported with a fixed batch size (usually 1)
+            return np.concatenate([self._run(x[i : i + self.batch_limit]) for i in range(0, len(x), self.batch_limit)])
         if self.streams < 2 or len(x) < 2:
             # in chunks: the same logits, a little faster, and the session's memory arena grows to a chunk's
             # activations, not a batch's (Lite2 at batch 32 kept 600 MB more, in every worker of a study)
             parts = np.array_split(x, max(1, -(-len(x) // MAX_CHUNK)))
-            logits = np.concatenate([self.session.run([self._output], {self._input: c})[0] for c in parts])
-        else:
-            session, pool = self._parallel()
-            chunks = np.array_split(x, -(-len(x) // chunk_size(len(x), self.streams)))
-            futures = [pool.submit(session.run, [self._output], {self._input: c}) for c in chunks]
-            logits = np.concatenate([f.result()[0] for f in futures])
-        return softmax(logits)
+            return np.concatenate([self._run(c) for c in parts])
+        session, pool = self._parallel()
+        chunks = np.array_split(x, -(-len(x) // chunk_size(len(x), self.streams)))
+        futures = [pool.submit(session.run, [self._output], {self._input: c}) for c in chunks]
+        return np.concatenate([np.asarray(f.result()[0], np.float32) for f in futures])
+
+    def _run(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        return np.asarray(self.session.run([self._output], {self._input: x})[0], np.float32)
 
     def _parallel(self) -> tuple[Any, Any]:
         with self._lock:
@@ -113,7 +121,10 @@ def export_onnx(module: Any, size: int, path: Path) -> str:
     BUILD_COUNTS["onnx_export"] += 1
     example = example_input(module, size)
     common: dict[str, Any] = {"input_names": ["input"], "output_names": ["logits"], "opset_version": ONNX_OPSET, "verbose": False}
+    scripted = isinstance(module, torch.jit.ScriptModule) or any(isinstance(m, torch.jit.ScriptModule) for m in module.modules())
     try:
+        if scripted:  # torch.export cannot capture TorchScript (a user's .pt file)
+            raise TypeError("a TorchScript module")
         with quiet_exporters():
             torch.onnx.export(
                 module,
@@ -126,7 +137,8 @@ def export_onnx(module: Any, size: int, path: Path) -> str:
             )
         return "dynamo"
     except Exception as exc:  # e.g. data-dependent control flow, or onnxscript missing
-        logger.warning(
+        log = logger.info if scripted else logger.warning
+        log(
             "torch.export-based ONNX export failed (%s); using the TorchScript exporter",
             str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
         )

@@ -77,10 +77,21 @@ class OpenVinoRunner:
         The IR's ``.xml`` file.
     streams : int, optional
         Default :func:`num_threads`; 1 runs every batch as one request.
+    layout : {'NCHW', 'NHWC'}
+        The model's input layout (files a user brings may take channels last).
     """
 
-    def __init__(self, model: Any, preprocessing: Preprocessing, precision: str, path: Path, streams: int | None = None) -> None:
+    def __init__(
+        self,
+        model: Any,
+        preprocessing: Preprocessing,
+        precision: str,
+        path: Path,
+        streams: int | None = None,
+        layout: str = "NCHW",
+    ) -> None:
         self.model = model
+        self.layout = layout
         self.preprocessing = preprocessing
         self.precision = precision
         self.runtime = "openvino-bf16" if precision == "bf16" else "openvino"
@@ -113,7 +124,7 @@ class OpenVinoRunner:
         chunk = chunk_size(batch, streams)
         size = self.preprocessing.input_size
         model = self.model.clone()
-        model.reshape([chunk, 3, size, size])
+        model.reshape([chunk, 3, size, size] if self.layout == "NCHW" else [chunk, size, size, 3])
         compiled = openvino_core().compile_model(model, "CPU", self.config(streams))
         entry = _Compiled(
             chunk,
@@ -127,11 +138,12 @@ class OpenVinoRunner:
         return entry
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
-        x = self.preprocessing.normalise(images)
+        return softmax(self.logits(self.preprocessing.normalise(images)))
+
+    def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The model's first output for a batch of network input (normalised, in :attr:`layout`)."""
         with self._lock:
-            entry = self._get(len(x))
-            logits = entry.run(x)
-        return softmax(logits)
+            return self._get(len(x)).run(np.ascontiguousarray(x))
 
 
 @dataclass

@@ -49,8 +49,8 @@ def distribution_version(name: str) -> str | None:
 def weights_fingerprint(spec: NetworkSpec, weights: str | os.PathLike[str] | None) -> dict[str, Any] | None:
     """What identifies the weights without reading them, or None when that is not known cheaply.
 
-    A weights file given by path: its absolute path, size and modification time (ns). The
-    weights a pip package ships: the package and its version. Other sources (downloads into a
+    A weights file given by path: its absolute path, size and modification time (ns). A model
+    card's file: its hash. The weights a pip package ships: the package and its version. Other sources (downloads into a
     library's cache) return None, so their runners are always built the long way.
     """
     if weights is not None:
@@ -60,6 +60,8 @@ def weights_fingerprint(spec: NetworkSpec, weights: str | os.PathLike[str] | Non
         except OSError:
             return None
         return {"file": str(path), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns}
+    if spec.weights.digest is not None:  # a model card's file, hashed when the card was read
+        return {"sha256": spec.weights.digest}
     if spec.weights.package is not None:
         version = distribution_version(spec.weights.package)
         return {"package": spec.weights.package, "version": version} if version is not None else None

@@ -49,7 +49,6 @@ the tests against torchvision's list).
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -58,8 +57,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..._extras import require
-from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
+from ...errors import SettingsError, WeightsUnavailableError
+from ..keras_backend import import_keras
 from ..labels import IMAGENET_1K
 from ..preprocess import Preprocessing
 from ..registry import register_networks
@@ -302,38 +301,6 @@ def spec_preprocessing(entry: KerasEntry) -> Preprocessing:
         bgr = CAFFE_MEAN_BGR
         mean, std = (bgr[2] / 255, bgr[1] / 255, bgr[0] / 255), (1 / 255,) * 3
     return Preprocessing(entry.input_size, crop_pct=1.0, interpolation="nearest", mean=mean, std=std)
-
-
-# ---------------------------------------------------------------- importing keras
-
-
-def import_keras() -> Any:
-    """Import Keras 3 on the torch backend.
-
-    Sets ``KERAS_BACKEND=torch`` unless it is set already.
-
-    Raises
-    ------
-    MissingExtraError
-        keras is not installed (the message names the extra).
-    ViewvoteError
-        ``KERAS_BACKEND`` names another backend, or keras was already imported with another backend.
-    """
-    backend = os.environ.get("KERAS_BACKEND", "").strip()
-    if "keras" not in sys.modules and backend not in ("", "torch"):
-        raise ViewvoteError(
-            f"KERAS_BACKEND={backend!r}: viewvote's Keras networks run on the torch backend; "
-            "unset KERAS_BACKEND or set it to 'torch'"
-        )
-    os.environ.setdefault("KERAS_BACKEND", "torch")
-    keras = require("keras", "keras", "Keras networks")
-    active = keras.backend.backend()
-    if active != "torch":
-        raise ViewvoteError(
-            f"keras was already imported with the {active!r} backend; viewvote's Keras networks "
-            "need KERAS_BACKEND=torch set before keras is first imported"
-        )
-    return keras
 
 
 def load_keras_weights(model: Any, path: str | os.PathLike[str], entry: KerasEntry) -> Any:

@@ -203,3 +203,19 @@ def test_an_open_clip_folder_is_zero_shot_over_the_cards_labels(tmp_path: Path) 
     (folder / "card.toml").unlink()
     with pytest.raises(CardError, match="labels are missing"):
         get_network_spec(str(folder))
+
+
+def test_the_head_of_an_onnx_graph_is_found_or_not(lite0_files: dict[str, Path]) -> None:
+    import onnx
+    from onnx import TensorProto, helper
+
+    from viewvote.networks.card_runners import head_input
+
+    graph = onnx.load(str(lite0_files["onnx"].with_suffix(".onnx"))).graph
+    name = head_input(graph)
+    (gemm,) = [n for n in graph.node if n.op_type == "Gemm"]
+    assert name == gemm.input[0]  # the pooled 1280 features the classifier takes
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 4])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 4])
+    no_head = helper.make_graph([helper.make_node("Relu", ["x"], ["y"])], "g", [x], [y])
+    assert head_input(no_head) is None

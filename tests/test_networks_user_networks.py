@@ -101,7 +101,7 @@ labels = ["frying pan"]
 
 @pytest.mark.slow
 def test_reference_libraries_of_card_networks(lite0_files: dict[str, Path], tmp_path: Path, three_objects, renderer) -> None:
-    """A timm folder gives penultimate features like the built-in entry; an ONNX file its output layer."""
+    """A timm folder and an ONNX file give penultimate features like the built-in entry; an OpenVINO IR its output layer."""
 
     def library(network: str, descriptor: str = "") -> Path:
         text = [f'network = "{network}"', "[views]", "azimuth_step = 60", descriptor]
@@ -116,13 +116,16 @@ def test_reference_libraries_of_card_networks(lite0_files: dict[str, Path], tmp_
         timm_folder = build_library(load_library(library(str(lite0_files["timm"]))), classifier)
         assert timm_folder.network == "lite0_timm" and len(timm_folder) == 3
         assert abs(timm_folder.descriptors - built_in.descriptors).max() < 1e-2  # the same network, another file
-        with pytest.raises(Exception, match='gives only its output as features: set layer = "logits"'):
-            build_library(load_library(library(str(lite0_files["onnx"]))), classifier)
-        relative = library("lite0.onnx", '[descriptor]\nlayer = "logits"')  # relative to the library file
+        # an ONNX file relative to the library file: its head's input (the graph gets it as a second output)
         (tmp_path / "lite0.onnx").symlink_to(lite0_files["onnx"].with_suffix(".onnx"))
         write_card(tmp_path / "lite0.toml", "lite0.onnx")
-        onnx_library = build_library(load_library(relative), classifier)
-        assert onnx_library.network == "lite0" and onnx_library.settings.layer == "logits" and len(onnx_library) == 3
+        onnx_library = build_library(load_library(library("lite0.onnx")), classifier)
+        assert onnx_library.network == "lite0" and onnx_library.settings.layer == "penultimate"
+        assert abs(onnx_library.descriptors - built_in.descriptors).max() < 1e-2
+        logits = build_library(load_library(library(str(tmp_path / "lite0.toml"), '[descriptor]\nlayer = "logits"')), classifier)
+        assert logits.settings.layer == "logits" and len(logits) == 3
+        with pytest.raises(Exception, match='gives only its output as features: set layer = "logits"'):
+            build_library(load_library(library(str(lite0_files["openvino"]))), classifier)
 
 
 def test_the_app_lists_added_cards_and_refuses_paths(own_config: Path, lite0_files: dict[str, Path], tmp_path: Path) -> None:

@@ -11,6 +11,7 @@ labels are the prompts, as for the zoo's CLIP entries.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -22,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import write_json_atomic
+from .._files import atomic_path, write_json_atomic
 from ..errors import WeightsUnavailableError
 from ..settings import DEFAULT_RUNTIME
 from .cards import CardError, ModelCard
@@ -113,7 +114,9 @@ class FileRunner:
         self.validation: dict[str, Any] = {}
         self.auto: dict[str, Any] | None = None
         self.keep_outputs = False
+        self.layers: tuple[str, ...] = ("penultimate", "logits") if hasattr(engine, "features") else ("logits",)
         self._outputs: list[NDArray[np.float32]] = []
+        self._features: list[NDArray[np.float32]] = []
 
     def network_input(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(B, S, S, 3) uint8 RGB -> the file's input: normalised, in its channel order and layout."""
@@ -126,7 +129,12 @@ class FileRunner:
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(B, S, S, 3) uint8 RGB -> (B, C) float32 scores (see :func:`scores_of`)."""
-        raw = np.asarray(self.engine.logits(self.network_input(images)), np.float32)
+        x = self.network_input(images)
+        if self.keep_outputs and isinstance(self.engine, OnnxFeatureEngine):
+            raw, features = self.engine.features(x)
+            self._features.append(features)
+        else:
+            raw = np.asarray(self.engine.logits(x), np.float32)
         if raw.ndim != 2 or raw.shape[1] != self.card.classes_count:
             raise CardError(
                 f"{self.card.source}: {self.card.path.name} gives output of shape {raw.shape}, "
@@ -136,20 +144,29 @@ class FileRunner:
             self._outputs.append(raw)
         return scores_of(raw, self.card.output)
 
-    layers = ("logits",)
-    """The features it can keep (:meth:`take`): its raw output; the layers inside a file are not reached."""
-
     def keeping_outputs(self) -> FileRunner:
-        """A runner over the same engine that keeps every batch's raw output for :meth:`take`."""
-        runner = FileRunner(self.engine, self.card, self.runtime)
+        """A runner that keeps every batch's raw output, and for an ONNX file the input of its classifier head, for :meth:`take`.
+
+        An ONNX file whose head (the last ``Gemm`` or ``MatMul``) is found runs in ONNX Runtime
+        with that input as a second output (:func:`feature_model`); the other files keep their
+        output only (their runtimes do not expose inner layers): :attr:`layers` says which.
+        """
+        engine = self.engine
+        if self.card.format == "onnx":
+            with contextlib.suppress(CardError):  # no head found: the output layer only
+                engine = OnnxFeatureEngine(feature_model(self.card))
+        runner = FileRunner(engine, self.card, "onnx" if isinstance(engine, OnnxFeatureEngine) else self.runtime)
         runner.validation, runner.auto, runner.keep_outputs = self.validation, self.auto, True
         return runner
 
     def take(self) -> dict[str, NDArray[np.float32]]:
-        """``{'logits': (N, C)}``: the raw outputs since the last call (with :attr:`keep_outputs`), then forgotten."""
-        out = np.concatenate(self._outputs) if self._outputs else np.zeros((0, self.card.classes_count), np.float32)
-        self._outputs = []
-        return {"logits": out}
+        """Layer -> (N, D) features since the last call (with :attr:`keep_outputs`): ``'logits'`` (the raw outputs), and
+        ``'penultimate'`` where :attr:`layers` has it; then they are forgotten."""
+        out = {"logits": np.concatenate(self._outputs) if self._outputs else np.zeros((0, self.card.classes_count), np.float32)}
+        if "penultimate" in self.layers:
+            out["penultimate"] = np.concatenate(self._features) if self._features else np.zeros((0, 0), np.float32)
+        self._outputs, self._features = [], []
+        return out
 
 
 class TorchEngine:
@@ -213,6 +230,85 @@ class KerasEngine:
         with torch.no_grad():
             out = self.module(x, training=False)
         return np.asarray(out.float().cpu().numpy() if hasattr(out, "cpu") else out, np.float32)
+
+
+HEAD_OPS = ("Gemm", "MatMul")
+PASS_THROUGH_OPS = ("Add", "Identity", "Softmax", "Sigmoid", "Reshape", "Flatten", "Cast", "Squeeze", "LogSoftmax")
+"""Nodes between a classifier head and the graph's output (its bias, a softmax, a reshape)."""
+
+
+def head_input(graph: Any) -> str | None:
+    """The name of the tensor a graph's classifier head takes: the input of the last Gemm / MatMul before its first output.
+
+    Parameters
+    ----------
+    graph : onnx.GraphProto
+
+    Returns
+    -------
+    str or None
+        None when the output is not reached from such a node through :data:`PASS_THROUGH_OPS` only.
+    """
+    producers = {out: node for node in graph.node for out in node.output}
+    constant = {i.name for i in graph.initializer} | {o for n in graph.node if n.op_type == "Constant" for o in n.output}
+    name = graph.output[0].name
+    for _ in range(8):
+        node = producers.get(name)
+        if node is None:
+            return None
+        data = [i for i in node.input if i and i not in constant]
+        if node.op_type in HEAD_OPS:
+            return data[0] if len(data) == 1 else None
+        if node.op_type not in PASS_THROUGH_OPS or len(data) != 1:
+            return None
+        name = data[0]
+    return None
+
+
+def feature_model(card: ModelCard) -> Path:
+    """A copy of the card's ONNX file with its head's input as a second output, kept in the cache by the file's hash.
+
+    Raises
+    ------
+    CardError
+        The graph's head is not found (see :func:`head_input`).
+    """
+    path = cache_root() / "cards" / "features" / f"{card.sha256[:40]}.onnx"
+    if path.is_file():
+        return path
+    import onnx
+
+    model = onnx.load(str(card.path))
+    name = head_input(model.graph)
+    if name is None:
+        raise CardError(f"{card.path}: no classifier head (Gemm or MatMul) found before the output")
+    model.graph.output.append(onnx.helper.make_tensor_value_info(name, onnx.TensorProto.FLOAT, None))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        onnx.save(model, str(tmp))
+    return path
+
+
+class OnnxFeatureEngine:
+    """An ONNX file with its head's input as a second output (:func:`feature_model`), in ONNX Runtime."""
+
+    def __init__(self, path: Path) -> None:
+        self.session = onnx_session(path)
+        self._input = self.session.get_inputs()[0].name
+        self._names = [o.name for o in self.session.get_outputs()[:2]]
+        batch = self.session.get_inputs()[0].shape[0]
+        self._batch = batch if isinstance(batch, int) and batch > 0 else None
+
+    def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
+        return self.features(x)[0]
+
+    def features(self, x: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """(B, C) raw outputs and (B, D) head inputs of a batch of network input."""
+        step = self._batch or len(x)
+        parts = [self.session.run(self._names, {self._input: x[i : i + step]}) for i in range(0, len(x), step)]
+        raw = np.concatenate([np.asarray(p[0], np.float32) for p in parts])
+        features = np.concatenate([np.asarray(p[1], np.float32).reshape(len(p[1]), -1) for p in parts])
+        return raw, features
 
 
 class LogitsEngine:

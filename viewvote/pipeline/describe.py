@@ -224,13 +224,13 @@ def feature_runner(net: Network, layer: str) -> FeatureRunner | FileRunner:
     Raises
     ------
     SettingsError
-        ``layer`` is not one the network gives (a card's ONNX, OpenVINO, TFLite or Keras file gives only its output).
+        ``layer`` is not one the network gives (a card's OpenVINO IR, TFLite or Keras file gives only its output).
     """
     runner = net.runner
     assert isinstance(runner, (FeatureRunner, FileRunner))
     if layer not in runner.layers:
         raise SettingsError(
             f"network {net.name!r} runs its file in {net.runtime} and gives only its output as features: "
-            f'set layer = "logits" under [descriptor] (or bring a TorchScript, timm or Hugging Face model)'
+            f'set layer = "logits" under [descriptor] (or bring an ONNX file or a timm or Hugging Face folder)'
         )
     return runner

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from card_files import LITE0_CARD, smooth_images, write_card
+from card_files import smooth_images, write_card
 
 from viewvote import ViewSphere, classify_model
 from viewvote.networks import get_network, get_network_spec
@@ -172,7 +172,6 @@ def test_channels_layout_and_outputs_are_applied(lite0_files: dict[str, Path], t
     raw = np.array([[0.0, 2.0, -1.0]], np.float32)
     np.testing.assert_allclose(scores_of(raw, "sigmoid"), 1 / (1 + np.exp(-raw)), rtol=1e-6)
     np.testing.assert_allclose(scores_of(raw, "logits"), softmax(raw))
-    assert json.dumps(LITE0_CARD)  # the shared card text is what the other formats use too
 
 
 def test_an_open_clip_folder_is_zero_shot_over_the_cards_labels(tmp_path: Path) -> None:

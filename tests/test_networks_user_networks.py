@@ -10,12 +10,13 @@ from app_client import app_client, wait_done
 from card_files import write_card
 
 from viewvote.cli import main
+from viewvote.errors import SettingsError
 from viewvote.networks import add_network, config_dir, get_network_spec, list_networks, registered_cards, remove_network
 from viewvote.networks.cards import CardError
 from viewvote.pipeline.classifier import ViewClassifier
 from viewvote.pipeline.references import build_library
 from viewvote.references.library import load_library
-from viewvote.study import run_study
+from viewvote.study import StudyFileError, run_study
 
 
 @pytest.fixture
@@ -94,7 +95,7 @@ labels = ["frying pan"]
     assert result.study.networks[0].card == str(card.resolve())
     bad = tmp_path / "bad.toml"
     bad.write_text(study.read_text().replace("cards/lite0.toml", "cards/none.toml"))
-    with pytest.raises(Exception, match=r"networks\[0\]: .*none.toml: no such file"):
+    with pytest.raises(StudyFileError, match=r"networks\[0\]: .*none.toml: no such file"):
         run_study(bad, tmp_path / "bad-out", workers=0)
     assert not (tmp_path / "bad-out").exists()
 
@@ -124,7 +125,7 @@ def test_reference_libraries_of_card_networks(lite0_files: dict[str, Path], tmp_
         assert abs(onnx_library.descriptors - built_in.descriptors).max() < 1e-2
         logits = build_library(load_library(library(str(tmp_path / "lite0.toml"), '[descriptor]\nlayer = "logits"')), classifier)
         assert logits.settings.layer == "logits" and len(logits) == 3
-        with pytest.raises(Exception, match='gives only its output as features: set layer = "logits"'):
+        with pytest.raises(SettingsError, match='gives only its output as features: set layer = "logits"'):
             build_library(load_library(library(str(lite0_files["openvino"]))), classifier)
 
 

@@ -28,7 +28,7 @@ from ..errors import WeightsUnavailableError
 from ..settings import DEFAULT_RUNTIME
 from .cards import CardError, ModelCard
 from .formats import FORMAT_EXTRAS, FORMAT_NAMES, keras_model, tflite_interpreter
-from .runners import TORCH_CPU_CHUNK, softmax
+from .runners import FEATURE_LAYERS, OUTPUT_LAYER, TORCH_CPU_CHUNK, softmax
 from .runtimes import (
     FP32_TOLERANCE,
     OnnxRunner,
@@ -48,7 +48,7 @@ from .runtimes.artifacts import read_json
 from .runtimes.openvino import openvino_core
 from .spec import NetworkSpec
 from .weights import Weights
-from .zoo.clip import DEFAULT_TEMPLATES, ClipRunner, check_templates, import_open_clip
+from .zoo.clip import DEFAULT_TEMPLATES, ClipRunner, check_templates, import_open_clip, normalise_labels
 
 logger = logging.getLogger(__name__)
 
@@ -66,7 +66,10 @@ FILE_RUNTIMES = {
 
 
 class Engine(Protocol):
-    """Runs a file on network input in its own layout: (B, ...) float32 -> (B, C) float32 raw output."""
+    """Runs a file on network input in its own layout: (B, ...) float32 -> (B, C) float32 raw output.
+
+    :class:`~.runtimes.OnnxRunner` and :class:`~.runtimes.OpenVinoRunner` are engines (their ``logits``).
+    """
 
     def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]: ...
 
@@ -114,7 +117,7 @@ class FileRunner:
         self.validation: dict[str, Any] = {}
         self.auto: dict[str, Any] | None = None
         self.keep_outputs = False
-        self.layers: tuple[str, ...] = ("penultimate", "logits") if hasattr(engine, "features") else ("logits",)
+        self.layers: tuple[str, ...] = FEATURE_LAYERS if isinstance(engine, OnnxFeatureEngine) else (OUTPUT_LAYER,)
         self._outputs: list[NDArray[np.float32]] = []
         self._features: list[NDArray[np.float32]] = []
 
@@ -130,7 +133,7 @@ class FileRunner:
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(B, S, S, 3) uint8 RGB -> (B, C) float32 scores (see :func:`scores_of`)."""
         x = self.network_input(images)
-        if self.keep_outputs and isinstance(self.engine, OnnxFeatureEngine):
+        if self.keep_outputs and isinstance(self.engine, OnnxFeatureEngine):  # the layers it gives (:attr:`layers`)
             raw, features = self.engine.features(x)
             self._features.append(features)
         else:
@@ -162,9 +165,11 @@ class FileRunner:
     def take(self) -> dict[str, NDArray[np.float32]]:
         """Layer -> (N, D) features since the last call (with :attr:`keep_outputs`): ``'logits'`` (the raw outputs), and
         ``'penultimate'`` where :attr:`layers` has it; then they are forgotten."""
-        out = {"logits": np.concatenate(self._outputs) if self._outputs else np.zeros((0, self.card.classes_count), np.float32)}
-        if "penultimate" in self.layers:
-            out["penultimate"] = np.concatenate(self._features) if self._features else np.zeros((0, 0), np.float32)
+        out = {
+            OUTPUT_LAYER: np.concatenate(self._outputs) if self._outputs else np.zeros((0, self.card.classes_count), np.float32)
+        }
+        if self.layers == FEATURE_LAYERS:
+            out[FEATURE_LAYERS[0]] = np.concatenate(self._features) if self._features else np.zeros((0, 0), np.float32)
         self._outputs, self._features = [], []
         return out
 
@@ -311,16 +316,6 @@ class OnnxFeatureEngine:
         return raw, features
 
 
-class LogitsEngine:
-    """An exported runner (:class:`OnnxRunner`, :class:`OpenVinoRunner`) as an :class:`Engine`."""
-
-    def __init__(self, runner: OnnxRunner | OpenVinoRunner) -> None:
-        self.runner = runner
-
-    def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
-        return self.runner.logits(x)
-
-
 # ---------------------------------------------------------------- building
 
 
@@ -369,12 +364,12 @@ def _file_runner(card: ModelCard, runtime: str, device: str = "cpu") -> FileRunn
     """An ONNX file in ONNX Runtime or OpenVINO, or an OpenVINO IR in OpenVINO."""
     if runtime == "onnx":
         session = onnx_session(card.path, device)
-        return FileRunner(LogitsEngine(OnnxRunner(session, card.preprocessing, card.path)), card, "onnx")
+        return FileRunner(OnnxRunner(session, card.preprocessing, card.path), card, "onnx")
     precision = "bf16" if runtime == "openvino-bf16" and cpu_supports_bf16() else "fp32"
     weights = card.path.with_suffix(".bin") if card.format == "openvino" else None
     model = openvino_core().read_model(str(card.path), None if weights is None else str(weights))
     runner = OpenVinoRunner(model, card.preprocessing, precision, card.path, layout=card.layout)
-    return FileRunner(LogitsEngine(runner), card, runner.runtime)
+    return FileRunner(runner, card, runner.runtime)
 
 
 def _auto_file_runner(card: ModelCard, candidates: list[str]) -> FileRunner:
@@ -493,23 +488,23 @@ def _open_clip_runner(card: ModelCard, device: str, labels: Any, templates: Any)
     if not any(f.is_file() for f in files):
         raise WeightsUnavailableError(f"{card.path}: no open_clip_model.safetensors or open_clip_pytorch_model.bin in the folder")
     model = open_clip.create_model(f"local-dir:{card.path}", device=device)  # open_clip reads the folder's weights itself
-    names = tuple(labels) if labels is not None else card.classes.labels
+    names = normalise_labels(labels) if labels is not None else card.classes.labels
     chosen = check_templates(templates) if templates is not None else DEFAULT_TEMPLATES
     tokenizer = open_clip.get_tokenizer(f"local-dir:{card.path}")
     return ClipRunner(model, tokenizer, names, chosen, card.preprocessing, device)
 
 
-_CARDS: dict[str, ModelCard] = {}  # weights id -> card, of every card_spec made in this process
-
-
 def card_of(spec: NetworkSpec) -> ModelCard | None:
-    """The model card behind ``spec``, None for a network of the zoo."""
-    return _CARDS.get(spec.weights_id) if spec.weights.digest is not None else None
+    """The model card behind ``spec`` (the one :func:`card_spec` built it from), None for a network of the zoo."""
+    build = spec.build
+    if isinstance(build, partial) and build.func is build_card:
+        card = build.args[0]
+        return card if isinstance(card, ModelCard) else None
+    return None
 
 
 def card_spec(card: ModelCard) -> NetworkSpec:
     """The registry entry of ``card``: its name, preprocessing, labels, a weights id with the files' hash."""
-    _CARDS[card.weights_id] = card
     return NetworkSpec(
         name=card.name,
         display_name=card.display_name,

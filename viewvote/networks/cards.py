@@ -24,7 +24,6 @@ everything before any work: a :class:`CardError` names the file and the problem.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import json
 import os
@@ -37,13 +36,12 @@ from .._files import file_sha256
 from ..errors import closest_names
 from .formats import (
     CARD_SUFFIX,
-    FORMAT_EXTRAS,
     MODEL_SUFFIXES,
     CardError,
     Declared,
     declared,
     file_format,
-    label_list,
+    literal_labels,
     model_files,
 )
 from .labels import IMAGENET_1K, LabelSet, unique_labels
@@ -51,7 +49,8 @@ from .preprocess import INTERPOLATIONS, RESIZE_MODES, Preprocessing
 from .zoo.imagenet21k import IMAGENET_21K
 
 CHANNELS = ("RGB", "BGR")
-LAYOUTS = ("NCHW", "NHWC")
+INPUT_LAYOUTS = ("NCHW", "NHWC")
+"""Axis orders of a file's image input (not the view layouts of :data:`viewvote.settings.LAYOUTS`)."""
 OUTPUTS = ("logits", "probabilities", "sigmoid")
 """What a card file's first output holds: scores for a softmax, probabilities already, or independent logits."""
 
@@ -97,7 +96,7 @@ class ModelCard:
     preprocessing : Preprocessing
         Input size, resize, normalisation.
     channels, layout, output : str
-        See :data:`CHANNELS`, :data:`LAYOUTS`, :data:`OUTPUTS`.
+        See :data:`CHANNELS`, :data:`INPUT_LAYOUTS`, :data:`OUTPUTS`.
     card_path : Path or None
         The card, when there is one (a folder that declares everything needs none).
     sha256 : str
@@ -286,7 +285,7 @@ def _card(
     if not name.replace("_", "").replace(".", "").isalnum():
         raise problem(f"name {name!r}: use letters, digits, '_' and '.' only")
 
-    layout = choice("layout", LAYOUTS, facts.layout or "NCHW", upper=True)
+    layout = choice("layout", INPUT_LAYOUTS, facts.layout or INPUT_LAYOUTS[0], upper=True)
     if facts.layout is not None and layout != facts.layout:
         raise problem(f"layout {layout} but {model.name} takes {facts.layout} input {facts.shape_text()}")
     size = table.get("input_size", facts.input_size)
@@ -306,10 +305,10 @@ def _card(
         interpolation=choice("interpolation", INTERPOLATIONS, facts.interpolation or "bilinear"),
         mean=triple("mean", facts.mean or DEFAULT_MEAN),
         std=triple("std", facts.std or DEFAULT_STD),
-        resize=choice("resize", RESIZE_MODES, facts.resize or "crop"),
+        resize=choice("resize", RESIZE_MODES, facts.resize or RESIZE_MODES[0]),
     )
-    channels = choice("channels", CHANNELS, facts.channels or "RGB", upper=True)
-    output = choice("output", OUTPUTS, facts.output or "logits")
+    channels = choice("channels", CHANNELS, facts.channels or CHANNELS[0], upper=True)
+    output = choice("output", OUTPUTS, facts.output or OUTPUTS[0])
     if fmt == "open_clip" and output != "logits":
         raise problem("an open_clip folder scores its labels itself; leave 'output' out")
 
@@ -351,8 +350,6 @@ def _labels(value: object, where: Path, model: Path, name: str, facts: Declared,
         names = read_labels(base / value, problem)
     else:
         raise problem(f"labels must be a file, a list of names or one of {', '.join(KNOWN_LABEL_SETS)}, got {value!r}")
-    if len(names) == 1000 and facts.labels is None and value is None:
-        return IMAGENET_1K
     frozen = unique_labels(names)
     return LabelSet(f"card:{name}", lambda: frozen)
 
@@ -377,14 +374,7 @@ def read_labels(path: Path, problem: Any) -> tuple[str, ...]:
         raise problem(f"labels file {path}: cannot be read ({exc.__class__.__name__})") from exc
     stripped = raw.strip()
     if stripped[:1] in "[{":
-        try:
-            data = json.loads(stripped)
-        except json.JSONDecodeError:
-            try:
-                data = ast.literal_eval(stripped)
-            except (ValueError, SyntaxError) as exc:
-                raise problem(f"labels file {path}: neither JSON nor one name per line") from exc
-        names = label_list(data)
+        names = literal_labels(stripped)
         if names is None:
             raise problem(f"labels file {path}: expected a list of names or {{index: name}} with indices 0..C-1")
         return names
@@ -406,9 +396,8 @@ def _files_sha256(model: Path) -> str:
 __all__ = [
     "CARD_KEYS",
     "CHANNELS",
-    "FORMAT_EXTRAS",
+    "INPUT_LAYOUTS",
     "KNOWN_LABEL_SETS",
-    "LAYOUTS",
     "OUTPUTS",
     "CardError",
     "ModelCard",

@@ -245,7 +245,7 @@ def _onnx(path: Path) -> Declared:
     shape = dims(inputs[0])
     size, layout = image_shape(shape, path)
     metadata = {p.key: p.value for p in model.metadata_props}
-    labels = next((names for key in LABEL_METADATA_KEYS if (names := _literal_labels(metadata.get(key))) is not None), None)
+    labels = next((names for key in LABEL_METADATA_KEYS if (names := literal_labels(metadata.get(key))) is not None), None)
     return Declared(shape, size, layout, _last_dim(dims(model.graph.output[0])), labels)
 
 
@@ -456,7 +456,8 @@ def label_list(data: object) -> tuple[str, ...] | None:
     return None
 
 
-def _literal_labels(text: str | None) -> tuple[str, ...] | None:
+def literal_labels(text: str | None) -> tuple[str, ...] | None:
+    """Names from the text of a JSON (or Python literal) list or ``{index: name}`` mapping; None when it is neither."""
     if not text:
         return None
     try:

@@ -48,7 +48,7 @@ class Preprocessing:
     interpolation: str = "bicubic"
     mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     std: tuple[float, float, float] = (0.229, 0.224, 0.225)
-    resize: str = "crop"
+    resize: str = RESIZE_MODES[0]
 
     @property
     def resize_size(self) -> int:
@@ -101,6 +101,6 @@ class Preprocessing:
             "mean": list(self.mean),
             "std": list(self.std),
         }
-        if self.resize != "crop":
+        if self.resize != RESIZE_MODES[0]:
             fields["resize"] = self.resize
         return fields

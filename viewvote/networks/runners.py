@@ -24,6 +24,10 @@ class Runner(Protocol):
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]: ...
 
 
+OUTPUT_LAYER = "logits"
+FEATURE_LAYERS = ("penultimate", OUTPUT_LAYER)
+"""What a descriptor is made of: the input of a classifier's last linear layer, or its output (a runner's raw output)."""
+
 TORCH_CPU_CHUNK = 8
 """Most images per torch forward pass on the CPU: EfficientNet-Lite0 ran at about 2x the images/s at
 batch 4-8 than at batch 32 here (activations that fit in cache), so larger batches are split."""

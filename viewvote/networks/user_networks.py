@@ -19,7 +19,7 @@ from typing import Any
 
 from .._files import write_json_atomic
 from ..errors import SettingsError
-from .card_runners import card_spec
+from .card_runners import card_of, card_spec
 from .cards import CardError, ModelCard, card_beside, load_card, looks_like_path, network_key, read_card_table
 from .formats import CARD_SUFFIX, model_files
 from .registry import is_builtin, register_card_spec, register_source
@@ -41,26 +41,27 @@ def config_dir() -> Path:
 def registered_cards() -> dict[str, str]:
     """Name -> card path of the networks added with :func:`add_network` (an unreadable file counts as none)."""
     try:
-        data = json.loads((config_dir() / REGISTERED_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        entries = _entries()
+    except SettingsError:
         return {}
-    entries = data.get("networks", {}) if isinstance(data, dict) else {}
     return {str(k): str(v["card"]) for k, v in entries.items() if isinstance(v, dict) and isinstance(v.get("card"), str)}
+
+
+def _entries() -> dict[str, dict[str, Any]]:
+    """The added networks' records (name -> card, format, date); an unreadable file is a :class:`SettingsError`."""
+    path = config_dir() / REGISTERED_FILE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        raise SettingsError(f"{path}: not a registry of networks ({exc}); remove or fix it") from exc
+    entries = data.get("networks") if isinstance(data, dict) else None
+    return dict(entries) if isinstance(entries, dict) else {}
 
 
 def _write_registered(entries: dict[str, dict[str, Any]]) -> None:
     write_json_atomic(config_dir() / REGISTERED_FILE, {"networks": entries})
-
-
-def _entries() -> dict[str, dict[str, Any]]:
-    try:
-        data = json.loads((config_dir() / REGISTERED_FILE).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        return {}
-    except (OSError, ValueError) as exc:
-        raise SettingsError(f"{config_dir() / REGISTERED_FILE}: not a registry of networks ({exc}); remove or fix it") from exc
-    entries = data.get("networks") if isinstance(data, dict) else None
-    return dict(entries) if isinstance(entries, dict) else {}
 
 
 def add_network(path: str | os.PathLike[str]) -> ModelCard:
@@ -71,7 +72,9 @@ def add_network(path: str | os.PathLike[str]) -> ModelCard:
     CardError
         The card cannot be used, or its name is a built-in network's or another card's.
     """
-    card = load_card(path)
+    spec = _cached(os.fspath(path))
+    card = card_of(spec)
+    assert card is not None
     if is_builtin(card.name):
         raise CardError(f"{card.source}: {card.name!r} is a built-in network; give the card another name (name = ...)")
     entries = _entries()
@@ -84,7 +87,7 @@ def add_network(path: str | os.PathLike[str]) -> ModelCard:
         )
     entries[card.name] = {"card": source, "format": card.format, "added": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     _write_registered(entries)
-    register_card_spec(_spec_of(card))
+    register_card_spec(spec)
     return card
 
 
@@ -111,15 +114,15 @@ def describe_registered() -> list[dict[str, str]]:
     rows = []
     for name, source in sorted(registered_cards().items()):
         try:
-            card = _cached_card(source)
-            state, fmt = "ok", card.format
+            card = card_of(_cached(source))
+            state, fmt = "ok", card.format if card is not None else "?"
         except SettingsError as exc:
             state, fmt = f"broken: {exc}", "?"
         rows.append({"name": name, "format": fmt, "source": source, "state": state})
     return rows
 
 
-_CACHE: dict[str, tuple[tuple[tuple[int, int], ...], ModelCard, NetworkSpec]] = {}
+_CACHE: dict[str, tuple[tuple[tuple[int, int], ...], NetworkSpec]] = {}  # path -> (files' signature, spec)
 _LOCK = threading.Lock()
 
 
@@ -139,26 +142,18 @@ def _signature(path: Path) -> tuple[tuple[int, int], ...]:
     return tuple((st.st_size, st.st_mtime_ns) for st in (f.stat() for f in files))
 
 
-def _cached(path: str) -> tuple[ModelCard, NetworkSpec]:
-    resolved = Path(path).expanduser().resolve()
-    signature = _signature(resolved)
+def _cached(path: str) -> NetworkSpec:
+    """The spec of the card at ``path``, read again only when its files changed (:func:`_signature`)."""
+    key = Path(path).expanduser().absolute()  # not resolved: a link's own name and the card beside it count
+    signature = _signature(key)
     with _LOCK:
-        known = _CACHE.get(str(resolved))
+        known = _CACHE.get(str(key))
         if known is not None and known[0] == signature:
-            return known[1], known[2]
-    card = load_card(resolved)
-    spec = card_spec(card)
+            return known[1]
+    spec = card_spec(load_card(key))
     with _LOCK:
-        _CACHE[str(resolved)] = (signature, card, spec)
-    return card, spec
-
-
-def _cached_card(path: str) -> ModelCard:
-    return _cached(path)[0]
-
-
-def _spec_of(card: ModelCard) -> NetworkSpec:
-    return _cached(str(card.card_path or card.path))[1]
+        _CACHE[str(key)] = (signature, spec)
+    return spec
 
 
 class UserNetworks:
@@ -168,12 +163,12 @@ class UserNetworks:
         if looks_like_path(name):
             if not Path(name).expanduser().exists():
                 raise CardError(f"{name}: no such file or folder")
-            return register_card_spec(_cached(name)[1])
+            return register_card_spec(_cached(name))
         source = registered_cards().get(network_key(name))
         if source is None:
             return None
         try:
-            return register_card_spec(_cached(source)[1])
+            return register_card_spec(_cached(source))
         except CardError as exc:
             raise CardError(f"network {name!r} (added from {source}): {exc}") from exc
 

@@ -19,12 +19,9 @@ from ..errors import SettingsError
 from ..networks import Network, get_network, get_network_spec
 from ..networks.card_runners import TORCH_FORMATS, FileRunner, card_of
 from ..networks.preprocess import Preprocessing
-from ..networks.runners import TORCH_CPU_CHUNK
+from ..networks.runners import FEATURE_LAYERS, TORCH_CPU_CHUNK
 
-FEATURE_LAYERS = ("penultimate", "logits")
-"""What a descriptor is made of: the input of the classifier's last linear layer, or its output."""
-
-DEFAULT_LAYER = "penultimate"
+DEFAULT_LAYER = FEATURE_LAYERS[0]
 
 
 def last_linear(module: Any, num_classes: int) -> Any:

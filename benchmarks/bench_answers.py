@@ -20,7 +20,7 @@ Analyses, from the stored per-view probabilities (nothing is tuned: the labels a
 - the polar range (all, <= 120, <= 90 degrees) and every ring alone, as subsets of the grid;
 - accuracy against the number of views: random subsets of the grid (50 draws per size) and
   Fibonacci spheres;
-- early stopping (:mod:`viewvote.anytime`): views used and accuracy against all 420 views;
+- early stopping (:mod:`viewvote.aggregate.stopping`): views used and accuracy against all 420 views;
 - render settings and flips by object kind (flat, tall, compact: from the mesh's extents);
 - the objects whose accepted classes no view ranks in its top 5 (limits of the weights).
 """
@@ -42,9 +42,9 @@ import numpy as np
 
 from viewvote import RenderSettings, ViewSphere
 from viewvote._files import write_json_atomic
-from viewvote.aggregate import AGGREGATIONS, Vote
-from viewvote.anytime import StoppingRule, simulate_stopping, view_order
-from viewvote.classify import Predictions
+from viewvote.aggregate.stopping import StoppingRule, simulate_stopping, view_order
+from viewvote.aggregate.votes import AGGREGATIONS, Vote
+from viewvote.classify.scores import Predictions
 from viewvote.evaluate.intervals import wilson_interval
 from viewvote.networks import resolve_target
 from viewvote.settings import DEFAULT_AGGREGATION, use_passive_openmp

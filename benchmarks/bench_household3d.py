@@ -43,7 +43,7 @@ from bench_answers import Case, _cell, _product, accuracy, cases_of, ensemble_ca
 
 from viewvote import ViewSphere
 from viewvote._files import write_json_atomic
-from viewvote.aggregate import AGGREGATIONS
+from viewvote.aggregate.votes import AGGREGATIONS
 from viewvote.settings import DEFAULT_AGGREGATION, use_passive_openmp
 from viewvote.store import ResultStore
 from viewvote.study import load_study, run_study, suite_path

@@ -31,7 +31,7 @@ from viewvote.model.model3d import Model3D, normalise
 from viewvote.model.pointcloud import PointCloud
 from viewvote.reconstruct import ReconstructSettings, ScanSettings, reconstruct_scans, simulate_scans
 from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
-from viewvote.reconstruct.scans import transform_points
+from viewvote.scans.scan import transform_points
 from viewvote.settings import DEFAULT_NETWORK, use_passive_openmp
 
 use_passive_openmp()  # before torch is imported (the networks import it when first loaded)

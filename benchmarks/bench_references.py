@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from viewvote._files import write_json_atomic
-from viewvote.aggregate import VOTES, solid_angle_weights
+from viewvote.aggregate.votes import VOTES, solid_angle_weights
 from viewvote.evaluate.intervals import wilson_interval
 from viewvote.model.geometry import mesh_signature
 from viewvote.networks import get_labels, resolve_target

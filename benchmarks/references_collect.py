@@ -11,7 +11,7 @@ realscan suites (the kept-out objects are in neither) is described
   ``reconstruction`` (realscan, and the first member of every household3d category): the 15 scans
   reconstructed with known table angles (:func:`viewvote.reconstruct.reconstruct_scans`).
   The point clouds are cleaned of outliers per scan as the reconstruction's first stage is
-  (:meth:`~viewvote.reconstruct.simulate.ScanSet.true_cloud`).
+  (:meth:`~viewvote.scans.simulate.ScanSet.true_cloud`).
 
 The features of both layers are stored; ``queries.json`` beside the store lists every query's
 model hash and the seconds each step took.

@@ -9,7 +9,7 @@ from scipy.integrate import quad
 from scipy.stats import entropy, gmean
 
 from viewvote import Predictions, SettingsError, ViewSphere, log_vote, majority_vote, soft_vote, top_k, vote_counts
-from viewvote.aggregate import (
+from viewvote.aggregate.votes import (
     AGGREGATIONS,
     aggregate_all,
     confidence,

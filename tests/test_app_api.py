@@ -24,7 +24,7 @@ fastapi = pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn
 from app_client import app_client, wait_done  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
-from viewvote.aggregate import AGGREGATIONS  # noqa: E402
+from viewvote.aggregate.votes import AGGREGATIONS  # noqa: E402
 from viewvote.app.jobs import CANCELLED, DONE, FAILED, JobCancelled, JobQueue, QueueFullError  # noqa: E402
 from viewvote.app.schemas import AppLimits  # noqa: E402
 from viewvote.app.server import create_app  # noqa: E402

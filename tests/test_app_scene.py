@@ -23,7 +23,7 @@ from app_client import app_client, wait_done
 from fastapi.testclient import TestClient
 
 from viewvote.app.jobs import DONE
-from viewvote.reconstruct.scan_io import ply_bytes
+from viewvote.scans.scan_io import ply_bytes
 from viewvote.scene import SceneResult, SceneSettings, SimulationSettings, label_scene, simulate_scene
 from viewvote.scene.simulate import is_excluded
 

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from viewvote import cli
-from viewvote.reconstruct.simulate import ScanSettings
+from viewvote.cli import options
 from viewvote.render import RenderSettings
+from viewvote.scans.simulate import ScanSettings
 from viewvote.settings import DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_STORE, RUNTIMES, UP_AXES
 from viewvote.store import ResultStore
 from viewvote.views import ViewSphere
@@ -111,7 +112,7 @@ def test_networks_lists_the_registry():
 
 
 def test_evaluate_runs_and_report(mug_path, tmp_path):
-    from viewvote.negatives import write_negative_folder
+    from viewvote.model.photos import write_negative_folder
 
     negatives = write_negative_folder(tmp_path / "negatives")
     (negatives / "broken.jpg").write_bytes(b"\xff\xd8\xff truncated")
@@ -228,7 +229,7 @@ def test_classify_store_caches_the_predictions(frypan_path, tmp_path):
 def test_options_are_derived_from_the_settings_dataclasses(capsys):
     parser = cli.build_parser()
     args = parser.parse_args(["classify", "m.obj"])
-    assert cli.sphere_from_args(args) == ViewSphere() and cli.render_settings_from_args(args) == RenderSettings()
+    assert options.sphere_from_args(args) == ViewSphere() and options.render_settings_from_args(args) == RenderSettings()
     assert (args.network, args.runtime, args.store, args.up) == (DEFAULT_NETWORK, DEFAULT_RUNTIME, None, "z")
     args = parser.parse_args(
         [
@@ -247,10 +248,10 @@ def test_options_are_derived_from_the_settings_dataclasses(capsys):
             "3",
         ]
     )
-    assert cli.sphere_from_args(args) == ViewSphere(layout="fibonacci", n_views=50)
-    assert cli.render_settings_from_args(args) == RenderSettings(size=64, crop=True, background=(0, 128, 255), point_size=3.0)
+    assert options.sphere_from_args(args) == ViewSphere(layout="fibonacci", n_views=50)
+    assert options.render_settings_from_args(args) == RenderSettings(size=64, crop=True, background=(0, 128, 255), point_size=3.0)
     assert parser.parse_args(["evaluate", "m.obj", "--target", "cup"]).store == DEFAULT_STORE
-    assert cli.settings_from_args(ScanSettings, parser.parse_args(["simulate-scans", "m.obj", "-o", "d"])) == ScanSettings()
+    assert options.settings_from_args(ScanSettings, parser.parse_args(["simulate-scans", "m.obj", "-o", "d"])) == ScanSettings()
     bad = (["classify", "m", "--runtime", "tpu"], ["render", "m", "--out", "d", "--up", "w"], ["classify", "m", "--layout", "x"])
     for argv in bad:
         with pytest.raises(SystemExit):

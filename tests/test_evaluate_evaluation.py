@@ -8,7 +8,7 @@ import pytest
 from viewvote import RenderSettings, UnknownNameError, ViewSphere, ViewvoteError, classify_model
 from viewvote.errors import ImageDecodeError, ModelLoadError
 from viewvote.evaluate.evaluation import NegativeModel, evaluate_model, evaluation_from_store
-from viewvote.negatives import write_negative_folder
+from viewvote.model.photos import write_negative_folder
 from viewvote.report import write_evaluation
 from viewvote.store import ResultStore, UnknownRunError
 

@@ -14,7 +14,7 @@ from fuzzing import fuzz_settings, run_property
 from hypothesis import given
 from hypothesis import strategies as st
 
-from viewvote.cli_options import add_settings_options, settings_from_args
+from viewvote.cli.options import add_settings_options, settings_from_args
 from viewvote.networks import get_network_spec, resolve_target
 from viewvote.render import RenderSettings
 from viewvote.views import MAX_VIEWS, ViewSphere

@@ -12,7 +12,7 @@ from card_files import LITE0_CARD, write_card
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from viewvote.cli import main
+from viewvote.cli.main import main
 from viewvote.networks import IMAGENET_1K, get_network_spec
 from viewvote.networks.cards import CARD_KEYS, CardError, load_card, read_labels
 from viewvote.networks.formats import file_format

@@ -9,7 +9,7 @@ import pytest
 from app_client import app_client, wait_done
 from card_files import write_card
 
-from viewvote.cli import main
+from viewvote.cli.main import main
 from viewvote.errors import SettingsError
 from viewvote.networks import add_network, config_dir, get_network_spec, list_networks, registered_cards, remove_network
 from viewvote.networks.cards import CardError

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from viewvote import ClassificationResult, RenderSettings, UnknownNameError, ViewSphere, classify_model
-from viewvote.aggregate import AGGREGATIONS
+from viewvote.aggregate.votes import AGGREGATIONS
 from viewvote.model import model3d
 from viewvote.model.pointcloud import DEFAULT_MAX_POINTS
 from viewvote.networks import get_network_spec

@@ -54,8 +54,8 @@ from viewvote.reconstruct import (
     voxel_fuse,
 )
 from viewvote.reconstruct.quality import relative_pose_errors, surface_metrics
-from viewvote.reconstruct.scans import transform_points
-from viewvote.reconstruct.turntable import rotation_about_axis
+from viewvote.scans.scan import transform_points
+from viewvote.scans.turntable import rotation_about_axis
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from incomplete_scans import format_incomplete, incomplete_scan_experiment  # the benchmark's experiment, beside it

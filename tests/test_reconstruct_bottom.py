@@ -18,7 +18,7 @@ import pytest
 from trimesh.grouping import group_rows
 
 from viewvote import ViewSphere
-from viewvote.cli import main
+from viewvote.cli.main import main
 from viewvote.errors import ModelLoadError, SettingsError
 from viewvote.reconstruct import (
     ReconstructSettings,

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from viewvote.aggregate import solid_angle_weights
+from viewvote.aggregate.votes import solid_angle_weights
 from viewvote.references.descriptors import ViewFeatures, centred, l2_normalise, label_scores, pool_views, similarities
 
 

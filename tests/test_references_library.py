@@ -140,7 +140,7 @@ def test_an_unrelated_real_object_is_unknown_and_the_cli_says_so(three_library: 
     import json
 
     from viewvote._checker import package_path
-    from viewvote.cli import main
+    from viewvote.cli.main import main
 
     duck = package_path("pkg:pybullet_data/duck.obj")
     assert duck is not None

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from viewvote.classify import Predictions
+from viewvote.classify.scores import Predictions
 from viewvote.evaluate.evaluation import Evaluation, ImageSet, evaluate_network
 from viewvote.evaluate.table import comparison_table
 from viewvote.networks import display_name, get_network_spec

@@ -14,11 +14,12 @@ import pytest
 from PIL import Image
 
 from viewvote import Renderer
-from viewvote.classify import Predictions
+from viewvote.classify.scores import Predictions
+from viewvote.cli.scene_command import add_scene_parser
 from viewvote.errors import SettingsError
 from viewvote.model.pointcloud import PointCloudNoteWarning
-from viewvote.reconstruct.scan_io import ply_bytes
-from viewvote.reconstruct.simulate import ScanSettings, simulate_scans
+from viewvote.scans.scan_io import ply_bytes
+from viewvote.scans.simulate import ScanSettings, simulate_scans
 from viewvote.scene import (
     NoSupportError,
     SceneResult,
@@ -29,7 +30,6 @@ from viewvote.scene import (
     simulate_scene,
 )
 from viewvote.scene.box import min_area_rectangle, upright_box
-from viewvote.scene.cli import add_scene_parser
 from viewvote.scene.label import ensemble, restricted
 from viewvote.scene.segment import match_segments
 

@@ -9,7 +9,7 @@ import pytest
 
 from viewvote import Renderer
 from viewvote.errors import SettingsError
-from viewvote.reconstruct.simulate import ground_truth_mesh
+from viewvote.scans.simulate import ground_truth_mesh
 from viewvote.scene.simulate import (
     EXCLUDED,
     SimulatedScene,

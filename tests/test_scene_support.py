@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from viewvote import Renderer
-from viewvote.reconstruct.simulate import ScanSettings, simulate_scans
+from viewvote.scans.simulate import ScanSettings, simulate_scans
 from viewvote.scene.errors import NoSupportError
 from viewvote.scene.segment import match_segments, segment_objects
 from viewvote.scene.settings import SceneSettings

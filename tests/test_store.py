@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from viewvote._files import files_sha256
-from viewvote.classify import Predictions
+from viewvote.classify.scores import Predictions
 from viewvote.errors import ViewvoteError
 from viewvote.networks import imagenet_1k_labels
 from viewvote.store import ResultStore, RunRecord, StoreError, UnknownRunError, cache_key, package_versions
@@ -311,7 +311,7 @@ def test_closed_store_raises(tmp_path: Path) -> None:
 CRASH_SCRIPT = textwrap.dedent("""
     import os, sys
     import numpy as np
-    from viewvote.classify import Predictions
+    from viewvote.classify.scores import Predictions
     from viewvote.store import ResultStore
 
     original = ResultStore._insert_run
@@ -358,7 +358,7 @@ def test_package_versions_tolerates_missing() -> None:
 RACE_SCRIPT = textwrap.dedent("""
     import sys
     import numpy as np
-    from viewvote.classify import Predictions
+    from viewvote.classify.scores import Predictions
     from viewvote.store import ResultStore
 
     with ResultStore(sys.argv[1]) as store:

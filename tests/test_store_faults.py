@@ -31,7 +31,7 @@ import pytest
 from processes import kill_group
 
 from viewvote._files import FileWriteError, file_sha256, is_temporary
-from viewvote.classify import Predictions
+from viewvote.classify.scores import Predictions
 from viewvote.pipeline import classify_model
 from viewvote.store import ResultStore, StoreError, StoreWriteError
 from viewvote.views import ViewSphere
@@ -203,7 +203,7 @@ def _assert_same(got: dict[str, Predictions], expected: dict[str, Predictions]) 
 
 @pytest.fixture(scope="module")
 def photos(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from viewvote.negatives import write_negative_folder
+    from viewvote.model.photos import write_negative_folder
 
     return write_negative_folder(tmp_path_factory.mktemp("photos") / "photos")
 

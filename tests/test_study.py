@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewvote.aggregate import AGGREGATIONS
+from viewvote.aggregate.votes import AGGREGATIONS
 from viewvote.evaluate import evaluate_model
 from viewvote.store import ResultStore
 from viewvote.study import StudyFileError, load_study, run_study, suite_path
@@ -104,7 +104,7 @@ azimuth_step = -5
         "objects 'frypan': duplicate name",
     ):
         assert sum(expected in line for line in lines) == 1, (expected, text)
-    from viewvote.cli import main
+    from viewvote.cli.main import main
 
     out = tmp_path / "out"
     assert main(["study", str(path), "--out", str(out), "--workers", "0", "--store", str(tmp_path / "v.db")]) == 2
@@ -120,7 +120,7 @@ def test_the_realscan_suite_ships_as_a_checked_study_file(capsys):
     assert [len(v) for v in study.views] == [420]
     assert study.negatives is not None and study.negatives.other_objects and len(study.negatives.photos) >= 10
     assert all(Path(f).is_file() for m in [*study.objects, *study.negatives.models] for f in m.files)
-    from viewvote.cli import main
+    from viewvote.cli.main import main
 
     assert main(["study", "--suite", "realscna", "--out", "x"]) == 2
     assert "unknown benchmark suite 'realscna'; known suites: household3d, realscan" in capsys.readouterr().err
@@ -256,7 +256,7 @@ def test_failed_tasks_are_recorded_and_the_rest_of_the_study_runs(tmp_path, stud
     broken.write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\nthis is not an OBJ file\n")
     objects = [study_objects[1], {"name": "broken", "files": [str(broken)], "up": "z", "labels": ["cup"]}]
     head = ONE_NETWORK.replace('runtime = "openvino"}]', 'runtime = "openvino"}, {name = "densenet121", runtime = "torch"}]')
-    from viewvote.cli import main
+    from viewvote.cli.main import main
 
     store = tmp_path / "v.db"
     assert (
@@ -295,7 +295,7 @@ def test_failed_tasks_are_recorded_and_the_rest_of_the_study_runs(tmp_path, stud
 def test_a_study_reuses_what_evaluate_stored_and_reports_its_row(tmp_path, study_objects, write_study):
     store = tmp_path / "v.db"
     photos = tmp_path / "photos"
-    from viewvote.negatives import write_negative_folder
+    from viewvote.model.photos import write_negative_folder
 
     write_negative_folder(photos)
     mug = study_objects[1]

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from processes import kill_group
 
-from viewvote.classify import Predictions
+from viewvote.classify.scores import Predictions
 from viewvote.store import ResultStore
 from viewvote.study import run_study
 

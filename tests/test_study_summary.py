@@ -1,4 +1,4 @@
-"""Tests of viewvote.evaluate.study_summary: a study's summaries from hand-built task entries."""
+"""Tests of viewvote.study.summary: a study's summaries from hand-built task entries."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import pytest
 from scipy.stats import binomtest
 from sklearn.metrics import accuracy_score
 
-import viewvote.evaluate.study_summary as summary_module
+import viewvote.study.summary as summary_module
 from viewvote.errors import SettingsError
-from viewvote.evaluate.study_summary import (
+from viewvote.study.summary import (
     OBJECT_COLUMNS,
     SUMMARY_COLUMNS,
     aggregations_of,

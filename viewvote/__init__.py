@@ -22,7 +22,8 @@ its environment, or call :func:`viewvote.settings.use_passive_openmp` before tor
 
 from __future__ import annotations
 
-from .aggregate import (
+from .aggregate.stopping import AnytimeClassifier, StoppingRule, simulate_stopping, view_order
+from .aggregate.votes import (
     AGGREGATIONS,
     TargetSummary,
     Vote,
@@ -35,8 +36,7 @@ from .aggregate import (
     vote_counts,
     weighted_soft_vote,
 )
-from .anytime import AnytimeClassifier, StoppingRule, simulate_stopping, view_order
-from .classify import Predictions, classify_batches, classify_images
+from .classify.scores import Predictions, classify_batches, classify_images
 from .errors import (
     ImageDecodeError,
     ModelLoadError,

@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 from ._files import file_sha256, is_temporary, write_npz_atomic
 from ._sqlite import COLUMNS, COUNTERS, SCHEMA_VERSION, StoreError, open_database, store_error
 from ._sqlite import StoreWriteError as StoreWriteError  # raised by the store, importable from here
-from .classify import Predictions
+from .classify.scores import Predictions
 from .errors import SettingsError, ViewvoteError, closest_names
 from .settings import DEFAULT_STORE
 

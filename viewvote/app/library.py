@@ -37,8 +37,8 @@ from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ViewvoteError
 from ..model.examples import EXAMPLES
 from ..model.model3d import Model3D, load_model, missing_textures
+from ..model.photos import write_negative_folder
 from ..model.pointcloud import POINT_SUFFIXES
-from ..negatives import write_negative_folder
 from ..scene import load_scene
 from ..scene.cloud import ply_has_no_faces
 from ..settings import UP_AXES

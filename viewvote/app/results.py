@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from ..aggregate import AGGREGATIONS, aggregate_all
+from ..aggregate.votes import AGGREGATIONS, aggregate_all
 from ..evaluate.evaluation import Evaluation, ImageSet, NegativeModel, NetworkEvaluation, evaluate_model, evaluation_from_store
 from ..evaluate.table import to_csv
-from ..negatives import list_negative_files, read_rgb
+from ..model.photos import list_negative_files, read_rgb
 from ..networks import display_name, resolve_target
 from ..pipeline import ModelSource, ViewClassifier, job_stage
 from ..pipeline.api import match_views

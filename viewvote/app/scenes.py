@@ -28,11 +28,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic, write_json_atomic
-from ..aggregate import AGGREGATIONS, aggregate_all, vote_counts
+from ..aggregate.votes import AGGREGATIONS, aggregate_all, vote_counts
 from ..errors import SettingsError, ViewvoteError
 from ..model.examples import EXAMPLES
-from ..reconstruct.scan_io import ply_bytes
 from ..render import encode_png
+from ..scans.scan_io import ply_bytes
 from ..scene import SimulationSettings, label_scene, load_scene, simulate_scene
 from ..scene.output import label_colors, label_names, point_labels
 from ..scene.simulate import CatalogueObject, catalogue, is_excluded

@@ -2,7 +2,7 @@
 
 :func:`evaluate_model` runs the paper's evaluation of networks on one object through the result
 store (:mod:`viewvote.evaluate.evaluation`); negative images come from
-:mod:`viewvote.negatives`. The arithmetic of paper section 5 is in
+:mod:`viewvote.model.photos`. The arithmetic of paper section 5 is in
 :mod:`viewvote.evaluate.counts` (confusion counts and the rates of Eqs. 3-7),
 :mod:`viewvote.evaluate.sweep` (threshold sweeps, the best threshold) and
 :mod:`viewvote.evaluate.metrics` (ROC and PR AUC, the summary of one object);
@@ -14,7 +14,7 @@ percent appear only in written tables. Figures and HTML reports of an evaluation
 
 from __future__ import annotations
 
-from ..negatives import NegativeImages, bundled_photo_negatives, load_negative_images, read_rgb, write_negative_folder
+from ..model.photos import NegativeImages, bundled_photo_negatives, load_negative_images, read_rgb, write_negative_folder
 from .bootstrap import (
     BootstrapInterval,
     Interval,

@@ -28,9 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic, write_json_atomic
-from ..aggregate import VOTES, vote_counts
+from ..aggregate.votes import VOTES, vote_counts
 from ..errors import SettingsError, ViewvoteError
-from ..negatives import list_negative_files, read_rgb
+from ..model.photos import list_negative_files, read_rgb
 from ..networks import display_name, get_network_spec, resolve_target
 from ..pipeline import ImageSet, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from ..pipeline.api import match_views

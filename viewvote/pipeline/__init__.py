@@ -6,15 +6,15 @@
 - :mod:`.images`: :class:`ImageSet`, classified images of one source as the store keeps them.
 - :mod:`.api`: :func:`classify_model` (one model, one network, aggregated) and :func:`render_model`.
 - :mod:`.result`: :class:`ClassificationResult`, what ``viewvote classify`` reports (``result.json``).
-- :mod:`.anytime`: :func:`classify_until_confident`, views in a moving camera's order until the
+- :mod:`.until_confident`: :func:`classify_until_confident`, views in a moving camera's order until the
   leading class is clear (``viewvote classify --stop-when-confident``).
 """
 
-from .anytime import classify_until_confident
 from .api import classify_model, render_model
 from .classifier import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from .images import ImageSet
 from .result import ClassificationResult
+from .until_confident import classify_until_confident
 
 __all__ = [
     "ClassificationResult",

@@ -27,12 +27,12 @@ from numpy.typing import NDArray
 
 from .._clock import process_age_s
 from .._files import NpzRowWriter, files_sha256
-from ..aggregate import VOTES
-from ..classify import Predictions, classify_images, iter_scores
+from ..aggregate.votes import VOTES
+from ..classify.scores import Predictions, classify_images, iter_scores
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
+from ..model.photos import NegativeImages, list_negative_files, load_negative_images
 from ..model.pointcloud import DEFAULT_MAX_POINTS
-from ..negatives import NegativeImages, list_negative_files, load_negative_images
 from ..networks import Network, get_network, get_network_spec
 from ..networks.registry import weights_id_for
 from ..references.features import FeatureRunner, feature_network

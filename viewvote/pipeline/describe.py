@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..classify import Predictions, classify_images
+from ..classify.scores import Predictions, classify_images
 from ..errors import ImageDecodeError, SettingsError
-from ..negatives import load_negative_images
+from ..model.photos import load_negative_images
 from ..networks import Network
 from ..networks.card_runners import FileRunner
 from ..references.descriptors import ViewFeatures

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..classify import Predictions
+from ..classify.scores import Predictions
 from ..store import ResultStore, RunRecord, read_thumbnails
 
 

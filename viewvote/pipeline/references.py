@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import files_sha256
-from ..aggregate import solid_angle_weights
+from ..aggregate.votes import solid_angle_weights
 from ..errors import ViewvoteError
 from ..references.descriptors import ViewFeatures, pool_views
 from ..references.library import BUNDLED, STAGE, LibrarySpec, Reference, ReferenceLibrary, bundled_library, load_library

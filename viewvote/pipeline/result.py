@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from .._files import write_json_atomic
-from ..aggregate import AGGREGATIONS, TargetSummary, Vote, aggregate_all
-from ..classify import Predictions
+from ..aggregate.votes import AGGREGATIONS, TargetSummary, Vote, aggregate_all
+from ..classify.scores import Predictions
 from ..settings import DEFAULT_AGGREGATION
 from ..store import RunRecord
 

@@ -27,10 +27,38 @@ Open3D (``pip install 'viewvote[reconstruct]'``) is imported lazily: without it,
     print(report.text())
 """
 
+from ..scans import (
+    Intrinsics,
+    MissingOpen3DError,
+    PairResult,
+    ReconstructionError,
+    Registration,
+    RegistrationError,
+    RegistrationSettings,
+    Scan,
+    ScanError,
+    ScanSet,
+    ScanSettings,
+    back_project,
+    consistent_masks,
+    cross_scan_support,
+    estimate_table_axis,
+    fit_table_axis,
+    ground_truth_mesh,
+    radius_inliers,
+    read_calibration,
+    read_scans,
+    register_scans,
+    screw_axis,
+    simulate_scans,
+    statistical_inliers,
+    table_frame,
+    turntable_poses,
+    voxel_fuse,
+    write_scans,
+)
 from .bottom import BottomCap, bottom_cap, footprint_mask
-from .errors import MissingOpen3DError, ReconstructionError, RegistrationError, ScanError
 from .files import reconstruct_files, simulate_scans_to_dir
-from .filter import consistent_masks, cross_scan_support, radius_inliers, statistical_inliers, voxel_fuse
 from .pipeline import (
     FusedCloud,
     Reconstruction,
@@ -39,15 +67,10 @@ from .pipeline import (
     reconstruct,
     reconstruct_scans,
 )
-from .register import PairResult, Registration, register_scans
 from .report import ReconstructionReport, StageCounts
-from .scan_io import read_calibration, read_scans, write_scans
-from .scans import Intrinsics, Scan, back_project
 from .seen import SeenDirections, find_seen, read_seen, seen_path, seen_polar_range, seen_sphere, write_seen
-from .settings import METHODS, ORIENTATIONS, ReconstructSettings, RegistrationSettings
-from .simulate import ScanSet, ScanSettings, ground_truth_mesh, simulate_scans
+from .settings import METHODS, ORIENTATIONS, ReconstructSettings
 from .surface import ball_pivot_mesh, cloud_to_model, estimate_normals, mesh_to_model, poisson_mesh, transfer_colors, write_mesh
-from .turntable import estimate_table_axis, fit_table_axis, screw_axis, table_frame, turntable_poses
 
 __all__ = [
     "METHODS",

@@ -4,7 +4,7 @@ An object on a turntable stands on the table: no scan sees its bottom, and the t
 the last millimetres of its sides, so a trimmed Poisson surface stays open there (a mug becomes a
 tube, which the networks take for a paper towel). The table plane is known: it is perpendicular to
 the table axis, at the height of the lowest fused points (the origin of the upright output frame,
-:func:`~viewvote.reconstruct.turntable.table_frame`). :func:`bottom_cap` fills the object's
+:func:`~viewvote.scans.turntable.table_frame`). :func:`bottom_cap` fills the object's
 *footprint* on that plane with oriented points before the surface is meshed, so that Poisson
 closes the bottom where the object touches the table and nowhere else:
 
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .scans import transform_points
+from ..scans.scan import transform_points
 
 MIN_FOOTPRINT_POINTS = 10
 """Fewer fused points than this near the table plane: no footprint, nothing is added."""

@@ -1,7 +1,7 @@
 """Scan folders in, mesh and report files out: the file-level API behind ``viewvote simulate-scans`` and ``reconstruct``.
 
 :func:`simulate_scans_to_dir` simulates turntable scans of a mesh file and writes them as a scan
-folder (one PLY per scan and ``poses.json``, :func:`~viewvote.reconstruct.scan_io.write_scans`);
+folder (one PLY per scan and ``poses.json``, :func:`~viewvote.scans.scan_io.write_scans`);
 :func:`reconstruct_files` reconstructs scan files (or one such folder) into a mesh file, optionally
 with the table calibration of a scan folder and the report as JSON. Both return what the command
 prints; nothing is written unless the work succeeded.
@@ -16,13 +16,13 @@ from pathlib import Path
 
 from .._files import write_json_atomic
 from ..errors import SettingsError
+from ..scans.errors import ScanError
+from ..scans.scan_io import read_calibration, write_scans
+from ..scans.simulate import ScanSettings, simulate_scans
 from ..settings import ProgressCallback
-from .errors import ScanError
 from .pipeline import reconstruct_scans
 from .report import ReconstructionReport
-from .scan_io import read_calibration, write_scans
 from .settings import ReconstructSettings, as_reconstruct_settings
-from .simulate import ScanSettings, simulate_scans
 
 
 def simulate_scans_to_dir(

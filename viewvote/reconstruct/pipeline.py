@@ -9,7 +9,7 @@ function per stage, each taking the previous stage's result:
    with a note; non-finite points are dropped;
 2. **filter** each scan alone (:func:`filter_scans`): statistical outlier removal (k = 20
    neighbours, 2.5 std);
-3. **register** (:func:`~viewvote.reconstruct.register.register_scans`): coarse alignment from the
+3. **register** (:func:`~viewvote.scans.register.register_scans`): coarse alignment from the
    table angles (axis given or estimated) or global registration and a turn search (unknown
    angles), point-to-plane or coloured ICP, pose graph;
 4. **cross-scan consistency** (:func:`fuse_scans`): keep points confirmed by at least
@@ -48,19 +48,19 @@ from numpy.typing import NDArray
 
 from ..errors import SettingsError
 from ..model.pointcloud import PointCloud, PointCloudNoteWarning, point_spacing, voxel_downsample
+from ..scans.errors import ReconstructionError, ScanError
+from ..scans.filter import consistent_masks, radius_inliers, statistical_inliers, voxel_fuse
+from ..scans.o3d import open3d
+from ..scans.register import Registration, auto_voxel, register_scans
+from ..scans.scan import Scan, transform_points
+from ..scans.scan_io import read_scans
+from ..scans.turntable import table_frame
 from ..settings import ProgressCallback
-from ._open3d import open3d
 from .bottom import BottomCap, ScanVisibility, bottom_cap
-from .errors import ReconstructionError, ScanError
-from .filter import consistent_masks, radius_inliers, statistical_inliers, voxel_fuse
-from .register import Registration, auto_voxel, register_scans
 from .report import ReconstructionReport, StageCounts
-from .scan_io import read_scans
-from .scans import Scan, transform_points
 from .seen import SeenDirections, seen_path, write_seen
 from .settings import MESH_FORMATS, MIN_POINTS, ReconstructSettings, as_reconstruct_settings
 from .surface import ball_pivot_mesh, estimate_normals, poisson_mesh, to_trimesh, transfer_colors, write_mesh
-from .turntable import table_frame
 
 FLATNESS = 0.01  # a scan whose thickness (3rd principal std) is below 1 % of its extent is planar
 
@@ -172,7 +172,7 @@ class Scales:
     Attributes
     ----------
     voxel : float
-        Registration voxel (``voxel_size``, or :func:`~viewvote.reconstruct.register.auto_voxel`).
+        Registration voxel (``voxel_size``, or :func:`~viewvote.scans.register.auto_voxel`).
     fuse : float
         Voxel of the fused cloud.
     support : int
@@ -300,7 +300,7 @@ def mesh_surface(
 
 
 def output_frame(registration: Registration, cloud: FusedCloud) -> tuple[NDArray[np.float64], str]:
-    """The upright frame (:func:`~viewvote.reconstruct.turntable.table_frame`): scan-0 camera frame -> output frame, and how."""
+    """The upright frame (:func:`~viewvote.scans.turntable.table_frame`): scan-0 camera frame -> output frame, and how."""
     axis = point = None
     if registration.table_axis is not None:
         axis, point = registration.table_axis, registration.table_point

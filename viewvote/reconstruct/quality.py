@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SettingsError
-from .turntable import rotation_angle_deg
+from ..scans.turntable import rotation_angle_deg
 
 DEFAULT_SAMPLES = 100_000
 

@@ -31,8 +31,8 @@ from .._files import write_bytes_atomic
 from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, normalise
 from ..model.pointcloud import PointCloud
-from ._open3d import open3d, to_o3d
-from .errors import ReconstructionError
+from ..scans.errors import ReconstructionError
+from ..scans.o3d import open3d, to_o3d
 from .settings import MESH_FORMATS, ORIENTATIONS
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..aggregate import solid_angle_weights
+from ..aggregate.votes import solid_angle_weights
 
 POOLINGS = ("mean", "max")
 """How a model's views become one descriptor: the (area-weighted) mean or the element-wise max."""

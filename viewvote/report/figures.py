@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageOps
 
 from .._files import write_atomic
-from ..classify import Predictions
+from ..classify.scores import Predictions
 from ..errors import SettingsError
 from ..evaluate.sweep import BestThreshold, ThresholdSweep, best_threshold
 from ..render import contact_sheet

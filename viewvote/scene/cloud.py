@@ -6,7 +6,7 @@
 * **A mesh** (OBJ, PLY with faces, GLB, ...): ``mesh_points`` points sampled evenly over its
   surface with their texture or vertex colours (trimesh); no viewpoint.
 * **Several scans** (files or a scan folder, as ``viewvote reconstruct`` takes them): registered
-  by the reconstruction's registration with its defaults (:func:`viewvote.reconstruct.register.register_scans`,
+  by the reconstruction's registration with its defaults (:func:`viewvote.scans.register.register_scans`,
   Open3D: a turntable, the angles unknown) into the first scan's camera frame and merged; the
   viewpoint is the first scan's camera.
 
@@ -31,11 +31,11 @@ from numpy.typing import NDArray
 from ..errors import ModelLoadError
 from ..model.model3d import SUFFIXES
 from ..model.pointcloud import POINT_SUFFIXES, PointCloud, PointCloudNoteWarning, read_point_cloud, voxel_downsample
-from ..reconstruct.errors import RegistrationError
-from ..reconstruct.register import register_scans
-from ..reconstruct.scan_io import read_scans
-from ..reconstruct.scans import transform_points
-from ..reconstruct.settings import RegistrationSettings
+from ..scans.errors import RegistrationError
+from ..scans.register import register_scans
+from ..scans.scan import transform_points
+from ..scans.scan_io import read_scans
+from ..scans.settings import RegistrationSettings
 from .errors import SceneError
 from .settings import SceneSettings
 

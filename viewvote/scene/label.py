@@ -23,8 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..aggregate import Vote, top_k
-from ..classify import Predictions
+from ..aggregate.votes import Vote, top_k
+from ..classify.scores import Predictions
 from ..errors import SettingsError
 from ..model.model3d import Model3D, normalise
 from ..model.pointcloud import PointCloud

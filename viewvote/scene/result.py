@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..classify import Predictions
+from ..classify.scores import Predictions
 from .box import UprightBox
 from .cloud import SceneCloud
 from .segment import Segmentation

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..reconstruct._open3d import to_o3d
+from ..scans.o3d import to_o3d
 from .settings import SceneSettings
 from .support import Support
 

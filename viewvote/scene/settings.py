@@ -12,7 +12,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Self
 
-from ..aggregate import AGGREGATIONS
+from ..aggregate.votes import AGGREGATIONS
 from ..errors import SettingsError
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..render import RenderSettings

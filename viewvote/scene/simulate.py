@@ -5,7 +5,7 @@ members of the realscan suite) at random, seeded, non-overlapping poses on a tab
 each settled upright or on a side (lowest point on the support, a random turn about the vertical),
 then renders what a fixed depth camera sees, or a turntable of the whole scene (``n_scans`` scans),
 with depth noise and outliers. It follows the turntable simulator
-(:mod:`viewvote.reconstruct.simulate`: OpenCV camera frame, pinhole back-projection, seeded noise)
+(:mod:`viewvote.scans.simulate`: OpenCV camera frame, pinhole back-projection, seeded noise)
 and reuses its camera and back-projection; unlike it, nothing is cut: the support stays in the scan.
 
 * **Frames.** The *scene frame* has its origin on the support's top surface at the centre of the
@@ -37,11 +37,11 @@ from numpy.typing import NDArray
 from .._checker import package_path
 from ..errors import SettingsError
 from ..model.model3d import MeshPart, Model3D, load_model, normalise
-from ..reconstruct.scans import Intrinsics, back_project, transform_points
-from ..reconstruct.simulate import GL_TO_CV, camera_in_room, noisy_depth, rotation_z, translation, view_for_pose
 from ..render import Renderer, RenderSettings
 from ..render.camera import distance_for_fill, perspective
 from ..render.renderer import borrowed_renderer
+from ..scans.scan import Intrinsics, back_project, transform_points
+from ..scans.simulate import GL_TO_CV, camera_in_room, noisy_depth, rotation_z, translation, view_for_pose
 from ..settings import check_options, setting
 from .cloud import SceneCloud
 

@@ -23,19 +23,19 @@ from typing import Any
 import numpy as np
 
 from .._files import ensure_writable_folder, write_json_atomic
-from ..aggregate import VOTES, vote_counts
-from ..classify import Predictions
+from ..aggregate.votes import VOTES, vote_counts
+from ..classify.scores import Predictions
 from ..evaluate.metrics import summarize
-from ..evaluate.study_summary import category_summary, confusions, failures, ring_success, summarize_tasks
 from ..networks import get_network_spec, resolve_target
 from ..networks.registry import weights_id_for
 from ..pipeline.classifier import ModelSource, photos_key, views_key, views_record
-from ..report.study import write_study_report
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_STORE
 from ..store import ResultStore, RunRecord
 from .cluster import DaskCluster, InProcess, executor
 from .references import Matches, match_objects, references_summary
+from .report import write_study_report
 from .spec import Combination, Study, StudyModel, StudyNetwork, load_study
+from .summary import category_summary, confusions, failures, ring_success, summarize_tasks
 from .tasks import FileBundle, PhotosTask, TaskOutput, ViewsTask, photo_bundle, weights_bytes, weights_digest
 
 StudyInput = Study | str | os.PathLike[str]

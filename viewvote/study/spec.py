@@ -51,9 +51,9 @@ from pathlib import Path
 from typing import Any
 
 from .._checker import FileChecker
-from ..aggregate import VOTES
+from ..aggregate.votes import VOTES
 from ..errors import ViewvoteError, closest_names
-from ..negatives import bundled_photo_files, list_negative_files
+from ..model.photos import bundled_photo_files, list_negative_files
 from ..networks import get_network_spec, resolve_target
 from ..networks.wordnet import noun_synset
 from ..references.library import BUNDLED, LibraryFileError, load_library

@@ -37,11 +37,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import file_sha256
-from ..classify import classify_images
+from ..classify.scores import classify_images
 from ..errors import ViewvoteError
 from ..model.archive import materialize
 from ..model.model3d import load_model, source_files
-from ..negatives import load_negative_images
+from ..model.photos import load_negative_images
 from ..networks import Network, get_network
 from ..networks.runtimes import num_threads
 from ..pipeline.classifier import render_and_classify

@@ -10,7 +10,7 @@ import skimage.data
 from PIL import Image
 
 from viewvote import ImageDecodeError, classify_images
-from viewvote.negatives import (
+from viewvote.model.photos import (
     NegativeImages,
     bundled_photo_negatives,
     load_negative_images,

@@ -9,10 +9,10 @@ from scipy.spatial import cKDTree
 
 from viewvote.errors import ModelLoadError, SettingsError
 from viewvote.reconstruct.quality import sample_surface
-from viewvote.reconstruct.scan_io import read_calibration, read_scans, write_scans
-from viewvote.reconstruct.scans import Intrinsics, Scan, back_project
-from viewvote.reconstruct.simulate import GL_TO_CV, ScanSettings, simulate_scans
 from viewvote.render.camera import perspective
+from viewvote.scans.scan import Intrinsics, Scan, back_project
+from viewvote.scans.scan_io import read_calibration, read_scans, write_scans
+from viewvote.scans.simulate import GL_TO_CV, ScanSettings, simulate_scans
 
 SIZE = 160
 

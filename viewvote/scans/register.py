@@ -29,8 +29,8 @@ Each step is a function (:meth:`PairRegistration.of`, :func:`coarse_alignment`, 
 options of a :class:`~.settings.RegistrationSettings`.
 
 The turntable geometry (axes, turns, the turn search) is in :mod:`.turntable`. Open3D is imported
-lazily (:func:`~viewvote.reconstruct._open3d.open3d`); without it a
-:class:`~viewvote.reconstruct.errors.MissingOpen3DError` (a :class:`~.errors.ReconstructionError`) says how
+lazily (:func:`~viewvote.scans.o3d.open3d`); without it a
+:class:`~viewvote.scans.errors.MissingOpen3DError` (a :class:`~.errors.ReconstructionError`) says how
 to install it.
 """
 
@@ -44,9 +44,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..settings import ProgressCallback
-from ._open3d import open3d, to_o3d
 from .errors import RegistrationError
-from .scans import Scan
+from .o3d import open3d, to_o3d
+from .scan import Scan
 from .settings import RegistrationSettings
 from .turntable import (
     estimate_table_axis,

@@ -2,7 +2,7 @@
 
 The options of the view sphere, the rendering and the scan simulation are derived from the
 settings dataclasses (:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
-:class:`~viewvote.reconstruct.simulate.ScanSettings`): one option per field that the field's
+:class:`~viewvote.scans.simulate.ScanSettings`): one option per field that the field's
 :func:`viewvote.settings.setting` exposes to the CLI, with its default, help, choices and metavar.
 """
 
@@ -15,14 +15,14 @@ import types
 import typing
 from typing import Any, TypeVar
 
-from .errors import SettingsError, ViewvoteError
-from .model.model3d import load_model
-from .model.pointcloud import DEFAULT_MAX_POINTS
-from .reconstruct.seen import DEFAULT_SEEN_MARGIN, find_seen, seen_note, seen_sphere
-from .references.library import BUNDLED
-from .render import RenderSettings
-from .settings import DEFAULT_RUNTIME, DEFAULT_STORE, DEFAULT_UP, ONE_TIME_STAGE, RUNTIMES, UP_AXES, option_of, settings_fields
-from .views import ViewSphere
+from ..errors import SettingsError, ViewvoteError
+from ..model.model3d import load_model
+from ..model.pointcloud import DEFAULT_MAX_POINTS
+from ..reconstruct.seen import DEFAULT_SEEN_MARGIN, find_seen, seen_note, seen_sphere
+from ..references.library import BUNDLED
+from ..render import RenderSettings
+from ..settings import DEFAULT_RUNTIME, DEFAULT_STORE, DEFAULT_UP, ONE_TIME_STAGE, RUNTIMES, UP_AXES, option_of, settings_fields
+from ..views import ViewSphere
 
 PROG = "viewvote"
 S = TypeVar("S")

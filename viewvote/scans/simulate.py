@@ -28,8 +28,8 @@ from a real textured mesh, so that the reconstruction can be tested against the 
   bottom. A large ``table_cut`` (e.g. half the object's height) gives the paper's incomplete,
   top-only scans.
 
-Each :class:`~viewvote.reconstruct.scans.Scan` carries its true pose (camera -> object frame, 4x4).
-:func:`~viewvote.reconstruct.scan_io.write_scans` writes one PLY per scan and ``poses.json`` (true
+Each :class:`~viewvote.scans.scan.Scan` carries its true pose (camera -> object frame, 4x4).
+:func:`~viewvote.scans.scan_io.write_scans` writes one PLY per scan and ``poses.json`` (true
 poses, intrinsics, settings, the table calibration).
 """
 
@@ -53,7 +53,7 @@ from ..render.renderer import borrowed_renderer
 from ..settings import DEFAULT_UP, UP_AXES, check_options, setting
 from ..views import View
 from .filter import statistical_inliers
-from .scans import Intrinsics, Scan, back_project, transform_points
+from .scan import Intrinsics, Scan, back_project, transform_points
 
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 """Flips an OpenGL camera frame (y up, looking down -z) into OpenCV's (y down, looking down +z)."""
@@ -191,7 +191,7 @@ class ScanSet:
         every scan, a one-sided partial scan from one. In the object frame (+Z up), normalised,
         with the scans' colours; its hash is that of the points and colours. With ``clean``, each
         scan's outliers are removed first as the reconstruction's first stage removes them
-        (:func:`~viewvote.reconstruct.filter.statistical_inliers`, its default k = 20, 2.5 sigma): a
+        (:func:`~viewvote.scans.filter.statistical_inliers`, its default k = 20, 2.5 sigma): a
         few far points would otherwise set the cloud's bounding sphere, and the object would be
         rendered small in a cloud of dots.
 

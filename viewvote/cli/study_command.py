@@ -6,11 +6,11 @@ import argparse
 import sys
 from typing import Any
 
-from ..cli_options import PROG, add_quiet_option, add_store_option, help_text
 from ..errors import SettingsError
 from ..settings import DEFAULT_BATCH_SIZE
-from .run import StudyProgress, StudyResult, run_study
-from .spec import load_study, suite_names, suite_path
+from ..study.run import StudyProgress, StudyResult, run_study
+from ..study.spec import load_study, suite_names, suite_path
+from .options import PROG, add_quiet_option, add_store_option, help_text
 
 
 class StudyBar:

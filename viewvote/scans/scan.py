@@ -3,8 +3,8 @@
 The camera frame is OpenCV's, as a real depth camera (and Open3D) delivers it: x right, y down,
 z forward along the optical axis, metres. :class:`Scan` is the input of the reconstruction
 (:func:`~viewvote.reconstruct.pipeline.reconstruct_scans`), whether read from files
-(:func:`~viewvote.reconstruct.scan_io.read_scans`) or simulated
-(:func:`~viewvote.reconstruct.simulate.simulate_scans`).
+(:func:`~viewvote.scans.scan_io.read_scans`) or simulated
+(:func:`~viewvote.scans.simulate.simulate_scans`).
 """
 
 from __future__ import annotations

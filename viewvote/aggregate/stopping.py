@@ -55,10 +55,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import betainc, betaln
 
-from .aggregate import Vote, majority_vote, soft_vote
-from .errors import SettingsError, ViewvoteError
-from .settings import as_floats, check_options, setting
-from .views import View, camera_up, spherical_direction
+from ..errors import SettingsError, ViewvoteError
+from ..settings import as_floats, check_options, setting
+from ..views import View, camera_up, spherical_direction
+from .votes import Vote, majority_vote, soft_vote
 
 STOPPING_TESTS = ("vote", "margin")
 """Sequential tests: on the top-1 vote counts (majority vote), or on the mean-probability margin (soft vote)."""

@@ -11,12 +11,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ._files import write_npz_atomic
-from .errors import ViewvoteError
-from .networks import Network
-from .render import RenderBatch
-from .settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH
-from .views import View
+from .._files import write_npz_atomic
+from ..errors import ViewvoteError
+from ..networks import Network
+from ..render import RenderBatch
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH
+from ..views import View
 
 
 @dataclass

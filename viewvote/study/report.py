@@ -8,7 +8,7 @@
 
 Everything is computed from the study dict as ``run_study`` writes it; its ``summary``,
 ``rings``, ``confusions`` and ``failures`` lists are used when present and computed from its
-``tasks`` (:mod:`viewvote.evaluate.study_summary`) when not.
+``tasks`` (:mod:`viewvote.study.summary`) when not.
 """
 
 from __future__ import annotations
@@ -22,7 +22,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic
-from ..evaluate.study_summary import (
+from ..report.figures import _Display
+from ..report.html import ImageSource, ReportSection, build_html_report
+from ..settings import DEFAULT_AGGREGATION
+from .summary import (
     OBJECT_COLUMNS,
     SUMMARY_COLUMNS,
     aggregations_of,
@@ -36,9 +39,6 @@ from ..evaluate.study_summary import (
     to_csv,
     to_markdown,
 )
-from ..settings import DEFAULT_AGGREGATION
-from .figures import _Display
-from .html import ImageSource, ReportSection, build_html_report
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -86,7 +86,7 @@ def study_parts(study: Mapping[str, Any]) -> dict[str, list[Row]]:
     """The study's ``summary``, ``categories``, ``rings``, ``confusions``, ``failures`` and ``objects`` rows.
 
     The first five are taken from ``study`` where it holds them and computed from its tasks
-    otherwise; ``objects`` is always :func:`~viewvote.evaluate.study_summary.object_rows`.
+    otherwise; ``objects`` is always :func:`~viewvote.study.summary.object_rows`.
     """
     tasks, aggregations = _tasks(study), _aggregations(study)
     computed = {
@@ -602,9 +602,9 @@ def write_study_report(study: Mapping[str, Any], out_dir: str | os.PathLike[str]
         As in ``study.json``.
     out_dir : path
         Gets ``summary.md`` (the accuracy table in percent), ``summary.csv``
-        (:func:`~viewvote.evaluate.study_summary.summary_table`), ``objects.csv``
-        (:func:`~viewvote.evaluate.study_summary.object_rows`), ``confusions.csv``, ``categories.csv``
-        (with categories: :func:`~viewvote.evaluate.study_summary.category_summary`), ``figures/accuracy``
+        (:func:`~viewvote.study.summary.summary_table`), ``objects.csv``
+        (:func:`~viewvote.study.summary.object_rows`), ``confusions.csv``, ``categories.csv``
+        (with categories: :func:`~viewvote.study.summary.category_summary`), ``figures/accuracy``
         and ``figures/rings`` as ``.png`` and ``.svg`` (further settings add
         ``figures/accuracy_views<v>_render<r>``) and ``report.html``. The CSV files hold
         fractions, under the field names of ``study.json``.

@@ -20,11 +20,11 @@ from typing import TypedDict
 import numpy as np
 from numpy.typing import NDArray
 
-from .classify import Predictions
-from .errors import SettingsError
-from .networks import resolve_target, wordnet
-from .networks.labels import ClassTree, class_tree, label_set_of
-from .networks.registry import label_sets
+from ..classify.scores import Predictions
+from ..errors import SettingsError
+from ..networks import resolve_target, wordnet
+from ..networks.labels import ClassTree, class_tree, label_set_of
+from ..networks.registry import label_sets
 
 
 @dataclass(frozen=True)

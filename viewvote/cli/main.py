@@ -2,7 +2,7 @@
 
 The options of the view sphere, the rendering and the scan simulation are derived from the
 settings dataclasses (:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
-:class:`~viewvote.reconstruct.simulate.ScanSettings`): one option per field that the field's
+:class:`~viewvote.scans.simulate.ScanSettings`): one option per field that the field's
 :func:`viewvote.settings.setting` exposes to the CLI, with its default, help, choices and metavar.
 """
 
@@ -16,12 +16,35 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__
-from ._files import ensure_writable_folder, write_json_atomic
-from .anytime import Stopping, StoppingRule
-from .app import serve
-from .app.uploads import MiB, UploadLimits
-from .cli_options import (
+from .. import __version__
+from .._files import ensure_writable_folder, write_json_atomic
+from ..aggregate.stopping import Stopping, StoppingRule
+from ..app import serve
+from ..app.uploads import MiB, UploadLimits
+from ..errors import ViewvoteError
+from ..evaluate.evaluation import evaluate_model, evaluation_from_store
+from ..model.examples import get_example
+from ..networks import add_network, config_dir, describe, fetch, remove_network
+from ..networks.user_networks import describe_registered
+from ..pipeline import classify_model, render_model
+from ..pipeline.until_confident import STOP_BATCH, classify_until_confident
+from ..reconstruct.files import reconstruct_files, simulate_scans_to_dir
+from ..reconstruct.settings import ReconstructSettings
+from ..render import contact_sheet, save_views, write_png
+from ..report import build_html_report, report_sections, write_evaluation
+from ..scans.simulate import ScanSettings
+from ..settings import (
+    DEFAULT_BATCH_SIZE,
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_GRID_STEP,
+    DEFAULT_HOST,
+    DEFAULT_NETWORK,
+    DEFAULT_PORT,
+    NETWORK_KINDS,
+    use_passive_openmp,
+)
+from ..store import RUN_KINDS, ResultStore
+from .options import (
     PROG,
     Progress,
     add_model_options,
@@ -39,31 +62,8 @@ from .cli_options import (
     sphere_from_args,
     view_options,
 )
-from .errors import ViewvoteError
-from .evaluate.evaluation import evaluate_model, evaluation_from_store
-from .model.examples import get_example
-from .networks import add_network, config_dir, describe, fetch, remove_network
-from .networks.user_networks import describe_registered
-from .pipeline import classify_model, render_model
-from .pipeline.anytime import STOP_BATCH, classify_until_confident
-from .reconstruct.files import reconstruct_files, simulate_scans_to_dir
-from .reconstruct.settings import ReconstructSettings
-from .reconstruct.simulate import ScanSettings
-from .render import contact_sheet, save_views, write_png
-from .report import build_html_report, report_sections, write_evaluation
-from .scene.cli import add_scene_parser
-from .settings import (
-    DEFAULT_BATCH_SIZE,
-    DEFAULT_BOOTSTRAP,
-    DEFAULT_GRID_STEP,
-    DEFAULT_HOST,
-    DEFAULT_NETWORK,
-    DEFAULT_PORT,
-    NETWORK_KINDS,
-    use_passive_openmp,
-)
-from .store import RUN_KINDS, ResultStore
-from .study.cli import add_study_parser
+from .scene_command import add_scene_parser
+from .study_command import add_study_parser
 
 
 def cmd_classify(args: argparse.Namespace) -> int:

@@ -2,7 +2,7 @@
 
 ``poses.json`` holds the format tag (:data:`SCAN_FORMAT`), the camera-frame convention, the
 intrinsics and scanner settings when known, the table calibration of a simulated
-:class:`~viewvote.reconstruct.simulate.ScanSet`, and per scan its file, nominal and true table
+:class:`~viewvote.scans.simulate.ScanSet`, and per scan its file, nominal and true table
 angles and true pose. Other point-cloud files (PCD, XYZ, NPY, PLY) read as scans too.
 """
 
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .._files import write_bytes_atomic, write_json_atomic
 from ..errors import ModelLoadError, SettingsError
 from ..model.pointcloud import read_point_cloud
-from .scans import Intrinsics, Scan
+from .scan import Intrinsics, Scan
 from .simulate import ScanSet, ScanSettings
 
 SCAN_FORMAT = "viewvote-scans/1"

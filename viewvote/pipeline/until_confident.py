@@ -1,9 +1,9 @@
 """Classification that stops when the leading class is clear: the views rendered in a moving camera's order.
 
 :func:`classify_until_confident` is what ``viewvote classify --stop-when-confident`` calls. It
-renders and classifies the sphere's views in :func:`viewvote.anytime.view_order`'s order, in small
-batches, feeds them one at a time to an :class:`~viewvote.anytime.AnytimeClassifier` and stops as
-soon as its :class:`~viewvote.anytime.StoppingRule` decides. The result holds the views used only.
+renders and classifies the sphere's views in :func:`viewvote.aggregate.stopping.view_order`'s order, in small
+batches, feeds them one at a time to an :class:`~viewvote.aggregate.stopping.AnytimeClassifier` and stops as
+soon as its :class:`~viewvote.aggregate.stopping.StoppingRule` decides. The result holds the views used only.
 
 A stopped run is never written to the result store: its predictions are not those of the whole
 sphere, which is what the store keeps under the sphere's key.
@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..anytime import AnytimeClassifier, StoppingRule, view_order
-from ..classify import Predictions, iter_scores
+from ..aggregate.stopping import AnytimeClassifier, StoppingRule, view_order
+from ..classify.scores import Predictions, iter_scores
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import Network, resolve_target
 from ..render import RenderBatch, Renderer, RenderSettings
@@ -88,7 +88,7 @@ def classify_until_confident(
         The aggregations of the views used. Its ``views`` holds the sphere's settings
         (``n_views``: the sphere's), ``stopped_after`` (the views used) and ``stopping``: the
         rule, the reason it stopped, its evidence and the leader then
-        (:meth:`viewvote.anytime.Stopping.to_dict`).
+        (:meth:`viewvote.aggregate.stopping.Stopping.to_dict`).
     """
     start = time.perf_counter()
     rule = rule or StoppingRule()

@@ -32,7 +32,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from ..errors import SettingsError
-from .intervals import wilson_interval
+from ..evaluate.intervals import wilson_interval
 
 __all__ = [
     "CONFIDENCE",

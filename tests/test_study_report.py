@@ -1,4 +1,4 @@
-"""Tests of viewvote.report.study: a study's tables, figures and self-contained HTML report."""
+"""Tests of viewvote.study.report: a study's tables, figures and self-contained HTML report."""
 
 from __future__ import annotations
 
@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from viewvote.evaluate.study_summary import (
+from viewvote.report.html import ReportSection
+from viewvote.study.report import RingSuccessDisplay, StudyAccuracyDisplay, study_parts, study_sections, write_study_report
+from viewvote.study.summary import (
     OBJECT_COLUMNS,
     SUMMARY_COLUMNS,
     confusions,
@@ -24,8 +26,6 @@ from viewvote.evaluate.study_summary import (
     summarize_tasks,
     summary_table,
 )
-from viewvote.report.html import ReportSection
-from viewvote.report.study import RingSuccessDisplay, StudyAccuracyDisplay, study_parts, study_sections, write_study_report
 
 AGGREGATIONS = ["majority", "soft", "log"]
 NETWORKS = [("efficientnet_lite0", "openvino"), ("resnet50", "torch"), ("convnext_tiny", "torch")]
@@ -373,7 +373,7 @@ def test_a_study_without_results_still_writes_a_report(tmp_path, kind):
     assert object_rows(study["tasks"], AGGREGATIONS) == study_parts(study)["objects"]
 
 
-@pytest.mark.parametrize("module", ["viewvote.report.study", "viewvote.evaluate.study_summary", "viewvote.study"])
+@pytest.mark.parametrize("module", ["viewvote.study.report", "viewvote.study.summary", "viewvote.study"])
 def test_each_module_imports_first_in_a_fresh_interpreter(module):
     # importing the report before the study package must not run into an import cycle
     done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)

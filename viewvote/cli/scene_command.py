@@ -6,10 +6,10 @@ import argparse
 import sys
 from typing import Any
 
-from ..cli_options import add_quiet_option, add_references_option, add_settings_options, settings_from_args
+from ..scene.label import label_scene
+from ..scene.settings import SceneSettings
 from ..settings import DEFAULT_NETWORK
-from .label import label_scene
-from .settings import SceneSettings
+from .options import add_quiet_option, add_references_option, add_settings_options, settings_from_args
 
 
 def cmd_scene(args: argparse.Namespace) -> int:

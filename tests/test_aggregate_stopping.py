@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from viewvote import ViewSphere, cli
-from viewvote.anytime import (
+from viewvote.aggregate.stopping import (
     AnytimeClassifier,
     Stopping,
     StoppingRule,
@@ -21,6 +21,7 @@ from viewvote.anytime import (
     view_order,
     vote_log_evidence,
 )
+from viewvote.cli.options import settings_from_args
 from viewvote.errors import SettingsError, ViewvoteError
 from viewvote.pipeline import classify_until_confident
 
@@ -264,12 +265,12 @@ def anytime_vote():
 def test_cli_options_are_the_rule_fields():
     parser = cli.build_parser()
     args = parser.parse_args(["classify", "m.obj"])
-    assert not args.stop_when_confident and cli.settings_from_args(StoppingRule, args) == StoppingRule()
+    assert not args.stop_when_confident and settings_from_args(StoppingRule, args) == StoppingRule()
     argv = ["classify", "m.obj", "--stop-when-confident", "--stop-test", "margin", "--stop-alpha", "0.1"]
     argv += ["--stop-min-views", "4", "--stop-max-views", "60", "--view-order", "passes"]
     args = parser.parse_args(argv)
     rule = StoppingRule(test="margin", alpha=0.1, min_views=4, max_views=60, order="passes")
-    assert args.stop_when_confident and cli.settings_from_args(StoppingRule, args) == rule
+    assert args.stop_when_confident and settings_from_args(StoppingRule, args) == rule
 
 
 def test_classify_until_confident_keeps_the_views_used_only(frypan_path, lite0):

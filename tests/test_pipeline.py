@@ -9,6 +9,7 @@ from viewvote import ClassificationResult, RenderSettings, UnknownNameError, Vie
 from viewvote.aggregate.votes import AGGREGATIONS
 from viewvote.model import model3d
 from viewvote.model.pointcloud import DEFAULT_MAX_POINTS
+from viewvote.networks import choice as choice_module
 from viewvote.networks import get_network_spec
 from viewvote.networks.registry import weights_id_for
 from viewvote.pipeline import ModelSource, ViewClassifier
@@ -174,8 +175,8 @@ def test_weights_ids_of_names_are_those_of_the_built_networks(lite0, tmp_path, m
     weights = tmp_path / "w.pth"
     weights.write_bytes(b"weights")
     reads = []
-    rule = classifier_module.weights_id_for
-    monkeypatch.setattr(classifier_module, "weights_id_for", lambda *a, **k: reads.append(a) or rule(*a, **k))
+    rule = choice_module.weights_id_for
+    monkeypatch.setattr(choice_module, "weights_id_for", lambda *a, **k: reads.append(a) or rule(*a, **k))
     with_file = ViewClassifier(weights={spec.name: weights})
     first, second = with_file.weights_id(spec.name), with_file.weights_id(spec.name)
     assert first == second and first.startswith("file:w.pth:") and len(reads) == 1  # hashed once per name

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -186,7 +186,7 @@ def classify_batches(
 
 def iter_scores(
     network: Network, batches: Iterable[RenderBatch], batch_size: int = DEFAULT_BATCH_SIZE, prefetch: int = DEFAULT_PREFETCH
-) -> Iterator[tuple[RenderBatch, NDArray[np.float32]]]:
+) -> Generator[tuple[RenderBatch, NDArray[np.float32]], None, None]:
     """Yield each batch of ``batches`` with its (b, C) scores, in order, inferring while the next renders.
 
     The batches are produced (rendered) in the calling thread, and put on a queue of at most

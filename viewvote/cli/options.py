@@ -18,10 +18,21 @@ from typing import Any, TypeVar
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import load_model
 from ..model.pointcloud import DEFAULT_MAX_POINTS
+from ..networks.choice import NetworkChoice
 from ..reconstruct.seen import DEFAULT_SEEN_MARGIN, find_seen, seen_note, seen_sphere
 from ..references.library import BUNDLED
 from ..render import RenderSettings
-from ..settings import DEFAULT_RUNTIME, DEFAULT_STORE, DEFAULT_UP, ONE_TIME_STAGE, RUNTIMES, UP_AXES, option_of, settings_fields
+from ..settings import (
+    DEFAULT_NETWORK,
+    DEFAULT_RUNTIME,
+    DEFAULT_STORE,
+    DEFAULT_UP,
+    ONE_TIME_STAGE,
+    RUNTIMES,
+    UP_AXES,
+    option_of,
+    settings_fields,
+)
 from ..views import ViewSphere
 
 PROG = "viewvote"
@@ -151,6 +162,13 @@ def add_runtime_option(p: argparse.ArgumentParser) -> None:
         choices=RUNTIMES,
         help=help_text("inference runtime; auto: the fastest one here, measured once", DEFAULT_RUNTIME),
     )
+
+
+def network_choices(args: argparse.Namespace) -> list[NetworkChoice]:
+    """The ``--network`` option(s) with ``--weights`` (when the command has it) and ``--runtime``, as choices."""
+    names = args.network if isinstance(args.network, list) else [args.network]
+    weights = getattr(args, "weights", None)
+    return [NetworkChoice.of(name, weights, args.runtime) for name in names or [DEFAULT_NETWORK]]
 
 
 def add_quiet_option(p: argparse.ArgumentParser) -> None:

@@ -31,7 +31,8 @@ from .._files import write_bytes_atomic, write_json_atomic
 from ..aggregate.votes import VOTES, vote_counts
 from ..errors import SettingsError, ViewvoteError
 from ..model.photos import list_negative_files, read_rgb
-from ..networks import display_name, get_network_spec, resolve_target
+from ..networks import display_name, resolve_target
+from ..networks.choice import NetworkChoice, NetworkInput
 from ..pipeline import ImageSet, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
 from ..pipeline.api import match_views
 from ..pipeline.describe import describe, describe_photos
@@ -245,7 +246,7 @@ def evaluate_model(
     *,
     negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
     negative_models: Sequence[NegativeModel | str] = (),
-    networks: Sequence[str] = (DEFAULT_NETWORK,),
+    networks: Sequence[NetworkInput] = (DEFAULT_NETWORK,),
     views: ViewSphere | None = None,
     render: RenderSettings | None = None,
     up: str = DEFAULT_UP,
@@ -271,7 +272,8 @@ def evaluate_model(
         ``Evaluation.failed_negatives``.
     negative_models : NegativeModel or 'path[@up]' strings
         Other models whose views, rendered with the same settings, are negatives.
-    networks : names
+    networks : sequence of str, Network or NetworkChoice
+        Names (or model cards), built networks, or choices that carry their weights and runtime.
     views, render, up
         As for :func:`viewvote.classify_model`.
     store : ResultStore or path
@@ -282,9 +284,9 @@ def evaluate_model(
     n_boot : int
         Bootstrap replicates (0 = none).
     weights : dict, optional
-        Network name -> weights file.
+        Network name -> weights file, for networks given by name.
     runtime : str
-        Inference runtime on a cache miss (see :mod:`viewvote.networks.runtimes`); fp32 runtimes
+        Inference runtime of networks given by name, on a cache miss (see :mod:`viewvote.networks.runtimes`); fp32 runtimes
         agree within 1e-4 and share cached predictions, bf16 ones are kept apart.
     references : path, 'bundled' or ReferenceLibrary, optional
         A reference library: per network, the object's match (:func:`viewvote.classify_model`'s
@@ -297,21 +299,23 @@ def evaluate_model(
         Recorded in the store as an ``evaluation`` run (``Evaluation.id``).
     """
     start = time.perf_counter()
-    others = _check_inputs(target, networks, negatives, negative_models)
+    choices = [NetworkChoice.of(n, (weights or {}).get(n) if isinstance(n, str) else None, runtime) for n in networks]
+    others = _check_inputs(target, choices, negatives, negative_models)
     source = ModelSource(model, up)
     sphere, settings = views or ViewSphere(), render or RenderSettings()
-    with ViewClassifier(store, renderer=renderer, weights=weights, runtime=runtime, progress=progress) as classifier:
+    with ViewClassifier(store, renderer=renderer, runtime=runtime, progress=progress) as classifier:
 
-        def views_of(model_source: ModelSource, name: str) -> ImageSet:
-            stage = job_stage(name, model_source)
-            return classifier.classify(model_source, name, sphere, settings, stage=stage).image_set()
+        def views_of(model_source: ModelSource, choice: NetworkChoice) -> ImageSet:
+            stage = job_stage(choice, model_source)
+            return classifier.classify(model_source, choice, sphere, settings, stage=stage).image_set()
 
         library = resolve_library(references, classifier, progress) if references is not None else None
         results = []
         matched: dict[str, dict[str, Any]] = {}
-        for name in networks:
+        for choice in choices:
+            name = choice.name
             if library is not None:
-                classified, match = match_views(classifier, library, source, name, sphere, settings)
+                classified, match = match_views(classifier, library, source, choice, sphere, settings)
                 object_views = classified.image_set()
                 matched[name] = {
                     **match.to_dict(),
@@ -319,10 +323,10 @@ def evaluate_model(
                     **_negatives_unknown(classifier, library, others, negatives, sphere, settings),
                 }
             else:
-                object_views = views_of(source, name)
-            negative_sets = [views_of(other, name) for other in others]
+                object_views = views_of(source, choice)
+            negative_sets = [views_of(other, choice) for other in others]
             if negatives is not None:
-                negative_sets.append(classifier.classify_photos(negatives, name))
+                negative_sets.append(classifier.classify_photos(negatives, choice))
             results.append(
                 evaluate_network(object_views, negative_sets, name, target, grid_step=grid_step, n_boot=n_boot, seed=seed)
             )
@@ -355,15 +359,15 @@ def _negatives_unknown(
 
 def _check_inputs(
     target: str | Sequence[str],
-    networks: Sequence[str],
+    networks: Sequence[NetworkChoice],
     negatives: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None,
     negative_models: Sequence[NegativeModel | str],
 ) -> list[ModelSource]:
     """Fail on names, targets and negatives before any work; returns the negative models' sources."""
     if not networks:
         raise SettingsError("no network to evaluate")
-    for name in networks:
-        resolve_target(target, get_network_spec(name).labels)
+    for choice in networks:
+        resolve_target(target, choice.labels)
     parsed = [m if isinstance(m, NegativeModel) else NegativeModel.parse(m) for m in negative_models]
     if negatives is None and not parsed:
         raise ViewvoteError("an evaluation needs negatives: a folder of negative images and/or negative models")

@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model.pointcloud import DEFAULT_MAX_POINTS
-from ..networks import Network, resolve_target
+from ..networks import resolve_target
+from ..networks.choice import NetworkChoice, NetworkInput
 from ..references.library import ReferenceLibrary
 from ..references.match import Match
 from ..render import RenderBatch, Renderer, RenderSettings
@@ -39,7 +40,7 @@ from .result import ClassificationResult
 
 def classify_model(
     model: ModelInput,
-    network: str | Network = DEFAULT_NETWORK,
+    network: NetworkInput = DEFAULT_NETWORK,
     views: ViewSphere | None = None,
     render: RenderSettings | None = None,
     *,
@@ -62,8 +63,9 @@ def classify_model(
     Parameters
     ----------
     model : path, list of paths (parts of one model), or Model3D
-    network : str or Network
-        Registry name (see :func:`viewvote.networks.list_networks`) or a built network.
+    network : str, Network or NetworkChoice
+        Registry name (see :func:`viewvote.networks.list_networks`) or model card, a built network,
+        or a :class:`~viewvote.networks.choice.NetworkChoice` (which carries its weights and runtime).
     views : ViewSphere, optional
         Default: the paper's 60 x 7 = 420 views.
     render : RenderSettings, optional
@@ -111,20 +113,19 @@ def classify_model(
     """
     start = time.perf_counter()
     source = ModelSource(model, up, max_points)
-    with ViewClassifier(
-        store, renderer=renderer, weights=_weights_of(network, weights), runtime=runtime, batch_size=batch_size, progress=progress
-    ) as classifier:
+    choice = NetworkChoice.of(network, weights, runtime)
+    with ViewClassifier(store, renderer=renderer, runtime=runtime, batch_size=batch_size, progress=progress) as classifier:
         if target:
-            resolve_target(target, classifier.labels(network))
+            resolve_target(target, choice.labels)
         library = resolve_library(references, classifier, progress) if references is not None else None
         match = None
         if library is None:
             classified = classifier.classify(
-                source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+                source, choice, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
             )
         else:
             classified, match = match_views(
-                classifier, library, source, network, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
+                classifier, library, source, choice, views, render, out_dir=out_dir, save_views=save_views, on_render=on_render
             )
     result = _result(classified, target, start)
     if library is not None and match is not None:
@@ -138,7 +139,7 @@ def match_views(
     classifier: ViewClassifier,
     library: ReferenceLibrary,
     source: ModelSource,
-    network: str | Network,
+    network: NetworkInput,
     views: ViewSphere | None,
     render: RenderSettings | None,
     *,
@@ -152,9 +153,8 @@ def match_views(
     ``network``, else a second one (both through the classifier's store). A query whose files are
     one of the library's references is not matched to that reference.
     """
-    name = network.name if isinstance(network, Network) else network
     layer = library.settings.layer
-    if name == library.network:
+    if classifier.choice(network).name == library.network:
         both = classify_and_describe(
             classifier, source, network, views, render, layer=layer, out_dir=out_dir, save_views=save_views, on_render=on_render
         )
@@ -166,11 +166,6 @@ def match_views(
         )
         features = describe(classifier, source, library.network, views, layer=layer)
     return classified, library.match(library.query_descriptor(features), exclude_sha256=[source.sha256])
-
-
-def _weights_of(network: str | Network, weights: str | os.PathLike[str] | None) -> dict[str, str | os.PathLike[str]]:
-    """The :class:`ViewClassifier` weights mapping of one network given by name."""
-    return {network: weights} if weights is not None and isinstance(network, str) else {}
 
 
 def _result(classified: ClassifiedViews, target: str | Sequence[str] | None, start: float) -> ClassificationResult:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,13 +28,14 @@ from numpy.typing import NDArray
 from .._clock import process_age_s
 from .._files import NpzRowWriter, files_sha256
 from ..aggregate.votes import VOTES
-from ..classify.scores import Predictions, classify_images, iter_scores
+from ..classify.loop import FIRST_BATCH, render_and_score
+from ..classify.scores import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
 from ..model.model3d import Model3D, load_model, model_sha256
 from ..model.photos import NegativeImages, list_negative_files, load_negative_images
 from ..model.pointcloud import DEFAULT_MAX_POINTS
-from ..networks import Network, get_network, get_network_spec
-from ..networks.registry import weights_id_for
+from ..networks import Network, get_network_spec
+from ..networks.choice import NetworkChoice, NetworkInput
 from ..references.features import FeatureRunner, feature_network
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
@@ -46,9 +47,6 @@ from .images import ImageSet
 
 STAGE = "render+classify"
 """The progress stage of rendering and classifying views (counted in views)."""
-
-FIRST_BATCH = 8
-"""Views in the first batch of a run: the inference thread waits for 8 views to render, not a whole batch."""
 
 THUMBNAIL = 112
 """Side of the stored thumbnails of views, pixels."""
@@ -123,9 +121,9 @@ class ModelSource:
         }
 
 
-def job_stage(network: str | Network, source: ModelSource) -> str:
+def job_stage(network: NetworkInput, source: ModelSource) -> str:
     """``'<network>: <first file name>'``: the progress stage of one model's views in a multi-model job."""
-    name = network.name if isinstance(network, Network) else network
+    name = NetworkChoice.of(network).name
     return f"{name}: {Path(source.paths[0]).name if source.paths else 'model'}"
 
 
@@ -276,7 +274,7 @@ def render_and_classify(
     on_render: Callable[[RenderBatch], None] | None = None,
     prefetch: int = DEFAULT_PREFETCH,
 ) -> NDArray[np.float32]:
-    """Render ``views`` of ``model`` batch by batch in this thread while another classifies them.
+    """The full run: every one of ``views`` through :func:`~viewvote.classify.loop.render_and_score`, checkpointed.
 
     Parameters
     ----------
@@ -285,7 +283,7 @@ def render_and_classify(
     renderer : Renderer
         Used from the calling thread only (it owns the OpenGL context).
     batch_size : int
-        Views per render batch and forward pass (the first batch of a run: :data:`FIRST_BATCH`).
+        Views per render batch and forward pass (the first batch of a run: :data:`~viewvote.classify.loop.FIRST_BATCH`).
     checkpoint : Checkpoint, optional
         Resume from the probabilities saved there, and append every batch's to it.
     progress : callable, optional
@@ -306,23 +304,30 @@ def render_and_classify(
     if progress:
         progress(STAGE, finished, len(views))
 
-    def rendered() -> Iterator[RenderBatch]:
-        # A run from the first view starts with a short batch, so that inference starts sooner;
-        # the later batches start at the same views in a resumed run (its shards line up).
-        first = min(FIRST_BATCH, batch_size) if finished == 0 else 0
-        for part, size in ((views[:first], first), (views[finished + first :], batch_size)):
-            for batch in renderer.iter_batches(model, part, render, batch_size=max(1, size)):
-                if on_render is not None:
-                    on_render(batch)
-                yield batch
-
-    for _batch, scores in iter_scores(network, rendered(), batch_size, prefetch):
+    def keep(_batch: RenderBatch, scores: NDArray[np.float32]) -> bool:
+        nonlocal finished
         if checkpoint is not None:
             checkpoint.append(finished, scores)
         chunks.append(scores)
         finished += len(scores)
         if progress:
             progress(STAGE, finished, len(views))
+        return False
+
+    # A run from the first view starts with a short batch, so that inference starts sooner;
+    # the later batches start at the same views in a resumed run (its shards line up).
+    render_and_score(
+        model,
+        network,
+        views[finished:],
+        render,
+        keep,
+        renderer=renderer,
+        batch_size=batch_size,
+        first_batch=min(FIRST_BATCH, batch_size) if finished == 0 else 0,
+        on_render=on_render,
+        prefetch=prefetch,
+    )
     return np.concatenate(chunks)
 
 
@@ -344,9 +349,10 @@ class ViewClassifier:
     renderer : Renderer, optional
         Reused for every model (else one is created on the first miss and released by :meth:`close`).
     weights : mapping, optional
-        Network name -> weights file.
+        Network name -> weights file, for networks given by name rather than as a
+        :class:`~viewvote.networks.choice.NetworkChoice`.
     runtime : str
-        Inference runtime of the networks built from names (see :mod:`viewvote.networks.runtimes`).
+        Inference runtime of the networks given by name (see :mod:`viewvote.networks.runtimes`).
     batch_size : int
         Views per render batch and forward pass.
     progress : callable, optional
@@ -374,9 +380,9 @@ class ViewClassifier:
             self.store = store if isinstance(store, ResultStore) else self._stack.enter_context(ResultStore(store))
         self._given_renderer = renderer
         self._renderer: Renderer | None = None
-        self._networks: dict[str, Network] = {}
+        self._choices: dict[str | Network, NetworkChoice] = {}
+        self._networks: dict[NetworkChoice, Network] = {}
         self._feature_networks: dict[str, Network] = {}
-        self._weights_ids: dict[str, str] = {}
         self._decoded: dict[str, NegativeImages] = {}
         """Decoded negative photo sets by name: several networks decode a folder once."""
         self.weights = dict(weights or {})
@@ -404,35 +410,36 @@ class ViewClassifier:
 
     # -- what a classification needs, made on first use ----------------------------------------
 
-    def network(self, network: str | Network) -> Network:
-        """The built network (a name is built once, with its weights file and the runtime)."""
-        if isinstance(network, Network):
+    def choice(self, network: NetworkInput) -> NetworkChoice:
+        """``network`` as a :class:`~viewvote.networks.choice.NetworkChoice`; a name gets this one's weights and runtime."""
+        if isinstance(network, NetworkChoice):
             return network
-        if network not in self._networks:
-            self._networks[network] = get_network(
-                network, weights=self.weights.get(network), runtime=self.runtime, progress=self.progress
-            )
-        return self._networks[network]
+        if network not in self._choices:
+            weights = self.weights.get(network) if isinstance(network, str) else None
+            self._choices[network] = NetworkChoice.of(network, weights, self.runtime)
+        return self._choices[network]
 
-    def labels(self, network: str | Network) -> tuple[str, ...]:
-        """The network's class names (a name's without building it)."""
-        return network.labels if isinstance(network, Network) else get_network_spec(network).labels
+    def network(self, network: NetworkInput) -> Network:
+        """The built network (a choice is built once)."""
+        choice = self.choice(network)
+        if choice not in self._networks:
+            self._networks[choice] = choice.build(self.progress)
+        return self._networks[choice]
 
-    def input_size(self, network: str | Network) -> int:
-        """The network's input image side, pixels (a name's without building it)."""
-        return network.input_size if isinstance(network, Network) else get_network_spec(network).input_size
+    def labels(self, network: NetworkInput) -> tuple[str, ...]:
+        """The network's class names (without building it)."""
+        return self.choice(network).labels
 
-    def weights_id(self, network: str | Network) -> str:
-        """The weights id under which the network's predictions are stored (a name's without building it, once).
+    def input_size(self, network: NetworkInput) -> int:
+        """The network's input image side, pixels (without building it)."""
+        return self.choice(network).input_size
+
+    def weights_id(self, network: NetworkInput) -> str:
+        """The weights id under which the network's predictions are stored (without building it, once).
 
         The rule is :func:`~viewvote.networks.registry.weights_id_for`, as :func:`~viewvote.networks.get_network`'s.
         """
-        if isinstance(network, Network):
-            return network.weights_id
-        if network not in self._weights_ids:
-            weights = self.weights.get(network)
-            self._weights_ids[network] = weights_id_for(get_network_spec(network), weights or None, self.runtime)
-        return self._weights_ids[network]
+        return self.choice(network).weights_id
 
     def renderer(self) -> Renderer:
         """The renderer (the given one, or one created now and released by :meth:`close`)."""
@@ -452,7 +459,7 @@ class ViewClassifier:
     def classify(
         self,
         source: ModelSource | ModelInput,
-        network: str | Network,
+        network: NetworkInput,
         sphere: ViewSphere | None = None,
         render: RenderSettings | None = None,
         *,
@@ -466,7 +473,7 @@ class ViewClassifier:
         Parameters
         ----------
         source : ModelSource, path(s) or Model3D
-        network : str or Network
+        network : NetworkChoice, str or Network
         sphere : ViewSphere, optional
             Default: the paper's 60 x 7 = 420 views.
         render : RenderSettings, optional
@@ -484,11 +491,11 @@ class ViewClassifier:
         if self.store is None:
             source.load()  # needed anyway; its hash comes with it
         sphere = sphere or ViewSphere()
-        render = resolve_render(render, self.input_size(network))
-        name = network.name if isinstance(network, Network) else network
-        weights_id = self.weights_id(network)
-        key, settings = views_key(source, sphere, render, name, weights_id)
-        checkpoint = Checkpoint(Path(out_dir) / f".checkpoint-{key[:16]}", len(self.labels(network))) if out_dir else None
+        choice = self.choice(network)
+        render = resolve_render(render, choice.input_size)
+        weights_id = choice.weights_id
+        key, settings = views_key(source, sphere, render, choice.name, weights_id)
+        checkpoint = Checkpoint(Path(out_dir) / f".checkpoint-{key[:16]}", len(choice.labels)) if out_dir else None
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
         timings: dict[str, float] = {}
 
@@ -503,7 +510,7 @@ class ViewClassifier:
             with thumbs or nullcontext():
                 predictions, steps = self._compute(
                     source,
-                    network,
+                    choice,
                     views,
                     render,
                     stage=stage,
@@ -524,15 +531,18 @@ class ViewClassifier:
         thumbnail_file = self._thumbnail_file(key) if run is not None else None
         return ClassifiedViews(source, predictions, sphere, render, run, computed, thumbnail_file, timings)
 
-    def feature_network(self, network: str | Network) -> Network:
+    def feature_network(self, network: NetworkInput) -> Network:
         """The network with a :class:`~viewvote.references.features.FeatureRunner` (torch), built once."""
-        name = network.name if isinstance(network, Network) else network
-        if name not in self._feature_networks:
-            built = network if isinstance(network, Network) and isinstance(network.runner, FeatureRunner) else None
-            self._feature_networks[name] = built or feature_network(name, weights=self.weights.get(name))
-        return self._feature_networks[name]
+        choice = self.choice(network)
+        if choice.name not in self._feature_networks:
+            given = choice.network
+            built = given if isinstance(given, Network) and isinstance(given.runner, FeatureRunner) else None
+            self._feature_networks[choice.name] = built or feature_network(choice.name, weights=choice.weights)
+        return self._feature_networks[choice.name]
 
-    def classify_photos(self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: str) -> ImageSet:
+    def classify_photos(
+        self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: NetworkInput
+    ) -> ImageSet:
         """The predictions of a set of images (negative photos), through the store (decoded and classified on a miss).
 
         The set is identified by the bytes of its files; files that do not decode are kept in the
@@ -542,19 +552,20 @@ class ViewClassifier:
         Parameters
         ----------
         source : folder or list of image files
-        network : str
+        network : NetworkChoice, str or Network
         """
         store = self.result_store  # photos are classified only through a store
         files = list_negative_files(source)
         name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else "images"
-        weights_id = self.weights_id(network)
-        key, config, content = photos_key(files, network, weights_id)
+        choice = self.choice(network)
+        weights_id = choice.weights_id
+        key, config, content = photos_key(files, choice.name, weights_id)
 
         def compute() -> tuple[Predictions, dict[str, Any]]:
             negatives = self._decoded[name] = self._decoded.get(name) or load_negative_images(source)
             start = time.perf_counter()
-            predictions = classify_images(self.network(network), negatives.images)
-            stage = self.stage_progress(f"{network}: negatives")
+            predictions = classify_images(self.network(choice), negatives.images)
+            stage = self.stage_progress(f"{choice.name}: negatives")
             if stage:
                 stage("", len(negatives), len(negatives))
             record = {
@@ -562,7 +573,7 @@ class ViewClassifier:
                 "model_path": name,
                 "model_sha256": content,
                 "settings": {**config, "paths": list(negatives.paths), "failed": [list(f) for f in negatives.failed]},
-                "network": network,
+                "network": choice.name,
                 "weights_id": weights_id,
                 "duration_s": time.perf_counter() - start,
             }
@@ -591,7 +602,7 @@ class ViewClassifier:
     def _compute(
         self,
         source: ModelSource,
-        network: str | Network,
+        choice: NetworkChoice,
         views: Sequence[View],
         render: RenderSettings,
         *,
@@ -603,7 +614,7 @@ class ViewClassifier:
     ) -> tuple[Predictions, dict[str, float]]:
         """Build the network, load the model, render and classify ``views`` (thumbnails to ``thumbs``): (predictions, timings)."""
         clock, timings = time.perf_counter(), {}  # seconds per step
-        net = self.network(network)
+        net = self.network(choice)
         timings["network_s"] = time.perf_counter() - clock
         model = source.load()
         timings["load_s"] = source.load_s

@@ -21,6 +21,7 @@ from ..errors import ImageDecodeError, SettingsError
 from ..model.photos import load_negative_images
 from ..networks import Network
 from ..networks.card_runners import FileRunner
+from ..networks.choice import NetworkInput
 from ..references.descriptors import ViewFeatures
 from ..references.features import DEFAULT_LAYER, FEATURE_LAYERS, FeatureRunner
 from ..render import RenderBatch, RenderSettings
@@ -42,7 +43,7 @@ from .classifier import (
 def describe(
     classifier: ViewClassifier,
     source: ModelSource | ModelInput,
-    network: str | Network,
+    network: NetworkInput,
     sphere: ViewSphere | None = None,
     render: RenderSettings | None = None,
     *,
@@ -68,7 +69,7 @@ def describe(
 def classify_and_describe(
     classifier: ViewClassifier,
     source: ModelSource | ModelInput,
-    network: str | Network,
+    network: NetworkInput,
     sphere: ViewSphere | None = None,
     render: RenderSettings | None = None,
     *,
@@ -94,7 +95,7 @@ def classify_and_describe(
         source.load()
     sphere = sphere or ViewSphere()
     render = resolve_render(render, classifier.input_size(network))
-    name = network.name if isinstance(network, Network) else network
+    name = classifier.choice(network).name
     weights_id = classifier.weights_id(network)
     _, settings = views_key(source, sphere, render, name, weights_id)
     keys = {
@@ -146,7 +147,7 @@ def classify_and_describe(
 
 
 def describe_photos(
-    classifier: ViewClassifier, photos: Sequence[str | os.PathLike[str]], network: str, *, layer: str = DEFAULT_LAYER
+    classifier: ViewClassifier, photos: Sequence[str | os.PathLike[str]], network: NetworkInput, *, layer: str = DEFAULT_LAYER
 ) -> ViewFeatures:
     """The features of a set of photos (one row per photo, in order): from the store, or computed.
 
@@ -156,9 +157,10 @@ def describe_photos(
         A file is not an image that decodes (named in the message).
     """
     files = [Path(p) for p in photos]
-    weights_id = classifier.weights_id(network)
-    _, config, content = photos_key(files, network, weights_id)
-    keys = {each: cache_key("descriptors", content, {**config, "layer": each}, network, weights_id) for each in FEATURE_LAYERS}
+    choice = classifier.choice(network)
+    name, weights_id = choice.name, choice.weights_id
+    _, config, content = photos_key(files, name, weights_id)
+    keys = {each: cache_key("descriptors", content, {**config, "layer": each}, name, weights_id) for each in FEATURE_LAYERS}
     hit = classifier.store.get_predictions(keys[layer]) if classifier.store is not None else None
     if hit is not None:
         return _view_features(hit[1], layer)
@@ -175,7 +177,7 @@ def describe_photos(
     found = _kept(
         classifier,
         keys,
-        {each: Predictions.of_images(values.astype(np.float16), (each,), network, weights_id) for each, values in taken.items()},
+        {each: Predictions.of_images(values.astype(np.float16), (each,), name, weights_id) for each, values in taken.items()},
         model_path=", ".join(map(str, files)),
         model_sha256=content,
         settings=config,

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from .._files import files_sha256
 from ..aggregate.votes import solid_angle_weights
 from ..errors import ViewvoteError
+from ..networks.choice import NetworkChoice, NetworkInput
 from ..references.descriptors import ViewFeatures, pool_views
 from ..references.library import BUNDLED, STAGE, LibrarySpec, Reference, ReferenceLibrary, bundled_library, load_library
 from ..settings import DEFAULT_NETWORK, ProgressCallback
@@ -24,7 +25,7 @@ from .describe import describe, describe_photos
 
 
 def describe_reference(
-    reference: Reference, classifier: ViewClassifier, network: str, views: ViewSphere, layer: str
+    reference: Reference, classifier: ViewClassifier, network: NetworkInput, views: ViewSphere, layer: str
 ) -> tuple[ViewFeatures, str]:
     """``(features, sha256)`` of one reference's views (a model) or photos, through the classifier's store."""
     if reference.photos:
@@ -41,7 +42,8 @@ def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: Progr
     spec : LibrarySpec
         From :func:`load_library`.
     classifier : ViewClassifier
-        Its store keeps the descriptors; its weights mapping may name the library's weights file.
+        Its store keeps the descriptors; its weights mapping may name the library's weights file
+        (else the library's own ``weights`` are used).
     progress : callable, optional
         ``progress('references', done, total)`` after each reference.
 
@@ -50,12 +52,13 @@ def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: Progr
     ViewvoteError
         A reference's model or photo does not load (the message names the reference).
     """
-    if spec.weights is not None:
-        classifier.weights.setdefault(spec.network, spec.weights)
+    choice = classifier.choice(spec.network)
+    if spec.weights is not None and choice.weights is None:
+        choice = NetworkChoice(spec.network, spec.weights, choice.runtime)
     descriptors, sha256 = [], []
     for i, reference in enumerate(spec.references):
         try:
-            features, digest = describe_reference(reference, classifier, spec.network, spec.views, spec.settings.layer)
+            features, digest = describe_reference(reference, classifier, choice, spec.views, spec.settings.layer)
         except ViewvoteError as exc:
             raise type(exc)(f"{spec.path}: reference {reference.name!r}: {exc}") from exc
         weights = None if reference.photos else _area(features)
@@ -68,7 +71,7 @@ def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: Progr
         [r.label for r in spec.references],
         np.stack(descriptors),
         spec.network,
-        classifier.weights_id(spec.network),
+        choice.weights_id,
         spec.settings,
         spec.views,
         sha256,

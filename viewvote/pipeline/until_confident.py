@@ -13,17 +13,18 @@ from __future__ import annotations
 
 import os
 import time
-import typing
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..aggregate.stopping import AnytimeClassifier, StoppingRule, view_order
-from ..classify.scores import Predictions, iter_scores
+from ..classify.loop import render_and_score
+from ..classify.scores import Predictions
 from ..model.pointcloud import DEFAULT_MAX_POINTS
-from ..networks import Network, resolve_target
+from ..networks import resolve_target
+from ..networks.choice import NetworkChoice, NetworkInput
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render import save_views as write_views
 from ..settings import DEFAULT_NETWORK, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
@@ -31,15 +32,13 @@ from ..views import ViewSphere
 from .classifier import STAGE, ModelInput, ModelSource, ViewClassifier, resolve_render
 from .result import ClassificationResult
 
-Scored = Generator[tuple[RenderBatch, NDArray[np.float32]], None, None]
-
 STOP_BATCH = 8
 """Views per render batch and forward pass of a run that may stop (the rule looks after every view)."""
 
 
 def classify_until_confident(
     model: ModelInput,
-    network: str | Network = DEFAULT_NETWORK,
+    network: NetworkInput = DEFAULT_NETWORK,
     views: ViewSphere | None = None,
     render: RenderSettings | None = None,
     *,
@@ -61,7 +60,7 @@ def classify_until_confident(
     Parameters
     ----------
     model : path, list of paths (parts of one model), or Model3D
-    network : str or Network
+    network : str, Network or NetworkChoice
     views : ViewSphere, optional
         The views the camera may visit (default: the paper's 420).
     render : RenderSettings, optional
@@ -94,15 +93,14 @@ def classify_until_confident(
     rule = rule or StoppingRule()
     sphere = views or ViewSphere()
     source = ModelSource(model, up, max_points)
-    named = {network: weights} if weights is not None and isinstance(network, str) else {}
+    choice = NetworkChoice.of(network, weights, runtime)
     timings: dict[str, float] = {}
-    classifier = ViewClassifier(None, renderer=renderer, weights=named, runtime=runtime, batch_size=batch_size, progress=progress)
-    with classifier:
+    with ViewClassifier(None, renderer=renderer, batch_size=batch_size, progress=progress) as classifier:
         if target:
-            resolve_target(target, classifier.labels(network))
-        settings = resolve_render(render, classifier.input_size(network))
+            resolve_target(target, choice.labels)
+        settings = resolve_render(render, choice.input_size)
         clock = time.perf_counter()
-        net = classifier.network(network)
+        net = classifier.network(choice)
         timings["network_s"] = time.perf_counter() - clock
         mesh = source.load()
         timings["load_s"] = source.load_s
@@ -110,34 +108,30 @@ def classify_until_confident(
         path = [every[i] for i in view_order(every, rule.order)][: rule.max_views]
         anytime = AnytimeClassifier(net.labels, rule, total=len(every))
         views_dir = Path(out_dir) / "views" if out_dir is not None and save_views else None
-        gl = classifier.renderer()
 
-        def rendered() -> Generator[RenderBatch, None, None]:
-            first = min(rule.min_views, len(path))  # no look before min_views: one batch
-            for part, size in ((path[:first], first), (path[first:], batch_size)):
-                for batch in gl.iter_batches(mesh, part, settings, batch_size=max(1, size)):
-                    if on_render is not None:
-                        on_render(batch)
-                    yield batch
+        def look(batch: RenderBatch, scores: NDArray[np.float32]) -> bool:
+            used = anytime.add(scores, batch.views)
+            if views_dir is not None:
+                write_views(batch.views[:used], batch.images[:used], views_dir)
+            if progress:
+                progress(STAGE, anytime.n_views, len(path))
+            return anytime.decided
 
         clock = time.perf_counter()
         if progress:
             progress(STAGE, 0, len(path))
-        # iter_scores is a generator: closing it stops the inference thread and drops the batches rendered ahead
-        frames = rendered()
-        scored = typing.cast(Scored, iter_scores(net, frames, batch_size, DEFAULT_PREFETCH))
-        try:
-            for batch, scores in scored:
-                used = anytime.add(scores, batch.views)
-                if views_dir is not None:
-                    write_views(batch.views[:used], batch.images[:used], views_dir)
-                if progress:
-                    progress(STAGE, anytime.n_views, len(path))
-                if anytime.decided:
-                    break
-        finally:
-            scored.close()
-            frames.close()  # the renderer's batch generator ends here, while its GL context is still alive
+        render_and_score(
+            mesh,
+            net,
+            path,
+            settings,
+            look,
+            renderer=classifier.renderer(),
+            batch_size=batch_size,
+            first_batch=rule.min_views,  # no look before min_views: one batch
+            on_render=on_render,
+            prefetch=DEFAULT_PREFETCH,
+        )
         timings["render_classify_s"] = time.perf_counter() - clock
     stopping = anytime.stopping()
     predictions = Predictions.from_views(anytime.probabilities.astype(np.float32), net, anytime.views)

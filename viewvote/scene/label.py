@@ -28,7 +28,8 @@ from ..classify.scores import Predictions
 from ..errors import SettingsError
 from ..model.model3d import Model3D, normalise
 from ..model.pointcloud import PointCloud
-from ..networks import Network, get_network, resolve_target
+from ..networks import Network, resolve_target
+from ..networks.choice import NetworkChoice
 from ..pipeline import ClassificationResult, classify_model
 from ..pipeline.classifier import ViewClassifier
 from ..pipeline.references import LibraryInput, resolve_library
@@ -202,7 +203,7 @@ def label_scene(
     start = time.perf_counter()
     cloud = _scene_cloud(scene, settings)
     timings = {"load_s": time.perf_counter() - start}
-    networks = [get_network(name, runtime=settings.runtime) for name in settings.networks]
+    networks = [NetworkChoice(name, runtime=settings.runtime).build() for name in settings.networks]
     library = None
     if references is not None:
         with ViewClassifier() as classifier:

@@ -16,23 +16,24 @@ from typing import Any
 
 from ..errors import ViewvoteError
 from ..evaluate.intervals import wilson_interval
+from ..networks.choice import NetworkChoice
 from ..pipeline.classifier import ModelSource, ViewClassifier
 from ..pipeline.describe import describe
 from ..pipeline.references import build_library
 from ..references.library import BUNDLED, ReferenceLibrary, bundled_library, label_key, load_library
 from ..store import ResultStore
-from .spec import Combination, Study
+from .spec import Combination, Study, StudyNetwork
 
 Matches = dict[tuple[str, Combination], dict[str, Any]]
 """(object name, combination) -> the ``references`` block of its entry (or ``{'error': ...}``)."""
 
 
-def library_for(study: Study, network: str, classifier: ViewClassifier) -> ReferenceLibrary:
+def library_for(study: Study, network: StudyNetwork, classifier: ViewClassifier) -> ReferenceLibrary:
     """The study's library described with ``network`` (the bundled one's descriptors, or a file's references)."""
     assert study.references is not None
     if study.references == BUNDLED:
-        return bundled_library(network)
-    spec = replace(load_library(study.references), network=network, weights=None)
+        return bundled_library(network.key)
+    spec = replace(load_library(study.references), network=network.key, weights=network.weights)
     return build_library(spec, classifier)
 
 
@@ -59,10 +60,11 @@ def match_objects(study: Study, store: ResultStore, on_object: Callable[[], None
     with ViewClassifier(store) as classifier:
         for combination in study.combinations:
             network = study.networks[combination.network]
-            classifier.weights.update({network.name: network.weights} if network.weights else {})
+            # the features come from torch whatever the study's runtime: the default runtime's weights id
+            choice = NetworkChoice(network.name, network.weights)
             if network.name not in libraries:
                 try:
-                    libraries[network.name] = library_for(study, network.key, classifier)
+                    libraries[network.name] = library_for(study, network, classifier)
                 except ViewvoteError as exc:
                     libraries[network.name] = str(exc)
             library = libraries[network.name]
@@ -75,7 +77,7 @@ def match_objects(study: Study, store: ResultStore, on_object: Callable[[], None
                         features = describe(
                             classifier,
                             source,
-                            network.name,
+                            choice,
                             study.views[combination.views],
                             study.renders[combination.render],
                             layer=library.settings.layer,

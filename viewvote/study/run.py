@@ -27,7 +27,6 @@ from ..aggregate.votes import VOTES, vote_counts
 from ..classify.scores import Predictions
 from ..evaluate.metrics import summarize
 from ..networks import get_network_spec, resolve_target
-from ..networks.registry import weights_id_for
 from ..pipeline.classifier import ModelSource, photos_key, views_key, views_record
 from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_STORE
 from ..store import ResultStore, RunRecord
@@ -123,7 +122,7 @@ def plan_study(study: Study, batch_size: int = DEFAULT_BATCH_SIZE) -> _Plan:
     models = [*study.objects, *(study.negatives.models if study.negatives else ())]
     plan.sources = {m.name: ModelSource(m.files, m.up) for m in models}
     for index, network in enumerate(study.networks):
-        plan.weights_ids[index] = weights_id_for(get_network_spec(network.key), network.weights, network.runtime)
+        plan.weights_ids[index] = network.choice().weights_id
     for combination in study.combinations:
         network = study.networks[combination.network]
         spec = get_network_spec(network.key)

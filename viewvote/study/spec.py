@@ -55,6 +55,7 @@ from ..aggregate.votes import VOTES
 from ..errors import ViewvoteError, closest_names
 from ..model.photos import bundled_photo_files, list_negative_files
 from ..networks import get_network_spec, resolve_target
+from ..networks.choice import NetworkChoice
 from ..networks.wordnet import noun_synset
 from ..references.library import BUNDLED, LibraryFileError, load_library
 from ..render import RenderSettings
@@ -141,6 +142,10 @@ class StudyNetwork:
     def key(self) -> str:
         """What :func:`~viewvote.networks.get_network` takes in any process: the card's path, or the name."""
         return self.card or self.name
+
+    def choice(self, weights: str | os.PathLike[str] | None = None) -> NetworkChoice:
+        """The classifier choice that builds it in any process (``weights``: this process's copy of the weights file)."""
+        return NetworkChoice(self.key, weights if weights is not None else self.weights, self.runtime)
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "runtime": self.runtime, "weights": self.weights, "card": self.card}

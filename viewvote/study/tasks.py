@@ -42,7 +42,7 @@ from ..errors import ViewvoteError
 from ..model.archive import materialize
 from ..model.model3d import load_model, source_files
 from ..model.photos import load_negative_images
-from ..networks import Network, get_network
+from ..networks import Network
 from ..networks.runtimes import num_threads
 from ..pipeline.classifier import render_and_classify
 from ..render import Renderer, RenderSettings
@@ -224,7 +224,7 @@ class WorkerState:
         with self._lock:
             if network not in self._networks:
                 path = self._weights_file(network, weights) if network.weights is not None else None
-                self._networks[network] = get_network(network.key, weights=path, runtime=network.runtime)
+                self._networks[network] = network.choice(path).build()
                 self.builds += 1
             return self._networks[network]
 

@@ -422,9 +422,9 @@ def test_concurrent_first_requests_load_a_model_once(tmp_path: Path) -> None:
     """Previews of one model requested at once share one load (each used to load a 4096 px scan anew)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from viewvote.app.library import Library
+    from viewvote.app.catalogue import Catalogue
 
-    library = Library(tmp_path)
+    library = Catalogue(tmp_path)
     sample = library.samples()[0]
     with ThreadPoolExecutor(4) as pool:
         models = list(pool.map(lambda _: library.load(sample, "z"), range(4)))

@@ -108,3 +108,164 @@ def _code_lines(path: Path) -> int:
 def test_no_module_is_over_600_lines_of_code():
     long = {name: n for name, path in MODULES.items() if (n := _code_lines(path)) > MAX_CODE_LINES}
     assert long == {}
+
+
+# -- one home per idea (issue 24) ------------------------------------------------------------------
+
+ROOT_MODULES = {name.rpartition(".")[2] for name, path in MODULES.items() if path.parent == PACKAGE and name != "viewvote"}
+
+PER_PACKAGE = {"settings", "errors"}
+"""Root module names a package may reuse for its own part of the same idea (its settings, its errors)."""
+
+PER_PACKAGE_ROLES = PER_PACKAGE | {"result", "report", "spec", "simulate", "references"}
+"""Module names that several packages share, each for that package's own: what it returns (``result``), reports,
+its file's spec, what it simulates, and how it uses reference libraries. Any other shared name is two ideas."""
+
+
+def _base(name: str) -> str:
+    return name.rpartition(".")[2]
+
+
+def test_no_root_module_name_is_reused_inside_a_package():
+    reused = {name for name, path in MODULES.items() if path.parent != PACKAGE and _base(name) in ROOT_MODULES - PER_PACKAGE}
+    assert reused == set()
+
+
+def test_modules_share_a_name_only_for_a_per_package_role():
+    homes: dict[str, list[str]] = {}
+    for name, path in MODULES.items():
+        if path.name != "__init__.py":
+            homes.setdefault(_base(name), []).append(name)
+    shared = {base: sorted(names) for base, names in homes.items() if len(names) > 1 and base not in PER_PACKAGE_ROLES}
+    assert shared == {}
+
+
+def _package(name: str, path: Path) -> str:
+    return name if path.name == "__init__.py" else name.rpartition(".")[0]
+
+
+def _inside(package: str, owner: str) -> bool:
+    return package == owner or package.startswith(owner + ".")
+
+
+def test_no_private_module_or_name_is_imported_from_another_package():
+    found = []
+    for name, path in MODULES.items():
+        importer = _package(name, path)
+        for target, _ in _imports(name, path):
+            owner = target.rpartition(".")[0]
+            if _base(target).startswith("_") and not _inside(importer, owner):
+                found.append(f"{name} imports the private module {target}")
+        package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or not (node.module or node.level):
+                continue
+            parent = package[: len(package) - node.level + 1] if node.level else []
+            source = ".".join([*parent, node.module] if node.module else parent)
+            if source not in MODULES or not source.startswith("viewvote"):
+                continue
+            owner = _package(source, MODULES[source])
+            private = [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+            if private and not _inside(importer, owner):
+                found.append(f"{name} imports {', '.join(private)} from {source}")
+    assert found == []
+
+
+def test_the_private_import_check_finds_one(tmp_path):
+    assert not _inside("viewvote.scene", "viewvote.reconstruct") and _inside("viewvote.scans", "viewvote")
+
+
+def _registry_names() -> dict[str, str]:
+    from viewvote.aggregate.votes import AGGREGATIONS
+    from viewvote.settings import LAYOUTS, RUNTIMES
+
+    return {n: "aggregation" for n in AGGREGATIONS} | {n: "runtime" for n in RUNTIMES} | {n: "layout" for n in LAYOUTS}
+
+
+OTHER_MEANINGS = {
+    ("viewvote.aggregate.stopping", "checks"): "stop reasons: 'confident' is a reason to stop, not the aggregation",
+    ("viewvote.networks.card_runners", "self.card.format"): "a card's file format",
+    ("viewvote.networks.card_runners", "card.format"): "a card's file format",
+    ("viewvote.networks.formats", "FORMATS"): "file formats",
+    ("viewvote.networks.formats", "CACHED_FORMATS"): "file formats",
+    ("viewvote.networks.keras_backend", "backend"): "the Keras backend",
+    ("viewvote.networks.keras_backend", "active"): "the Keras backend",
+    ("viewvote.networks.runtimes.artifacts", "versions"): "package names",
+    ("viewvote.networks.runtimes.prepared", "libraries"): "package names",
+    ("viewvote.networks.zoo.keras", "mode"): "a Keras model's preprocessing mode",
+    ("viewvote.networks.zoo.keras", "entry.mode"): "a Keras model's preprocessing mode",
+    ("viewvote.store", "_VERSIONED_PACKAGES"): "package names",
+    ("viewvote.scene.settings", "SUPPORTS"): "the scene's support ('auto': found automatically)",
+    ("viewvote.scene.support", "settings.support"): "the scene's support ('auto': found automatically)",
+}
+"""(module, the expression a literal is compared with or assigned to) where a registry's word means something else."""
+
+DEFINED_IN = {"viewvote.settings"}
+"""Where the names of aggregations, runtimes and layouts are written (``AggregationName``, ``RuntimeName``, ``LayoutName``)."""
+
+
+def _strings(node: ast.AST | None) -> list[ast.Constant]:
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node]
+    if isinstance(node, ast.Tuple | ast.List | ast.Set):
+        return [c for e in node.elts for c in _strings(e)]
+    return []
+
+
+LOOKUPS = ("get", "pop")
+
+
+def _uses(tree: ast.AST) -> list[tuple[str, ast.Constant]]:
+    """(subject, literal) for every string used where a name is compared, looked up, chosen or assigned."""
+    found: list[tuple[str, ast.Constant]] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            subject = " ".join(ast.unparse(s) for s in sides if not _strings(s))
+            found += [(subject, c) for s in sides for c in _strings(s)]
+        elif isinstance(node, ast.Subscript):
+            found += [(ast.unparse(node.value), c) for c in _strings(node.slice)]
+        elif (
+            isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in ("get", "pop") and node.args
+        ):
+            found += [(ast.unparse(node.func.value), c) for c in _strings(node.args[0])]
+        elif isinstance(node, ast.Assign | ast.AnnAssign) and node.value is not None:
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            found += [(" ".join(ast.unparse(t) for t in targets), c) for c in _strings(node.value)]
+        elif isinstance(node, ast.For | ast.comprehension):
+            found += [(ast.unparse(node.target), c) for c in _strings(node.iter)]
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            found += [(node.name, c) for d in [*node.args.defaults, *node.args.kw_defaults] for c in _strings(d)]
+        elif isinstance(node, ast.keyword) and node.arg in ("runtime", "layout", "aggregation"):
+            found += [(node.arg, c) for c in _strings(node.value)]
+    return found
+
+
+def _retyped(name: str, tree: ast.AST, names: dict[str, str]) -> list[str]:
+    return [
+        f"{name}:{c.lineno}: {c.value!r} ({names[c.value]}, {subject})"
+        for subject, c in _uses(tree)
+        if c.value in names and (name, subject) not in OTHER_MEANINGS
+    ]
+
+
+def test_registry_names_are_never_retyped_as_literals():
+    names = _registry_names()
+    found = [
+        line
+        for name, path in MODULES.items()
+        if name not in DEFINED_IN
+        for line in _retyped(name, ast.parse(path.read_text()), names)
+    ]
+    assert found == []
+
+
+def test_the_retyping_check_finds_a_retyped_name():
+    code = 'if args.layout == "grid":\n    best = votes["majority"]\nfor r in ("onnx", "torch"):\n    pass\n'
+    found = _retyped("viewvote.example", ast.parse(code), _registry_names())
+    assert sorted(line.split(": ", 1)[1] for line in found) == [
+        "'grid' (layout, args.layout)",
+        "'majority' (aggregation, votes)",
+        "'onnx' (runtime, r)",
+        "'torch' (runtime, r)",
+    ]

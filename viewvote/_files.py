@@ -24,7 +24,10 @@ from .errors import ViewvoteError
 if TYPE_CHECKING:
     from hashlib import _Hash
 
-_CHUNK = 1 << 20  # bytes read at a time while hashing
+MiB = 1 << 20
+"""Bytes in a mebibyte (sizes and limits are given in MiB)."""
+
+_CHUNK = MiB  # bytes read at a time while hashing
 
 TEMPORARY_SUFFIX = ".tmp"
 """The suffix of the temporary files of atomic writes (``.<target name>.<random>.tmp``)."""

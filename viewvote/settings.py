@@ -14,7 +14,7 @@ import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, get_args, get_type_hints
+from typing import Any, Final, Literal, get_args, get_type_hints
 
 from .errors import SettingsError
 
@@ -27,7 +27,15 @@ UP_AXES: tuple[UpAxis, ...] = get_args(UpAxis)
 DEFAULT_UP: UpAxis = "z"
 """The up axis of a model file when none is named."""
 
-LAYOUTS = ("grid", "fibonacci")
+
+class LayoutName:
+    """The names of the view-sphere layouts (:data:`LAYOUTS`), for code that compares or chooses one."""
+
+    GRID: Final = "grid"
+    FIBONACCI: Final = "fibonacci"
+
+
+LAYOUTS = (LayoutName.GRID, LayoutName.FIBONACCI)
 """View-sphere layouts: the paper's azimuth x polar grid, or an even Fibonacci lattice."""
 
 PROJECTIONS = ("perspective", "orthographic")
@@ -36,19 +44,44 @@ PROJECTIONS = ("perspective", "orthographic")
 LIGHTS = ("headlight", "above")
 """A light following the camera (the paper's recommendation) or one from above (+Z)."""
 
-RUNTIMES = ("auto", "torch", "onnx", "openvino", "openvino-bf16")
+
+class RuntimeName:
+    """The names of the inference runtimes (:data:`RUNTIMES`), for code that compares or chooses one."""
+
+    AUTO: Final = "auto"
+    TORCH: Final = "torch"
+    ONNX: Final = "onnx"
+    OPENVINO: Final = "openvino"
+    OPENVINO_BF16: Final = "openvino-bf16"
+
+
+RUNTIMES = (RuntimeName.AUTO, RuntimeName.TORCH, RuntimeName.ONNX, RuntimeName.OPENVINO, RuntimeName.OPENVINO_BF16)
 """Inference runtimes; ``auto`` measures the installed ones once and keeps the fastest."""
 
 NETWORK_KINDS = ("classifier", "detector", "zero-shot")
 """What a network does: label an image, find objects in it, or match it to text prompts."""
 
-DEFAULT_RUNTIME = "auto"
+DEFAULT_RUNTIME = RuntimeName.AUTO
 """The runtime used when none is named: the fastest installed fp32 one, measured once per network and machine."""
 
 DEFAULT_NETWORK = "efficientnet_lite0"
 """The network used when none is named (real weights that install offline)."""
 
-DEFAULT_AGGREGATION = "area"
+
+class AggregationName:
+    """The names of the aggregations (the keys of :data:`viewvote.aggregate.votes.AGGREGATIONS`, which defines them)."""
+
+    MAJORITY: Final = "majority"
+    SOFT: Final = "soft"
+    LOG: Final = "log"
+    AREA: Final = "area"
+    AREA_MAJORITY: Final = "area_majority"
+    ENTROPY: Final = "entropy"
+    CONFIDENT: Final = "confident"
+    HIERARCHY: Final = "hierarchy"
+
+
+DEFAULT_AGGREGATION = AggregationName.AREA
 """The aggregation whose answer is an object's ``label`` (a key of :data:`viewvote.aggregate.AGGREGATIONS`);
 chosen from the realscan suite's measurement (README, "Which answer is the default")."""
 

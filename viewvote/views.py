@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SettingsError
-from .settings import LAYOUTS, as_floats, check_options, setting
+from .settings import LAYOUTS, LayoutName, as_floats, check_options, setting
 
 GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
 MAX_VIEWS = 100_000
@@ -168,7 +168,7 @@ class ViewSphere:
         if center.shape != (3,) or not np.isfinite(center).all():
             raise SettingsError(f"center must be three finite numbers, got {self.center!r}")
         check_options(self)  # the choices and bounds declared on the fields above
-        if self.layout == "grid":
+        if self.layout == LayoutName.GRID:
             polar_range = self.max_polar - self.min_polar
             count = _grid_count(self.azimuth_step, 360.0, False) * _grid_count(self.polar_step, polar_range, True)
             if count > MAX_VIEWS:
@@ -188,7 +188,7 @@ class ViewSphere:
         return [self.min_polar + a for a in _grid_angles(self.polar_step, self.max_polar - self.min_polar, inclusive=True)]
 
     def __len__(self) -> int:
-        if self.layout == "fibonacci":
+        if self.layout == LayoutName.FIBONACCI:
             return self.n_views
         return len(self.azimuths) * len(self.polars)
 
@@ -196,7 +196,7 @@ class ViewSphere:
         """All views, ring by ring for the grid layout."""
         center = np.asarray(self.center, dtype=np.float64)
         out: list[View] = []
-        if self.layout == "grid":
+        if self.layout == LayoutName.GRID:
             for pi, polar in enumerate(self.polars):
                 for ai, azimuth in enumerate(self.azimuths):
                     out.append(self._view(len(out), azimuth, polar, center, ai, pi))

@@ -25,6 +25,7 @@ from ..errors import SettingsError
 from ..networks import resolve_target, wordnet
 from ..networks.labels import ClassTree, class_tree, label_set_of
 from ..networks.registry import label_sets
+from ..settings import AggregationName
 
 
 @dataclass(frozen=True)
@@ -328,27 +329,29 @@ class Aggregation:
 AGGREGATIONS: dict[str, Aggregation] = {
     a.name: a
     for a in (
-        Aggregation("majority", "most common labeling (the paper)", lambda p: majority_vote(p.probabilities, p.labels)),
-        Aggregation("soft", "highest mean probability", lambda p: soft_vote(p.probabilities, p.labels)),
-        Aggregation("log", "highest mean log-probability", lambda p: log_vote(p.probabilities, p.labels)),
         Aggregation(
-            "area",
+            AggregationName.MAJORITY, "most common labeling (the paper)", lambda p: majority_vote(p.probabilities, p.labels)
+        ),
+        Aggregation(AggregationName.SOFT, "highest mean probability", lambda p: soft_vote(p.probabilities, p.labels)),
+        Aggregation(AggregationName.LOG, "highest mean log-probability", lambda p: log_vote(p.probabilities, p.labels)),
+        Aggregation(
+            AggregationName.AREA,
             "mean probability, views weighted by solid angle",
             lambda p: weighted_soft_vote(p.probabilities, p.labels, _area(p)),
         ),
         Aggregation(
-            "area_majority",
+            AggregationName.AREA_MAJORITY,
             "most common labeling, views weighted by solid angle",
             lambda p: weighted_majority_vote(p.probabilities, p.labels, _area(p)),
         ),
         Aggregation(
-            "entropy",
+            AggregationName.ENTROPY,
             "mean probability, views weighted by solid angle x confidence",
             lambda p: weighted_soft_vote(p.probabilities, p.labels, _area(p) * confidence(p.probabilities)),
         ),
-        Aggregation("confident", "mean probability of the most confident quarter of the sphere", _confident),
+        Aggregation(AggregationName.CONFIDENT, "mean probability of the most confident quarter of the sphere", _confident),
         Aggregation(
-            "hierarchy",
+            AggregationName.HIERARCHY,
             "most specific WordNet node with a majority (solid-angle weighted)",
             lambda p: hierarchy_vote(p.probabilities, p.labels, _area(p)),
         ),

@@ -22,7 +22,9 @@ from ..model.sh3f import PREFIX as SH3F_PREFIX
 from ..networks.cards import looks_like_path
 from ..references.library import BUNDLED, LibraryFileError, bundled_path, load_library
 from ..settings import DEFAULT_NETWORK
-from .library import NotFoundError, _now, _read_meta, check_id, new_id
+from .collection import NotFoundError, check_id, new_id
+from .collection import now as _now
+from .collection import read_meta as _read_meta
 from .uploads import UploadError, UploadLimits, display_name, is_zip, safe_extract
 
 

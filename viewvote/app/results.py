@@ -286,7 +286,7 @@ class Results:
     store_path : path
         The result store (opened per call: SQLite connections stay in their thread).
     names : callable
-        Server path -> name for people (:meth:`viewvote.app.library.Library.name_for_path`).
+        Server path -> name for people (:meth:`viewvote.app.catalogue.Catalogue.name_for_path`).
     """
 
     store_path: Path

@@ -28,8 +28,8 @@ from ..scene.settings import SUPPORTS
 from ..settings import DEFAULT_UP, LAYOUTS, LIGHTS, PROJECTIONS, UP_AXES, UpAxis
 from ..store import ResultStore
 from ..views import ViewSphere
+from .catalogue import NotFoundError, check_id, new_id
 from .jobs import FINISHED, Job, public_message
-from .library import NotFoundError, check_id, new_id
 from .results import NoSuchDownloadError, clean, ref_of_run
 from .schemas import JobRequest, PreviewRequest, SceneJobRequest, SceneParams, StudyList, ViewParams, ViewsRequest
 from .security import REPORT_CSP
@@ -143,19 +143,19 @@ async def _receive(request: Request, state: AppState) -> Path:
 def _add_model_routes(app: FastAPI, state: AppState) -> None:
     @app.get("/api/models")
     def list_models() -> dict[str, Any]:
-        return clean({"models": [m.to_dict() for m in state.library.list_models()]})
+        return clean({"models": [m.to_dict() for m in state.library.models.entries()]})
 
     @app.post("/api/models", status_code=201, openapi_extra=UPLOAD_BODY)
     async def upload_model(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """The body is the file itself: a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, OBJ or point cloud."""
         with state.upload_slot():
             tmp = await _receive(request, state)
-            entry = await run_in_threadpool(state.library.add_model, tmp, name)
+            entry = await run_in_threadpool(state.library.models.add, tmp, name)
         return clean(entry.to_dict())
 
     @app.get("/api/models/{model_id}")
     def get_model(model_id: str) -> dict[str, Any]:
-        return clean(state.library.get_model(model_id).to_dict())
+        return clean(state.library.models.get(model_id).to_dict())
 
     @app.get(
         "/api/models/{model_id}/preview.glb",
@@ -163,7 +163,7 @@ def _add_model_routes(app: FastAPI, state: AppState) -> None:
         responses=_binary("model/gltf-binary", description="A GLB for the 3D view."),
     )
     def preview_glb(model_id: str, up: UpAxis = DEFAULT_UP) -> FileResponse:
-        entry = state.library.get_model(model_id)
+        entry = state.library.models.get(model_id)
         return FileResponse(state.library.preview_glb(entry, up), media_type="model/gltf-binary")
 
     @app.post("/api/views")
@@ -176,23 +176,23 @@ def _add_model_routes(app: FastAPI, state: AppState) -> None:
 
     @app.get("/api/negatives")
     def list_negatives() -> dict[str, Any]:
-        return {"sets": [s.to_dict() for s in state.library.list_negative_sets()]}
+        return {"sets": [s.to_dict() for s in state.library.negatives.entries()]}
 
     @app.post("/api/negatives", status_code=201, openapi_extra=UPLOAD_BODY)
     async def new_negatives(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """The body is one image (PNG, JPEG, WebP, BMP) or a zip of images; makes a new set."""
         with state.upload_slot():
             tmp = await _receive(request, state)
-            entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, None)
+            entry, skipped = await run_in_threadpool(state.library.negatives.add, tmp, name, None)
         return {**entry.to_dict(), "skipped": skipped}
 
     @app.post("/api/negatives/{set_id}", openapi_extra=UPLOAD_BODY)
     async def add_negatives(set_id: str, request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """Add one image or a zip of images to the set ``set_id``."""
-        state.library.get_negative_set(set_id)
+        state.library.negatives.get(set_id)
         with state.upload_slot():
             tmp = await _receive(request, state)
-            entry, skipped = await run_in_threadpool(state.library.add_negatives, tmp, name, set_id)
+            entry, skipped = await run_in_threadpool(state.library.negatives.add, tmp, name, set_id)
         return {**entry.to_dict(), "skipped": skipped}
 
 
@@ -316,19 +316,19 @@ def _add_scene_routes(app: FastAPI, state: AppState) -> None:
     @app.get("/api/scenes")
     def list_scenes() -> dict[str, Any]:
         """The sample scenes (``available`` false where their scans are not installed) and the uploaded ones."""
-        return clean({"scenes": [s.to_dict() for s in state.library.list_scenes()]})
+        return clean({"scenes": [s.to_dict() for s in state.library.scenes.entries()]})
 
     @app.post("/api/scenes", status_code=201, openapi_extra=UPLOAD_BODY)
     async def upload_scene(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:
         """The body is the scene: a point cloud (PLY, PCD, XYZ, NPY), a mesh, or a zip of one of them or of several scans."""
         with state.upload_slot():
             tmp = await _receive(request, state)
-            entry = await run_in_threadpool(state.library.add_scene, tmp, name)
+            entry = await run_in_threadpool(state.library.scenes.add, tmp, name)
         return clean(entry.to_dict())
 
     @app.get("/api/scenes/{scene_id}")
     def get_scene(scene_id: str) -> dict[str, Any]:
-        return clean(state.library.get_scene(scene_id).to_dict())
+        return clean(state.library.scenes.get(scene_id).to_dict())
 
     @app.post("/api/scene-jobs", status_code=202)
     def submit_scene(request: SceneJobRequest) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, create_model
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..render import RenderSettings
 from ..scene.settings import SceneSettings
-from ..settings import DEFAULT_NETWORK, DEFAULT_UP, UpAxis, option_of, settings_fields
+from ..settings import DEFAULT_NETWORK, DEFAULT_UP, LayoutName, UpAxis, option_of, settings_fields
 from ..views import ViewSphere
 from .uploads import UploadError, UploadLimits
 
@@ -156,7 +156,7 @@ class _ViewParams(_Strict):
             More than ``max_views`` views (422), told from the steps before any angle is listed.
         """
         values = self.model_dump()
-        if values.get("layout", "grid") == "grid":
+        if values.get("layout", LayoutName.GRID) == LayoutName.GRID:
             _check_grid(values["azimuth_step"], values["polar_step"], values["min_polar"], values["max_polar"], max_views)
         return _check_views(ViewSphere(**values), max_views)
 

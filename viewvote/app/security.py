@@ -28,8 +28,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import ViewvoteError
 from ..store import UnknownRunError
+from .catalogue import NotFoundError
 from .jobs import NoSuchDownloadError, QueueFullError, UnknownJobError, public_message
-from .library import NotFoundError
 from .uploads import UploadError
 
 log = logging.getLogger("viewvote.app")

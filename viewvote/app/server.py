@@ -38,13 +38,13 @@ from fastapi import FastAPI
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from .. import __version__
+from .._files import MiB
 from ..errors import ViewvoteError
 from ..settings import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_STORE
 from .routes import install_routes
 from .schemas import ERROR_RESPONSES, AppLimits
 from .security import LOOPBACK_NAMES, BodyGuardMiddleware, GuardMiddleware, install_error_handlers, is_loopback
 from .state import AppState, network_table
-from .uploads import MiB
 
 __all__ = [
     "AppLimits",

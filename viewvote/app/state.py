@@ -24,10 +24,11 @@ from ..networks.cards import looks_like_path
 from ..networks.registry import describe, is_builtin, list_networks
 from ..networks.user_networks import registered_cards
 from ..render import Renderer, encode_png, render_views
+from ..settings import AggregationName
 from ..store import ResultStore
 from ..views import ViewSphere
+from .catalogue import Catalogue, ModelEntry, NotFoundError, SceneEntry, new_id
 from .jobs import DONE, Job, JobQueue, NoSuchDownloadError
-from .library import Library, ModelEntry, NotFoundError, SceneEntry, new_id
 from .reference_sets import ReferenceSets
 from .results import JobPayload, Results, clean, run_job
 from .scenes import DOWNLOADS as SCENE_DOWNLOADS
@@ -95,7 +96,7 @@ class AppState:
     def __init__(self, store_path: Path, upload_dir: Path, limits: AppLimits, isolate_jobs: bool = True) -> None:
         self.store_path = store_path
         self.limits = limits
-        self.library = Library(upload_dir, limits.upload)
+        self.library = Catalogue(upload_dir, limits.upload)
         self.reference_sets = ReferenceSets(Path(upload_dir) / "references", limits.upload)
         self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
         self.jobs = JobQueue(
@@ -138,7 +139,7 @@ class AppState:
 
     def preview(self, request: PreviewRequest) -> dict[str, Any]:
         """The camera positions of a view sphere and a few views rendered with viewvote."""
-        entry = self.library.get_model(request.model)
+        entry = self.library.models.get(request.model)
         sphere = request.views.sphere(self.limits.max_views)
         settings = request.render.settings(self.limits.max_image_size)
         settings = settings.with_size(min(settings.image_size, MAX_PREVIEW_SIZE))
@@ -159,7 +160,7 @@ class AppState:
 
     def payload(self, request: JobRequest) -> tuple[JobPayload, ModelEntry]:
         """Check a job request completely (ids, names, target, settings) and resolve it to server paths."""
-        entry = self.library.get_model(request.model)
+        entry = self.library.models.get(request.model)
         networks = list(dict.fromkeys(request.networks))
         if len(networks) > self.limits.max_networks:
             raise UploadError(f"{len(networks)} networks are too many for one job (limit {self.limits.max_networks})")
@@ -173,13 +174,13 @@ class AppState:
                 resolve_target(target, spec.labels, spec.classes)
         folders = []
         for set_id in dict.fromkeys(request.negatives):
-            negative_set = self.library.get_negative_set(set_id)
+            negative_set = self.library.negatives.get(set_id)
             if not negative_set.files():
                 raise UploadError(f"the negative set {negative_set.name!r} holds no images")
             folders.append(str(negative_set.images_dir))
         others = []
         for item in request.negative_models:
-            other = self.library.get_model(item.model)
+            other = self.library.models.get(item.model)
             others.append((str(other.paths[0]), item.up))
         if request.bootstrap > self.limits.max_bootstrap:
             raise UploadError(f"bootstrap {request.bootstrap} is above the limit of {self.limits.max_bootstrap}")
@@ -202,7 +203,7 @@ class AppState:
 
     def scene_payload(self, request: SceneJobRequest) -> tuple[ScenePayload, SceneEntry]:
         """Check a scene job request completely (scene id, networks, vocabulary, limits) and resolve it to server paths."""
-        entry = self.library.get_scene(request.scene)
+        entry = self.library.scenes.get(request.scene)
         if not entry.available:
             raise UploadError(f"the sample scene {entry.name!r} needs the realscan suite's scans (pip install 'viewvote[bench]')")
         settings = request.settings.settings(self.limits)
@@ -318,7 +319,7 @@ class AppState:
             "model": names(record.model_path or ""),
             "target": None,
             "networks": [record.network],
-            "label": result.get("label", result.get("majority")),
+            "label": result.get("label", result.get(AggregationName.MAJORITY)),
             "n_views": record.n_images,
         }
 

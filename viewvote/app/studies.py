@@ -14,13 +14,14 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ..settings import AggregationName
 from ..store import ResultStore, RunRecord, UnknownRunError
-from .library import NotFoundError, check_id
+from .catalogue import NotFoundError, check_id
 from .results import clean
 
 STUDY = "study"
 """The store's run kind of a study."""
-MAJORITY = "majority"
+LISTED_AGGREGATION = AggregationName.MAJORITY
 """The aggregation whose accuracy the list shows (one vote per view, the paper's)."""
 
 
@@ -29,7 +30,7 @@ def _accuracy_key(row: dict[str, Any]) -> float:
     return -math.inf if value is None else value
 
 
-def best_by_network(summary: Any, aggregation: str = MAJORITY) -> list[dict[str, Any]]:
+def best_by_network(summary: Any, aggregation: str = LISTED_AGGREGATION) -> list[dict[str, Any]]:
     """The most accurate row of each network among the rows of ``aggregation``, best first.
 
     Parameters

@@ -19,8 +19,9 @@ from collections.abc import AsyncIterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
+from .._files import MiB
 from ..errors import ViewvoteError
-from ..model.archive import ZIP_ERRORS, ArchiveError, ArchiveLimits, MiB, extract_members, one_line
+from ..model.archive import ZIP_ERRORS, ArchiveError, ArchiveLimits, extract_members, one_line
 from ..model.model3d import SUFFIXES as MODEL_SUFFIXES
 
 ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a local file header, or an empty archive's end record

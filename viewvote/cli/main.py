@@ -17,10 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .. import __version__
-from .._files import ensure_writable_folder, write_json_atomic
+from .._files import MiB, ensure_writable_folder, write_json_atomic
 from ..aggregate.stopping import Stopping, StoppingRule
 from ..app import serve
-from ..app.uploads import MiB, UploadLimits
+from ..app.uploads import UploadLimits
 from ..errors import ViewvoteError
 from ..evaluate.evaluation import evaluate_model, evaluation_from_store
 from ..model.examples import get_example
@@ -41,6 +41,7 @@ from ..settings import (
     DEFAULT_NETWORK,
     DEFAULT_PORT,
     NETWORK_KINDS,
+    LayoutName,
     use_passive_openmp,
 )
 from ..store import RUN_KINDS, ResultStore
@@ -107,7 +108,7 @@ def cmd_classify(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     progress = Progress(args.quiet)
     settings, sphere = render_settings_from_args(args), sphere_from_args(args)
-    columns = args.sheet_columns or (len(sphere.azimuths) if sphere.layout == "grid" else None)
+    columns = args.sheet_columns or (len(sphere.azimuths) if sphere.layout == LayoutName.GRID else None)
     try:
         batch = render_model(model_from_args(args), sphere, settings, progress=progress)
     finally:

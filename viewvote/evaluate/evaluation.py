@@ -49,6 +49,7 @@ from ..settings import (
     DEFAULT_STORE,
     DEFAULT_UP,
     UP_AXES,
+    AggregationName,
     ProgressCallback,
 )
 from ..store import ResultStore
@@ -221,7 +222,7 @@ def evaluate_network(
     summary = summarize(pos, neg)
     interval = bootstrap_interval(pos, neg, p.azimuth_index, n_boot=n_boot, seed=seed, best=summary.best) if n_boot > 0 else None
     labels = {name: vote(p).label for name, vote in VOTES.items()}
-    labeling = labels["majority"]  # the paper's most common labeling
+    labeling = labels[AggregationName.MAJORITY]  # the paper's most common labeling
     return NetworkEvaluation(
         network=network,
         display_name=display_name(network),

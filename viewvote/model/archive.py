@@ -38,10 +38,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path, PurePosixPath
 
-from .._files import cache_dir, write_error
+from .._files import MiB, cache_dir, write_error
 from ..errors import ModelLoadError, closest_names
-
-MiB = 1 << 20
 
 SEPARATOR = "!/"
 """Between an archive's path and a member's path inside it."""

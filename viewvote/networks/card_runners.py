@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from .._files import atomic_path, write_json_atomic
 from ..errors import WeightsUnavailableError
-from ..settings import DEFAULT_RUNTIME
+from ..settings import DEFAULT_RUNTIME, RuntimeName
 from .cards import CardError, ModelCard
 from .formats import FORMAT_EXTRAS, FORMAT_NAMES, keras_model, tflite_interpreter
 from .runners import FEATURE_LAYERS, OUTPUT_LAYER, TORCH_CPU_CHUNK, softmax
@@ -345,7 +345,7 @@ def build_card(
             return FileRunner(TorchEngine(module, device), card, "torch")
         return module
     allowed = FILE_RUNTIMES[card.format]
-    if runtime != "auto" and runtime not in allowed:
+    if runtime != RuntimeName.AUTO and runtime not in allowed:
         raise CardError(
             f"{card.source}: {FORMAT_NAMES[card.format]} files run in {', '.join(allowed)}, not {runtime}; use --runtime auto"
         )
@@ -355,17 +355,17 @@ def build_card(
         return FileRunner(TfliteEngine(card.path), card, "tflite")
     if card.format == "keras":
         return FileRunner(KerasEngine(keras_model(card.path)), card, "keras")
-    if runtime == "auto":
-        return _auto_file_runner(card, [r for r in allowed if r != "openvino-bf16" and runtime_installed(r)])
+    if runtime == RuntimeName.AUTO:
+        return _auto_file_runner(card, [r for r in allowed if r != RuntimeName.OPENVINO_BF16 and runtime_installed(r)])
     return _file_runner(card, runtime, device)
 
 
 def _file_runner(card: ModelCard, runtime: str, device: str = "cpu") -> FileRunner:
     """An ONNX file in ONNX Runtime or OpenVINO, or an OpenVINO IR in OpenVINO."""
-    if runtime == "onnx":
+    if runtime == RuntimeName.ONNX:
         session = onnx_session(card.path, device)
         return FileRunner(OnnxRunner(session, card.preprocessing, card.path), card, "onnx")
-    precision = "bf16" if runtime == "openvino-bf16" and cpu_supports_bf16() else "fp32"
+    precision = "bf16" if runtime == RuntimeName.OPENVINO_BF16 and cpu_supports_bf16() else "fp32"
     weights = card.path.with_suffix(".bin") if card.format == "openvino" else None
     model = openvino_core().read_model(str(card.path), None if weights is None else str(weights))
     runner = OpenVinoRunner(model, card.preprocessing, precision, card.path, layout=card.layout)

@@ -14,6 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from ..settings import RuntimeName
 from .preprocess import Preprocessing
 
 
@@ -64,7 +65,7 @@ class TorchRunner:
         self.device = device
         self.half = half and device.startswith("cuda")
         self.module = module.eval().to(device, memory_format=torch.channels_last)
-        self.runtime = "torch"
+        self.runtime = RuntimeName.TORCH
 
     def predict(self, images: NDArray[np.uint8]) -> NDArray[np.float32]:
         """(B, C) float32 probabilities; on the CPU in chunks of at most :data:`TORCH_CPU_CHUNK` images."""

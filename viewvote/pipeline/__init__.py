@@ -3,7 +3,7 @@
 - :mod:`.classifier`: the one classification path, :class:`ViewClassifier` (through a result
   store when given one), with :class:`ModelSource` and its output :class:`ClassifiedViews`.
   ``viewvote classify``, :func:`viewvote.evaluate_model`, the app's jobs and studies all call it.
-- :mod:`.images`: :class:`ImageSet`, classified images of one source as the store keeps them.
+- :mod:`.image_set`: :class:`ImageSet`, classified images of one source as the store keeps them.
 - :mod:`.api`: :func:`classify_model` (one model, one network, aggregated) and :func:`render_model`.
 - :mod:`.result`: :class:`ClassificationResult`, what ``viewvote classify`` reports (``result.json``).
 - :mod:`.until_confident`: :func:`classify_until_confident`, views in a moving camera's order until the
@@ -12,7 +12,7 @@
 
 from .api import classify_model, render_model
 from .classifier import ClassifiedViews, ModelInput, ModelSource, StoreInput, ViewClassifier, job_stage
-from .images import ImageSet
+from .image_set import ImageSet
 from .result import ClassificationResult
 from .until_confident import classify_until_confident
 

@@ -39,11 +39,19 @@ from ..networks.choice import NetworkChoice, NetworkInput
 from ..references.features import FeatureRunner, feature_network
 from ..render import RenderBatch, Renderer, RenderSettings, save_views
 from ..render.renderer import borrowed_renderer
-from ..settings import DEFAULT_AGGREGATION, DEFAULT_BATCH_SIZE, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
+from ..settings import (
+    DEFAULT_AGGREGATION,
+    DEFAULT_BATCH_SIZE,
+    DEFAULT_PREFETCH,
+    DEFAULT_RUNTIME,
+    DEFAULT_UP,
+    AggregationName,
+    ProgressCallback,
+)
 from ..store import ResultStore, RunRecord, cache_key
 from ..views import View, ViewSphere
 from .checkpoint import Checkpoint
-from .images import ImageSet
+from .image_set import ImageSet
 
 STAGE = "render+classify"
 """The progress stage of rendering and classifying views (counted in views)."""
@@ -245,7 +253,7 @@ def views_record(
         "duration_s": duration_s,
         "result": {
             "label": VOTES[DEFAULT_AGGREGATION](predictions).label,
-            **{name: VOTES[name](predictions).label for name in ("majority", "soft")},
+            **{name: VOTES[name](predictions).label for name in (AggregationName.MAJORITY, AggregationName.SOFT)},
             "model": dict(model_summary),
         },
     }

@@ -11,7 +11,7 @@ from typing import Any
 from .._files import write_json_atomic
 from ..aggregate.votes import AGGREGATIONS, TargetSummary, Vote, aggregate_all
 from ..classify.scores import Predictions
-from ..settings import DEFAULT_AGGREGATION
+from ..settings import DEFAULT_AGGREGATION, AggregationName
 from ..store import RunRecord
 
 UNKNOWN = "unknown"
@@ -116,23 +116,23 @@ class ClassificationResult:
     @property
     def majority(self) -> Vote:
         """The paper's answer: the most common per-view label."""
-        return self.aggregations["majority"]
+        return self.aggregations[AggregationName.MAJORITY]
 
     @property
     def soft(self) -> Vote:
         """The class of highest mean probability."""
-        return self.aggregations["soft"]
+        return self.aggregations[AggregationName.SOFT]
 
     @property
     def log(self) -> Vote:
         """The class of highest mean log-probability."""
-        return self.aggregations["log"]
+        return self.aggregations[AggregationName.LOG]
 
     def summary(self) -> str:
         """The few lines ``viewvote classify`` prints: the labels, the vote histogram's top 5, the target."""
         n, votes = self.n_views, self.votes
         default = AGGREGATIONS[DEFAULT_AGGREGATION]
-        shown = (DEFAULT_AGGREGATION, "majority")
+        shown = (DEFAULT_AGGREGATION, AggregationName.MAJORITY)
         others = "   ".join(f"{name}: {vote.label}" for name, vote in self.aggregations.items() if name not in shown)
         lines = [f"label: {self.label}  ({default.name}: {default.title})"]
         if self.references is not None:

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from .._files import write_json_atomic
 from ..errors import ModelLoadError, SettingsError
+from ..settings import LayoutName
 from ..views import ViewSphere
 
 SEEN_FORMAT = "viewvote-seen-directions/1"
@@ -215,7 +216,7 @@ def seen_sphere(record: SeenDirections, sphere: ViewSphere, margin_deg: float = 
     """
     lo, hi = seen_polar_range(record, margin_deg)
     lo, hi = max(lo, sphere.min_polar), min(hi, sphere.max_polar)
-    if sphere.layout == "grid":
+    if sphere.layout == LayoutName.GRID:
         rings = np.asarray(sphere.polars)
         inside = rings[(rings >= lo - 1e-9) & (rings <= hi + 1e-9)]
         if len(inside) == 0:

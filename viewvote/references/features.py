@@ -20,6 +20,7 @@ from ..networks import Network, get_network, get_network_spec
 from ..networks.card_runners import TORCH_FORMATS, FileRunner, card_of
 from ..networks.preprocess import Preprocessing
 from ..networks.runners import FEATURE_LAYERS, TORCH_CPU_CHUNK
+from ..settings import RuntimeName
 
 DEFAULT_LAYER = FEATURE_LAYERS[0]
 
@@ -75,7 +76,7 @@ class FeatureRunner:
         self.module = module.eval().to(device, memory_format=torch.channels_last)
         self.head = last_linear(self.module, num_classes)
         self.dimension = int(self.head.in_features)
-        self.runtime = "torch"
+        self.runtime = RuntimeName.TORCH
         self._features: list[NDArray[np.float32]] = []
         self._logits: list[NDArray[np.float32]] = []
 

@@ -12,12 +12,20 @@ The layers run one way: :mod:`viewvote.evaluate` computes, this package shows.
 
 from __future__ import annotations
 
-from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
+from .figures import (
+    AccuracyCurveDisplay,
+    Display,
+    RatesCurveDisplay,
+    ViewSphereHeatmap,
+    fooling_negatives_sheet,
+    worst_views_sheet,
+)
 from .html import ReportSection, build_html_report, image_data_uri, render_html, table_html
 from .sections import classification_sections, figures_of, report_sections, write_evaluation, write_figures
 
 __all__ = [
     "AccuracyCurveDisplay",
+    "Display",
     "RatesCurveDisplay",
     "ReportSection",
     "ViewSphereHeatmap",

@@ -43,7 +43,7 @@ _MAX_AZIMUTH_TICKS = 12
 RATES = (("TPR", "tpr"), ("FPR", "fpr"), ("TNR", "tnr"), ("FNR", "fnr"))
 
 
-class _Display(ABC):
+class Display(ABC):
     """Shared parts of the displays: axes creation and saving."""
 
     figure_: Figure
@@ -64,7 +64,7 @@ class _Display(ABC):
         return ax
 
     @abstractmethod
-    def plot(self, ax: Axes | None = None) -> _Display:
+    def plot(self, ax: Axes | None = None) -> Display:
         """Draw into ``ax`` (default: a new figure); returns self."""
 
     def save(self, path_stem: str | os.PathLike[str]) -> tuple[Path, Path]:
@@ -100,7 +100,7 @@ def _threshold_axes(ax: Axes, thresholds: NDArray[np.float64], ylabel: str, name
         ax.set_title(name)
 
 
-class AccuracyCurveDisplay(_Display):
+class AccuracyCurveDisplay(Display):
     """Accuracy (Eq. 3) against the threshold, the best threshold marked (the paper's Fig. 10).
 
     Curves are drawn as steps: at a threshold between two swept ones the counts are those of
@@ -167,7 +167,7 @@ class AccuracyCurveDisplay(_Display):
         return self
 
 
-class RatesCurveDisplay(_Display):
+class RatesCurveDisplay(Display):
     """TPR, FPR, TNR and FNR (Eqs. 4-7) against the threshold in one axes (the paper's Fig. 11).
 
     Parameters
@@ -227,7 +227,7 @@ class HeatmapStyle(TypedDict, total=False):
     cmap: str
 
 
-class ViewSphereHeatmap(_Display):
+class ViewSphereHeatmap(Display):
     """A per-view value on the view sphere's polar x azimuth grid.
 
     Parameters

@@ -26,6 +26,7 @@ from ..evaluate.evaluation import Evaluation, ImageSet, NetworkEvaluation, negat
 from ..networks import display_name
 from ..pipeline.result import ClassificationResult
 from ..render.images import contact_sheet, encode_png, write_png
+from ..settings import AggregationName
 from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
 from .html import ReportSection
 
@@ -181,7 +182,7 @@ def report_sections(evaluation: Evaluation) -> list[ReportSection]:
                 f"{n.display_name} ({n.network})",
                 text=(
                     f"{len(n.view_scores)} views, {len(n.negative_scores)} negatives; most common labeling: {n.labeling}; "
-                    + "; ".join(f"{name}: {label}" for name, label in n.labels.items() if name != "majority")
+                    + "; ".join(f"{name}: {label}" for name, label in n.labels.items() if name != AggregationName.MAJORITY)
                 ),
                 rows=rows,
                 images=images,

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import write_bytes_atomic
-from ..report.figures import _Display
+from ..report import Display
 from ..report.html import ImageSource, ReportSection, build_html_report
 from ..settings import DEFAULT_AGGREGATION
 from .summary import (
@@ -110,7 +110,7 @@ def _settings_of(rows: Sequence[Mapping[str, Any]]) -> list[tuple[int, int]]:
 # Figures
 
 
-class StudyAccuracyDisplay(_Display):
+class StudyAccuracyDisplay(Display):
     """Accuracy of each network x aggregation over the study's objects, Wilson intervals as error bars.
 
     Parameters
@@ -214,7 +214,7 @@ def _columns_of(points: list[tuple[float, float]]) -> tuple[NDArray[np.float64],
     return np.array([p for p, _ in ordered], np.float64), np.array([v for _, v in ordered], np.float64)
 
 
-class RingSuccessDisplay(_Display):
+class RingSuccessDisplay(Display):
     """View success (share of views whose top-1 class is accepted) per polar ring, one line per network.
 
     Parameters
@@ -287,7 +287,7 @@ class RingSuccessDisplay(_Display):
         return self
 
 
-Figure = tuple[str, str, _Display]
+Figure = tuple[str, str, Display]
 """(file stem under ``figures/``, caption, display)."""
 
 

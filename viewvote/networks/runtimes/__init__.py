@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ...errors import SettingsError
-from ...settings import DEFAULT_RUNTIME, RUNTIMES, ProgressCallback
+from ...settings import DEFAULT_RUNTIME, RUNTIMES, ProgressCallback, RuntimeName
 from ..runners import Runner, softmax
 from ..spec import NetworkSpec
 from .artifacts import (
@@ -152,12 +152,14 @@ def make_runner(
     token = BUILD_PROGRESS.set(progress)
     try:
         runner: Runner = (
-            pick_runtime(module, spec, device, root) if name == "auto" else build_runner(name, module, spec, device, root)
+            pick_runtime(module, spec, device, root)
+            if name == RuntimeName.AUTO
+            else build_runner(name, module, spec, device, root)
         )
     finally:
         BUILD_PROGRESS.reset(token)
     chosen = getattr(runner, "runtime", name)
-    if chosen not in ("auto", "torch"):
+    if chosen not in (RuntimeName.AUTO, RuntimeName.TORCH):
         remember(root, prepared_key(spec, weights, chosen, device), runner)
     return runner
 
@@ -188,12 +190,12 @@ def prepared_runner(
     name = normalise_runtime(runtime)
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     record: dict[str, Any] | None = None
-    if name == "auto":
+    if name == RuntimeName.AUTO:
         choice, record = remembered_choice(spec, device, root)
         if choice is None:
             return None
         name = choice
-    if name == "torch" or not runtime_installed(name):
+    if name == RuntimeName.TORCH or not runtime_installed(name):
         return None
     runner = load_prepared(root, prepared_key(spec, weights, name, device), spec, device)
     if runner is not None and record is not None:

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ..._files import atomic_path, cache_dir, file_sha256, write_json_atomic
-from ...settings import ONE_TIME_STAGE, ProgressCallback
+from ...settings import ONE_TIME_STAGE, ProgressCallback, RuntimeName
 from ..spec import NetworkSpec
 
 logger = logging.getLogger(__name__)
@@ -92,7 +92,7 @@ def library_versions(family: str) -> dict[str, str]:
     import torch
 
     versions = {"torch": torch.__version__.split("+")[0]}
-    if family == "openvino":
+    if family == RuntimeName.OPENVINO:
         import openvino
 
         versions["openvino"] = openvino.__version__.split("-")[0]

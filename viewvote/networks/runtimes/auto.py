@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..._files import write_json_atomic
-from ...settings import ONE_TIME_STAGE
+from ...settings import ONE_TIME_STAGE, RuntimeName
 from ..runners import Runner, TorchRunner
 from ..spec import NetworkSpec
 from .artifacts import BUILD_COUNTS, FORMAT_VERSION, build_notice, cache_root, read_json, safe_name
@@ -56,12 +56,12 @@ def build_runner(name: str, module: Any, spec: NetworkSpec, device: str, root: P
     RuntimeUnavailableError
         The runtime's packages are missing.
     """
-    if name == "torch":
+    if name == RuntimeName.TORCH:
         return TorchRunner(module, spec.preprocessing, device)
     require_runtime(family(name))
-    if name == "onnx":
+    if name == RuntimeName.ONNX:
         return build_onnx_runner(module, spec, device, root)
-    precision = "bf16" if name == "openvino-bf16" else "fp32"
+    precision = "bf16" if name == RuntimeName.OPENVINO_BF16 else "fp32"
     if device.startswith("cuda"):
         logger.info("OpenVINO runs %s on the CPU (its GPU plugin is for Intel GPUs)", spec.name)
     return build_openvino_runner(module, spec, precision, root)
@@ -74,18 +74,18 @@ def auto_candidates(device: str) -> list[str]:
     is installed. On the CPU: ``'torch'``, ``'onnx'`` and ``'openvino'``, as installed.
     """
     if device.startswith("cuda"):
-        candidates = ["torch"]
+        candidates = [RuntimeName.TORCH]
         if runtime_installed("onnx"):
             import onnxruntime as ort
 
             if "CUDAExecutionProvider" in ort.get_available_providers():
                 candidates.append("onnx")
         return candidates
-    return [r for r in ("onnx", "openvino", "torch") if runtime_installed(r)]
+    return [r for r in (RuntimeName.ONNX, RuntimeName.OPENVINO, RuntimeName.TORCH) if runtime_installed(r)]
 
 
 def _candidate_runner(name: str, module: Any, spec: NetworkSpec, device: str, root: Path) -> BuiltRunner:
-    if name == "torch" and device.startswith("cuda"):
+    if name == RuntimeName.TORCH and device.startswith("cuda"):
         return TorchRunner(module, spec.preprocessing, device, half=True)
     return build_runner(name, module, spec, device, root)
 
@@ -181,7 +181,7 @@ def _measure(
         try:
             runner = _candidate_runner(name, module, spec, device, root)
         except Exception as exc:
-            if name == "torch":
+            if name == RuntimeName.TORCH:
                 raise
             failures[name] = str(exc)
             logger.warning("auto: %s is not usable for %s: %s", name, spec.name, exc)

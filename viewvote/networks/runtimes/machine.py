@@ -8,6 +8,7 @@ import platform
 from pathlib import Path
 
 from ..._extras import MissingExtraError, hint, missing_modules
+from ...settings import RuntimeName
 
 MAX_CHUNK = 4
 """Most images per request when a CPU batch is split across cores (small chunks keep the
@@ -25,7 +26,7 @@ def family(runtime: str) -> str:
 
 def runtime_installed(runtime: str) -> bool:
     """Whether ``runtime``'s packages are installed (``auto`` and ``torch`` always are)."""
-    return runtime in ("auto", "torch") or not missing_modules(family(runtime))
+    return runtime in (RuntimeName.AUTO, RuntimeName.TORCH) or not missing_modules(family(runtime))
 
 
 def require_runtime(family_name: str) -> None:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..._files import atomic_path
-from ...settings import OMP_WAIT_POLICY
+from ...settings import OMP_WAIT_POLICY, RuntimeName
 from ..preprocess import Preprocessing
 from ..runners import softmax
 from ..spec import NetworkSpec
@@ -57,7 +57,7 @@ class OnnxRunner:
         Concurrent chunks per batch on the CPU; default :func:`num_threads`; 1 turns it off.
     """
 
-    runtime = "onnx"
+    runtime = RuntimeName.ONNX
     precision = "fp32"
     auto: dict[str, Any] | None = None  # the measurements, when the auto runtime chose this runner
 

@@ -23,6 +23,7 @@ from typing import Any
 
 from ..._files import write_json_atomic
 from ...errors import ViewvoteError
+from ...settings import RuntimeName
 from ..spec import NetworkSpec
 from .artifacts import BUILD_COUNTS, FORMAT_VERSION, read_json, safe_name, verified_meta
 from .machine import family
@@ -130,7 +131,7 @@ def load_prepared(root: Path, key: dict[str, Any] | None, spec: NetworkSpec, dev
         return None
     folder = Path(str(record.get("folder", "")))
     runtime = key["runtime"]
-    meta = verified_meta(folder, None, ONNX_FILES if runtime == "onnx" else OPENVINO_FILES)
+    meta = verified_meta(folder, None, ONNX_FILES if runtime == RuntimeName.ONNX else OPENVINO_FILES)
     validation = record.get("validation") or {}
     if meta is None or not validation.get("passed") or validation.get("artifact_sha256") != meta.get("sha256"):
         logger.info("%s: the prepared %s artifact in %s no longer matches; building it again", spec.name, runtime, folder)
@@ -149,7 +150,7 @@ def load_prepared(root: Path, key: dict[str, Any] | None, spec: NetworkSpec, dev
 
 
 def _runner_of(folder: Path, runtime: str, spec: NetworkSpec, device: str, precision: str) -> PreparedRunner:
-    if runtime == "onnx":
+    if runtime == RuntimeName.ONNX:
         path = folder / "model.onnx"
         return OnnxRunner(onnx_session(path, device), spec.preprocessing, path)
     model = read_openvino_model(folder, spec.preprocessing.input_size)

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from ..._extras import require
 from ...errors import SettingsError, WeightsUnavailableError
+from ...settings import RuntimeName
 from ..labels import IMAGENET_1K, base_label
 from ..preprocess import Preprocessing
 from ..registry import default_device, register_networks
@@ -223,7 +224,7 @@ class ClipRunner:
     module : open_clip.CLIP
     """
 
-    runtime = "torch"
+    runtime = RuntimeName.TORCH
 
     def __init__(
         self,

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 
 from ..._extras import require
 from ...errors import SettingsError, ViewvoteError, WeightsUnavailableError
+from ...settings import RuntimeName
 from ..labels import LabelSet
 from ..preprocess import Preprocessing
 from ..registry import default_device, register_networks
@@ -249,7 +250,7 @@ class TorchvisionDetectorRunner:
         The detections of the images of the last :meth:`predict` call.
     """
 
-    runtime = "torch"
+    runtime = RuntimeName.TORCH
 
     def __init__(self, module: Any, device: str = "cpu", keep_masks: bool = True) -> None:
         self.module = module.eval().to(device)

@@ -42,7 +42,8 @@ import numpy as np
 
 from viewvote import RenderSettings, ViewSphere
 from viewvote._files import write_json_atomic
-from viewvote.aggregate.stopping import StoppingRule, simulate_stopping, view_order
+from viewvote.aggregate.stopping import StoppingRule, simulate_stopping
+from viewvote.aggregate.view_order import view_order
 from viewvote.aggregate.votes import AGGREGATIONS, Vote
 from viewvote.classify.scores import Predictions
 from viewvote.evaluate.intervals import wilson_interval

@@ -194,7 +194,7 @@ OTHER_MEANINGS = {
     ("viewvote.networks.runtimes.prepared", "libraries"): "package names",
     ("viewvote.networks.zoo.keras", "mode"): "a Keras model's preprocessing mode",
     ("viewvote.networks.zoo.keras", "entry.mode"): "a Keras model's preprocessing mode",
-    ("viewvote.store", "_VERSIONED_PACKAGES"): "package names",
+    ("viewvote.store.records", "_VERSIONED_PACKAGES"): "package names",
     ("viewvote.scene.settings", "SUPPORTS"): "the scene's support ('auto': found automatically)",
     ("viewvote.scene.support", "settings.support"): "the scene's support ('auto': found automatically)",
 }

@@ -22,7 +22,8 @@ its environment, or call :func:`viewvote.settings.use_passive_openmp` before tor
 
 from __future__ import annotations
 
-from .aggregate.stopping import AnytimeClassifier, StoppingRule, simulate_stopping, view_order
+from .aggregate.stopping import AnytimeClassifier, StoppingRule, simulate_stopping
+from .aggregate.view_order import view_order
 from .aggregate.votes import (
     AGGREGATIONS,
     TargetSummary,

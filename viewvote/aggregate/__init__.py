@@ -2,6 +2,7 @@
 
 - :mod:`.votes`: the votes (majority, soft, log, weighted, hierarchy), one registry of their
   names (:data:`~viewvote.aggregate.votes.AGGREGATIONS`), top-k and target summaries.
+- :mod:`.view_order`: the order a moving camera visits the views in (every prefix spread over the sphere).
 - :mod:`.stopping`: deciding from a growing sequence of views (early stopping for a moving
   camera): :class:`~viewvote.aggregate.stopping.StoppingRule`,
   :class:`~viewvote.aggregate.stopping.AnytimeClassifier`, the view order.
@@ -9,7 +10,8 @@
 
 from __future__ import annotations
 
-from .stopping import AnytimeClassifier, Stopping, StoppingRule, simulate_stopping, view_order
+from .stopping import AnytimeClassifier, Stopping, StoppingRule, simulate_stopping
+from .view_order import VIEW_ORDERS, view_order
 from .votes import (
     AGGREGATIONS,
     HIERARCHY_THRESHOLD,
@@ -36,6 +38,7 @@ from .votes import (
 __all__ = [
     "AGGREGATIONS",
     "HIERARCHY_THRESHOLD",
+    "VIEW_ORDERS",
     "VOTES",
     "Aggregation",
     "AllAggregations",

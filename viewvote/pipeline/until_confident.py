@@ -1,7 +1,7 @@
 """Classification that stops when the leading class is clear: the views rendered in a moving camera's order.
 
 :func:`classify_until_confident` is what ``viewvote classify --stop-when-confident`` calls. It
-renders and classifies the sphere's views in :func:`viewvote.aggregate.stopping.view_order`'s order, in small
+renders and classifies the sphere's views in :func:`viewvote.aggregate.view_order.view_order`'s order, in small
 batches, feeds them one at a time to an :class:`~viewvote.aggregate.stopping.AnytimeClassifier` and stops as
 soon as its :class:`~viewvote.aggregate.stopping.StoppingRule` decides. The result holds the views used only.
 
@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..aggregate.stopping import AnytimeClassifier, StoppingRule, view_order
+from ..aggregate.stopping import AnytimeClassifier, StoppingRule
+from ..aggregate.view_order import view_order
 from ..classify.loop import render_and_score
 from ..classify.scores import Predictions
 from ..model.pointcloud import DEFAULT_MAX_POINTS

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from viewvote.pipeline.classifier import ViewClassifier
-from viewvote.pipeline.describe import describe
+from viewvote.pipeline.describe import describe, describe_photos
 from viewvote.pipeline.references import build_library
 from viewvote.references.library import LibraryFileError, ReferenceLibrary, ReferenceSettings, bundled_mean, load_library
 
@@ -92,9 +92,16 @@ def test_photos_are_references_and_the_store_reuses_descriptors(tmp_path: Path, 
     assert after["descriptors"] == 4 and after["cache_hits"] == counted["cache_hits"] + 2
     np.testing.assert_allclose(first.descriptors, again.descriptors)
     assert first.descriptors.shape == (2, 1280)
-    # each photo is nearest to itself: a photo query of the cat is the cat
-    assert first.match(first.descriptors[0]).label == "cat"
-    assert first.match(first.descriptors[1]).label == "espresso"
+    # other photos of the same subjects (mirrored and cropped copies, never references) find their reference
+    for name, label in (("chelsea", "cat"), ("coffee", "espresso")):
+        image = photos[name][:, ::-1]
+        h, w = image.shape[:2]
+        Image.fromarray(np.ascontiguousarray(image[h // 10 : h - h // 10, w // 10 : w - w // 10])).save(
+            tmp_path / f"{name}-other.png"
+        )
+        with ViewClassifier(tmp_path / "store.db") as classifier:
+            query = describe_photos(classifier, [tmp_path / f"{name}-other.png"], spec.network)
+        assert first.match(first.query_descriptor(query)).label == label
 
 
 def test_settings_are_checked() -> None:

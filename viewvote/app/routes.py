@@ -200,7 +200,7 @@ def _add_reference_routes(app: FastAPI, state: AppState) -> None:
     @app.get("/api/references")
     def list_references() -> dict[str, Any]:
         """The reference libraries jobs can be matched to: the bundled one and the uploaded ones."""
-        return clean({"references": [r.to_dict() for r in state.reference_sets.list()]})
+        return clean({"references": [r.to_dict() for r in state.reference_sets.entries()]})
 
     @app.post("/api/references", status_code=201, openapi_extra=UPLOAD_BODY)
     async def upload_references(request: Request, name: str | None = Query(None, max_length=500)) -> dict[str, Any]:

@@ -97,7 +97,7 @@ class AppState:
         self.store_path = store_path
         self.limits = limits
         self.library = Catalogue(upload_dir, limits.upload)
-        self.reference_sets = ReferenceSets(Path(upload_dir) / "references", limits.upload)
+        self.reference_sets = ReferenceSets(Path(upload_dir) / "references", self.library.tmp_dir, limits.upload)
         self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
         self.jobs = JobQueue(
             run_job,

@@ -10,13 +10,11 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .._files import files_sha256
-from ..aggregate.votes import solid_angle_weights
 from ..errors import ViewvoteError
 from ..networks.choice import NetworkChoice, NetworkInput
-from ..references.descriptors import ViewFeatures, pool_views
+from ..references.descriptors import ViewFeatures
 from ..references.library import BUNDLED, STAGE, LibrarySpec, Reference, ReferenceLibrary, bundled_library, load_library
 from ..settings import DEFAULT_NETWORK, ProgressCallback
 from ..views import ViewSphere
@@ -61,8 +59,7 @@ def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: Progr
             features, digest = describe_reference(reference, classifier, choice, spec.views, spec.settings.layer)
         except ViewvoteError as exc:
             raise type(exc)(f"{spec.path}: reference {reference.name!r}: {exc}") from exc
-        weights = None if reference.photos else _area(features)
-        descriptors.append(pool_views(features.features, weights, spec.settings.pooling))
+        descriptors.append(features.descriptor(spec.settings.pooling))  # a photo's NaN polar angles: equal weights
         sha256.append(digest)
         if progress:
             progress(STAGE, i + 1, len(spec.references))
@@ -77,10 +74,6 @@ def build_library(spec: LibrarySpec, classifier: ViewClassifier, progress: Progr
         sha256,
         path=spec.path,
     )
-
-
-def _area(features: ViewFeatures) -> NDArray[np.float64]:
-    return solid_angle_weights(features.polar)
 
 
 LibraryInput = str | os.PathLike[str] | LibrarySpec | ReferenceLibrary

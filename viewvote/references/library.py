@@ -28,10 +28,9 @@ from __future__ import annotations
 import functools
 import os
 import tomllib
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -347,9 +346,8 @@ class ReferenceLibrary:
 
     def background_scores(self) -> NDArray[np.float64]:
         """The best similarity of each bundled reference (not one of this library's files) to this library's labels."""
-        fits = all(getattr(self.settings, k) == v for k, v in BUNDLED_SETTINGS.items())
         path = bundled_path(self.network)
-        if not fits or not path.is_file() or self.path == BUNDLED:
+        if not fits_bundled(self.settings) or not path.is_file() or self.path == BUNDLED:
             return np.zeros(0)
         with np.load(path, allow_pickle=False) as z:
             others = np.asarray(z["descriptors"], np.float64)[~np.isin(z["sha256"], self.sha256)]
@@ -470,12 +468,16 @@ def bundled_mean(network: str) -> NDArray[np.float64] | None:
         return np.asarray(z["descriptors"], np.float64).mean(axis=0)
 
 
+def fits_bundled(settings: ReferenceSettings) -> bool:
+    """Whether descriptors made with ``settings`` compare with the bundled library's (same layer, pooling, ...)."""
+    return all(getattr(settings, k) == v for k, v in BUNDLED_SETTINGS.items())
+
+
 def centring_mean(network: str, settings: ReferenceSettings, descriptors: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """The (D,) mean a library's descriptors are centred on (see :attr:`ReferenceSettings.centre`), or None."""
     if settings.centre == "none":
         return None
-    fits = all(getattr(settings, k) == v for k, v in BUNDLED_SETTINGS.items())
-    base = bundled_mean(network) if settings.centre == "base" and fits else None
+    base = bundled_mean(network) if settings.centre == "base" and fits_bundled(settings) else None
     if base is not None and base.shape == descriptors.shape[1:]:
         return base
     if settings.centre == "library" or len(descriptors) >= MIN_OWN_MEAN:
@@ -503,31 +505,3 @@ def bundled_library(network: str = DEFAULT_NETWORK, settings: ReferenceSettings 
     library = ReferenceLibrary.load(path, settings)
     library.path = BUNDLED
     return library
-
-
-def with_settings(library: ReferenceLibrary, **changes: Any) -> ReferenceLibrary:
-    """``library`` matched with other :class:`ReferenceSettings` (the same descriptors; pooling and layer must not change)."""
-    settings = replace(library.settings, **changes)
-    if (settings.layer, settings.pooling) != (library.settings.layer, library.settings.pooling):
-        raise SettingsError("the layer and pooling are fixed when a library is described; build it again to change them")
-    return ReferenceLibrary(
-        library.names,
-        library.labels,
-        library.descriptors,
-        library.network,
-        library.weights_id,
-        settings,
-        library.views,
-        library.sha256,
-        library.groups,
-        library.signatures,
-        library.path,
-    )
-
-
-def reference_table(library: ReferenceLibrary) -> list[Mapping[str, object]]:
-    """One row per reference: name, label, hash (the app's and the CLI's listing)."""
-    return [
-        {"name": n, "label": label, "sha256": s}
-        for n, label, s in zip(library.names, library.labels, library.sha256, strict=True)
-    ]

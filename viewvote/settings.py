@@ -14,9 +14,11 @@ import operator
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Final, Literal, get_args, get_type_hints
+from typing import Any, Final, Literal, TypeVar, get_args, get_type_hints
 
 from .errors import SettingsError
+
+_Settings = TypeVar("_Settings")
 
 UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
 """The type of an up axis (the app validates against it)."""
@@ -186,6 +188,15 @@ def settings_fields(cls: type, *, surface: str) -> list[dataclasses.Field[Any]]:
     if surface not in ("cli", "app"):
         raise SettingsError(f"surface must be 'cli' or 'app', got {surface!r}")
     return [f for f in dataclasses.fields(cls) if getattr(option_of(f), surface)]
+
+
+def replace_fields(settings: _Settings, **changes: Any) -> _Settings:
+    """A copy of the settings dataclass ``settings`` with some fields changed (unknown names raise :class:`SettingsError`)."""
+    names = {f.name for f in dataclasses.fields(settings)}  # type: ignore[arg-type]
+    unknown = sorted(set(changes) - names)
+    if unknown:
+        raise SettingsError(f"unknown {type(settings).__name__} field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+    return dataclasses.replace(settings, **changes)  # type: ignore[type-var]
 
 
 def use_passive_openmp() -> None:

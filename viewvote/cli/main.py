@@ -1,10 +1,4 @@
-"""The ``viewvote`` command line: a thin layer over the Python API.
-
-The options of the view sphere, the rendering and the scan simulation are derived from the
-settings dataclasses (:class:`~viewvote.views.ViewSphere`, :class:`~viewvote.render.RenderSettings`,
-:class:`~viewvote.scans.simulate.ScanSettings`): one option per field that the field's
-:func:`viewvote.settings.setting` exposes to the CLI, with its default, help, choices and metavar.
-"""
+"""The ``viewvote`` parser and its commands, each a thin layer over the Python API (options: :mod:`.options`)."""
 
 from __future__ import annotations
 

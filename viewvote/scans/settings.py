@@ -7,14 +7,13 @@ from the dataclass (fields with ``cli=False`` are left to the Python API). ``tur
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Self
 
 from ..errors import SettingsError
-from ..settings import check_options, setting
+from ..settings import check_options, replace_fields, setting
 
 
 def _vector(value: Iterable[float] | None, name: str) -> tuple[float, float, float] | None:
@@ -115,8 +114,4 @@ class RegistrationSettings:
 
     def with_changes(self, **changes: Any) -> Self:
         """A copy with some fields changed (unknown names raise :class:`SettingsError`)."""
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise SettingsError(f"unknown {type(self).__name__} field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
-        return dataclasses.replace(self, **changes)
+        return replace_fields(self, **changes)

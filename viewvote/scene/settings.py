@@ -16,7 +16,16 @@ from ..aggregate.votes import AGGREGATIONS
 from ..errors import SettingsError
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..render import RenderSettings
-from ..settings import DEFAULT_AGGREGATION, DEFAULT_NETWORK, DEFAULT_RUNTIME, RUNTIMES, as_floats, check_options, setting
+from ..settings import (
+    DEFAULT_AGGREGATION,
+    DEFAULT_NETWORK,
+    DEFAULT_RUNTIME,
+    RUNTIMES,
+    as_floats,
+    check_options,
+    replace_fields,
+    setting,
+)
 from ..views import ViewSphere
 
 SUPPORTS = ("auto", "table", "bin")
@@ -163,11 +172,7 @@ class SceneSettings:
 
     def with_changes(self, **changes: Any) -> Self:
         """A copy with some fields changed (unknown names raise :class:`SettingsError`)."""
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise SettingsError(f"unknown {type(self).__name__} field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
-        return dataclasses.replace(self, **changes)
+        return replace_fields(self, **changes)
 
     def to_dict(self) -> dict[str, object]:
         d = dataclasses.asdict(self)

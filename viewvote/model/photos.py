@@ -23,6 +23,7 @@ so that a transparent negative does not differ from the views by its background 
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -33,8 +34,8 @@ from numpy.typing import NDArray
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from .._extras import package_file
+from .._files import write_bytes_atomic
 from ..errors import ImageDecodeError
-from ..render.images import write_png
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".bmp")
 _SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L", "I;16N")
@@ -80,6 +81,20 @@ class NegativeImages:
 
     def __len__(self) -> int:
         return len(self.images)
+
+
+def encode_png(image: NDArray[np.uint8]) -> bytes:
+    """PNG bytes of an (H, W, 3) or (H, W) uint8 image."""
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def write_png(path: str | os.PathLike[str], image: NDArray[np.uint8]) -> None:
+    """Write ``image`` as a PNG file, atomically (a reader never sees half a file)."""
+    write_bytes_atomic(path, encode_png(image))
 
 
 def _to_rgb(im: Image.Image) -> NDArray[np.uint8]:

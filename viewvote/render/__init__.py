@@ -1,6 +1,7 @@
 """Rendering: the moderngl renderer, its settings and contact sheets."""
 
-from .images import contact_sheet, encode_png, save_views, view_filename, write_png
+from ..model.photos import encode_png, write_png
+from .images import contact_sheet, save_views, view_filename
 from .renderer import (
     LIGHTS,
     PROJECTIONS,

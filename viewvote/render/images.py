@@ -1,8 +1,7 @@
-"""Images out of the renderer: PNG encoding and files, view file names, contact sheets."""
+"""Images out of the renderer: view file names, view files, contact sheets (PNG encoding: :mod:`viewvote.model.photos`)."""
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Sequence
@@ -10,23 +9,10 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._files import atomic_path, write_bytes_atomic
+from .._files import atomic_path
 from ..errors import SettingsError
+from ..model.photos import encode_png
 from ..views import View
-
-
-def encode_png(image: NDArray[np.uint8]) -> bytes:
-    """PNG bytes of an (H, W, 3) or (H, W) uint8 image."""
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG")
-    return buffer.getvalue()
-
-
-def write_png(path: str | os.PathLike[str], image: NDArray[np.uint8]) -> None:
-    """Write ``image`` as a PNG file, atomically (a reader never sees half a file)."""
-    write_bytes_atomic(path, encode_png(image))
 
 
 def view_filename(view: View) -> str:

@@ -23,9 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..evaluate.evaluation import Evaluation, ImageSet, NetworkEvaluation, negative_images_of
+from ..model.photos import encode_png, write_png
 from ..networks import display_name
 from ..pipeline.result import ClassificationResult
-from ..render.images import contact_sheet, encode_png, write_png
+from ..render.images import contact_sheet
 from ..settings import AggregationName
 from .figures import AccuracyCurveDisplay, RatesCurveDisplay, ViewSphereHeatmap, fooling_negatives_sheet, worst_views_sheet
 from .html import ReportSection

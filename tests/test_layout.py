@@ -126,6 +126,16 @@ def _base(name: str) -> str:
     return name.rpartition(".")[2]
 
 
+ROOT_ALLOWED = {"__main__", "settings", "errors", "views"}
+"""The only public modules at the package root besides ``__init__``: shared defaults, errors and the view sphere
+(which every stage takes); every stage of the flow is a folder, and private helpers start with ``_``."""
+
+
+def test_every_stage_is_a_folder():
+    loose = {base for base in ROOT_MODULES if not base.startswith("_") and base not in ROOT_ALLOWED}
+    assert loose == set()
+
+
 def test_no_root_module_name_is_reused_inside_a_package():
     reused = {name for name, path in MODULES.items() if path.parent != PACKAGE and _base(name) in ROOT_MODULES - PER_PACKAGE}
     assert reused == set()

@@ -69,7 +69,13 @@ LABEL_METADATA_KEYS = ("labels", "names", "classes")
 
 
 class CardError(SettingsError):
-    """A model card (or the file it names) that cannot be used; the message names the file and the problem."""
+    """A model card (or the file it names) that cannot be used; the message names the file and the problem.
+
+    The message is one line whatever the names in it hold: line breaks in a file name are shown escaped.
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message.replace("\r", "\\r").replace("\n", "\\n"))
 
 
 @dataclass(frozen=True)

@@ -439,7 +439,7 @@ class NegativeSets(Collection[NegativeSet]):
         """Add an uploaded image, or the images of an uploaded zip, to a new or existing set.
 
         A new set is created atomically (:meth:`~viewvote.app.collection.Collection.create`); an
-        existing one grows in place under :attr:`lock`, and keeps none of the images of an upload
+        existing one grows in place under ``lock``, and keeps none of the images of an upload
         that fails.
 
         Parameters

@@ -268,7 +268,7 @@ class Collection(ABC, Generic[E]):
 
         ``build`` fills an empty folder from ``upload`` (checking and parsing it) and returns the
         fields of its ``meta.json``; ``id`` and ``created`` are added here. The folder is built
-        under :attr:`staging` and renamed into :attr:`folder` when complete: on any failure
+        under ``staging`` and renamed into ``folder`` when complete: on any failure
         nothing is kept, and no reader ever sees a half-built entry.
 
         Parameters

@@ -2,7 +2,7 @@
 
 An upload goes through the same checks as a model's (:func:`~viewvote.app.uploads.safe_extract`: size,
 member count, compression ratio, no links or paths outside the folder); the library file is then
-checked as the CLI checks it (:func:`viewvote.references.load_library`, every problem one line),
+checked as the CLI checks it (:func:`viewvote.references.library.load_library`, every problem one line),
 and every model and photo it names must lie inside the upload (``pkg:`` and ``sh3f:`` names of the
 server's installed packages and catalogs are allowed). Nothing is described at upload: the
 references are described by the first job that uses the library, through the store, once.

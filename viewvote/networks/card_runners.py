@@ -163,7 +163,7 @@ class FileRunner:
         return runner
 
     def take(self) -> dict[str, NDArray[np.float32]]:
-        """Layer -> (N, D) features since the last call (with :attr:`keep_outputs`): ``'logits'`` (the raw outputs), and
+        """Layer -> (N, D) features since the last call (with ``keep_outputs``): ``'logits'`` (the raw outputs), and
         ``'penultimate'`` where :attr:`layers` has it; then they are forgotten."""
         out = {
             OUTPUT_LAYER: np.concatenate(self._outputs) if self._outputs else np.zeros((0, self.card.classes_count), np.float32)

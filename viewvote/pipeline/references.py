@@ -1,6 +1,6 @@
 """Reference libraries described through a :class:`~viewvote.pipeline.classifier.ViewClassifier` (and its store).
 
-:func:`build_library` turns a checked library file (:func:`viewvote.references.load_library`) into
+:func:`build_library` turns a checked library file (:func:`viewvote.references.library.load_library`) into
 a :class:`~viewvote.references.library.ReferenceLibrary`: each reference's views (or photos) are
 described by the library's network, read back from the store when it holds them.
 """

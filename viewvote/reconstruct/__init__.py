@@ -2,12 +2,13 @@
 
 The data flow, one module per stage:
 
-* :mod:`.scans` -- :class:`Scan` (coloured points in a camera frame), intrinsics, back-projection;
-* :mod:`.simulate` -- :class:`ScanSettings` -> :func:`simulate_scans` -> :class:`ScanSet` (numpy and the renderer);
-* :mod:`.scan_io` -- scan folders (one PLY per scan + ``poses.json``): :func:`write_scans`, :func:`read_scans`;
+* :mod:`~viewvote.scans.scan` -- :class:`Scan` (coloured points in a camera frame), intrinsics, back-projection;
+* :mod:`~viewvote.scans.simulate` -- :class:`ScanSettings` -> :func:`simulate_scans` -> :class:`ScanSet` (numpy and the renderer);
+* :mod:`~viewvote.scans.scan_io` -- scan folders (one PLY per scan + ``poses.json``): :func:`write_scans`, :func:`read_scans`;
 * :mod:`.settings` -- :class:`ReconstructSettings` (and its part :class:`RegistrationSettings`);
-* :mod:`.filter` -- per-scan and cross-scan outlier filters, voxel fusion (numpy + scipy);
-* :mod:`.turntable` -- table axis and turn geometry; :mod:`.register` -- :func:`register_scans` (Open3D);
+* :mod:`~viewvote.scans.filter` -- per-scan and cross-scan outlier filters, voxel fusion (numpy + scipy);
+* :mod:`~viewvote.scans.turntable` -- table axis and turn geometry;
+  :mod:`~viewvote.scans.register` -- :func:`register_scans` (Open3D);
 * :mod:`.surface` -- normals, Poisson / ball pivoting, mesh files, Model3D conversion (Open3D);
 * :mod:`.bottom` -- :func:`bottom_cap`: the footprint on the table plane that closes the unseen bottom;
 * :mod:`.seen` -- :class:`SeenDirections`: where the scans saw the object from (``<mesh>.seen.json``),

@@ -1,7 +1,7 @@
 """Figures of an evaluation, as display objects in the style of ``sklearn.metrics.RocCurveDisplay``.
 
-Each display's ``from_...`` classmethod computes what to plot and draws it; :meth:`plot` draws
-(again) into a given or new axes and sets ``figure_`` and ``ax_``; :meth:`save` writes
+Each display's ``from_...`` classmethod computes what to plot and draws it; ``plot`` draws
+(again) into a given or new axes and sets ``figure_`` and ``ax_``; ``save`` writes
 ``<stem>.png`` and ``<stem>.svg`` atomically. Figures are :class:`matplotlib.figure.Figure`
 objects rendered by the Agg and SVG backends, never pyplot's global figure manager, so
 nothing leaks between figures.

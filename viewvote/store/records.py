@@ -158,7 +158,7 @@ def cache_key(kind: str, content_hash: str, settings: Mapping[str, Any], network
     kind : str
         ``'views'`` or ``'negatives'``.
     content_hash : str
-        What the images are made from: the model's sha256, or :func:`files_sha256` of a
+        What the images are made from: the model's sha256, or :func:`~viewvote._files.files_sha256` of a
         negative image set.
     settings : mapping
         View and render settings (anything that changes the images). ``1`` and ``1.0`` hash

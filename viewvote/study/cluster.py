@@ -3,8 +3,8 @@
 :class:`InProcess` runs the tasks one after another here (``--workers 0``; also the reference
 that the cluster's results are compared with). :class:`DaskCluster` starts a ``LocalCluster`` of
 N single-threaded worker processes (``--workers N``, default one per core) or connects to a
-running scheduler (``--scheduler tcp://HOST:PORT``). Either gives :meth:`submit` and
-:meth:`completed`: the client submits every missing task and receives each output as it
+running scheduler (``--scheduler tcp://HOST:PORT``). Either gives ``submit`` and
+``completed``: the client submits every missing task and receives each output as it
 finishes (``distributed.as_completed``), so the study stores it at once.
 
 On a cluster the client scatters each model's files once (a :class:`~.tasks.FileBundle`); the

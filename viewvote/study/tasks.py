@@ -10,7 +10,7 @@ Workers need no shared file system: a task travels with the bytes of its files
 (:class:`FileBundle`, scattered once per model by the client), which the worker writes into a
 temporary folder, loads, and removes. Each worker process keeps one OpenGL context per thread
 and each network it has built (:class:`WorkerState`), so a network is loaded once per worker,
-not once per task; under Dask the state lives in :class:`StudyWorkerPlugin`.
+not once per task; under Dask the state lives in ``StudyWorkerPlugin``.
 
 Errors that come from the input (a model file that does not load, weights that are missing)
 are returned in :attr:`TaskOutput.error` and recorded; anything else is raised, and Dask runs
@@ -51,7 +51,7 @@ from ..views import ViewSphere
 from .spec import StudyNetwork
 
 PLUGIN_NAME = "viewvote-study"
-"""The name of :class:`StudyWorkerPlugin` on the workers."""
+"""The name of ``StudyWorkerPlugin`` on the workers."""
 
 
 @dataclass(frozen=True)
@@ -263,7 +263,7 @@ class WorkerState:
 
 
 def current_state() -> WorkerState:
-    """The state that this Dask worker's :class:`StudyWorkerPlugin` keeps."""
+    """The state that this Dask worker's ``StudyWorkerPlugin`` keeps."""
     from distributed import get_worker  # imported here: distributed takes 0.4 s to import, and only workers need it
 
     try:

@@ -141,7 +141,7 @@ class OpenVinoRunner:
         return softmax(self.logits(self.preprocessing.normalise(images)))
 
     def logits(self, x: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The model's first output for a batch of network input (normalised, in :attr:`layout`)."""
+        """The model's first output for a batch of network input (normalised, in ``layout``)."""
         with self._lock:
             return self._get(len(x)).run(np.ascontiguousarray(x))
 

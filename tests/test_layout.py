@@ -6,6 +6,8 @@ import ast
 from pathlib import Path
 
 import viewvote
+from viewvote.aggregate.votes import AGGREGATIONS
+from viewvote.settings import LAYOUTS, RUNTIMES
 
 PACKAGE = Path(viewvote.__file__).parent
 MAX_CODE_LINES = 600
@@ -27,10 +29,10 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imports(name: str, path: Path) -> list[tuple[str, bool]]:
+def _imports(name: str, path: Path, source: str | None = None) -> list[tuple[str, bool]]:
     """(imported viewvote module, whether the import sits inside a function) for each import of ``name``."""
     package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
-    tree = ast.parse(path.read_text())
+    tree = ast.parse(path.read_text() if source is None else source)
     in_function = {
         id(node) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef) for node in ast.walk(fn)
     }
@@ -158,37 +160,49 @@ def _inside(package: str, owner: str) -> bool:
     return package == owner or package.startswith(owner + ".")
 
 
+def _private_imports(name: str, path: Path, source: str | None = None) -> list[str]:
+    """Each private module or private name that module ``name`` imports from another package."""
+    source = path.read_text() if source is None else source
+    importer = _package(name, path)
+    found = [
+        f"{name} imports the private module {target}"
+        for target, _ in _imports(name, path, source)
+        if _base(target).startswith("_") and not _inside(importer, target.rpartition(".")[0])
+    ]
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.ImportFrom) or not (node.module or node.level):
+            continue
+        parent = package[: len(package) - node.level + 1] if node.level else []
+        origin = ".".join([*parent, node.module] if node.module else parent)
+        if origin not in MODULES:
+            continue
+        private = [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+        if private and not _inside(importer, _package(origin, MODULES[origin])):
+            found.append(f"{name} imports {', '.join(private)} from {origin}")
+    return found
+
+
 def test_no_private_module_or_name_is_imported_from_another_package():
-    found = []
-    for name, path in MODULES.items():
-        importer = _package(name, path)
-        for target, _ in _imports(name, path):
-            owner = target.rpartition(".")[0]
-            if _base(target).startswith("_") and not _inside(importer, owner):
-                found.append(f"{name} imports the private module {target}")
-        package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
-        for node in ast.walk(ast.parse(path.read_text())):
-            if not isinstance(node, ast.ImportFrom) or not (node.module or node.level):
-                continue
-            parent = package[: len(package) - node.level + 1] if node.level else []
-            source = ".".join([*parent, node.module] if node.module else parent)
-            if source not in MODULES or not source.startswith("viewvote"):
-                continue
-            owner = _package(source, MODULES[source])
-            private = [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
-            if private and not _inside(importer, owner):
-                found.append(f"{name} imports {', '.join(private)} from {source}")
-    assert found == []
+    assert [line for name, path in MODULES.items() for line in _private_imports(name, path)] == []
 
 
-def test_the_private_import_check_finds_one(tmp_path):
-    assert not _inside("viewvote.scene", "viewvote.reconstruct") and _inside("viewvote.scans", "viewvote")
+def test_the_private_import_check_finds_both_kinds():
+    segment = MODULES["viewvote.scene.segment"]
+    code = "from ..scans import o3d\nfrom ..report.figures import _axes\nfrom .._files import atomic_path\nfrom .box import _x\n"
+    assert _private_imports("viewvote.scene.segment", segment, code) == [
+        "viewvote.scene.segment imports _axes from viewvote.report.figures",
+    ]
+    before = "from ..reconstruct._open3d import to_o3d\n"  # what scene/ did before the scans/ package
+    MODULES["viewvote.reconstruct._open3d"] = MODULES["viewvote.scans.o3d"]
+    try:
+        found = _private_imports("viewvote.scene.segment", segment, before)
+    finally:
+        del MODULES["viewvote.reconstruct._open3d"]
+    assert found == ["viewvote.scene.segment imports the private module viewvote.reconstruct._open3d"]
 
 
 def _registry_names() -> dict[str, str]:
-    from viewvote.aggregate.votes import AGGREGATIONS
-    from viewvote.settings import LAYOUTS, RUNTIMES
-
     return {n: "aggregation" for n in AGGREGATIONS} | {n: "runtime" for n in RUNTIMES} | {n: "layout" for n in LAYOUTS}
 
 

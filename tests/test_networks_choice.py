@@ -52,3 +52,12 @@ def test_a_weights_file_changes_the_id(tmp_path):
     assert hash(choice) == hash(NetworkChoice("efficientnet_lite0", weights)) and choice == NetworkChoice(
         "efficientnet_lite0", weights
     )
+
+
+def test_named_looks_the_weights_file_up_by_name(lite0, tmp_path):
+    weights = {"efficientnet_lite0": tmp_path / "w.pth"}
+    assert NetworkChoice.named("efficientnet_lite0", weights, "onnx") == NetworkChoice(
+        "efficientnet_lite0", weights["efficientnet_lite0"], "onnx"
+    )
+    assert NetworkChoice.named("efficientnet_lite1", weights).weights is None
+    assert NetworkChoice.named(lite0, weights).weights is None and NetworkChoice.named("efficientnet_lite0").weights is None

@@ -300,7 +300,7 @@ def evaluate_model(
         Recorded in the store as an ``evaluation`` run (``Evaluation.id``).
     """
     start = time.perf_counter()
-    choices = [NetworkChoice.of(n, (weights or {}).get(n) if isinstance(n, str) else None, runtime) for n in networks]
+    choices = [NetworkChoice.named(n, weights, runtime) for n in networks]
     others = _check_inputs(target, choices, negatives, negative_models)
     source = ModelSource(model, up)
     sphere, settings = views or ViewSphere(), render or RenderSettings()

@@ -9,6 +9,7 @@ weights id are known without building the network, and :meth:`NetworkChoice.buil
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -62,6 +63,16 @@ class NetworkChoice:
         if isinstance(network, NetworkChoice):
             return network
         return cls(network, weights if isinstance(network, str) else None, runtime)
+
+    @classmethod
+    def named(
+        cls,
+        network: NetworkInput,
+        weights: Mapping[str, str | os.PathLike[str]] | None = None,
+        runtime: str = DEFAULT_RUNTIME,
+    ) -> NetworkChoice:
+        """:meth:`of` with the weights file looked up by name in ``weights`` (network name -> file)."""
+        return cls.of(network, (weights or {}).get(network) if isinstance(network, str) else None, runtime)
 
     @property
     def name(self) -> str:

@@ -390,7 +390,7 @@ class ViewClassifier:
         self._renderer: Renderer | None = None
         self._choices: dict[str | Network, NetworkChoice] = {}
         self._networks: dict[NetworkChoice, Network] = {}
-        self._feature_networks: dict[str, Network] = {}
+        self._feature_networks: dict[tuple[str, str | os.PathLike[str] | None], Network] = {}
         self._decoded: dict[str, NegativeImages] = {}
         """Decoded negative photo sets by name: several networks decode a folder once."""
         self.weights = dict(weights or {})
@@ -423,8 +423,7 @@ class ViewClassifier:
         if isinstance(network, NetworkChoice):
             return network
         if network not in self._choices:
-            weights = self.weights.get(network) if isinstance(network, str) else None
-            self._choices[network] = NetworkChoice.of(network, weights, self.runtime)
+            self._choices[network] = NetworkChoice.named(network, self.weights, self.runtime)
         return self._choices[network]
 
     def network(self, network: NetworkInput) -> Network:
@@ -542,11 +541,12 @@ class ViewClassifier:
     def feature_network(self, network: NetworkInput) -> Network:
         """The network with a :class:`~viewvote.references.features.FeatureRunner` (torch), built once."""
         choice = self.choice(network)
-        if choice.name not in self._feature_networks:
+        key = (choice.name, choice.weights)  # torch whatever the runtime: one per network and weights file
+        if key not in self._feature_networks:
             given = choice.network
             built = given if isinstance(given, Network) and isinstance(given.runner, FeatureRunner) else None
-            self._feature_networks[choice.name] = built or feature_network(choice.name, weights=choice.weights)
-        return self._feature_networks[choice.name]
+            self._feature_networks[key] = built or feature_network(choice.name, weights=choice.weights)
+        return self._feature_networks[key]
 
     def classify_photos(
         self, source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], network: NetworkInput

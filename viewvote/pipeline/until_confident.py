@@ -28,7 +28,7 @@ from ..networks import resolve_target
 from ..networks.choice import NetworkChoice, NetworkInput
 from ..render import RenderBatch, Renderer, RenderSettings
 from ..render import save_views as write_views
-from ..settings import DEFAULT_NETWORK, DEFAULT_PREFETCH, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
+from ..settings import DEFAULT_NETWORK, DEFAULT_RUNTIME, DEFAULT_UP, ProgressCallback
 from ..views import ViewSphere
 from .classifier import STAGE, ModelInput, ModelSource, ViewClassifier, resolve_render
 from .result import ClassificationResult
@@ -131,7 +131,6 @@ def classify_until_confident(
             batch_size=batch_size,
             first_batch=rule.min_views,  # no look before min_views: one batch
             on_render=on_render,
-            prefetch=DEFAULT_PREFETCH,
         )
         timings["render_classify_s"] = time.perf_counter() - clock
     stopping = anytime.stopping()

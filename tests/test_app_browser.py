@@ -296,7 +296,9 @@ def test_studies_list_opens_the_report(context, server: str, root: Path) -> None
     sync_api.expect(tab.locator("h1")).to_have_text("Pan study")
     assert tab.locator("figure img").evaluate("i => i.complete && i.naturalWidth > 0")
     assert tab.locator("body").evaluate("b => getComputedStyle(b).backgroundColor") == "rgb(246, 247, 249)"  # inline CSS applied
+    tab.bring_to_front()  # headless Chromium can refuse to capture a page that is not in front
     tab.screenshot(path=str(ARTIFACTS / "10-study-report.png"))
+    page.bring_to_front()
     page.locator("#studies-section").screenshot(path=str(ARTIFACTS / "09-studies.png"))
     assert tab_console.errors == [] and console.errors == []
     tab.close()

@@ -12,7 +12,12 @@ noisy):
 - every runtime in process, and rendering overlapped with inference vs one after the other;
 - thread settings of the renderer (``LP_NUM_THREADS``) and the runtimes (``VIEWVOTE_THREADS``);
 - ``classify --layout fibonacci --n-views 10000 --out DIR``: throughput of the first and the last
-  1,000 views (from the checkpoint shards' times) and peak RSS.
+  1,000 views (from the checkpoint shards' times) and peak RSS;
+- ``--runtime openvino-int8`` as a command, and the in-process time with int8;
+- a second render context: the 420 views split between two processes (each rendering and
+  classifying its half, started together) against one process doing all of them;
+- start-up: ``import viewvote``, ``viewvote --help`` and the command's own start-to-first-view,
+  with a cold and a warm parsed-mesh cache.
 """
 
 from __future__ import annotations
@@ -168,6 +173,77 @@ def overlap(model: Any, renderer: Renderer, repeats: int) -> list[dict[str, Any]
     return rows
 
 
+def _half(conn: Any, runtime: str, start: int, barrier: Any) -> None:
+    """A second process: render and classify every second view from ``start``, timed after ``barrier``."""
+    model = load_model(EXAMPLE.path, up=EXAMPLE.up)
+    net = get_network("efficientnet_lite0", runtime=runtime)
+    views, settings = ViewSphere().views(), RenderSettings(size=net.input_size)
+    with Renderer() as gl:
+        render_and_classify(model, net, views[start::2][:32], settings, renderer=gl)  # warm-up
+        barrier.wait()
+        begin = time.perf_counter()
+        render_and_classify(model, net, views[start::2], settings, renderer=gl)
+        conn.send(time.perf_counter() - begin)
+
+
+def render_contexts(runtime: str, repeats: int) -> dict[str, Any]:
+    """420 views in one process against two processes (two render contexts) with 210 each, side by side."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    one, two = [], []
+    for _ in range(repeats):
+        for n in (1, 2):
+            barrier = ctx.Barrier(n)
+            pipes = [ctx.Pipe() for _ in range(n)]
+            procs = [
+                ctx.Process(target=_single if n == 1 else _half, args=(w, runtime, i, barrier)) for i, (_, w) in enumerate(pipes)
+            ]
+            for p in procs:
+                p.start()
+            times = [r.recv() for r, _ in pipes]
+            for p in procs:
+                p.join()
+            (one if n == 1 else two).append(max(times))
+    return {"runtime": runtime, "one_process_s": min(one), "two_processes_s": min(two), "ratio": min(one) / min(two)}
+
+
+def _single(conn: Any, runtime: str, _start: int, barrier: Any) -> None:
+    """The reference process: all 420 views in one render context, timed like :func:`_half`."""
+    model = load_model(EXAMPLE.path, up=EXAMPLE.up)
+    net = get_network("efficientnet_lite0", runtime=runtime)
+    views, settings = ViewSphere().views(), RenderSettings(size=net.input_size)
+    with Renderer() as gl:
+        render_and_classify(model, net, views[:32], settings, renderer=gl)
+        barrier.wait()
+        begin = time.perf_counter()
+        render_and_classify(model, net, views, settings, renderer=gl)
+        conn.send(time.perf_counter() - begin)
+
+
+def start_up(env: dict[str, str], out: Path, repeats: int) -> dict[str, Any]:
+    """Seconds of ``import viewvote``, ``viewvote --help``, and the command's start to first view (cold and warm mesh cache)."""
+    import shutil
+
+    def wall(args: list[str]) -> float:
+        return best_of(lambda: subprocess.run(args, env=env, check=True, capture_output=True), repeats)
+
+    first_view = []
+    for i in range(repeats):
+        shutil.rmtree(Path(env["VIEWVOTE_CACHE"]) / "meshes", ignore_errors=True)
+        cold = command([], env, out / f"cold-{i}")
+        warm = command([], env, out / f"warm-{i}")
+        first_view.append((cold["first_view_s"], warm["first_view_s"], warm["timings"]))
+    best = min(first_view, key=lambda r: r[1])
+    return {
+        "import_viewvote_s": wall([sys.executable, "-c", "import viewvote"]),
+        "help_s": wall([sys.executable, "-m", "viewvote", "--help"]),
+        "first_view_cold_mesh_cache_s": min(r[0] for r in first_view),
+        "first_view_warm_s": best[1],
+        "warm_timings": best[2],
+    }
+
+
 def ten_thousand_views(env: dict[str, str], out: Path, n_views: int) -> dict[str, Any]:
     """``classify --layout fibonacci --n-views N --out``: views/s of the first and last 1,000 from the shards' times."""
     args = [*COMMAND, "--layout", "fibonacci", "--n-views", str(n_views), "--out", str(out)]
@@ -208,7 +284,7 @@ def ten_thousand_views(env: dict[str, str], out: Path, n_views: int) -> dict[str
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--n-views-large", type=int, default=10_000)
+    parser.add_argument("--n-views-large", type=int, default=10_000, help="0: keep the last run's figure")
     parser.add_argument("--naive-views", type=int, default=420)
     args = parser.parse_args()
 
@@ -226,12 +302,27 @@ def main() -> None:
     with Renderer() as renderer:
         report["runtimes"] = runtimes_in_process(model, renderer, args.repeats)
         report["overlap"] = overlap(model, renderer, args.repeats)
-    report["large"] = ten_thousand_views(env, work / "large", args.n_views_large)
+    report["int8_command"] = [command(["--runtime", "openvino-int8"], env, work / f"int8-{i}") for i in range(args.repeats)]
+    report["render_contexts"] = [render_contexts(rt, args.repeats) for rt in ("openvino", "openvino-int8")]
+    report["start_up"] = start_up(env, work / "start", args.repeats)
+    if args.n_views_large:
+        report["large"] = ten_thousand_views(env, work / "large", args.n_views_large)
+    elif (RESULTS / "pipeline.json").exists():  # not measured this time: the last run's figure, dated
+        previous = json.loads((RESULTS / "pipeline.json").read_text())
+        if "large" in previous:
+            report["large"] = {**previous["large"], "measured": previous["large"].get("measured", previous.get("created"))}
     report["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
     best = min(report["default_command"], key=lambda r: r["wall_s"])
     naive = report["naive_loop"]["seconds"] * 420 / args.naive_views
+    int8 = min(report["int8_command"], key=lambda r: r["wall_s"])
+    int8_in_process = next(r["seconds"] for r in report["runtimes"] if r["runtime"] == "openvino-int8")
     report["summary"] = {
+        "int8_in_process_s": int8_in_process,
+        "int8_command_s": int8["wall_s"],
+        "speedup_int8_in_process_vs_naive": naive / int8_in_process,
+        "speedup_int8_command_vs_naive": naive / int8["wall_s"],
+        "first_view_warm_s": report["start_up"]["first_view_warm_s"],
         "default_in_process_s": best["in_process_s"],
         "default_command_s": best["wall_s"],
         "first_view_s": best["first_view_s"],
@@ -258,13 +349,37 @@ def markdown(report: dict[str, Any]) -> str:
         rows.append(
             (f"in process, `--runtime {row['runtime']}` (runs {row['runs']})", row["seconds"], f"{naive / row['seconds']:.1f}x")
         )
+    rows.append(
+        (
+            "`viewvote classify --runtime openvino-int8`, in process",
+            s["int8_in_process_s"],
+            f"{s['speedup_int8_in_process_vs_naive']:.1f}x",
+        )
+    )
+    rows.append(
+        (
+            "`viewvote classify --runtime openvino-int8`, whole command",
+            s["int8_command_s"],
+            f"{s['speedup_int8_command_vs_naive']:.1f}x",
+        )
+    )
+    for row in report["render_contexts"]:
+        rows.append((f"{row['runtime']}: one process, one render context (in process)", row["one_process_s"], ""))
+        rows.append((f"{row['runtime']}: two processes of 210 views each ({row['ratio']:.2f}x)", row["two_processes_s"], ""))
+    start = report["start_up"]
+    rows.append(("`import viewvote`", start["import_viewvote_s"], ""))
+    rows.append(("`viewvote --help`", start["help_s"], ""))
+    rows.append(("start to first view, cold parsed-mesh cache", start["first_view_cold_mesh_cache_s"], ""))
+    rows.append(("start to first view, warm", start["first_view_warm_s"], ""))
     for row in report["overlap"]:
         rows.append((row.get("part") or f"render+classify, prefetch {row['prefetch']}, batch {row['batch']}", row["seconds"], ""))
     for name, row in report["threads"].items():
         rows.append((f"command with {name} (in process {row['in_process_s']:.2f} s)", row["wall_s"], ""))
     lines = [f"Machine: {report['machine']['cpu']}", "", "| what | seconds | vs. the naive loop |", "|---|---|---|"]
     lines += [f"| {what} | {seconds:.2f} | {ratio} |" for what, seconds, ratio in rows]
-    large = report["large"]
+    large = report.get("large")
+    if large is None:
+        return "\n".join(lines)
     lines += [
         "",
         f"{large['views']} views (fibonacci, --out): {large['wall_s']:.0f} s; views/s of the first 1,000 "

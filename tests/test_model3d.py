@@ -9,7 +9,7 @@ import trimesh
 
 from viewvote import MissingTextureWarning, ModelLoadError, load_model
 from viewvote.errors import SettingsError
-from viewvote.model.model3d import UP_AXES, missing_textures, rotation_to_z
+from viewvote.model.model3d import UP_AXES, MeshPart, is_closed_surface, missing_textures, rotation_to_z
 
 
 def _assert_normalised(model):
@@ -136,8 +136,6 @@ def test_model_hash_covers_mtl_and_textures_without_loading(mug_path, tmp_path):
 
 def test_closed_surfaces_are_told_from_open_and_inside_out_ones(frypan_path):
     """The scanned pan is closed although its texture seams split vertices; a box too, unless flipped or opened."""
-    from viewvote.model.model3d import is_closed_surface
-
     (part,) = load_model(frypan_path).parts
     assert len(part.vertices) > 2 * len(np.unique(part.vertices, axis=0))  # seams: the same position, other uv
     assert is_closed_surface(part.vertices, part.faces)
@@ -164,3 +162,27 @@ def test_a_texture_named_by_another_machines_absolute_path_is_found_beside_its_m
         warnings.simplefilter("error", MissingTextureWarning)
         model = load_model(obj)
     assert model.is_textured  # as trimesh finds it: the files a study sends its workers hold it too
+
+
+def _trimesh_closed(part: MeshPart) -> bool:
+    """The reference: trimesh's own checks after its vertex merge."""
+    mesh = trimesh.Trimesh(part.vertices.astype(np.float64), part.faces.astype(np.int64), process=True)
+    return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
+
+
+def test_the_closed_surface_check_agrees_with_trimesh_on_real_scans(assets, frypan_path, mug_path, bottle_paths):
+    parts = [
+        *load_model(frypan_path).parts,
+        *load_model(mug_path).parts,
+        *load_model(bottle_paths).parts,
+        *load_model(assets / "stable_scanned_objects" / "akita_black_bowl" / "akita_black_bowl.obj").parts,
+        *load_model(assets / "stable_hope_objects" / "alphabet_soup" / "textured.obj").parts,
+    ]
+    box = trimesh.creation.box()
+    answers = [is_closed_surface(p.vertices, p.faces) for p in parts]
+    assert answers == [_trimesh_closed(p) for p in parts]
+    assert True in answers and False in answers  # both kinds met
+    for faces in (box.faces, box.faces[:, ::-1], box.faces[1:], np.vstack([box.faces, box.faces[:1]])):
+        ours = is_closed_surface(box.vertices, faces)
+        reference = trimesh.Trimesh(box.vertices, faces, process=True)
+        assert ours == bool(reference.is_watertight and reference.is_winding_consistent and reference.volume > 0)

@@ -55,10 +55,22 @@ class RuntimeName:
     ONNX: Final = "onnx"
     OPENVINO: Final = "openvino"
     OPENVINO_BF16: Final = "openvino-bf16"
+    OPENVINO_INT8: Final = "openvino-int8"
 
 
-RUNTIMES = (RuntimeName.AUTO, RuntimeName.TORCH, RuntimeName.ONNX, RuntimeName.OPENVINO, RuntimeName.OPENVINO_BF16)
+RUNTIMES = (
+    RuntimeName.AUTO,
+    RuntimeName.TORCH,
+    RuntimeName.ONNX,
+    RuntimeName.OPENVINO,
+    RuntimeName.OPENVINO_BF16,
+    RuntimeName.OPENVINO_INT8,
+)
 """Inference runtimes; ``auto`` measures the installed ones once and keeps the fastest."""
+
+REDUCED_PRECISION_RUNTIMES = (RuntimeName.OPENVINO_BF16, RuntimeName.OPENVINO_INT8)
+"""Runtimes that change some views' answers (bf16 arithmetic, int8 quantization): never picked by
+``auto``, and their results are cached apart from the fp32 ones."""
 
 NETWORK_KINDS = ("classifier", "detector", "zero-shot")
 """What a network does: label an image, find objects in it, or match it to text prompts."""
@@ -89,6 +101,9 @@ chosen from the realscan suite's measurement (README, "Which answer is the defau
 
 DEFAULT_STORE = "viewvote.db"
 """The result store's file name (SQLite), in the current folder unless a path is given."""
+
+DEFAULT_FILL = 0.9
+"""Share of the frame the model's bounding sphere spans (``RenderSettings.fill``)."""
 
 DEFAULT_IMAGE_SIZE = 224
 """Image side (pixels) when no network sets one, e.g. when rendering alone."""

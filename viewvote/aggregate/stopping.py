@@ -53,7 +53,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import betainc, betaln
 
 from ..errors import SettingsError, ViewvoteError
 from ..settings import as_floats, check_options, setting
@@ -234,6 +233,8 @@ def vote_log_evidence(leader: ArrayLike, runner_up: ArrayLike) -> NDArray[np.flo
     float64 array
         ``log M``; ``-inf`` where it underflows (far behind).
     """
+    from scipy.special import betainc, betaln  # here, not at the top: scipy.special costs 0.3 s of every start-up
+
     k = np.asarray(leader, np.float64)
     l_ = np.asarray(runner_up, np.float64)
     with np.errstate(divide="ignore"):

@@ -29,6 +29,8 @@ from .._files import hash_file
 from ..errors import ModelLoadError, SettingsError
 from ..settings import DEFAULT_UP, UP_AXES
 from .archive import ARCHIVE_SUFFIXES, materialize, whole_archive_error
+from .mesh_cache import cached_parts
+from .parts import MeshPart
 from .pointcloud import (
     DEFAULT_MAX_POINTS,
     POINT_SUFFIXES,
@@ -48,40 +50,6 @@ MAX_ASSET_BYTES = 1 << 30
 
 class MissingTextureWarning(UserWarning):
     """A material names a texture file that does not exist; the part renders untextured."""
-
-
-@dataclass
-class MeshPart:
-    """One triangle mesh with a single material.
-
-    Attributes
-    ----------
-    vertices : (V, 3) float32
-        Positions, normalised model units.
-    normals : (V, 3) float32
-        Unit vertex normals.
-    faces : (F, 3) uint32
-        Vertex indices of the triangles.
-    uv : (V, 2) float32 or None
-        Texture coordinates, origin at the image's bottom-left (OBJ convention).
-    texture : (H, W, 3 or 4) uint8 or None
-        The diffuse texture image, rows top to bottom.
-    vertex_colors : (V, 4) uint8 or None
-        Per-vertex RGBA colours (e.g. from a PLY).
-    base_color : (4,) float32
-        Material colour in [0, 1], multiplied with the texture or used alone.
-    name : str
-        Geometry name in the source file.
-    """
-
-    vertices: NDArray[np.float32]
-    normals: NDArray[np.float32]
-    faces: NDArray[np.uint32]
-    uv: NDArray[np.float32] | None = None
-    texture: NDArray[np.uint8] | None = None
-    vertex_colors: NDArray[np.uint8] | None = None
-    base_color: NDArray[np.float32] = field(default_factory=lambda: np.ones(4, np.float32))
-    name: str = ""
 
 
 @dataclass
@@ -148,9 +116,12 @@ class Model3D:
 def is_closed_surface(vertices: NDArray[np.floating], faces: NDArray[np.integer]) -> bool:
     """Whether triangles bound a volume with outward-facing counter-clockwise winding.
 
-    trimesh's checks on the triangles with vertices merged at equal positions (texture seams
-    duplicate them): watertight, consistently wound, and a positive volume (front faces outward).
-    From outside such a surface no back face is ever visible, so the renderer may cull them.
+    With vertices merged at equal positions (texture seams duplicate them), the surface must be
+    watertight (every edge shared by exactly two triangles), consistently wound (the two use it in
+    opposite directions, so every directed edge occurs once) and enclose a positive volume (front
+    faces outward). From outside such a surface no back face is ever visible, so the renderer may
+    cull them. The same answer as trimesh's ``is_watertight``, ``is_winding_consistent`` and
+    ``volume > 0`` after its vertex merge (tested), in numpy: trimesh's import costs 0.6 s of start-up.
 
     Parameters
     ----------
@@ -158,10 +129,22 @@ def is_closed_surface(vertices: NDArray[np.floating], faces: NDArray[np.integer]
     faces : (F, 3) int
         Vertex indices of the triangles.
     """
-    import trimesh
-
-    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=True)
-    return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
+    points = np.asarray(vertices, np.float64)
+    if len(faces) < 4 or not len(points):
+        return False
+    _, merged = np.unique(np.round(points, 8), axis=0, return_inverse=True)
+    tri = merged.reshape(-1)[np.asarray(faces, np.int64)]
+    directed = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    if (directed[:, 0] == directed[:, 1]).any():  # a degenerate triangle: an edge from a vertex to itself
+        return False
+    n = int(merged.max()) + 1
+    undirected = np.sort(directed, axis=1)
+    _, per_edge = np.unique(undirected[:, 0] * n + undirected[:, 1], return_counts=True)
+    _, per_directed = np.unique(directed[:, 0] * n + directed[:, 1], return_counts=True)
+    if not ((per_edge == 2).all() and (per_directed == 1).all()):
+        return False
+    v0, v1, v2 = (points[np.asarray(faces, np.int64)[:, i]] for i in range(3))
+    return bool(np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum() > 0)
 
 
 def rotation_to_z(up: str) -> NDArray[np.float64]:
@@ -489,6 +472,7 @@ def load_model(
     rotation = rotation_to_z(up)
     parts: list[MeshPart] = []
     clouds: list[PointCloud] = []
+    hashes: list[str] = []
     for path in path_list:
         if not path.is_file():
             raise ModelLoadError(f"{path}: no such file")
@@ -509,28 +493,37 @@ def load_model(
                 )
         if suffix == ".ply":
             check_ply_header(path)
-        file_parts = _file_parts(path, rotation)
+        # one file's hash is the model's (the same bytes in the same order): the caller's is reused
+        hashes.append(sha256 if sha256 is not None and len(path_list) == 1 else _file_hash(source_files([path])))
+        file_parts = _file_parts(path, rotation, hashes[-1])
         if not file_parts:
             raise ModelLoadError(f"{path}: contains no triangles")
         for part in file_parts:
             if not np.isfinite(part.vertices).all():
                 raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
         parts.extend(file_parts)
-    digest = sha256 if sha256 is not None else model_sha256(path_list)
+    if sha256 is None:
+        sha256 = hashes[0] if len(path_list) == 1 and hashes else model_sha256(path_list)
+    digest = sha256
     return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), digest, up))
 
 
-def _file_parts(path: Path, rotation: NDArray[np.float64]) -> list[MeshPart]:
-    """The mesh parts of one file; what trimesh read but cannot be turned into parts is a :class:`ModelLoadError`."""
-    meshes = _trimesh_meshes(path)
-    try:
-        return [p for p in (_part_from_trimesh(m, rotation) for m in meshes) if p is not None]
-    except ModelLoadError:
-        raise
-    except Exception as exc:  # trimesh computes normals and visuals lazily, from what it parsed
-        raise ModelLoadError(
-            f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
-        ) from exc
+def _file_parts(path: Path, rotation: NDArray[np.float64], files_sha256: str) -> list[MeshPart]:
+    """The mesh parts of one file, parsed once (:mod:`.mesh_cache`); what trimesh read but cannot be
+    turned into parts is a :class:`ModelLoadError`."""
+
+    def parse() -> list[MeshPart]:
+        meshes = _trimesh_meshes(path)
+        try:
+            return [p for p in (_part_from_trimesh(m, rotation) for m in meshes) if p is not None]
+        except ModelLoadError:
+            raise
+        except Exception as exc:  # trimesh computes normals and visuals lazily, from what it parsed
+            raise ModelLoadError(
+                f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
+            ) from exc
+
+    return cached_parts(path, files_sha256, rotation, parse)
 
 
 def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:

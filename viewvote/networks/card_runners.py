@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from .._files import atomic_path, write_json_atomic
 from ..errors import WeightsUnavailableError
-from ..settings import DEFAULT_RUNTIME, RuntimeName
+from ..settings import DEFAULT_RUNTIME, REDUCED_PRECISION_RUNTIMES, RuntimeName
 from .cards import CardError, ModelCard
 from .formats import FORMAT_EXTRAS, FORMAT_NAMES, keras_model, tflite_interpreter
 from .runners import FEATURE_LAYERS, OUTPUT_LAYER, TORCH_CPU_CHUNK, softmax
@@ -356,7 +356,7 @@ def build_card(
     if card.format == "keras":
         return FileRunner(KerasEngine(keras_model(card.path)), card, "keras")
     if runtime == RuntimeName.AUTO:
-        return _auto_file_runner(card, [r for r in allowed if r != RuntimeName.OPENVINO_BF16 and runtime_installed(r)])
+        return _auto_file_runner(card, [r for r in allowed if r not in REDUCED_PRECISION_RUNTIMES and runtime_installed(r)])
     return _file_runner(card, runtime, device)
 
 

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from .._files import file_sha256
 from ..errors import ViewvoteError, WeightsUnavailableError, unknown_name
-from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, ProgressCallback
+from ..settings import DEFAULT_BATCH_SIZE, DEFAULT_RUNTIME, REDUCED_PRECISION_RUNTIMES, ProgressCallback
 from .labels import IMAGENET_1K, LabelSet, label_set_of
 from .labels import resolve_target as resolve_in_label_set
 from .runners import Runner
@@ -397,8 +397,8 @@ def weights_id_for(
     weights : path, optional
         A weights file instead of the network's default source (:func:`explicit_weights_id`).
     runtime : str
-        The runtime that runs it: a bf16 one appends ``@<runtime>`` (reduced precision changes some
-        labels, so its results are kept apart).
+        The runtime that runs it: one of :data:`~viewvote.settings.REDUCED_PRECISION_RUNTIMES`
+        appends ``@<runtime>`` (reduced precision changes some labels, so its results are kept apart).
     random_weights : bool
         Randomly initialised weights: ``'random'``.
     prompts : (labels, templates), optional
@@ -409,7 +409,7 @@ def weights_id_for(
     if spec.kind == "zero-shot" and prompts is not None:  # the prompts are part of what was computed
         text = json.dumps([list(prompts[0]), list(prompts[1])])
         weights_id += ":labels-" + hashlib.sha256(text.encode()).hexdigest()[:16]
-    if "bf16" in runtime:
+    if runtime in REDUCED_PRECISION_RUNTIMES:
         weights_id += f"@{runtime}"
     return weights_id
 

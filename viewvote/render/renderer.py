@@ -21,9 +21,19 @@ from numpy.typing import NDArray
 
 from ..errors import RenderError
 from ..model.model3d import Model3D, is_closed_surface
-from ..settings import DEFAULT_IMAGE_SIZE, DEFAULT_RENDER_BATCH, LIGHTS, PROJECTIONS, as_floats, check_options, setting
+from ..settings import (
+    DEFAULT_FILL,
+    DEFAULT_IMAGE_SIZE,
+    DEFAULT_RENDER_BATCH,
+    LIGHTS,
+    PROJECTIONS,
+    as_floats,
+    check_options,
+    setting,
+)
 from ..views import View
 from .camera import crop_to_box, distance_for_fill, orthographic, perspective
+from .lod import level_of_detail
 from .shaders import LEGACY_POINT_FRAGMENT, LEGACY_POINT_VERTEX, MESH_FRAGMENT, MESH_VERTEX, POINT_FRAGMENT, POINT_VERTEX
 from .splats import CloudSplats, Supersampler, supersampling
 
@@ -66,6 +76,11 @@ class RenderSettings:
         (:mod:`~viewvote.render.splats`).
     point_size : float or None
         Fixed splat diameter in pixels (screen-space splats) instead of ``point_radius``.
+    lod : bool
+        Draw meshes with more triangles than the view can show simplified to its triangle
+        budget (:func:`~viewvote.render.lod.level_of_detail`: texture coordinates kept, computed
+        once per model and size and cached). Off by default: it renders the dense suite members
+        1.5x faster but changed some household3d labels (``benchmarks/bench_lod.py``).
 
     A model of point clouds only is drawn without MSAA into a framebuffer ``ss`` times the
     image side (``ss * ss >= msaa``) that is averaged down: the same edge smoothing, shaded
@@ -75,7 +90,7 @@ class RenderSettings:
     size: int | None = setting(None, "image side, pixels (default: the network's input size)", metavar="PX", ge=8, le=4096)
     projection: str = setting("perspective", "camera projection", choices=PROJECTIONS)
     fov: float = setting(30.0, "vertical field of view, degrees", metavar="DEG", gt=0, lt=180)
-    fill: float = setting(0.9, "share of the frame the bounding sphere spans", gt=0, le=1)
+    fill: float = setting(DEFAULT_FILL, "share of the frame the bounding sphere spans", gt=0, le=1)
     crop: bool = setting(False, "frame each view on the object's silhouette box")
     crop_margin: float = setting(0.05, "border around the silhouette box, share of its half-side", ge=0, app=False)
     light: str = setting("headlight", "light following the camera, or from above", choices=LIGHTS)
@@ -88,6 +103,7 @@ class RenderSettings:
         None, "point-cloud splat radius in model radii (default: from the spacing)", gt=0, app=False
     )
     point_size: float | None = setting(None, "fixed point-cloud splat diameter, pixels", metavar="PX", gt=0, app=False)
+    lod: bool = setting(False, "draw meshes denser than the view simplified (textures kept, cached per model and size)")
 
     def __post_init__(self) -> None:
         as_floats(self)
@@ -107,8 +123,11 @@ class RenderSettings:
         return self.sized().size or DEFAULT_IMAGE_SIZE
 
     def to_dict(self) -> dict[str, object]:
+        """The fields as JSON values; ``lod`` only when set, so that the store keys of full-detail renders stay as they were."""
         d = asdict(self)
         d["background"] = list(self.background)
+        if not self.lod:
+            del d["lod"]
         return d
 
 
@@ -381,6 +400,8 @@ class Renderer:
         """
         settings = (settings or RenderSettings()).sized()
         size = settings.image_size
+        if settings.lod:
+            model = level_of_detail(model, size)
         ctx = self.ctx
         resolve, draw = self._target(size, settings.msaa)
         depth_target = self._target(size, 0)[0] if depth and draw is not None else resolve

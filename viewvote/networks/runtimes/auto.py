@@ -26,6 +26,7 @@ from .artifacts import BUILD_COUNTS, FORMAT_VERSION, build_notice, cache_root, r
 from .machine import family, machine_id, require_runtime, runtime_installed
 from .onnx import OnnxRunner, build_onnx_runner
 from .openvino import OpenVinoRunner, build_openvino_runner
+from .quantize import build_int8_runner
 from .validate import validation_images
 
 logger = logging.getLogger(__name__)
@@ -61,6 +62,8 @@ def build_runner(name: str, module: Any, spec: NetworkSpec, device: str, root: P
     require_runtime(family(name))
     if name == RuntimeName.ONNX:
         return build_onnx_runner(module, spec, device, root)
+    if name == RuntimeName.OPENVINO_INT8:
+        return build_int8_runner(module, spec, root)
     precision = "bf16" if name == RuntimeName.OPENVINO_BF16 else "fp32"
     if device.startswith("cuda"):
         logger.info("OpenVINO runs %s on the CPU (its GPU plugin is for Intel GPUs)", spec.name)

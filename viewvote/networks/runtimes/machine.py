@@ -26,6 +26,8 @@ def family(runtime: str) -> str:
 
 def runtime_installed(runtime: str) -> bool:
     """Whether ``runtime``'s packages are installed (``auto`` and ``torch`` always are)."""
+    if runtime == RuntimeName.OPENVINO_INT8:  # NNCF quantizes it
+        return not missing_modules("int8")
     return runtime in (RuntimeName.AUTO, RuntimeName.TORCH) or not missing_modules(family(runtime))
 
 

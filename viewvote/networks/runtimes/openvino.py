@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ViewvoteError
+from ...settings import RuntimeName
 from ..preprocess import Preprocessing
 from ..runners import softmax
 from ..spec import NetworkSpec
@@ -33,6 +34,10 @@ logger = logging.getLogger(__name__)
 
 OPENVINO_FILES = ("model.xml", "model.bin")
 """The files of an OpenVINO artifact (the IR)."""
+
+RUNTIME_OF_PRECISION = {"fp32": RuntimeName.OPENVINO, "bf16": RuntimeName.OPENVINO_BF16, "int8": RuntimeName.OPENVINO_INT8}
+"""The runtime a runner of each precision is: bf16 is a compile option of the fp32 IR, int8 a
+quantized IR of its own (:mod:`.quantize`) compiled like an fp32 one."""
 
 MAX_COMPILED_BATCHES = 3
 """OpenVINO compiled models kept per runner (one per batch size met, least recently used dropped)."""
@@ -72,7 +77,7 @@ class OpenVinoRunner:
     model : openvino.Model
         With a dynamic batch axis.
     preprocessing : Preprocessing
-    precision : {'fp32', 'bf16'}
+    precision : {'fp32', 'bf16', 'int8'}
     path : Path
         The IR's ``.xml`` file.
     streams : int, optional
@@ -94,7 +99,7 @@ class OpenVinoRunner:
         self.layout = layout
         self.preprocessing = preprocessing
         self.precision = precision
-        self.runtime = "openvino-bf16" if precision == "bf16" else "openvino"
+        self.runtime = RUNTIME_OF_PRECISION[precision]
         self.path = path
         self.streams = streams or num_threads()
         self.validation: dict[str, Any] = {}
@@ -188,6 +193,14 @@ def convert_openvino(module: Any, size: int, folder: Path) -> str:
     with quiet_exporters(), torch.no_grad():
         model = openvino.convert_model(module, example_input=example_input(module, size))
     model.reshape([-1, 3, size, size])
+    save_openvino_model(model, folder)
+    return "openvino.convert_model (traced)"
+
+
+def save_openvino_model(model: Any, folder: Path) -> None:
+    """Write ``model`` as IR (``model.xml`` + ``model.bin``, weights uncompressed) into ``folder``, each file atomically."""
+    import openvino
+
     scratch = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
     try:
         openvino.save_model(model, str(scratch / "model.xml"), compress_to_fp16=False)
@@ -195,7 +208,6 @@ def convert_openvino(module: Any, size: int, folder: Path) -> str:
             move_atomically(scratch / name, folder / name)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    return "openvino.convert_model (traced)"
 
 
 def read_openvino_model(folder: Path, size: int) -> Any:

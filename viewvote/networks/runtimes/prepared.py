@@ -85,6 +85,8 @@ def prepared_key(spec: NetworkSpec, weights: str | os.PathLike[str] | None, runt
     if fingerprint is None or family(runtime) not in _RUNTIME_DISTRIBUTIONS:
         return None
     libraries = ("viewvote", "torch", spec.source, *_RUNTIME_DISTRIBUTIONS[family(runtime)])
+    if runtime == RuntimeName.OPENVINO_INT8:
+        libraries += ("nncf",)
     size = spec.preprocessing.input_size
     return {
         "network": spec.name,

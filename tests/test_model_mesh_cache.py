@@ -1,0 +1,115 @@
+"""The parsed-mesh cache: a second load of the same bytes reads arrays back, without trimesh."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from viewvote import load_model
+from viewvote.model import mesh_cache, model3d
+from viewvote.model.mesh_cache import evict, mesh_cache_root
+
+
+@pytest.fixture
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("VIEWVOTE_CACHE", str(tmp_path / "cache"))
+    return mesh_cache_root()
+
+
+@pytest.fixture
+def parses(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
+    """The files trimesh parses from now on."""
+    seen: list[Path] = []
+    parse = model3d._trimesh_meshes
+    monkeypatch.setattr(model3d, "_trimesh_meshes", lambda path: seen.append(path) or parse(path))
+    return seen
+
+
+def _same(a: model3d.Model3D, b: model3d.Model3D) -> None:
+    assert len(a.parts) == len(b.parts) and a.sha256 == b.sha256 and a.scale == b.scale
+    for x, y in zip(a.parts, b.parts, strict=True):
+        for name in ("vertices", "normals", "faces", "uv", "texture", "vertex_colors", "base_color"):
+            u, v = getattr(x, name), getattr(y, name)
+            assert (u is None) == (v is None), name
+            if u is not None:
+                assert u.dtype == v.dtype, name
+                np.testing.assert_array_equal(u, v, err_msg=name)
+        assert x.name == y.name
+
+
+def test_a_second_load_reads_the_cache_and_gives_the_same_model(frypan_path: Path, cache: Path, parses: list[Path]) -> None:
+    first = load_model(frypan_path, up="z")
+    second = load_model(frypan_path, up="z")
+    assert parses == [frypan_path] and len(list(cache.glob("*.npz"))) == 1
+    assert second.is_textured and second.parts[0].texture is not None and second.parts[0].texture.shape[0] >= 512
+    _same(first, second)
+    load_model(frypan_path, up="y")  # another up rotation is another entry
+    assert len(parses) == 2 and len(list(cache.glob("*.npz"))) == 2
+
+
+def test_a_warm_load_never_imports_trimesh(frypan_path: Path, cache: Path) -> None:
+    code = (
+        "import sys; from viewvote import load_model; m = load_model(sys.argv[1], up='z'); "
+        "print(m.n_faces, 'trimesh' in sys.modules)"
+    )
+    command = [sys.executable, "-c", code, str(frypan_path)]
+    runs = [subprocess.run(command, capture_output=True, text=True, check=True) for _ in "ab"]
+    (faces_cold, cold), (faces_warm, warm) = (r.stdout.split() for r in runs)
+    assert (cold, warm) == ("True", "False") and faces_cold == faces_warm
+
+
+def test_a_changed_texture_is_parsed_again(frypan_path: Path, cache: Path, parses: list[Path], tmp_path: Path) -> None:
+    copy = tmp_path / "pan"
+    shutil.copytree(frypan_path.parent, copy)
+    obj = copy / frypan_path.name
+    before = load_model(obj, up="z")
+    texture = next(p for p in copy.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+    with Image.open(texture) as image:
+        Image.fromarray(255 - np.asarray(image.convert("RGB"))).save(texture)
+    after = load_model(obj, up="z")
+    assert len(parses) == 2 and after.sha256 != before.sha256
+    assert before.parts[0].texture is not None and after.parts[0].texture is not None
+    assert np.abs(after.parts[0].texture[..., :3].astype(int) - before.parts[0].texture[..., :3]).mean() > 50
+
+
+def test_a_damaged_entry_is_rebuilt(frypan_path: Path, cache: Path, parses: list[Path], caplog: pytest.LogCaptureFixture) -> None:
+    first = load_model(frypan_path, up="z")
+    (entry,) = cache.glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[: entry.stat().st_size // 2])
+    again = load_model(frypan_path, up="z")
+    assert len(parses) == 2 and "does not read" in caplog.text
+    _same(first, again)
+    assert load_model(frypan_path, up="z") and len(parses) == 2  # rewritten whole
+
+
+def test_a_file_that_does_not_parse_is_not_cached(tmp_path: Path, cache: Path) -> None:
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\n")
+    with pytest.raises(model3d.ModelLoadError, match=r"bad\.obj"):
+        load_model(bad)
+    assert not list(cache.glob("*.npz"))
+
+
+def test_gltf_files_are_never_cached(tmp_path: Path, cache: Path, frypan_path: Path) -> None:
+    gltf = tmp_path / "pan.gltf"
+    trimesh.load(frypan_path, force="mesh").export(gltf)
+    load_model(gltf)
+    assert not cache.exists() or not list(cache.glob("*.npz"))
+    assert ".gltf" not in mesh_cache.CACHED_SUFFIXES
+
+
+def test_eviction_removes_the_oldest_entries_first(tmp_path: Path) -> None:
+    for i, name in enumerate("abcd"):
+        path = tmp_path / f"{name}.npz"
+        path.write_bytes(b"x" * 1000)
+        os.utime(path, (1000 + i, 1000 + i))
+    evict(tmp_path, 2500)
+    assert sorted(p.stem for p in tmp_path.glob("*.npz")) == ["c", "d"]

@@ -1,0 +1,154 @@
+"""The parsed-mesh cache: a mesh file read once by trimesh, then loaded as arrays without it.
+
+Importing trimesh costs about 0.6 s and parsing an OBJ scan another 0.1-0.5 s: most of a
+command's start-up. Once a file has been parsed, its :class:`~viewvote.model.model3d.MeshPart`
+arrays (textures decoded) are kept under ``$VIEWVOTE_CACHE/meshes`` (default
+``~/.cache/viewvote/meshes``) in an uncompressed ``.npz``, keyed by the SHA-256 of the file and of
+every file it pulls in (an OBJ's MTL and textures), the up rotation, :data:`FORMAT_VERSION` and
+the installed trimesh version. A later load of the same bytes reads the arrays back (a few
+milliseconds) and never imports trimesh. Entries are written atomically; one that does not
+read back is rebuilt; the oldest are removed beyond :data:`MAX_CACHE_BYTES`.
+
+Only self-contained formats are cached (:data:`CACHED_SUFFIXES`): a ``.gltf`` may name buffers
+and images that its hash would not cover.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.metadata
+import json
+import logging
+import os
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._files import cache_dir, write_atomic
+from .parts import MeshPart
+
+logger = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+"""Bumped when the loader's output for the same file changes: older entries are then ignored."""
+
+CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
+"""Mesh formats whose every input file is covered by the key (see the module docstring)."""
+
+MAX_CACHE_BYTES = 2 << 30
+"""Most bytes the cache keeps; the least recently written entries go first."""
+
+_OPTIONAL = ("uv", "texture", "vertex_colors")
+
+
+def mesh_cache_root() -> Path:
+    """``$VIEWVOTE_CACHE/meshes`` (``~/.cache/viewvote/meshes`` when the variable is unset)."""
+    return cache_dir("meshes")
+
+
+def cache_key(files_sha256: str, rotation: NDArray[np.float64]) -> str:
+    """The entry name for a file whose source files hash to ``files_sha256``, read with ``rotation``."""
+    try:
+        trimesh_version = importlib.metadata.version("trimesh")
+    except importlib.metadata.PackageNotFoundError:
+        trimesh_version = "none"
+    ident = {
+        "files": files_sha256,
+        "rotation": np.round(rotation, 12).tolist(),
+        "format": FORMAT_VERSION,
+        "trimesh": trimesh_version,
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def cached_parts(
+    path: Path, files_sha256: str, rotation: NDArray[np.float64], parse: Callable[[], list[MeshPart]], root: Path | None = None
+) -> list[MeshPart]:
+    """The parts of mesh file ``path``: from the cache, or from ``parse()``, then cached.
+
+    Parameters
+    ----------
+    path : Path
+        The mesh file; files of other suffixes than :data:`CACHED_SUFFIXES` are always parsed.
+    files_sha256 : str
+        SHA-256 over the bytes of the file and every file it pulls in.
+    rotation : (3, 3) float64
+        The up rotation ``parse`` applies.
+    parse : callable
+        Reads the file: ``parse() -> list of MeshPart`` (errors propagate; nothing is cached then).
+    root : Path, optional
+        Cache folder; default :func:`mesh_cache_root`.
+    """
+    if path.suffix.lower() not in CACHED_SUFFIXES:
+        return parse()
+    entry = (root or mesh_cache_root()) / f"{cache_key(files_sha256, rotation)}.npz"
+    if entry.is_file():
+        try:
+            return read_parts(entry)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            logger.warning("cached mesh %s of %s does not read (%s); parsing the file again", entry, path, exc)
+    parts = parse()
+    try:
+        write_parts(entry, parts)
+        evict(entry.parent, MAX_CACHE_BYTES)
+    except OSError as exc:  # a read-only or full cache slows the next load, nothing more
+        logger.warning("cannot cache the parsed mesh of %s in %s (%s)", path, entry, exc)
+    return parts
+
+
+def write_parts(entry: Path, parts: list[MeshPart]) -> None:
+    """Write ``parts`` to ``entry`` (an uncompressed ``.npz``), atomically."""
+    arrays: dict[str, Any] = {}
+    meta = []
+    for i, part in enumerate(parts):
+        arrays[f"{i}.vertices"], arrays[f"{i}.normals"], arrays[f"{i}.faces"] = part.vertices, part.normals, part.faces
+        arrays[f"{i}.base_color"] = part.base_color
+        for name in _OPTIONAL:
+            value = getattr(part, name)
+            if value is not None:
+                arrays[f"{i}.{name}"] = value
+        meta.append({"name": part.name, "has": [n for n in _OPTIONAL if getattr(part, n) is not None]})
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(entry, lambda f: np.savez(f, **arrays))
+
+
+def read_parts(entry: Path) -> list[MeshPart]:
+    """The parts :func:`write_parts` wrote to ``entry``; raises on a damaged or foreign file."""
+    with np.load(entry, allow_pickle=False) as data:
+        meta = json.loads(bytes(data["meta"]).decode())
+        parts = []
+        for i, info in enumerate(meta):
+            optional = {name: data[f"{i}.{name}"] if name in info["has"] else None for name in _OPTIONAL}
+            parts.append(
+                MeshPart(
+                    vertices=data[f"{i}.vertices"],
+                    normals=data[f"{i}.normals"],
+                    faces=data[f"{i}.faces"],
+                    base_color=data[f"{i}.base_color"],
+                    name=str(info["name"]),
+                    **optional,
+                )
+            )
+    return parts
+
+
+def evict(folder: Path, max_bytes: int) -> None:
+    """Remove the oldest ``.npz`` entries of ``folder`` (by modification time) until at most ``max_bytes`` remain."""
+    entries = []
+    for entry in folder.glob("*.npz"):
+        with contextlib.suppress(OSError):
+            st = entry.stat()
+            entries.append((st.st_mtime, st.st_size, entry))
+    total = sum(size for _, size, _ in entries)
+    for _, size, entry in sorted(entries):
+        if total <= max_bytes:
+            break
+        with contextlib.suppress(OSError):
+            os.unlink(entry)
+            total -= size

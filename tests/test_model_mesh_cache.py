@@ -98,6 +98,17 @@ def test_a_file_that_does_not_parse_is_not_cached(tmp_path: Path, cache: Path) -
     assert not list(cache.glob("*.npz"))
 
 
+def test_a_file_whose_parse_warns_is_not_cached_and_warns_every_time(frypan_path, cache, parses, tmp_path) -> None:
+    folder = tmp_path / "scan"
+    shutil.copytree(frypan_path.parent, folder)
+    texture = folder / "texture.png"
+    texture.write_bytes(texture.read_bytes()[:5000])
+    for _ in range(2):
+        with pytest.warns(model3d.MissingTextureWarning, match="does not decode"):
+            assert not load_model(folder / frypan_path.name).is_textured
+    assert len(parses) == 2 and not list(cache.glob("*.npz"))
+
+
 def test_gltf_files_are_never_cached(tmp_path: Path, cache: Path, frypan_path: Path) -> None:
     gltf = tmp_path / "pan.gltf"
     trimesh.load(frypan_path, force="mesh").export(gltf)

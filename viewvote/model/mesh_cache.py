@@ -7,7 +7,8 @@ arrays (textures decoded) are kept under ``$VIEWVOTE_CACHE/meshes`` (default
 every file it pulls in (an OBJ's MTL and textures), the up rotation, :data:`FORMAT_VERSION` and
 the installed trimesh version. A later load of the same bytes reads the arrays back (a few
 milliseconds) and never imports trimesh. Entries are written atomically; one that does not
-read back is rebuilt; the oldest are removed beyond :data:`MAX_CACHE_BYTES`.
+read back is rebuilt; the oldest are removed beyond :data:`MAX_CACHE_BYTES`. A file whose parse
+warns (a texture that does not decode) is not cached, so that every load says so.
 
 Only self-contained formats are cached (:data:`CACHED_SUFFIXES`): a ``.gltf`` may name buffers
 and images that its hash would not cover.
@@ -21,6 +22,7 @@ import importlib.metadata
 import json
 import logging
 import os
+import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -34,7 +36,7 @@ from .parts import MeshPart
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Bumped when the loader's output for the same file changes: older entries are then ignored."""
 
 CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
@@ -92,7 +94,13 @@ def cached_parts(
             return read_parts(entry)
         except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             logger.warning("cached mesh %s of %s does not read (%s); parsing the file again", entry, path, exc)
-    parts = parse()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        parts = parse()
+    for warning in caught:  # passed on as they came, through the caller's filters
+        warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    if caught:  # e.g. a texture that does not decode: parsed (and warned about) at every load
+        return parts
     try:
         write_parts(entry, parts)
         evict(entry.parent, MAX_CACHE_BYTES)

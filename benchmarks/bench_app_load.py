@@ -65,6 +65,8 @@ from typing import Any
 import numpy as np
 
 from viewvote._files import write_json_atomic
+from viewvote.app.jobs import JOB_WORKER_NAME
+from viewvote.app.offload import HELPER_PROCESS_NAME
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -82,6 +84,14 @@ JOB_KNOBS: dict[str, Any] = {
     "max_poll_s": 600,
 }
 TICKS = os.sysconf("SC_CLK_TCK")
+SERVER_RSS_BOUND_MIB = 1024.0
+"""The server process's peak RSS under the load must stay below this (the job worker and model helpers apart)."""
+IDLE_S = 15.0
+"""Seconds the server is left idle after the warm-up before its idle RSS is taken (the median of the last 5 s)."""
+SETTLE_S = 60.0
+"""Seconds after the drain after which the server's RSS must be back near its idle RSS."""
+SETTLED_WITHIN = 0.10
+"""How near: the settled RSS is at most ``1 + SETTLED_WITHIN`` times the RSS after the warm-up."""
 STREAMED_RISE = 0.25
 """The large upload streams to disk when the server's RSS rises by less than this share of its size."""
 FINISHED = ("done", "failed", "cancelled")
@@ -267,6 +277,34 @@ def post_file(base: str, path: str, file: Path, timeout: float = 600.0) -> tuple
     return response.status, json.loads(body or b"null"), time.perf_counter() - start
 
 
+def warm_every_route(base: str, job: dict[str, Any], uploads: list[dict[str, str]]) -> None:
+    """One request of every kind the users send, so that what the server imports and caches on first use is in its idle RSS.
+
+    Parameters
+    ----------
+    base : str
+        The server's URL.
+    job : dict
+        A finished job's JSON (its result and first view image are read).
+    uploads : list of dict
+        :func:`prepare_uploads`: each is uploaded once and its preview GLB read.
+    """
+    for path in ("/api/config", "/api/models", "/api/runs", "/api/jobs", "/api/studies", job["result_url"]):
+        get_json(base, path)
+    for path in ("/", f"/api/runs/{job['run_ids'][0]}/images/0", f"/api/jobs/{job['id']}/download/result.json"):
+        with urllib.request.urlopen(base + path, timeout=30) as response:
+            response.read()
+    network = JOB_KNOBS["network"]
+    get_json(base, f"/api/networks/{network}/labels")
+    get_json(base, f"/api/targets?network={network}&target=pan")
+    for upload in uploads:
+        status, entry, _ = post_file(base, f"/api/models?name={upload['name']}", Path(upload["path"]))
+        if status != 201:
+            raise RuntimeError(f"the warm-up upload of {upload['name']} was refused: {status} {entry}")
+        with urllib.request.urlopen(f"{base}/api/models/{entry['id']}/preview.glb?up={entry['up']}", timeout=300) as response:
+            response.read()
+
+
 def wait_for_job(base: str, job_id: str, timeout: float) -> dict[str, Any]:
     deadline = time.monotonic() + timeout
     while True:
@@ -284,7 +322,7 @@ def _status_kb(pid: int) -> dict[str, int]:
     with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as f:
         for line in f:
             key, _, rest = line.partition(":")
-            if key in ("VmRSS", "VmHWM", "PPid"):
+            if key in ("VmRSS", "VmHWM", "PPid", "Threads", "RssAnon", "RssFile"):
                 values[key] = int(rest.split()[0])
     return values
 
@@ -325,6 +363,10 @@ def process_tree(root: int) -> list[int]:
 def _role(pid: int, root: int) -> str:
     if pid == root:
         return "server"
+    with contextlib.suppress(OSError):
+        name = Path(f"/proc/{pid}/comm").read_text().strip()
+        if name in (HELPER_PROCESS_NAME, JOB_WORKER_NAME):
+            return "model helper" if name == HELPER_PROCESS_NAME else "job worker"
     try:
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
@@ -368,6 +410,8 @@ class TreeSampler(threading.Thread):
                 continue
             rss = status.get("VmRSS", 0)
             proc = self.procs.setdefault(pid, {"role": _role(pid, self.root), "peak_rss_kb": 0, "hwm_kb": 0, "cpu_first_s": cpu})
+            if self.samples % 5 == 0:  # a spawned process names itself once it has started
+                proc["role"] = _role(pid, self.root)
             proc["peak_rss_kb"] = max(proc["peak_rss_kb"], rss)
             proc["hwm_kb"] = max(proc["hwm_kb"], status.get("VmHWM", 0))
             proc["cpu_last_s"] = cpu
@@ -707,10 +751,11 @@ def load_run(
     drain_timeout: float = 300.0,
     seed: int = 0,
     warmup_timeout: float = 600.0,
+    settle_s: float = SETTLE_S,
     server_env: dict[str, str] | None = None,
     launched: Launched | None = None,
 ) -> dict[str, Any]:
-    """One load: a fresh server, a warm-up, ``users`` locust users for ``duration`` s, the drain and the checks.
+    """One load: a fresh server, a warm-up, ``users`` locust users for ``duration`` s, the drain, the settling and the checks.
 
     Parameters
     ----------
@@ -728,6 +773,8 @@ def load_run(
         Most seconds to wait for the job queue to empty after the load.
     seed : int
         Seeds the users' random choices.
+    settle_s : float
+        Seconds the idle server is watched after the drain (its RSS must come back near its idle RSS).
     warmup_timeout : float
         Most seconds for the warm-up (the network table, the first job).
     server_env : dict, optional
@@ -762,7 +809,14 @@ def load_run(
         job = wait_for_job(server.url, job["id"], warmup_timeout)
         warm["first_job_s"] = time.perf_counter() - t
         warm["first_job_status"] = job["status"]
+        t = time.perf_counter()
+        warm_every_route(server.url, job, uploads)
+        warm["every_route_s"] = time.perf_counter() - t
         limits = get_json(server.url, "/api/config")["limits"]
+        time.sleep(IDLE_S)
+        idle_from = time.perf_counter() - 5.0
+        idle = [root / 1024 for t, root, _ in sampler.series if t >= idle_from]
+        status_idle = _status_kb(server.pid)
         rss_before = sampler.report()
         load_before, cpu_before = os.getloadavg(), machine_cpu()
         locust = run_locust(
@@ -781,9 +835,13 @@ def load_run(
                     raise
                 missing.add(job_id)
         healthy = get_json(server.url, "/api/health").get("ok") is True
+        drained_at = time.perf_counter()
+        time.sleep(settle_s)
+        status_settled = _status_kb(server.pid)
     finally:
         sampler.stop()
         shutdown = server.stop()
+    settled = [root / 1024 for t, root, _ in sampler.series if t >= drained_at + settle_s - 5.0]
     requests = request_stats(records)
     jobs = job_stats(records, server_jobs, {job["id"]}, missing)
     return {
@@ -800,7 +858,16 @@ def load_run(
         "warmup": warm,
         "requests": requests,
         "jobs": {**jobs, "drain_s": drain_s},
-        "memory": {"after_warmup": rss_before, "whole_run": sampler.report()},
+        "memory": {
+            "after_warmup": rss_before,
+            "whole_run": sampler.report(),
+            "settle_s": settle_s,
+            "server_idle_rss_mib": statistics.median(idle) if idle else rss_before["last_server_rss_mib"],
+            "server_settled_rss_mib": statistics.median(settled) if settled else None,
+            "settled_within": SETTLED_WITHIN,
+            "server_idle_status": status_idle,
+            "server_settled_status": status_settled,
+        },
         "locust": {k: v for k, v in locust.items() if k != "log_tail"},
         "server": {"healthy_after_load": healthy, **{k: v for k, v in shutdown.items() if k != "log_tail"}},
         "server_log_tail": shutdown["log_tail"] if shutdown["log_error_lines"] else "",
@@ -915,6 +982,7 @@ def run_benchmark(
     drain_timeout: float = 300.0,
     seed: int = 0,
     warmup_timeout: float = 600.0,
+    settle_s: float = SETTLE_S,
     server_env: dict[str, str] | None = None,
     launched: Launched | None = None,
 ) -> dict[str, Any]:
@@ -929,7 +997,7 @@ def run_benchmark(
         Size of the large upload, MB (0: no large-upload check).
     workdir : Path, optional
         Where the servers' stores, uploads and logs go (default: a temporary folder, removed after).
-    stop_timeout, drain_timeout, seed, warmup_timeout, server_env, launched
+    stop_timeout, drain_timeout, seed, warmup_timeout, settle_s, server_env, launched
         See :func:`load_run`.
 
     Returns
@@ -949,6 +1017,7 @@ def run_benchmark(
                 drain_timeout=drain_timeout,
                 seed=seed,
                 warmup_timeout=warmup_timeout,
+                settle_s=settle_s,
                 server_env=server_env,
                 launched=launched,
             )
@@ -988,7 +1057,7 @@ def summary(report: dict[str, Any]) -> str:
     m, v = report["machine"], report["versions"]
     lines = [f"Machine: {m['cpu']}; locust {v['locust']}, viewvote {v['viewvote']}"]
     for run in report["runs"]:
-        r, j, mem = run["requests"], run["jobs"], run["memory"]["whole_run"]
+        r, j, mem, settle = run["requests"], run["jobs"], run["memory"]["whole_run"], run["memory"]
         load = run["machine_load"]
         lines += ["", f"## {run['users']} users, {run['duration_s']} s", ""]
         lines.append(
@@ -1031,8 +1100,9 @@ def summary(report: dict[str, Any]) -> str:
         )
         lines += [
             "",
-            f"Peak RSS of the server's tree {mem['peak_tree_rss_mib']:.0f} MiB: {roles}; after the drain: server "
-            f"{mem['last_server_rss_mib']:.0f} MiB, tree {mem['last_tree_rss_mib']:.0f} MiB",
+            f"Peak RSS of the server's tree {mem['peak_tree_rss_mib']:.0f} MiB: {roles}; {settle['settle_s']:.0f} s "
+            f"after the drain: server {settle['server_settled_rss_mib']:.0f} MiB (idle after the warm-up "
+            f"{settle['server_idle_rss_mib']:.0f} MiB), tree {mem['last_tree_rss_mib']:.0f} MiB",
             "",
             f"Server: healthy after the load {run['server']['healthy_after_load']}; stopped in {run['server']['stop_s']:.1f} s "
             f"(exit code {run['server']['exit_code']}, SIGKILL needed {run['server']['killed']}, "
@@ -1074,6 +1144,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--workdir", type=Path, default=None, help="keep the servers' stores and logs here (default: a temporary folder)"
     )
+    parser.add_argument(
+        "--settle-s", type=float, default=SETTLE_S, help=f"seconds the server is watched after the drain (default {SETTLE_S:.0f})"
+    )
     parser.add_argument("--out", type=Path, default=RESULTS / "app_load.json")
     args = parser.parse_args(argv)
     report = run_benchmark(
@@ -1084,6 +1157,7 @@ def main(argv: list[str] | None = None) -> int:
         stop_timeout=args.stop_timeout,
         drain_timeout=args.drain_timeout,
         seed=args.seed,
+        settle_s=args.settle_s,
         server_env=dict(item.split("=", 1) for item in args.server_env),
     )
     write_json_atomic(args.out, report)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
-from collections.abc import Generator
+import signal
+import subprocess
+import sys
+from collections.abc import Generator, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -195,3 +199,101 @@ def lite0_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from card_files import export_all, lite0_module
 
     return export_all(lite0_module(), tmp_path_factory.mktemp("lite0_files"))
+
+
+def write_png_bomb(path: Path, width: int, height: int) -> Path:
+    """An 8-bit greyscale PNG of ``width`` x ``height`` black pixels, written row by row (a decompression bomb).
+
+    The IDAT stream comes from one ``zlib.compressobj`` fed a row at a time, so neither this
+    process nor the file ever holds the image: 20,000 x 20,000 (400 MP) compresses to about 400 KB.
+    """
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    row = bytes(1 + width)  # filter type 0 (none), then one 0 byte per pixel
+    compressor = zlib.compressobj(9)
+    idat = bytearray()
+    for _ in range(height):
+        idat += compressor.compress(row)
+    idat += compressor.flush()
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n")
+        f.write(chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)))  # 8-bit greyscale
+        f.write(chunk(b"IDAT", bytes(idat)))
+        f.write(chunk(b"IEND", b""))
+    return path
+
+
+@pytest.fixture
+def texture_bomb(tmp_path: Path, frypan_path: Path) -> Path:
+    """The bundled frying pan's OBJ with its texture replaced by a 20,000 x 20,000 PNG bomb; returns the OBJ.
+
+    The folder holds ``pan.obj``, ``pan.mtl`` (``map_Kd bomb.png``) and ``bomb.png`` (about 400 KB).
+    """
+    folder = tmp_path / "bomb"
+    folder.mkdir()
+    obj = frypan_path.read_bytes().replace(b"mtllib chefmate_8_frypan.mtl", b"mtllib pan.mtl")
+    (folder / "pan.obj").write_bytes(obj)
+    mtl = (frypan_path.parent / "chefmate_8_frypan.mtl").read_text().replace("map_Kd texture.png", "map_Kd bomb.png")
+    (folder / "pan.mtl").write_text(mtl)
+    write_png_bomb(folder / "bomb.png", 20_000, 20_000)
+    return folder / "pan.obj"
+
+
+_MEASURE = """
+import json, os, sys
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.argv[2], sys.argv[2:])
+_, status, usage = os.wait4(pid, 0)
+with open(sys.argv[1], "w") as f:
+    json.dump([os.waitstatus_to_exitcode(status), usage.ru_maxrss], f)
+"""
+"""Runs ``argv[2:]`` as its child and writes the child's exit code and ``ru_maxrss`` (KiB) to ``argv[1]``."""
+
+
+@pytest.fixture
+def run_measured(tmp_path: Path):
+    """``run_measured(args, env=None, timeout=600) -> (returncode, stdout, stderr, peak RSS in MiB)`` of a child process.
+
+    The peak is the child's ``ru_maxrss`` from ``os.wait4``, taken by a small Python process that
+    starts it: Linux folds the memory of the process that forks into the ``ru_maxrss`` of the
+    child it execs, so a child forked by pytest itself (GBs after the network tests) would report
+    pytest's size, and one forked by the small starter reports at most its 10 MiB more. The output
+    goes to files, so a chatty child cannot block on a full pipe while it is waited for.
+    """
+    import json
+
+    def run(
+        args: list[str | os.PathLike[str]], env: dict[str, str] | None = None, timeout: float = 600
+    ) -> tuple[int, str, str, float]:
+        out, err, measured = tmp_path / "child.stdout", tmp_path / "child.stderr", tmp_path / "child.rusage.json"
+        measured.unlink(missing_ok=True)
+        command = [sys.executable, "-c", _MEASURE, os.fspath(measured), *(os.fspath(a) for a in args)]
+        with out.open("wb") as fo, err.open("wb") as fe:
+            proc = subprocess.Popen(command, stdout=fo, stderr=fe, env=env, start_new_session=True)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                raise AssertionError(f"{args[:4]} ran over {timeout} s") from None
+        returncode, maxrss_kib = json.loads(measured.read_text())
+        return returncode, out.read_text(), err.read_text(), maxrss_kib / 1024
+
+    return run
+
+
+@pytest.fixture
+def started() -> Iterator[list[subprocess.Popen[bytes]]]:
+    """The processes a benchmark run by a test starts (``launched=started.append``); their groups are SIGKILLed at the end."""
+    processes: list[subprocess.Popen[bytes]] = []
+    yield processes
+    for process in processes:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(process.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            process.wait(5.0)

@@ -14,3 +14,14 @@ def kill_group(proc: subprocess.Popen[str], timeout: float = 30.0) -> None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=timeout)
+
+
+def communicate_all(procs: list[subprocess.Popen[str]], timeout: float) -> list[tuple[str, str]]:
+    """``(stdout, stderr)`` of each of ``procs`` once all have ended; any still running after an error is killed."""
+    try:
+        return [proc.communicate(timeout=timeout) for proc in procs]
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()

@@ -11,11 +11,13 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import threading
 import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -418,19 +420,30 @@ def test_jobs_submitted_at_once_run_in_the_order_they_were_created() -> None:
         q.stop()
 
 
-def test_concurrent_first_requests_load_a_model_once(tmp_path: Path) -> None:
-    """Previews of one model requested at once share one load (each used to load a 4096 px scan anew)."""
+def test_concurrent_first_previews_build_the_glb_once_in_a_helper_process(tmp_path: Path) -> None:
+    """Previews of one model requested at once share one build (each used to load a 4096 px scan anew), never in the server."""
     from concurrent.futures import ThreadPoolExecutor
 
     from viewvote.app.catalogue import Catalogue
 
     library = Catalogue(tmp_path)
     sample = library.samples()[0]
-    with ThreadPoolExecutor(4) as pool:
-        models = list(pool.map(lambda _: library.load(sample, "z"), range(4)))
-        glbs = list(pool.map(lambda _: library.preview_glb(sample, "z"), range(4)))
-    assert all(m is models[0] for m in models)
-    assert len(set(glbs)) == 1 and glbs[0].stat().st_size > 0
+    calls: list[str] = []
+    call = library.offload.call
+
+    def counted(function: Any, *args: Any) -> Any:
+        calls.append(function.__name__)
+        return call(function, *args)
+
+    library.offload.call = counted  # type: ignore[method-assign]
+    try:
+        with ThreadPoolExecutor(4) as pool:
+            glbs = list(pool.map(lambda _: library.preview_glb(sample, "z"), range(4)))
+        assert calls == ["write_preview_glb"]
+        assert library.offload.pids() and os.getpid() not in library.offload.pids()
+    finally:
+        library.offload.close()
+    assert len(set(glbs)) == 1 and glbs[0].read_bytes()[:4] == b"glTF"
     assert sorted(p.name for p in glbs[0].parent.iterdir() if p.name.startswith("preview")) == ["preview-z.glb"]
 
 

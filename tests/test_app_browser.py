@@ -6,7 +6,8 @@ and checks that the counts stay consistent (TP + FN = the views, TN + FP = the n
 falling as the threshold rises, and equal to the server's at the best threshold), opens the view
 grid and the sphere, and checks keyboard use, the empty and error states, a phone-sized layout
 and that the page logs no console errors; in the scene mode, labels a sample scene and opens an
-object by clicking it in the 3D view. Screenshots go to ``test-artifacts/app/``.
+object by clicking it in the 3D view, and reads back from the page the binary points it decoded into
+its 3D view (as many as a small canvas has pixels). Screenshots go to ``test-artifacts/app/``.
 """
 
 from __future__ import annotations
@@ -391,4 +392,81 @@ def test_scene_mode_runs_a_scene_and_opens_an_object(context, server: str, root:
     page.click("#mode-object")
     assert page.locator("#setup").is_visible()
     assert all("status of 415" in e for e in console.errors), console.errors  # the browser logs the refused upload
+    page.close()
+
+
+def decode_points(data: bytes, header: dict) -> dict:
+    """``points.bin`` decoded with numpy from the scene result's field list (offsets recomputed for its length)."""
+    import numpy as np
+
+    count = len(data) // header["bytes_per_point"]
+    out, offset = {}, 0
+    for field in header["fields"]:
+        values = np.frombuffer(data, np.dtype(field["dtype"]).newbyteorder("<"), count * field["components"], offset)
+        out[field["name"]] = values.reshape(count, -1)
+        offset += values.nbytes
+    return out
+
+
+def test_scene_points_are_decoded_from_binary(context, server: str) -> None:
+    """The page fetches a scene result's points as binary (as many as its canvas has pixels) and decodes them into
+    the 3D view: the geometry's count and values read back from the page equal what the server sent."""
+    import numpy as np
+
+    job = context.request.post(
+        f"{server}/api/scene-jobs", data={"scene": "sample-frying_pans", "settings": {"azimuth_step": 120, "polar_step": 45}}
+    ).json()
+    deadline = time.monotonic() + 300
+    while (done := context.request.get(f"{server}/api/jobs/{job['id']}").json())["status"] not in ("done", "failed"):
+        assert time.monotonic() < deadline, "the scene job did not finish"
+        time.sleep(0.2)
+    assert done["status"] == "done", done["error"]
+    result = context.request.get(f"{server}{done['result_url']}").json()
+    header = result["points"]
+    page, console = open_page(context, server)
+    page.click("#mode-scene")
+    # a small view (about 160 x 120 CSS pixels) has fewer pixels than the scene has points: the page asks for fewer
+    page.evaluate("() => { document.getElementById('scene-viewer').style.width = '160px'; }")
+    wait_until(page, "() => document.querySelector('#scene-viewer canvas').width <= 160")  # inside its border
+    pixels = page.evaluate("() => { const c = document.querySelector('#scene-viewer canvas'); return c.width * c.height; }")
+    assert 0 < pixels < header["n_shown"]
+    page.click("#mode-object")  # the job list, whose button opens the result in the scene mode
+    page.locator(f"li.job[data-job='{job['id']}'] button", has_text="Show result").click()
+    wait_until(page, "() => document.getElementById('scene-viewer').dataset.pointsShown !== undefined", timeout=60)
+    shown = int(page.locator("#scene-viewer").get_attribute("data-points-shown"))
+    assert shown == min(pixels, header["n_shown"])
+    # what the server sends for that many, decoded here with numpy, against the page's geometry
+    sent = decode_points(context.request.get(f"{server}/api/jobs/{job['id']}/points.bin?n={shown}").body(), header)
+    picks = [0, 1, shown // 2, shown - 1]
+    page_values = page.evaluate(
+        """(picks) => { const v = document.getElementById('scene-viewer').viewer;
+            const a = v.cloud.geometry.getAttribute('position');
+            return { count: a.count, normalized: a.normalized, type: a.array.constructor.name,
+                     raw: picks.map(i => [a.array[3 * i], a.array[3 * i + 1], a.array[3 * i + 2]]),
+                     xyz: picks.map(i => [a.getX(i), a.getY(i), a.getZ(i)]),
+                     object: picks.map(i => v.objectOf[i]) }; }""",
+        picks,
+    )
+    assert page_values["count"] == shown and page_values["normalized"] and page_values["type"] == "Int16Array"
+    np.testing.assert_array_equal(page_values["raw"], sent["position"][picks])
+    np.testing.assert_allclose(page_values["xyz"], sent["position"][picks] / header["position_steps"], atol=1e-7)
+    np.testing.assert_array_equal(page_values["object"], sent["object"][picks, 0])
+    assert set(np.unique(sent["object"])) >= {0, 1}  # both pans among the points shown
+    # next to the view: how many of how many, and the full cloud's link
+    note = page.locator("#scene-points").inner_text()
+    assert f"Showing {shown:,} of {result['n_points']:,} points" in note
+    link = page.locator("#scene-full-cloud")
+    assert link.get_attribute("href") == result["downloads"]["scene_labels.ply"]
+    ply = context.request.get(f"{server}{link.get_attribute('href')}").body()
+    assert f"element vertex {result['n_points']}\n".encode() in ply[:200]
+    # the scan's own colours, from the same binary
+    page.check("#scene-scan-colors")
+    first = page.evaluate(
+        "() => [...document.getElementById('scene-viewer').viewer.cloud.geometry.getAttribute('color').array.slice(0, 3)]"
+    )
+    srgb = sent["color"][0] / 255
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(first, linear, atol=1e-5)
+    page.locator("#scene-section").screenshot(path=str(ARTIFACTS / "11-scene-binary-points.png"))
+    assert console.errors == []
     page.close()

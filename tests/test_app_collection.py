@@ -22,6 +22,7 @@ from viewvote.app.catalogue import Catalogue
 from viewvote.app.collection import ID_PATTERN, Collection, NotFoundError, check_id, new_id, read_meta, upload_label
 from viewvote.app.uploads import UploadError, UploadLimits
 from viewvote.errors import ViewvoteError
+from viewvote.model.model3d import load_model
 from viewvote.scans.scan_io import ply_bytes
 
 # The frying pan's OBJ uploaded alone lacks its MTL: the loader warns, the upload records it.
@@ -276,7 +277,7 @@ def test_a_store_written_before_the_collections_is_read(library: Catalogue, fryp
         "suggested_target": None,
         "credit": None,
     }
-    assert library.models.entries()[-1] == model and library.load(model, "z").n_faces > 1000
+    assert library.models.entries()[-1] == model and load_model(model.paths, up=model.up).n_faces > 1000
     assert library.scenes.get("OldScene_1").paths == [scene / "files" / "s.ply"]
     negatives = library.negatives.get("OldSet_1")
     assert negatives.to_dict()["n_images"] == 1 and library.name_for_path(str(images / "00000.png")) == "black"

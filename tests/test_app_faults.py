@@ -31,7 +31,7 @@ pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not i
 import httpx
 import psutil
 
-from viewvote.app.jobs import STOPPED_RUNNING
+from viewvote.app.jobs import JOB_WORKER_NAME, STOPPED_RUNNING
 
 START_TIMEOUT_S = 60.0
 JOB_TIMEOUT_S = 240.0
@@ -83,10 +83,9 @@ class AppProcess:
         return found
 
     def worker(self) -> psutil.Process:
-        """The job worker process (a spawned child of the server that is not multiprocessing's resource tracker)."""
+        """The job worker process (the child of the server that names itself so; the model helpers are others)."""
         for child in psutil.Process(self.process.pid).children(recursive=True):
-            cmdline = " ".join(child.cmdline())
-            if "spawn_main" in cmdline and "resource_tracker" not in cmdline:
+            if child.name() == JOB_WORKER_NAME:
                 return child
         raise AssertionError("no job worker process")
 

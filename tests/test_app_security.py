@@ -544,6 +544,33 @@ def test_slow_headers_are_cut_off(live: tuple) -> None:
     assert_healthy(live)
 
 
+def test_a_kept_alive_connection_idle_past_the_header_timeout_serves_its_next_request(live: tuple) -> None:
+    """The race of issue 26: idle kept-alive connections were closed after the header timeout, under the client's feet."""
+    assert SLOW_LIMITS.keep_alive_s > SLOW_LIMITS.header_timeout_s + 2.0
+    with connect(live) as sock:
+        for _ in range(2):
+            sock.sendall(head("GET", "/api/health"))
+            assert read_response(sock)[0] == 200
+            assert not closed_within(sock, SLOW_LIMITS.header_timeout_s + 1.5)  # idle, and kept open
+        sock.sendall(b"GET /api/health HTTP/1.1\r\n")  # a request begun and never finished is still cut off
+        start = time.monotonic()
+        assert closed_within(sock, 5.0)
+        assert time.monotonic() - start > 1.0
+
+
+def test_an_idle_connection_closes_after_the_keep_alive_time(tmp_path: Path) -> None:
+    limits = AppLimits(keep_alive_s=1, header_timeout_s=30.0)
+    app = create_app(tmp_path / "viewvote.db", tmp_path / "uploads", limits, start_worker=False)
+    with serve_in_thread(app, limits) as url:
+        host, port = url.removeprefix("http://").rsplit(":", 1)
+        with socket.create_connection((host, int(port)), timeout=10) as sock:
+            sock.sendall(head("GET", "/api/health"))
+            assert read_response(sock)[0] == 200
+            start = time.monotonic()
+            assert closed_within(sock, 5.0)
+            assert 0.5 < time.monotonic() - start < 5.0
+
+
 def test_a_long_response_outlives_the_header_timeout(live: tuple) -> None:
     """The header timeout ends connections that send no request, not a response in progress (``Connection: close`` too)."""
     job = live[2].jobs.submit("idle", {}, None)  # no worker: it stays queued, and its event stream stays open

@@ -10,14 +10,10 @@ finalizer, whatever happens.
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import json
-import os
-import signal
 import subprocess
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -38,23 +34,19 @@ def _bench() -> ModuleType:
     return module
 
 
-@pytest.fixture
-def started() -> Iterator[list[subprocess.Popen[bytes]]]:
-    """The processes the benchmark starts; their process groups are SIGKILLed at the end whatever happened."""
-    processes: list[subprocess.Popen[bytes]] = []
-    yield processes
-    for process in processes:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(process.pid, signal.SIGKILL)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            process.wait(5.0)
-
-
 def test_three_users_for_ten_seconds(tmp_path: Path, started: list[subprocess.Popen[bytes]]) -> None:
     bench = _bench()
     start = time.monotonic()
     report = bench.run_benchmark(
-        [3], 10, large_upload_mb=0, workdir=tmp_path, stop_timeout=5, drain_timeout=25, warmup_timeout=40, launched=started.append
+        [3],
+        10,
+        large_upload_mb=0,
+        workdir=tmp_path,
+        stop_timeout=5,
+        drain_timeout=25,
+        warmup_timeout=40,
+        settle_s=15,
+        launched=started.append,
     )
     elapsed = time.monotonic() - start
     assert len(started) == 2  # the server and locust, nothing else
@@ -84,7 +76,12 @@ def test_three_users_for_ten_seconds(tmp_path: Path, started: list[subprocess.Po
 
     memory = run["memory"]["whole_run"]
     assert memory["samples"] > 10 and memory["by_role"]["server"]["peak_rss_mib"] > 0
-    assert "job worker" in memory["by_role"]
+    assert "job worker" in memory["by_role"] and "model helper" in memory["by_role"]
+    # The server holds metadata only: uploads are read, previews built and zoos imported in the helpers.
+    assert memory["by_role"]["server"]["peak_rss_mib"] < bench.SERVER_RSS_BOUND_MIB, memory["by_role"]
+    assert memory["by_role"]["model helper"]["peak_rss_mib"] > memory["by_role"]["server"]["peak_rss_mib"]
+    settled = run["memory"]
+    assert settled["server_settled_rss_mib"] <= (1 + bench.SETTLED_WITHIN) * settled["server_idle_rss_mib"], settled
     server = run["server"]
     assert server["healthy_after_load"] and not server["killed"] and server["left_over"] == 0, server
 
@@ -92,7 +89,7 @@ def test_three_users_for_ten_seconds(tmp_path: Path, started: list[subprocess.Po
     bench.write_json_atomic(out, report)
     assert json.loads(out.read_text())["runs"][0]["users"] == 3
     assert "3 users, 10 s" in bench.summary(report)
-    assert elapsed < 60, f"the smoke test took {elapsed:.0f} s"
+    assert elapsed < 150, f"the smoke test took {elapsed:.0f} s"
 
 
 def test_job_checks_catch_disorder_and_loss() -> None:

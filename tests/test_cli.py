@@ -327,3 +327,34 @@ def test_the_first_use_of_a_runtime_says_so_and_later_commands_reuse_it(frypan_p
     assert again.returncode == 0, again.stderr
     assert "preparing" not in again.stderr and "no torch" in again.stdout
     assert again.stdout.splitlines()[0] == first.stdout.splitlines()[0]  # the same label line
+
+
+PEAK_RSS_MB = 1536
+"""The issue's bound on a process that meets a decompression bomb: 1.5 GB (issue 26)."""
+
+
+def test_classify_a_texture_bomb_is_one_line_in_bounded_memory(texture_bomb, tmp_path, run_measured):
+    env = {**os.environ, "VIEWVOTE_CACHE": str(tmp_path / "cache")}
+    args = [sys.executable, "-m", "viewvote", "classify", texture_bomb, "--azimuth-step", "120", "--polar-step", "90", "-q"]
+    returncode, _, stderr, peak_mb = run_measured(args, env=env)
+    assert returncode != 0 and peak_mb < PEAK_RSS_MB, (peak_mb, stderr)
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "bomb.png" in lines[0] and "20000 x 20000" in lines[0] and "too large to decode" in lines[0]
+    assert "DecompressionBomb" not in stderr and "Traceback" not in stderr
+    print(f"peak RSS of viewvote classify on the 20,000 x 20,000 bomb: {peak_mb:.0f} MiB")
+
+
+def test_classify_downscales_a_texture_over_max_texture_mp_with_a_warning(frypan_path, tmp_path):
+    views = ["--azimuth-step", "120", "--polar-step", "90", "-q"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "viewvote", "classify", frypan_path, "--max-texture-mp", "0.5", *views],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "VIEWVOTE_CACHE": str(tmp_path / "cache")},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "texture.png: texture of" in proc.stderr and "downscaled to" in proc.stderr and "max_texture_mp=0.5" in proc.stderr
+    assert "label:" in proc.stdout
+    refused = run("classify", str(frypan_path), "--max-texture-mp", "0.5", "--oversize-textures", "refuse", check=False)
+    assert refused.returncode != 0 and len(refused.stderr.strip().splitlines()) == 1 and "0.5 MP" in refused.stderr

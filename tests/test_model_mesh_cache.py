@@ -29,7 +29,7 @@ def parses(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
     """The files trimesh parses from now on."""
     seen: list[Path] = []
     parse = model3d._trimesh_meshes
-    monkeypatch.setattr(model3d, "_trimesh_meshes", lambda path: seen.append(path) or parse(path))
+    monkeypatch.setattr(model3d, "_trimesh_meshes", lambda path, *limits: seen.append(path) or parse(path, *limits))
     return seen
 
 

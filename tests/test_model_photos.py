@@ -237,3 +237,65 @@ def test_lite0_does_not_see_a_frying_pan_in_the_photos(lite0, bundled):
     assert (pan < 0.2).all(), dict(zip([n for n, _ in bundled], pan, strict=True))
     top1 = dict(zip([n for n, _ in bundled], preds.top1_labels(), strict=True))
     assert top1["coffee"] in ("espresso", "cup")
+
+
+# -- photos bounded by the texture limit (issue 26) -----------------------------------------------
+
+_DECODE = """
+import sys
+from PIL import Image
+from viewvote.model.image_limits import ImageLimits
+from viewvote.model.photos import read_rgb
+path, how = sys.argv[1], sys.argv[2]
+with open("/proc/self/clear_refs", "w") as f:  # Linux: reset the peak RSS (VmHWM), so the imports do not count
+    f.write("5")
+if how == "full":  # what a plain decode costs
+    with Image.open(path) as im:
+        im.load()
+        print(im.size)
+else:
+    print(read_rgb(path, ImageLimits(1.0)).shape)
+with open("/proc/self/status") as f:
+    print("peak", next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024, file=sys.stderr)
+"""
+
+
+def test_a_large_jpeg_photo_is_decoded_reduced_in_far_less_memory(tmp_path, run_measured):
+    import sys
+
+    from viewvote.model.image_limits import ImageLimits, OversizeImageWarning, bounded_decode, fit_size, open_header
+
+    path = tmp_path / "big.jpg"
+    Image.fromarray(skimage.data.coffee()).resize((8000, 6000)).save(path, quality=85)  # 48 MP, 144 MB as RGB
+    with open_header(path) as im, pytest.warns(OversizeImageWarning, match="8000 x 6000 pixels"):
+        small = bounded_decode(im, str(path), ImageLimits(1.0), "photo")
+        assert im.size == (2000, 1500)  # what the decoder produced: 1/4 scale, the smallest covering the target
+    assert small.size == fit_size((8000, 6000), 1_000_000) == (1154, 866)
+    peaks = {}
+    for how in ("full", "bounded"):
+        code, out, err, peaks[how] = run_measured([sys.executable, "-c", _DECODE, path, how])
+        assert code == 0, err
+        peaks[f"{how} decode"] = float(err.split("peak")[-1])  # the peak RSS from the decode on, MiB
+    assert "(866, 1154, 3)" in out and "downscaled to 1154 x 866" in err
+    assert peaks["full decode"] - peaks["bounded decode"] > 100, peaks  # the full image's 144 MB is never held
+    print(
+        f"peak RSS during the decode of an 8000 x 6000 JPEG: full {peaks['full decode']:.0f} MiB, bounded (draft 1/4) "
+        f"{peaks['bounded decode']:.0f} MiB; process peaks {peaks['full']:.0f} / {peaks['bounded']:.0f} MiB"
+    )
+
+
+def test_a_png_photo_bomb_is_listed_as_not_decoded_and_the_rest_load(tmp_path, coffee_crop):
+    from conftest import write_png_bomb
+
+    from viewvote.model.image_limits import ImageLimits
+
+    write_png_bomb(tmp_path / "bomb.png", 20_000, 20_000)
+    Image.fromarray(coffee_crop).save(tmp_path / "coffee.png")
+    loaded = load_negative_images(tmp_path)
+    assert len(loaded) == 1 and loaded.paths == [str(tmp_path / "coffee.png")]
+    ((path, reason),) = loaded.failed
+    assert path == str(tmp_path / "bomb.png") and "20000 x 20000" in reason and "too large to decode" in reason
+    with pytest.raises(ImageDecodeError, match=r"bomb\.png.*20000 x 20000"):
+        read_rgb(tmp_path / "bomb.png")
+    with pytest.raises(ImageDecodeError, match=r"coffee\.png.*larger than the limit"):
+        read_rgb(tmp_path / "coffee.png", ImageLimits(0.0001, "refuse"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import subprocess
 import sys
@@ -11,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import communicate_all
 
-from viewvote._files import files_sha256
+from viewvote._files import files_sha256, is_temporary
 from viewvote.classify.scores import Predictions
 from viewvote.errors import ViewvoteError
 from viewvote.networks import imagenet_1k_labels
@@ -401,3 +403,139 @@ def test_thumbnails_belong_to_the_run_of_their_key(store: ResultStore) -> None:
     assert store.orphan_files(min_age_s=0) == []  # kept with its run, not removed as an orphan
     path.write_bytes(b"damaged")
     assert store.get_thumbnails(key) is None
+
+
+# -- what lies at the store's path: a store of ours, or nothing ----------------------------------------------
+
+
+def _foreign_files(folder: Path) -> dict[str, Path]:
+    """Files that are not viewvote stores: empty, text, SQLite databases of other programs (rollback and WAL mode)."""
+    folder.mkdir()
+    files = {name: folder / f"{name}.db" for name in ("empty", "text", "photos", "photos-wal", "no-tables", "other-runs")}
+    files["empty"].touch()
+    files["text"].write_text("id,kind\n1,views\n")
+    for name, mode in (("photos", "delete"), ("photos-wal", "wal")):
+        with sqlite3.connect(files[name]) as db:
+            db.execute(f"PRAGMA journal_mode={mode}")
+            db.execute("CREATE TABLE photos (name TEXT, taken TEXT)")
+            db.execute("INSERT INTO photos VALUES ('a.jpg', '2026-01-01')")
+        db.close()
+    db = sqlite3.connect(files["no-tables"])
+    db.execute("VACUUM")  # a valid database file (one page) without any table
+    db.close()
+    with sqlite3.connect(files["other-runs"]) as db:
+        db.execute("CREATE TABLE runs (id INTEGER PRIMARY KEY, started TEXT)")
+    db.close()
+    return files
+
+
+FOREIGN_MESSAGES = {
+    "empty": "is an empty file, not a viewvote store; remove it or choose another --store",
+    "text": "is not a viewvote store (not an SQLite database)",
+    "photos": "is not a viewvote store (an SQLite database without a runs table)",
+    "photos-wal": "is not a viewvote store (an SQLite database without a runs table)",
+    "no-tables": "is not a viewvote store (an SQLite database without a runs table)",
+    "other-runs": "is not a viewvote store (its runs table lacks viewvote's columns)",
+}
+
+
+def test_an_empty_or_foreign_file_at_the_store_path_is_refused_and_left_untouched(tmp_path: Path) -> None:
+    files = _foreign_files(tmp_path / "foreign")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "foreign").iterdir()}
+    assert files["empty"].stat().st_size == 0 and files["no-tables"].stat().st_size > 0
+    for name, path in files.items():
+        with pytest.raises(StoreError) as caught:
+            ResultStore(path)
+        message = str(caught.value)
+        assert FOREIGN_MESSAGES[name] in message and str(path) in message and "\n" not in message, (name, message)
+    after = {p.name: p.read_bytes() for p in (tmp_path / "foreign").iterdir()}
+    assert after == before  # the same bytes, and no -wal, -shm or predictions folder beside them
+    with sqlite3.connect(files["photos"]) as db:  # still the other program's database, in its own journal mode
+        assert db.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+        assert db.execute("SELECT * FROM photos").fetchall() == [("a.jpg", "2026-01-01")]
+    db.close()
+
+
+def test_a_new_store_is_made_whole_under_its_name_and_leaves_no_other_file(tmp_path: Path) -> None:
+    path = tmp_path / "new" / "folder" / "viewvote.db"
+    with ResultStore(path) as s:
+        assert len(s) == 0
+        record = put(s, views_key())
+    assert sorted(p.name for p in path.parent.iterdir()) == ["viewvote.db", "viewvote.predictions"]  # no temporary, -wal or -shm
+    with sqlite3.connect(path) as db:
+        assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 1
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    db.close()
+    with ResultStore(path) as s:
+        assert s.get_run(record.id) == record
+
+
+MAKE_SCRIPT = textwrap.dedent("""
+    import os, sys, time
+    from pathlib import Path
+    import numpy as np
+    from viewvote.classify.scores import Predictions
+    from viewvote.store import ResultStore
+
+    path, go, i = Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3])
+    print("ready", flush=True)
+    while not go.exists():  # every process imported, then all open the store at the same moment
+        time.sleep(0.001)
+    with ResultStore(path) as store:
+        p = np.random.default_rng(i).random((20, 1000)).astype(np.float32)
+        record = store.put_predictions(f"key-{i}", Predictions(p, tuple(map(str, range(1000))), "net"), kind="negatives")
+    print(record.id, os.stat(path).st_ino)
+""")
+
+
+def test_processes_that_make_one_new_store_at_once_all_use_the_same_store(tmp_path: Path) -> None:
+    for attempt in range(3):  # three races, each on a path that does not exist yet
+        path, go = tmp_path / f"race{attempt}" / "viewvote.db", tmp_path / f"go{attempt}"
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", MAKE_SCRIPT, str(path), str(go), str(i)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for i in range(4)
+        ]
+        for proc in procs:
+            assert proc.stdout is not None and proc.stdout.readline().strip() == "ready", communicate_all(procs, 10)
+        go.touch()
+        outputs = communicate_all(procs, timeout=60)
+        assert [proc.returncode for proc in procs] == [0] * 4, [err for _, err in outputs]
+        ids, inodes = zip(*(out.split() for out, _ in outputs), strict=True)
+        assert len(set(inodes)) == 1  # every process wrote the one file that is there now
+        with ResultStore(path) as s:
+            assert sorted(r.id for r in s.list_runs()) == sorted(ids)  # no process's rows were lost with a replaced file
+            assert s.counters()["classifications"] == 4
+        assert str(os.stat(path).st_ino) == inodes[0]
+        assert sorted(p.name for p in path.parent.iterdir()) == ["viewvote.db", "viewvote.predictions"]
+
+
+KILLED_MAKING_SCRIPT = textwrap.dedent("""
+    import os, sys
+    from pathlib import Path
+    import viewvote.store.sqlite as sqlite
+
+    def die(tmp, path):  # the schema is written, the file not yet in place
+        print(tmp, flush=True)
+        os._exit(17)
+
+    sqlite._link_into_place = die
+    from viewvote.store import ResultStore
+    ResultStore(sys.argv[1])
+""")
+
+
+def test_a_process_killed_while_making_a_store_leaves_nothing_at_its_path(tmp_path: Path) -> None:
+    path = tmp_path / "viewvote.db"
+    proc = subprocess.run([sys.executable, "-c", KILLED_MAKING_SCRIPT, str(path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 17, proc.stderr
+    left = Path(proc.stdout.strip())
+    assert not path.exists() and left.is_file() and is_temporary(left) and left.parent == tmp_path  # hidden, never the store
+    with ResultStore(path) as s:  # so the path is still new: the next open makes the store
+        put(s, views_key())
+        assert len(s) == 1

@@ -475,6 +475,36 @@ def test_a_damaged_database_is_refused_with_one_line_naming_it(tmp_path, process
             assert "is not a viewvote store" in _one_line_error(err, copy)
 
 
+def test_an_empty_or_foreign_store_file_is_refused_by_the_commands_and_the_app_and_left_untouched(tmp_path, processes, mug_path):
+    from viewvote.app import create_app
+
+    empty, text = tmp_path / "empty.sqlite", tmp_path / "notes.db"
+    empty.touch()
+    text.write_text("id,kind\n1,views\n")
+    foreign = tmp_path / "photos.db"
+    foreign.touch()
+    _another_database(foreign)  # an SQLite database of another program
+    before = {p: p.read_bytes() for p in tmp_path.iterdir()}
+    for path, problem in (
+        (empty, "is an empty file, not a viewvote store"),
+        (text, "is not a viewvote store"),
+        (foreign, "is not a viewvote store"),
+    ):
+        for command in (
+            [BIN / "viewvote", "runs", "list", "--store", path],
+            _classify(mug_path, "--store", path),
+            [BIN / "viewvote", "app", "--port", "0", "--store", path],
+        ):
+            rc, _, err = _run(processes, command, timeout=120)
+            assert rc == 2, (command, err)
+            assert problem in _one_line_error(err, path), err
+        with pytest.raises(StoreError, match=problem) as caught:
+            create_app(store_path=path, upload_dir=tmp_path / "uploads")
+        assert os.fspath(path) in str(caught.value) and "\n" not in str(caught.value)
+    # the refused files are unchanged and no file was added beside them (the app makes its uploads folders first)
+    assert {p: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+
+
 def test_a_deleted_truncated_or_swapped_npz_is_recomputed_never_served(tmp_path, classified, mug_path, lite0, renderer):
     store, results = classified
     mug, frypan = results["mug"], results["frypan"]

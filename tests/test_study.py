@@ -487,3 +487,110 @@ def test_an_interrupted_study_resumes_without_computing_a_finished_task_again(tm
     data = json.loads((out / "study.json").read_text())
     assert {t["key"] for t in data["tasks"] if not t["computed"]} == set(before)
     assert all(t["error"] is None for t in data["tasks"])
+
+
+# -- the Dask dashboard: a link only where the scheduler serves one -----------------------------------------
+
+
+@pytest.fixture
+def local_scheduler():
+    """``start(dashboard)``: a Dask scheduler on 127.0.0.1 in a thread here, with its dashboard or not; closed at the end."""
+    import asyncio
+    import threading
+
+    from distributed import Scheduler
+
+    running: list[tuple[threading.Thread, threading.Event]] = []
+
+    def start(dashboard: bool) -> str:
+        ready: list[Scheduler | BaseException] = []
+        stop = threading.Event()
+
+        async def serve() -> None:
+            try:
+                scheduler = await Scheduler(host="127.0.0.1", port=0, dashboard=dashboard, dashboard_address="127.0.0.1:0")
+            except BaseException as exc:
+                ready.append(exc)
+                raise
+            ready.append(scheduler)
+            while not stop.is_set():
+                await asyncio.sleep(0.05)
+            await scheduler.close()
+
+        thread = threading.Thread(target=asyncio.run, args=(serve(),), daemon=True)
+        thread.start()
+        running.append((thread, stop))
+        deadline = time.monotonic() + 30
+        while not ready and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ready and not isinstance(ready[0], BaseException), ready
+        return ready[0].address
+
+    yield start
+    for thread, stop in running:
+        stop.set()
+        thread.join(timeout=30)
+        assert not thread.is_alive()
+
+
+def _http_status(url: str) -> int:
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(url, timeout=10) as response:
+            return int(response.status)
+    except urllib.error.HTTPError as exc:
+        return int(exc.code)
+
+
+def test_a_scheduler_without_a_dashboard_gives_no_link(local_scheduler):
+    from distributed import Client
+
+    from viewvote.study.cluster import DaskCluster, served_dashboard
+
+    address = local_scheduler(False)
+    with Client(address, timeout="20s") as client:  # what Dask itself says: a link to a page that is not there
+        assert client.dashboard_link.startswith("http://127.0.0.1:")
+        assert _http_status(client.dashboard_link) == 404
+        assert served_dashboard(client) is None
+    with DaskCluster(scheduler=address) as cluster:
+        assert cluster.description == f"scheduler {address}" and cluster.dashboard_link is None
+
+
+def test_a_scheduler_with_a_dashboard_gives_its_link_and_the_link_answers(local_scheduler):
+    pytest.importorskip("bokeh", reason="the study extra (bokeh) serves the dashboard")
+    from viewvote.study.cluster import DaskCluster
+
+    with DaskCluster(scheduler=local_scheduler(True)) as cluster:
+        link = cluster.dashboard_link
+        assert link is not None and link.startswith("http://127.0.0.1:") and link.endswith("/status")
+        assert _http_status(link) == 200
+    assert cluster.dashboard_link is None  # closed
+
+
+def test_the_study_bar_prints_the_dashboard_line_only_with_a_link(capsys):
+    from viewvote.cli.study_command import StudyBar
+    from viewvote.study.run import StudyProgress
+
+    for link in (None, "http://127.0.0.1:8787/status"):
+        bar = StudyBar(quiet=True)
+        bar(StudyProgress(0, 4, where="scheduler tcp://127.0.0.1:8786", dashboard=link))
+        bar.close()
+        err = capsys.readouterr().err
+        assert err.startswith("4 tasks, 0 already in the store on scheduler tcp://127.0.0.1:8786\n")
+        assert ("Dask dashboard:" in err) == (link is not None) and (link is None or f"Dask dashboard: {link}\n" in err)
+
+
+@pytest.mark.slow
+def test_a_study_on_a_scheduler_without_a_dashboard_prints_no_link(tmp_path, study_objects, write_study, dask_cluster):
+    address, _ = dask_cluster  # `dask scheduler --no-dashboard`
+    path = write_study(tmp_path, study_objects[:1], ONE_NETWORK)
+    done = subprocess.run(
+        [BIN / "viewvote", "study", path, "--out", tmp_path / "out", "--scheduler", address, "--store", tmp_path / "v.db", "-q"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"on scheduler {address}" in done.stderr and "Dask dashboard" not in done.stderr, done.stderr

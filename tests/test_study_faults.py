@@ -274,3 +274,40 @@ def test_a_study_whose_scheduler_is_killed_exits_with_one_line_and_resumes(tmp_p
     data = json.loads((out / "study.json").read_text())
     assert {t["key"] for t in data["tasks"] if not t["computed"]} == set(before)
     _assert_same(_predictions(store), reference)
+
+
+def test_a_study_over_a_texture_bomb_fails_that_task_in_one_line_in_bounded_memory(
+    tmp_path, texture_bomb, frypan_path, run_measured
+):
+    """Issue 26: the bomb's task fails with one line naming the texture; the other object is classified; RSS < 1.5 GB."""
+    objects = [
+        {"name": "bomb", "files": [str(texture_bomb)], "up": "z", "labels": ["frying pan"]},
+        {"name": "frypan", "files": [str(frypan_path)], "up": "z", "labels": ["frying pan"]},
+    ]
+    path = _study(tmp_path, objects)
+    path.write_text(path.read_text() + '\n[textures]\nmax_texture_mp = 16.8\noversize = "downscale"\n')
+    env = {**ENV, "VIEWVOTE_CACHE": str(tmp_path / "cache")}
+    command = [BIN / "viewvote", "study", path, "--out", tmp_path / "out", "--workers", "0", "--store", tmp_path / "v.db", "-q"]
+    returncode, stdout, stderr, peak_mb = run_measured(command, env=env, timeout=300)
+    assert peak_mb < 1536, (peak_mb, stderr)
+    assert "1 failed" in stdout, (returncode, stdout, stderr)
+    (line,) = [line for line in stderr.splitlines() if "bomb" in line]
+    assert "bomb.png" in line and "20000 x 20000" in line and "too large to decode" in line
+    assert "DecompressionBomb" not in stderr and "Traceback" not in stderr
+    print(f"peak RSS of viewvote study over the 20,000 x 20,000 bomb: {peak_mb:.0f} MiB")
+
+
+def test_a_study_file_takes_a_textures_table(tmp_path, study_objects):
+    from viewvote.study import load_study
+    from viewvote.study.spec import StudyFileError
+
+    path = _study(tmp_path, study_objects[:1])
+    base = path.read_text()
+    path.write_text(base + '\n[textures]\nmax_texture_mp = 4\noversize = "refuse"\n')
+    study = load_study(path)
+    assert (study.textures.max_texture_mp, study.textures.oversize) == (4.0, "refuse")
+    assert study.to_dict()["textures"] == {"max_texture_mp": 4.0, "oversize": "refuse"}
+    path.write_text(base + "\n[textures]\nmax_texture_mp = 0\nsize = 3\n")
+    with pytest.raises(StudyFileError) as err:
+        load_study(path)
+    assert any("max_texture_mp" in p for p in err.value.problems) and any("size" in p for p in err.value.problems)

@@ -29,6 +29,17 @@ UP_AXES: tuple[UpAxis, ...] = get_args(UpAxis)
 DEFAULT_UP: UpAxis = "z"
 """The up axis of a model file when none is named."""
 
+DEFAULT_MAX_TEXTURE_MP = 16.8
+"""Largest texture (or photo) a model may have when loaded, megapixels (:class:`viewvote.model.image_limits.ImageLimits`):
+just above 4096 x 4096 (16.78 MP), the largest texture of the bundled example and of both suites (seven of
+realscan's textures) and the largest side the renderer keeps, so the default changes no suite model."""
+
+OVERSIZE_ACTIONS = ("downscale", "refuse")
+"""What a texture or photo over the limit gets: downscaled to fit with a warning, or refused with an error."""
+
+DEFAULT_OVERSIZE = "downscale"
+"""The CLI's and the studies' choice of :data:`OVERSIZE_ACTIONS` (the app refuses)."""
+
 
 class LayoutName:
     """The names of the view-sphere layouts (:data:`LAYOUTS`), for code that compares or chooses one."""

@@ -29,22 +29,20 @@ from __future__ import annotations
 import shutil
 import threading
 from abc import abstractmethod
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._files import write_bytes_atomic, write_json_atomic
-from ..errors import ViewvoteError
+from .._files import write_json_atomic
 from ..model.examples import EXAMPLES
-from ..model.model3d import Model3D, load_model, missing_textures
+from ..model.model3d import missing_textures
 from ..model.photos import write_negative_folder
 from ..model.pointcloud import POINT_SUFFIXES
-from ..scene import load_scene
 from ..scene.cloud import ply_has_no_faces
 from ..settings import UP_AXES
+from . import offload
 from .collection import META, SAMPLE_PREFIX, Collection, E, NotFoundError, check_id, new_id, upload_label
-from .glb import model_glb
+from .offload import Offload
 from .scenes import SAMPLE_SCENES, SampleScene, sample_available
 from .uploads import (
     MODEL_SUFFIXES,
@@ -61,8 +59,6 @@ from .uploads import (
 )
 
 BUNDLED_NEGATIVES = "bundled"
-MAX_CONCURRENT_LOADS = 2
-"""Most models the server loads (or turns into a preview GLB) at once; further requests wait."""
 
 
 def default_up(paths: list[Path]) -> str:
@@ -70,17 +66,11 @@ def default_up(paths: list[Path]) -> str:
     return "y" if paths and paths[0].suffix.lower() in (".glb", ".gltf") else "z"
 
 
-def model_info(model: Model3D) -> dict[str, Any]:
-    """Public facts about a loaded model."""
-    return {
-        "n_vertices": model.n_vertices,
-        "n_faces": model.n_faces,
-        "n_points": model.n_points,
-        "n_parts": len(model.parts),
-        "n_clouds": len(model.clouds),
-        "textured": model.is_textured,
-        "sha256": model.sha256,
-    }
+def check_up(up: str) -> str:
+    """``up`` when it is an up axis (:data:`~viewvote.settings.UP_AXES`), else :class:`UploadError`."""
+    if up not in UP_AXES:
+        raise UploadError(f"unknown up axis {up!r}; use one of {', '.join(UP_AXES)}")
+    return up
 
 
 @dataclass
@@ -242,7 +232,8 @@ class FileUploads(Collection[E]):
     """Uploads that are files (a model's, a scene's): one file, or those :meth:`files_in` picks from a zip.
 
     Each upload is ``<id>/files/...`` with the ``files``, ``name`` and ``info`` of its kind in
-    ``meta.json``; it is read once (:meth:`check`) to prove that it loads.
+    ``meta.json``; it is read once (:meth:`check`, in a helper process of ``offload``) to prove
+    that it loads.
 
     Parameters
     ----------
@@ -251,16 +242,14 @@ class FileUploads(Collection[E]):
         See :class:`~viewvote.app.collection.Collection`.
     samples_dir : Path
         The samples' folders (``<samples_dir>/<name>/``).
-    slots : threading.BoundedSemaphore
-        Held while an upload is read (shared with :meth:`Catalogue.load`).
+    offload : Offload
+        Where uploads are read (never in the server process).
     """
 
-    def __init__(
-        self, folder: Path, staging: Path, limits: UploadLimits, samples_dir: Path, slots: threading.BoundedSemaphore
-    ) -> None:
+    def __init__(self, folder: Path, staging: Path, limits: UploadLimits, samples_dir: Path, offload: Offload) -> None:
         super().__init__(folder, staging, limits)
         self.samples_dir = samples_dir
-        self.slots = slots
+        self.offload = offload
 
     @abstractmethod
     def files_in(self, files: list[Path], root: Path) -> list[Path]:
@@ -355,9 +344,8 @@ class Models(FileUploads[ModelEntry]):
     def check(self, paths: list[Path]) -> dict[str, Any]:
         """The suggested up axis and the model's facts; :class:`ModelLoadError` when it does not load."""
         up = default_up(paths)
-        with self.slots:
-            model = load_model(paths, up=up)
-        return {"up": up, "info": {**model_info(model), "missing_textures": _missing_textures(paths)}}
+        info = self.offload.call(offload.check_model, [str(p) for p in paths], up)
+        return {"up": up, "info": {**info, "missing_textures": _missing_textures(paths)}}
 
 
 class Scenes(FileUploads[SceneEntry]):
@@ -395,20 +383,9 @@ class Scenes(FileUploads[SceneEntry]):
         return scene_files_in(files, root)
 
     def check(self, paths: list[Path]) -> dict[str, Any]:
-        """The scene's facts (:func:`viewvote.scene.load_scene`, default settings); :class:`UploadError` when it does not load."""
-        with self.slots:
-            try:
-                cloud = load_scene(paths if len(paths) > 1 else paths[0])
-            except ViewvoteError:
-                raise
-            except Exception as exc:  # a reader's own error about a malformed file
-                reason = " ".join(str(exc).split())[:200] or type(exc).__name__
-                raise UploadError(f"the scene does not load ({type(exc).__name__}: {reason})", 422) from exc
-        if len(cloud) == 0:
-            raise UploadError("the scene holds no points", 422)
-        extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
-        info = {"n_points": len(cloud), "n_files": len(paths), "extent": [round(float(x), 4) for x in extent]}
-        return {"info": {**info, "viewpoint": cloud.viewpoint is not None}}
+        """The scene's facts (:func:`~viewvote.app.offload.check_scene`); :class:`UploadError` when it does not load."""
+        facts = self.offload.call(offload.check_scene, [str(p) for p in paths])
+        return {"info": {"n_points": facts["n_points"], "n_files": len(paths), **facts}}
 
 
 class NegativeSets(Collection[NegativeSet]):
@@ -525,6 +502,8 @@ class Catalogue:
         The upload folder.
     limits : UploadLimits, optional
         The bounds on uploads; :class:`~viewvote.app.uploads.UploadLimits`'s defaults by default.
+    offload : Offload, optional
+        Where models and scenes are read (helper processes; a fresh :class:`Offload` by default).
 
     Attributes
     ----------
@@ -533,7 +512,7 @@ class Catalogue:
     negatives : NegativeSets
     """
 
-    def __init__(self, root: str | Path, limits: UploadLimits | None = None) -> None:
+    def __init__(self, root: str | Path, limits: UploadLimits | None = None, offload: Offload | None = None) -> None:
         self.root = Path(root)
         self.limits = limits or UploadLimits()
         self.models_dir = self.root / "models"
@@ -544,37 +523,18 @@ class Catalogue:
         self.scene_results_dir = self.root / "scene-results"
         for folder in (self.tmp_dir, self.scene_results_dir):
             folder.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.RLock()
-        self._loaded: OrderedDict[tuple[str, str], Model3D] = OrderedDict()
-        # One load or preview build per model at a time, and few at once: concurrent first requests
-        # for a 4096 px scan each loaded it (the load benchmark saw the server grow to 3.3 GB).
+        self.offload = offload or Offload()
+        self._lock = threading.Lock()
+        # One preview build per model at a time: concurrent first requests for a 4096 px scan
+        # each built it (the load benchmark saw the server grow to 3.3 GB).
         self._building: dict[tuple[str, str], threading.Lock] = {}
-        self._build_slots = threading.BoundedSemaphore(MAX_CONCURRENT_LOADS)
-        self.models = Models(self.models_dir, self.tmp_dir, self.limits, self.root / "samples", self._build_slots)
+        self.models = Models(self.models_dir, self.tmp_dir, self.limits, self.root / "samples", self.offload)
         self.negatives = NegativeSets(self.negatives_dir, self.tmp_dir, self.limits)
-        self.scenes = Scenes(self.scenes_dir, self.tmp_dir, self.limits, self.scene_samples_dir, self._build_slots)
+        self.scenes = Scenes(self.scenes_dir, self.tmp_dir, self.limits, self.scene_samples_dir, self.offload)
 
     def samples(self) -> list[ModelEntry]:
         """The bundled sample models (:meth:`Models.samples`)."""
         return self.models.samples()
-
-    def load(self, entry: ModelEntry, up: str) -> Model3D:
-        """The normalised model (a few are kept in memory for previews)."""
-        if up not in UP_AXES:
-            raise UploadError(f"unknown up axis {up!r}; use one of {', '.join(UP_AXES)}")
-        key = (entry.id, up)
-        with self._building_lock(key):
-            with self._lock:
-                if key in self._loaded:
-                    self._loaded.move_to_end(key)
-                    return self._loaded[key]
-            with self._build_slots:
-                model = load_model(entry.paths, up=up)
-            with self._lock:
-                self._loaded[key] = model
-                while len(self._loaded) > 3:
-                    self._loaded.popitem(last=False)
-        return model
 
     def _building_lock(self, key: tuple[str, str]) -> threading.Lock:
         with self._lock:
@@ -582,13 +542,11 @@ class Catalogue:
 
     def preview_glb(self, entry: ModelEntry, up: str) -> Path:
         """A GLB of the normalised model (Z up, inside the unit sphere) for the 3D preview, cached."""
+        check_up(up)
         target = entry.folder / f"preview-{up}.glb"
         with self._building_lock((entry.id, f"glb-{up}")):
             if not target.is_file():
-                model = self.load(entry, up)
-                with self._build_slots:
-                    data = model_glb(model)
-                write_bytes_atomic(target, data)
+                self.offload.call(offload.write_preview_glb, [str(p) for p in entry.paths], up, str(target))
         return target
 
     def id_for_path(self, path: str) -> str | None:

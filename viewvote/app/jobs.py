@@ -40,6 +40,7 @@ from typing import Any
 from .._files import write_json_atomic
 from ..errors import ViewvoteError
 from ..settings import ProgressCallback, use_passive_openmp
+from .offload import name_process
 
 log = logging.getLogger("viewvote.app")
 
@@ -49,6 +50,8 @@ FINISHED = (DONE, FAILED, CANCELLED)
 Runner = Callable[[Any, ProgressCallback], Any]
 """``runner(payload, progress) -> result``: what a job calls."""
 
+JOB_WORKER_NAME = "viewvote-jobs"
+"""The job worker process's name (``/proc/<pid>/comm``)."""
 STOPPED_RUNNING = "the server stopped while this job ran; start it again"
 STOPPED_QUEUED = "the server stopped before this job ran; start it again"
 JOURNAL_VERSION = 1
@@ -464,6 +467,7 @@ class _WorkerProcess:
 def _worker_main(conn: Any, runner: Runner) -> None:
     """The worker process: run each ``('run', id, payload)`` and answer with progress and the outcome."""
     use_passive_openmp()  # this process's own setting, before a job imports torch
+    name_process(JOB_WORKER_NAME)
     while True:
         try:
             message = conn.recv()

@@ -3,7 +3,8 @@
 
 Clients name samples, models, negative sets, scenes, jobs, runs and studies only by id, never by path.
 The scene mode: ``/api/scenes`` (list, upload), ``/api/scene-jobs`` (label one), and a scene job's
-result, downloads and object views under ``/api/jobs/{id}`` (see :mod:`viewvote.app.scenes`).
+result, downloads, object views and the 3D view's binary points (``points.bin``) under ``/api/jobs/{id}``
+(see :mod:`viewvote.app.scenes`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from ..errors import UnknownNameError, ViewvoteError
-from ..networks import labels as label_module
 from ..networks import wordnet
 from ..render import RenderSettings
 from ..scene.settings import SUPPORTS
@@ -31,9 +31,10 @@ from ..views import ViewSphere
 from .catalogue import NotFoundError, check_id, new_id
 from .jobs import FINISHED, Job, public_message
 from .results import NoSuchDownloadError, clean, ref_of_run
+from .scenes import read_points
 from .schemas import JobRequest, PreviewRequest, SceneJobRequest, SceneParams, StudyList, ViewParams, ViewsRequest
 from .security import REPORT_CSP
-from .state import DOWNLOADS, AppState, cameras, network_spec, network_table
+from .state import DOWNLOADS, AppState, cameras
 from .uploads import UploadError, receive_to_file
 
 STATIC = Path(__file__).parent / "static"
@@ -43,7 +44,7 @@ def install_routes(app: FastAPI, state: AppState) -> None:
     """Add every endpoint (and the static files) to ``app``."""
     _add_page_routes(app)
     _add_model_routes(app, state)
-    _add_network_routes(app)
+    _add_network_routes(app, state)
     _add_job_routes(app, state)
     _add_scene_routes(app, state)
     _add_reference_routes(app, state)
@@ -215,33 +216,35 @@ def _add_reference_routes(app: FastAPI, state: AppState) -> None:
         return clean(state.reference_sets.get(set_id).to_dict())
 
 
-def _add_network_routes(app: FastAPI) -> None:
+def _add_network_routes(app: FastAPI, state: AppState) -> None:
     @app.get("/api/networks")
     def networks() -> dict[str, Any]:
-        return clean({"networks": list(network_table())})
+        return clean({"networks": state.network_table()})
 
     @app.get("/api/networks/{name}/labels")
     def labels(name: str) -> dict[str, Any]:
-        spec = _spec_or_404(name)
-        hierarchy = spec.classes.wnids is not None and wordnet.missing_reason() is None
-        return {"network": spec.name, "label_set": spec.label_set, "labels": list(spec.labels), "hierarchy": hierarchy}
+        return _labels_or_404(state, name)
 
     @app.get("/api/targets")
     def targets(network: str, target: str) -> dict[str, Any]:
         """What ``target`` resolves to in ``network``'s labels (exact, WNID, synonym or hyponym matches)."""
-        spec = _spec_or_404(network)
+        name = _labels_or_404(state, network)["network"]
         if len(target) > 500:
             raise UploadError("target too long (limit 500 characters)")
         try:
-            return clean({"ok": True, **label_module.describe_target(target, spec.labels, spec.classes)})
+            return clean({"ok": True, **state.describe_target(name, target)})
         except ViewvoteError as exc:  # an answer, not a failure: the page shows it while typing
             return {"ok": False, "target": target, "error": public_message(str(exc))}
 
 
-def _spec_or_404(name: str) -> Any:
+def _labels_or_404(state: AppState, name: str) -> dict[str, Any]:
     try:
-        return network_spec(name)
-    except (UnknownNameError, UploadError) as exc:
+        return state.network_labels(name)
+    except UnknownNameError as exc:
+        raise NotFoundError(str(exc)) from None
+    except UploadError as exc:
+        if exc.status == 500:  # the helper process died: not the name's fault
+            raise
         raise NotFoundError(str(exc)) from None
 
 
@@ -345,6 +348,25 @@ def _add_scene_routes(app: FastAPI, state: AppState) -> None:
     def scene_view(job_id: str, object_id: int, index: int) -> Response:
         png = state.scene_view(state.done_job(job_id), object_id, index)
         return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=86400, immutable"})
+
+    @app.get(
+        "/api/jobs/{job_id}/points.bin",
+        response_class=Response,
+        responses=_binary("application/octet-stream", description="The first `n` points of the scene's 3D view, binary."),
+    )
+    def scene_points(job_id: str, n: int | None = Query(None, ge=1)) -> Response:
+        """The points of a scene result's 3D view as little-endian arrays (layout: :mod:`viewvote.app.scenes`).
+
+        ``n``: how many the view can show (about one per pixel of its canvas); the answer holds the
+        first ``min(n, n_shown)`` of the stored order (every prefix a decimation that keeps every
+        object), its count in ``X-Points``. Without ``n``, all ``n_shown`` points.
+        """
+        job = state.done_job(job_id)
+        if job.result["kind"] != "scene":
+            raise NoSuchDownloadError(f"job {job.id} is no scene job; it has no points")
+        data, count = read_points(state.library.scene_result_dir(job.result["id"]), n)
+        headers = {"X-Points": str(count), "Cache-Control": "max-age=86400, immutable"}
+        return Response(data, media_type="application/octet-stream", headers=headers)
 
 
 def _download(state: AppState, ref: dict[str, Any], what: str, stem: str) -> Response:

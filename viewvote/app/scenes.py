@@ -2,10 +2,49 @@
 
 A scene job labels one scene with :func:`viewvote.scene.label_scene` in the job worker and
 writes its outputs (``scene.json``, the labelled PLY, ``scene.png``, ``objects.png``) into a
-result folder of the upload folder, together with what the page's 3D view needs: the scene's
-points (at most ``AppLimits.max_scene_points_shown``, a seeded sample) with their object and
-label ids, in the support frame scaled into the unit sphere, each object's box there, and per
-object its rendered views (thumbnails) with each view's top-1 and its vote per aggregation.
+result folder of the upload folder, together with what the page's 3D view needs:
+``viewer.json`` (each object's box in the view's frame, its rendered views' top-1 and its vote
+per aggregation, and the description of the points below), ``views.npz`` (the objects' view
+thumbnails) and ``points.bin``, the points the view may draw, as binary arrays.
+
+``points.bin``
+    ``n`` points (at most ``AppLimits.max_scene_points_shown``) as little-endian arrays, one
+    after the other, each starting at a byte offset that is a multiple of its item size, so that
+    the page makes ``Int16Array``/``Uint8Array`` views on the fetched ``ArrayBuffer`` without
+    parsing or copying (:data:`POINT_FIELDS`, :func:`points_layout`):
+
+    ======== ======== ========== ============ ===================================================
+    field    dtype    per point  byte offset  meaning
+    ======== ======== ========== ============ ===================================================
+    position int16    3          0            ``round(32767 v)`` of the point ``v`` in the view's
+                                              frame (the support frame, +Z up, centred on the
+                                              objects and scaled into the unit sphere): WebGL's
+                                              normalised ``SHORT``, decoded as ``value / 32767``
+    object   int16    1          6 n          its object (0.., -1 support, -2 no object)
+    label    int16    1          8 n          its object's label, an index into ``label_names``
+                                              (-1 none)
+    color    uint8    3          10 n         the scan's own colour, sRGB
+    ======== ======== ========== ============ ===================================================
+
+    13 bytes a point (``13 n`` in all). Positions are quantised to 1/32767 of the view's radius
+    (an error of at most 1.5e-5 of it per coordinate): the view shows the unit sphere on a canvas
+    of some hundred pixels, so a pixel is about 1/300 of its radius, and even zoomed in 100
+    times a step is below a pixel; float32 would cost 6 more bytes a point for nothing one can
+    see. ``viewer.json``'s ``points`` describes the file (``n_points``, ``n_shown``, the fields
+    with their offsets, ``scale`` and ``to_view``, the input frame -> view frame transform).
+
+    The points are stored in an order in which *every prefix is itself a decimation* of the
+    cloud (:func:`point_order`), so that ``GET /api/jobs/{id}/points.bin?n=k`` sends the first
+    ``k`` points (the same layout for ``n = k``) and the page asks for as many as its canvas
+    has pixels (about one point per pixel), never more than the file holds. The order is seeded
+    and deterministic, and it keeps every object: first up to :data:`MIN_OBJECT_POINTS` points of
+    each object, round-robin over the objects, then all points interleaved in proportion to the
+    sizes of their groups (objects, support, no object), each group shuffled. A voxel grid
+    would also thin the cloud evenly, but it gives no order, so no size could be asked for
+    without decimating again, and it drops a small object's points as readily as the table's.
+
+The full cloud (every point, in the input frame, with its object and label, coloured by label)
+is the download ``scene_labels.ply``.
 
 Sample scenes are simulated with :func:`viewvote.scene.simulate_scene` (one fixed depth camera):
 two of the bundled frying pan on a table, and, when the realscan suite's scans are installed
@@ -43,6 +82,21 @@ SCENE_FILE = "scene.ply"
 """A sample scene's cloud in its folder."""
 VIEWER_FILE = "viewer.json"
 """The page's data beside a scene result's own files."""
+POINTS_FILE = "points.bin"
+"""The page's points beside a scene result's own files (its layout: the module's docstring)."""
+POINT_FIELDS: tuple[tuple[str, str, int], ...] = (
+    ("position", "<i2", 3),
+    ("object", "<i2", 1),
+    ("label", "<i2", 1),
+    ("color", "u1", 3),
+)
+"""The fields of ``points.bin`` in file order: ``(name, numpy dtype, components a point)``."""
+POSITION_STEPS = 32767
+"""A position's int16 value per unit of the view's frame (decoded as ``value / 32767``, WebGL's normalised SHORT)."""
+BYTES_PER_POINT = sum(np.dtype(dtype).itemsize * k for _, dtype, k in POINT_FIELDS)
+"""13: 6 (position) + 2 (object) + 2 (label) + 3 (color)."""
+MIN_OBJECT_POINTS = 64
+"""Points of each object that lead :func:`point_order`, so that no prefix of it drops an object."""
 VIEWS_FILE = "views.npz"
 """The objects' view thumbnails beside a scene result's own files (``object<k>``: (V, T, T, 3) uint8)."""
 THUMBNAIL = 128
@@ -238,12 +292,109 @@ def _thumbnails(images: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
     return np.stack([np.asarray(Image.fromarray(im).resize((THUMBNAIL, THUMBNAIL), Image.Resampling.LANCZOS)) for im in images])
 
 
+def point_order(groups: NDArray[np.integer], min_points: int = MIN_OBJECT_POINTS, seed: int = 0) -> NDArray[np.intp]:
+    """An order of the points in which every prefix is a decimation of the cloud that keeps every object.
+
+    Parameters
+    ----------
+    groups : (N,) int
+        Each point's group: its object (0..), or a negative group (the support, no object).
+    min_points : int
+        Points of each object (group >= 0) that come before all others, round-robin over the objects.
+    seed : int
+        The seed of the shuffle within each group.
+
+    Returns
+    -------
+    (N,) intp
+        Point indices. A prefix of ``k`` points holds about ``max(min(min_points, m), k m / N)`` of
+        an object of ``m`` points (its share, but never fewer than ``min_points``, once ``k`` allows
+        every object that many), and about its share ``k m / N`` of the support and of no object.
+    """
+    groups = np.asarray(groups)
+    key = np.empty(len(groups))
+    rng = np.random.default_rng(seed)
+    by_group = np.argsort(groups, kind="stable")  # the points of each group, groups in ascending order
+    names, counts = np.unique(groups, return_counts=True)
+    for name, members in zip(names, np.split(by_group, np.cumsum(counts)[:-1]), strict=True):
+        members = members[rng.permutation(len(members))]
+        m = len(members)
+        rank = (np.arange(m) + 0.5) / m  # fractional rank: sorting by it interleaves the groups by size
+        if name >= 0:
+            first = min(min_points, m)
+            rank[:first] = (np.arange(first) + 0.5) / first - 1.0  # before every other point, same pace per object
+        key[members] = rank
+    return np.argsort(key, kind="stable")
+
+
+def points_layout(n: int) -> list[dict[str, Any]]:
+    """The fields of a points file of ``n`` points: name, dtype (numpy's name), components, byte offset and length."""
+    fields: list[dict[str, Any]] = []
+    offset = 0
+    for name, dtype, components in POINT_FIELDS:
+        size = np.dtype(dtype).itemsize * components * n
+        fields.append({"name": name, "dtype": np.dtype(dtype).name, "components": components, "offset": offset, "bytes": size})
+        offset += size
+    return fields
+
+
+def points_bytes(
+    positions: NDArray[np.floating], objects: NDArray[np.integer], labels: NDArray[np.integer], colors: NDArray[np.integer]
+) -> bytes:
+    """The bytes of a points file (the module's docstring): ``positions`` (n, 3) in the view's frame (norm at most 1).
+
+    Raises
+    ------
+    ValueError
+        For an object or label id beyond int16.
+    """
+    for ids in (objects, labels):
+        if len(ids) and (int(np.max(ids)) > np.iinfo(np.int16).max or int(np.min(ids)) < np.iinfo(np.int16).min):
+            raise ValueError("object and label ids of the points file must fit int16")
+    values = {
+        "position": np.round(np.clip(positions, -1.0, 1.0) * POSITION_STEPS),
+        "object": objects,
+        "label": labels,
+        "color": np.asarray(colors)[:, :3],
+    }
+    return b"".join(np.ascontiguousarray(values[name], dtype=dtype).tobytes() for name, dtype, _ in POINT_FIELDS)
+
+
+def read_points(folder: Path, n: int | None = None) -> tuple[bytes, int]:
+    """``(bytes, count)``: the first ``count = min(n, stored)`` points of a result's points file (all without ``n``).
+
+    The bytes have the file's layout for ``count`` points (:func:`points_layout`): each field cut
+    to its first ``count`` points, since the file's order makes every prefix a decimation.
+
+    Raises
+    ------
+    NoSuchDownloadError
+        When the result has no points file (or one of a wrong size).
+    """
+    path = folder / POINTS_FILE
+    if not path.is_file():
+        raise NoSuchDownloadError("this scene result has no points file")
+    data = path.read_bytes()
+    stored, rest = divmod(len(data), BYTES_PER_POINT)
+    if rest:
+        raise NoSuchDownloadError("this scene result's points file is damaged")
+    count = stored if n is None else max(0, min(n, stored))
+    if count == stored:
+        return data, count
+    cut = zip(points_layout(stored), points_layout(count), strict=True)
+    return b"".join(data[full["offset"] : full["offset"] + part["bytes"]] for full, part in cut), count
+
+
 def write_viewer_files(result: Any, out: Path, max_points: int) -> None:
-    """``viewer.json`` (points, boxes, per-view top-1, votes per aggregation) and ``views.npz`` (thumbnails)."""
+    """``points.bin`` (at most ``max_points`` points, in :func:`point_order`), ``viewer.json`` and ``views.npz``.
+
+    ``viewer.json`` holds each object's box corners, per-view top-1 and votes per aggregation, and
+    the points file's description; ``views.npz`` the objects' view thumbnails.
+    """
 
     objects, labels = point_labels(result)
     n = len(result.cloud)
-    keep = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(0).choice(n, max_points, replace=False))
+    keep = point_order(objects)[:max_points]
     local = result.support.to_support_frame(result.cloud.points)
     members = objects >= 0
     centre = local[members].mean(axis=0) if members.any() else local.mean(axis=0)
@@ -251,6 +402,8 @@ def write_viewer_files(result: Any, out: Path, max_points: int) -> None:
     radius = float(np.linalg.norm(local[keep] - centre, axis=1).max()) if n else 1.0
     scale = 1.0 / max(radius, 1e-9)
     inverse = np.linalg.inv(result.support.frame)
+    to_view = np.diag([scale, scale, scale, 1.0]) @ np.block([[np.eye(3), -centre[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
+    to_view = to_view @ inverse  # input frame -> support frame -> centred -> unit sphere
 
     def shown(points: NDArray[np.float64]) -> list[float]:
         return np.round((points - centre) * scale, 5).ravel().tolist()
@@ -293,28 +446,61 @@ def write_viewer_files(result: Any, out: Path, max_points: int) -> None:
                 "color": list(colors[o.label]),
             }
         )
+    write_bytes_atomic(
+        out / POINTS_FILE, points_bytes((local[keep] - centre) * scale, objects[keep], labels[keep], result.cloud.colors[keep])
+    )
     viewer = {
-        "n_points": n,
-        "n_shown": len(keep),
-        "xyz": shown(local[keep]),
-        "rgb": result.cloud.colors[keep].ravel().tolist(),
-        "object": objects[keep].tolist(),
-        "label": labels[keep].tolist(),
-        "label_names": names,
-        "label_colors": [list(colors[name]) for name in names],
-        "frame": "the support frame (+Z up), centred on the objects and scaled into the unit sphere",
-        "scale": scale,
+        "points": _points_header(n, len(keep), scale, to_view.tolist(), names, [list(colors[name]) for name in names]),
         "objects": object_data,
     }
     write_json_atomic(out / VIEWER_FILE, viewer)
     np.savez_compressed(out / VIEWS_FILE, **thumbs)  # type: ignore[arg-type]
 
 
+def _points_header(
+    n_points: int, n_shown: int, scale: float, to_view: list[list[float]] | None, names: list[str], colors: list[list[int]]
+) -> dict[str, Any]:
+    """``viewer.json``'s description of ``points.bin`` (the module's docstring)."""
+    return {
+        "n_points": n_points,
+        "n_shown": n_shown,
+        "file": POINTS_FILE,
+        "byte_order": "little",
+        "bytes_per_point": BYTES_PER_POINT,
+        "fields": points_layout(n_shown),
+        "position_steps": POSITION_STEPS,
+        "min_object_points": MIN_OBJECT_POINTS,
+        "label_names": names,
+        "label_colors": colors,
+        "frame": "the support frame (+Z up), centred on the objects and scaled into the unit sphere",
+        "scale": scale,
+        "to_view": to_view,
+    }
+
+
+def _upgrade_viewer(folder: Path, viewer: dict[str, Any]) -> dict[str, Any]:
+    """A ``viewer.json`` of an older result (its points as JSON lists) rewritten with a ``points.bin``."""
+    positions = np.asarray(viewer.pop("xyz"), np.float64).reshape(-1, 3)
+    objects = np.asarray(viewer.pop("object"), np.int64)
+    labels = np.asarray(viewer.pop("label"), np.int64)
+    colors = np.asarray(viewer.pop("rgb"), np.int64).reshape(-1, 3)
+    write_bytes_atomic(folder / POINTS_FILE, points_bytes(positions, objects, labels, colors))
+    upgraded = {
+        "points": _points_header(
+            viewer["n_points"], len(objects), viewer["scale"], None, viewer["label_names"], viewer["label_colors"]
+        ),
+        "objects": viewer["objects"],
+    }
+    write_json_atomic(folder / VIEWER_FILE, upgraded)
+    return upgraded
+
+
 # -- reading results back ------------------------------------------------------------------------
 
 
 def scene_result(folder: Path, downloads: dict[str, str]) -> dict[str, Any]:
-    """The page's JSON of a scene result folder: ``scene.json``'s data with each object's views and votes, and the points.
+    """The page's JSON of a scene result folder: ``scene.json``'s data with each object's views and votes,
+    and the description of its points file (``points``; the points themselves: :func:`read_points`).
 
     Parameters
     ----------
@@ -325,10 +511,12 @@ def scene_result(folder: Path, downloads: dict[str, str]) -> dict[str, Any]:
     """
     data = json.loads((folder / "scene.json").read_text(encoding="utf-8"))
     viewer = json.loads((folder / VIEWER_FILE).read_text(encoding="utf-8"))
-    extra = {o["id"]: o for o in viewer.pop("objects")}
+    if "xyz" in viewer:  # written before the points had their own file
+        viewer = _upgrade_viewer(folder, viewer)
+    extra = {o["id"]: o for o in viewer["objects"]}
     for obj in data.get("objects", []):
         obj.update(extra.get(obj["id"], {}))
-    return _finite({"kind": "scene", **data, "points": viewer, "downloads": downloads})
+    return _finite({"kind": "scene", **data, "points": viewer["points"], "downloads": downloads})
 
 
 def _scrubbed(value: Any) -> Any:

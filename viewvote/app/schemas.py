@@ -54,9 +54,16 @@ class AppLimits:
     max_concurrent_uploads : int
         Most uploads received or processed at once; one more is answered 503 at once.
     header_timeout_s : float
-        Longest time a connection may take to send a request's headers (the server closes it).
+        Longest time a connection may take to send a request's headers, counted from when it
+        opens or from the first byte of a request on a kept-alive connection (the server closes it).
     keep_alive_s : int
         How long an idle kept-alive connection stays open (uvicorn's ``timeout_keep_alive``).
+        Above the idle times of browsers' and HTTP libraries' connection pools that expire idle
+        connections (Firefox 115 s is the longest common one; Chrome and curl's defaults are
+        shorter), so that a client does not send a request on a connection the server is closing
+        at that moment. A client that keeps idle connections longer (Python ``requests`` keeps
+        them for ever) retries a request whose reused connection was closed: urllib3 does so for
+        idempotent requests; for a POST the client must (the request was not received).
     max_connections : int
         Most open connections (uvicorn's ``limit_concurrency``; beyond it 503).
     max_journal_jobs : int
@@ -67,7 +74,9 @@ class AppLimits:
     max_scene_objects : int
         Most objects one scene job classifies (more: it fails after the segmentation).
     max_scene_points_shown : int
-        Most points of a scene result sent to the page's 3D view (a seeded sample).
+        Most points stored for a scene result's 3D view (``points.bin``, binary; the page asks
+        for about one per pixel of its canvas, the first of a seeded order that keeps every
+        object: :mod:`viewvote.app.scenes`).
     max_ransac_iterations : int
         Most RANSAC iterations per plane fit of a scene job.
     max_vocabulary : int
@@ -85,7 +94,7 @@ class AppLimits:
     body_read_timeout_s: float = 30.0
     max_concurrent_uploads: int = 4
     header_timeout_s: float = 10.0
-    keep_alive_s: int = 5
+    keep_alive_s: int = 120
     max_connections: int = 100
     max_journal_jobs: int = 200
     max_scene_points: int = DEFAULT_MAX_POINTS

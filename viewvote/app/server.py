@@ -41,10 +41,11 @@ from .. import __version__
 from .._files import MiB
 from ..errors import ViewvoteError
 from ..settings import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_STORE
+from .offload import limit_malloc_arenas, trim_memory_every
 from .routes import install_routes
 from .schemas import ERROR_RESPONSES, AppLimits
 from .security import LOOPBACK_NAMES, BodyGuardMiddleware, GuardMiddleware, install_error_handlers, is_loopback
-from .state import AppState, network_table
+from .state import AppState
 
 __all__ = [
     "AppLimits",
@@ -58,6 +59,10 @@ __all__ = [
     "serve_in_thread",
     "uvicorn_config",
 ]
+
+
+TRIM_EVERY_S = 10.0
+"""How often the server gives freed memory back to the system (:func:`~viewvote.app.offload.trim_memory`)."""
 
 
 def _default_upload_dir(store_path: Path) -> Path:
@@ -105,9 +110,14 @@ def create_app(
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         if start_worker:
             state.jobs.start()
-        threading.Thread(target=network_table, name="viewvote-networks", daemon=True).start()
+        threading.Thread(target=_warm_network_table, args=(state,), name="viewvote-networks", daemon=True).start()
+        limit_malloc_arenas()
+        stop = threading.Event()
+        threading.Thread(target=trim_memory_every, args=(TRIM_EVERY_S, stop), name="viewvote-trim", daemon=True).start()
         yield
+        stop.set()
         state.jobs.stop(timeout=2.0)
+        state.offload.close()
 
     # no Swagger UI: it loads from a CDN, and the app works offline under a strict CSP
     app = FastAPI(
@@ -128,41 +138,60 @@ def create_app(
     return guarded
 
 
+def _warm_network_table(state: AppState) -> None:
+    """Read the network table once at start (it imports every zoo, in a helper process), so the page need not wait."""
+    with contextlib.suppress(ViewvoteError):
+        state.network_table()
+
+
 class HeaderTimeoutH11Protocol(H11Protocol):
     """uvicorn's h11 protocol with a bound on the time a client may take to send a request's headers.
 
     uvicorn closes idle kept-alive connections (``timeout_keep_alive``) but waits for ever for
     headers that trickle in (a slow-loris client holds a connection without sending a request).
     Here a connection that has not sent a complete request head ``header_timeout_s`` seconds
-    after it opened, or after its previous response, is closed. Set by :func:`uvicorn_config`.
+    after it opened, or after the first byte of its next request, is closed. An idle kept-alive
+    connection is uvicorn's to close (``timeout_keep_alive``): arming this timer at the end of a
+    response instead would close every idle connection after ``header_timeout_s``, under the
+    client's feet. Set by :func:`uvicorn_config`.
     """
 
     header_timeout_s = 10.0
+    _header_timer: asyncio.TimerHandle | None = None
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
         self._arm_header_timer()
 
+    def data_received(self, data: bytes) -> None:
+        if self._waiting() and self._header_timer is None:  # a new request begins
+            self._arm_header_timer()
+        super().data_received(data)
+
     def on_response_complete(self) -> None:
         super().on_response_complete()
-        self._arm_header_timer()
+        self._cancel_header_timer()
+
+    def _waiting(self) -> bool:
+        return self.cycle is None or self.cycle.response_complete
 
     def _arm_header_timer(self) -> None:
-        timer = getattr(self, "_header_timer", None)
-        if timer is not None:
-            timer.cancel()
+        self._cancel_header_timer()
         self._header_timer = self.loop.call_later(self.header_timeout_s, self._header_timeout)
 
+    def _cancel_header_timer(self) -> None:
+        if self._header_timer is not None:
+            self._header_timer.cancel()
+        self._header_timer = None
+
     def _header_timeout(self) -> None:
+        self._header_timer = None
         # A request in progress (its body arriving, its response streaming) keeps its connection.
-        waiting = self.cycle is None or self.cycle.response_complete
-        if waiting and not self.transport.is_closing():
+        if self._waiting() and not self.transport.is_closing():
             self.transport.close()
 
     def connection_lost(self, exc: Exception | None) -> None:
-        timer = getattr(self, "_header_timer", None)
-        if timer is not None:
-            timer.cancel()
+        self._cancel_header_timer()
         super().connection_lost(exc)
 
 

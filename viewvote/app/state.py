@@ -10,25 +10,19 @@ import base64
 import contextlib
 import threading
 from collections.abc import Iterator
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from ..errors import ViewvoteError
-from ..networks import NetworkSpec, get_network_spec, resolve_target
-from ..networks.cards import looks_like_path
-from ..networks.registry import describe, is_builtin, list_networks
-from ..networks.user_networks import registered_cards
-from ..render import Renderer, encode_png, render_views
 from ..settings import AggregationName
 from ..store import ResultStore
 from ..views import ViewSphere
-from .catalogue import Catalogue, ModelEntry, NotFoundError, SceneEntry, new_id
+from . import offload
+from .catalogue import Catalogue, ModelEntry, NotFoundError, SceneEntry, check_up, new_id
 from .jobs import DONE, Job, JobQueue, NoSuchDownloadError
+from .offload import Offload
 from .reference_sets import ReferenceSets
 from .results import JobPayload, Results, clean, run_job
 from .scenes import DOWNLOADS as SCENE_DOWNLOADS
@@ -44,43 +38,13 @@ MAX_PREVIEW_SIZE = 512
 """Largest side of a preview image, pixels."""
 
 
-@lru_cache(maxsize=1)
-def _zoo_table() -> tuple[dict[str, Any], ...]:
-    """:func:`viewvote.networks.registry.describe` of the zoo (computed once: it imports every zoo)."""
-    rows = describe([name for name in list_networks() if is_builtin(name)])
-    order = {"present": 0, "would download": 1}
-    return tuple(sorted(rows, key=lambda r: (order.get(str(r["availability"]), 2), r["name"])))
+MAX_LABEL_LISTS = 16
+"""Networks whose class lists the server keeps (a list is some 30 KB)."""
 
 
-def network_table() -> tuple[dict[str, Any], ...]:
-    """Every network: the networks added on the server with ``viewvote networks add`` (read now), then the zoo's."""
-    rows = []
-    for name in sorted(registered_cards()):
-        with contextlib.suppress(ViewvoteError):  # a card whose file is gone is not offered
-            rows += [{**row, "added": True} for row in describe([name])]
-    return (*rows, *_zoo_table())
-
-
-def network_spec(name: str) -> NetworkSpec:
-    """The spec of a network a client names: the zoo's or one added on the server, never a path on the server's disk.
-
-    Raises
-    ------
-    UploadError
-        ``name`` is a path.
-    UnknownNameError
-        No network has that name.
-    """
-    if looks_like_path(name):
-        raise UploadError(
-            f"network {name[:80]!r}: give a network's name (your own are added on the server with 'viewvote networks add')"
-        )
-    return get_network_spec(name)
-
-
-def _data_uri_png(image: NDArray[np.uint8]) -> str:
-    """An (H, W, 3) uint8 image as a ``data:image/png;base64,...`` URI."""
-    return "data:image/png;base64," + base64.b64encode(encode_png(image)).decode("ascii")
+def _data_uri_png(png: bytes) -> str:
+    """PNG bytes as a ``data:image/png;base64,...`` URI."""
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
 def _pick(n: int, count: int) -> list[int]:
@@ -94,9 +58,11 @@ class AppState:
     """The app's parts: library, results, job queue and limits."""
 
     def __init__(self, store_path: Path, upload_dir: Path, limits: AppLimits, isolate_jobs: bool = True) -> None:
+        ResultStore(store_path).close()  # fail at start-up on an unusable store, before anything is created
         self.store_path = store_path
         self.limits = limits
-        self.library = Catalogue(upload_dir, limits.upload)
+        self.offload = Offload(isolate=isolate_jobs)
+        self.library = Catalogue(upload_dir, limits.upload, self.offload)
         self.reference_sets = ReferenceSets(Path(upload_dir) / "references", self.library.tmp_dir, limits.upload)
         self.results = Results(store_path, self.library.name_for_path, self.library.id_for_path)
         self.jobs = JobQueue(
@@ -108,10 +74,42 @@ class AppState:
         )
         self._uploads_lock = threading.Lock()
         self.uploads_active = 0
-        # The previews are the only OpenGL work in the server process (jobs render in their own
-        # process); viewvote's renderers share one context per process, so one preview at a time.
-        self.preview_lock = threading.Lock()
-        ResultStore(store_path).close()  # fail at start-up on an unusable store
+        self._networks_lock = threading.Lock()
+        self._zoo_rows: list[dict[str, Any]] | None = None
+        self._labels: dict[str, dict[str, Any]] = {}
+
+    # -- networks (their zoos are imported in the helper processes only) ------------------------
+
+    def network_table(self) -> list[dict[str, Any]]:
+        """Every network: those added on the server with ``viewvote networks add`` (read now), then the zoo's (read once)."""
+        added = self.offload.call(offload.added_network_rows)
+        with self._networks_lock:
+            zoo = self._zoo_rows
+        if zoo is None:
+            zoo = self.offload.call(offload.zoo_rows)
+            with self._networks_lock:
+                self._zoo_rows = zoo
+        return [*added, *zoo]
+
+    def network_labels(self, name: str) -> dict[str, Any]:
+        """:func:`~viewvote.app.offload.network_labels` of the network a client names (the last few kept)."""
+        with self._networks_lock:
+            known = self._labels.get(name)
+        if known is None:
+            known = self.offload.call(offload.network_labels, name)
+            with self._networks_lock:
+                self._labels[name] = known
+                while len(self._labels) > MAX_LABEL_LISTS:
+                    self._labels.pop(next(iter(self._labels)))
+        return known
+
+    def describe_target(self, name: str, target: str) -> dict[str, Any]:
+        """:func:`~viewvote.app.offload.describe_target`."""
+        return self.offload.call(offload.describe_target, name, target)
+
+    def check_networks(self, names: list[str], targets: list[str], first_only: bool = False) -> list[str]:
+        """:func:`~viewvote.app.offload.check_networks`: the canonical names, once each target resolves."""
+        return self.offload.call(offload.check_networks, names, targets, first_only)
 
     # -- uploads --------------------------------------------------------------------------------
 
@@ -147,12 +145,11 @@ class AppState:
         chosen = [views[i] for i in _pick(len(views), min(request.count, self.limits.max_preview_views))]
         images: list[dict[str, Any]] = []
         if chosen:
-            model = self.library.load(entry, request.up)
-            with self.preview_lock, Renderer() as renderer:  # created, used and released in this thread
-                batch = render_views(model, chosen, settings, renderer=renderer)
+            paths = [str(p) for p in entry.paths]
+            pngs = self.offload.call(offload.render_preview, paths, check_up(request.up), chosen, settings)
             images = [
-                {"index": v.index, "azimuth": v.azimuth, "polar": v.polar, "src": _data_uri_png(im)}
-                for v, im in zip(chosen, batch.images, strict=True)
+                {"index": v.index, "azimuth": v.azimuth, "polar": v.polar, "src": _data_uri_png(png)}
+                for v, png in zip(chosen, pngs, strict=True)
             ]
         return {**cameras(sphere), "images": images}
 
@@ -164,14 +161,11 @@ class AppState:
         networks = list(dict.fromkeys(request.networks))
         if len(networks) > self.limits.max_networks:
             raise UploadError(f"{len(networks)} networks are too many for one job (limit {self.limits.max_networks})")
-        specs = [network_spec(name) for name in networks]
         target = (request.target or "").strip() or None
         evaluation = bool(request.negatives or request.negative_models)
         if evaluation and target is None:
             raise UploadError("an evaluation against negatives needs a target class: the class the object is")
-        if target is not None:
-            for spec in specs:
-                resolve_target(target, spec.labels, spec.classes)
+        names = self.check_networks(networks, [target] if target is not None else [])
         folders = []
         for set_id in dict.fromkeys(request.negatives):
             negative_set = self.library.negatives.get(set_id)
@@ -189,7 +183,7 @@ class AppState:
             request.up,
             request.views.sphere(self.limits.max_views),
             request.render.settings(self.limits.max_image_size),
-            tuple(s.name for s in specs),
+            tuple(names),
             target,
             tuple(folders),
             tuple(others),
@@ -207,9 +201,7 @@ class AppState:
         if not entry.available:
             raise UploadError(f"the sample scene {entry.name!r} needs the realscan suite's scans (pip install 'viewvote[bench]')")
         settings = request.settings.settings(self.limits)
-        specs = [network_spec(name) for name in settings.networks]
-        for word in settings.vocabulary or ():
-            resolve_target(word, specs[0].labels, specs[0].classes)
+        self.check_networks(list(settings.networks), list(settings.vocabulary or ()), first_only=True)
         out = self.library.scene_results_dir / new_id()
         payload = ScenePayload(
             tuple(str(p) for p in entry.paths) if entry.sample is None else (),

@@ -38,6 +38,9 @@ class UploadError(ViewvoteError):
         super().__init__(message)
         self.status = status
 
+    def __reduce__(self) -> tuple[type[UploadError], tuple[str, int]]:  # keeps the status across processes
+        return type(self), (str(self), self.status)
+
 
 @dataclass(frozen=True)
 class UploadLimits:

@@ -49,6 +49,7 @@ from .options import (
     add_seen_options,
     add_settings_options,
     add_store_option,
+    add_texture_options,
     help_text,
     model_from_args,
     network_choices,
@@ -56,6 +57,7 @@ from .options import (
     seen_views,
     settings_from_args,
     sphere_from_args,
+    texture_limits,
     view_options,
 )
 from .scene_command import add_scene_parser
@@ -80,6 +82,7 @@ def cmd_classify(args: argparse.Namespace) -> int:
         result = classify(
             args.model,
             max_points=args.max_points,
+            textures=texture_limits(args),
             network=network_choices(args)[0],
             target=args.target,
             out_dir=args.out,
@@ -316,6 +319,7 @@ def _add_classify(sub: Subparsers) -> None:
         f"statistically clear (batches of at most {STOP_BATCH} views; never stored)",
     )
     add_settings_options(p, StoppingRule, "early stopping (with --stop-when-confident)")
+    add_texture_options(p)
     add_seen_options(p)
     add_quiet_option(p)
     p.set_defaults(func=cmd_classify)
@@ -326,6 +330,7 @@ def _add_render(sub: Subparsers) -> None:
     add_model_options(p)
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--sheet-columns", type=int, default=None, help="tiles per contact-sheet row (default: azimuth steps)")
+    add_texture_options(p)
     add_quiet_option(p)
     p.set_defaults(func=cmd_render)
 

@@ -16,6 +16,7 @@ import typing
 from typing import Any, TypeVar
 
 from ..errors import SettingsError, ViewvoteError
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.model3d import load_model
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks.choice import NetworkChoice
@@ -151,6 +152,16 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     add_settings_options(p, RenderSettings, "rendering")
 
 
+def add_texture_options(p: argparse.ArgumentParser) -> None:
+    """``--max-texture-mp`` and ``--oversize-textures``: the texture limit (:class:`~viewvote.model.image_limits.ImageLimits`)."""
+    add_settings_options(p, ImageLimits, "textures")
+
+
+def texture_limits(args: argparse.Namespace) -> ImageLimits:
+    """The texture limit the options give (the defaults for a command without them)."""
+    return settings_from_args(ImageLimits, args) if hasattr(args, "max_texture_mp") else DEFAULT_LIMITS
+
+
 def add_store_option(p: argparse.ArgumentParser, help: str = "result store", default: str | None = DEFAULT_STORE) -> None:
     p.add_argument("--store", default=default, metavar="PATH", help=help_text(help, default))
 
@@ -176,7 +187,10 @@ def add_quiet_option(p: argparse.ArgumentParser) -> None:
 
 
 def model_from_args(args: argparse.Namespace) -> Any:
-    return load_model(args.model, up=args.up, max_points=args.max_points)
+    limits = texture_limits(args)
+    return load_model(
+        args.model, up=args.up, max_points=args.max_points, max_texture_mp=limits.max_texture_mp, oversize=limits.oversize
+    )
 
 
 def sphere_from_args(args: argparse.Namespace) -> ViewSphere:

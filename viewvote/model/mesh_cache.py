@@ -4,11 +4,13 @@ Importing trimesh costs about 0.6 s and parsing an OBJ scan another 0.1-0.5 s: m
 command's start-up. Once a file has been parsed, its :class:`~viewvote.model.model3d.MeshPart`
 arrays (textures decoded) are kept under ``$VIEWVOTE_CACHE/meshes`` (default
 ``~/.cache/viewvote/meshes``) in an uncompressed ``.npz``, keyed by the SHA-256 of the file and of
-every file it pulls in (an OBJ's MTL and textures), the up rotation, :data:`FORMAT_VERSION` and
-the installed trimesh version. A later load of the same bytes reads the arrays back (a few
+every file it pulls in (an OBJ's MTL and textures), the up rotation, the texture limit
+(``max_texture_mp``: the same file gives other textures under another limit), :data:`FORMAT_VERSION`
+and the installed trimesh version. A later load of the same bytes reads the arrays back (a few
 milliseconds) and never imports trimesh. Entries are written atomically; one that does not
 read back is rebuilt; the oldest are removed beyond :data:`MAX_CACHE_BYTES`. A file whose parse
-warns (a texture that does not decode) is not cached, so that every load says so.
+warns (a texture that does not decode, or one downscaled to the texture limit) is not cached, so
+that every load says so.
 
 Only self-contained formats are cached (:data:`CACHED_SUFFIXES`): a ``.gltf`` may name buffers
 and images that its hash would not cover.
@@ -32,12 +34,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._files import cache_dir, write_atomic
+from ..settings import DEFAULT_MAX_TEXTURE_MP
 from .parts import MeshPart
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 2
-"""Bumped when the loader's output for the same file changes: older entries are then ignored."""
+FORMAT_VERSION = 3
+"""Bumped when the loader's output for the same file changes: older entries are then ignored (3: textures
+over the texture limit are downscaled to it)."""
 
 CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
 """Mesh formats whose every input file is covered by the key (see the module docstring)."""
@@ -53,8 +57,9 @@ def mesh_cache_root() -> Path:
     return cache_dir("meshes")
 
 
-def cache_key(files_sha256: str, rotation: NDArray[np.float64]) -> str:
-    """The entry name for a file whose source files hash to ``files_sha256``, read with ``rotation``."""
+def cache_key(files_sha256: str, rotation: NDArray[np.float64], max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP) -> str:
+    """The entry name for a file whose source files hash to ``files_sha256``, read with ``rotation`` and the
+    texture limit ``max_texture_mp`` (megapixels)."""
     try:
         trimesh_version = importlib.metadata.version("trimesh")
     except importlib.metadata.PackageNotFoundError:
@@ -62,6 +67,7 @@ def cache_key(files_sha256: str, rotation: NDArray[np.float64]) -> str:
     ident = {
         "files": files_sha256,
         "rotation": np.round(rotation, 12).tolist(),
+        "max_texture_mp": float(max_texture_mp),
         "format": FORMAT_VERSION,
         "trimesh": trimesh_version,
     }
@@ -69,7 +75,13 @@ def cache_key(files_sha256: str, rotation: NDArray[np.float64]) -> str:
 
 
 def cached_parts(
-    path: Path, files_sha256: str, rotation: NDArray[np.float64], parse: Callable[[], list[MeshPart]], root: Path | None = None
+    path: Path,
+    files_sha256: str,
+    rotation: NDArray[np.float64],
+    parse: Callable[[], list[MeshPart]],
+    root: Path | None = None,
+    *,
+    max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP,
 ) -> list[MeshPart]:
     """The parts of mesh file ``path``: from the cache, or from ``parse()``, then cached.
 
@@ -85,10 +97,12 @@ def cached_parts(
         Reads the file: ``parse() -> list of MeshPart`` (errors propagate; nothing is cached then).
     root : Path, optional
         Cache folder; default :func:`mesh_cache_root`.
+    max_texture_mp : float
+        The texture limit ``parse`` applies, megapixels (part of the key).
     """
     if path.suffix.lower() not in CACHED_SUFFIXES:
         return parse()
-    entry = (root or mesh_cache_root()) / f"{cache_key(files_sha256, rotation)}.npz"
+    entry = (root or mesh_cache_root()) / f"{cache_key(files_sha256, rotation, max_texture_mp)}.npz"
     if entry.is_file():
         try:
             return read_parts(entry)

@@ -12,7 +12,6 @@ import hashlib
 import math
 import os
 import re
-import stat
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -26,9 +25,10 @@ if TYPE_CHECKING:
     import trimesh
 
 from .._files import hash_file
-from ..errors import ModelLoadError, SettingsError
-from ..settings import DEFAULT_UP, UP_AXES
+from ..errors import ModelLoadError, SettingsError, ViewvoteError
+from ..settings import DEFAULT_MAX_TEXTURE_MP, DEFAULT_OVERSIZE, DEFAULT_UP, UP_AXES
 from .archive import ARCHIVE_SUFFIXES, materialize, whole_archive_error
+from .image_limits import ImageLimits
 from .mesh_cache import cached_parts
 from .parts import MeshPart
 from .pointcloud import (
@@ -40,12 +40,14 @@ from .pointcloud import (
     read_point_cloud,
     voxel_downsample,
 )
+from .textures import TEXTURE_ATTRIBUTES, asset_file, bound_images, bounded_resolver, check_embedded_images
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
 SUFFIXES = MESH_SUFFIXES + POINT_SUFFIXES
+NOT_IMAGES = (".mtl", ".bin", *SUFFIXES)
+"""Suffixes of the files trimesh asks its resolver for that are no images (materials, glTF buffers, meshes)."""
 MAX_TEXTURE_SIZE = 4096
-MAX_ASSET_BYTES = 1 << 30
-"""Largest file a model may pull in beside itself (an MTL, a texture, a glTF buffer), bytes."""
+"""Largest side of a texture as the renderer keeps it, pixels (a larger one is resized after decoding)."""
 
 
 class MissingTextureWarning(UserWarning):
@@ -176,28 +178,10 @@ _MTLLIB = re.compile(rb"^mtllib[ \t]+(.+?)\s*$", re.MULTILINE)
 _MAP = re.compile(r"^\s*map_Kd\s+(.+?)\s*$", re.MULTILINE)
 
 
-def _regular_file(path: Path) -> bool:
-    """Whether ``path`` is a regular file (not a folder, FIFO or device) that can be stat-ed; never raises."""
-    try:
-        return stat.S_ISREG(path.stat().st_mode)
-    except (OSError, ValueError):  # too long a name, a NUL byte, no permission
-        return False
-
-
-def _asset(folder: Path, name: str) -> Path | None:
-    """The regular file ``name`` inside ``folder`` (no escape by ``..``, an absolute path or a link), or None."""
-    try:
-        root = folder.resolve()
-        candidate = (root / name).resolve()
-    except (OSError, ValueError, RuntimeError):
-        return None
-    return candidate if candidate.is_relative_to(root) and _regular_file(candidate) else None
-
-
 def _mtl_files(obj_path: Path) -> list[tuple[str, Path | None]]:
     """The MTL files an OBJ names: (name as written, the file inside the OBJ's folder or None)."""
     names = [m.group(1).decode("utf-8", "replace") for m in _MTLLIB.finditer(obj_path.read_bytes())]
-    return [(name, _asset(obj_path.parent, name)) for name in names]
+    return [(name, asset_file(obj_path.parent, name)) for name in names]
 
 
 def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
@@ -228,7 +212,7 @@ def texture_file(mtl: Path, name: str) -> Path | None:
     absolute path, a link) or to a folder, FIFO or device is no texture.
     """
     for candidate in (name.strip(), name.strip().lstrip("/"), Path(name.replace("\\", "/")).name):
-        found = _asset(mtl.parent, candidate) if candidate else None
+        found = asset_file(mtl.parent, candidate) if candidate else None
         if found is not None:
             return found
     return None
@@ -263,36 +247,30 @@ def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]
     return _file_hash(source_files(path_list))
 
 
-def _resolver(path: Path) -> trimesh.resolvers.FilePathResolver:
-    """trimesh's resolver for the files beside ``path``, serving regular files of at most :data:`MAX_ASSET_BYTES` only.
-
-    trimesh's own opens whatever exists under the folder: a FIFO named as a texture blocks the load forever.
-    """
-    from trimesh.resolvers import FilePathResolver
-
-    class _RegularFiles(FilePathResolver):
-        def get(self, name: str) -> bytes:
-            for candidate in (name.strip(), name.strip().lstrip("/"), os.path.split(name)[-1]):
-                try:
-                    found = self.absolute(candidate)
-                except (ValueError, OSError, RuntimeError):
-                    continue
-                if _regular_file(found) and found.stat().st_size <= MAX_ASSET_BYTES:
-                    return found.read_bytes()
-            raise FileNotFoundError(name)
-
-    return _RegularFiles(str(path))
-
-
-def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
+def _trimesh_meshes(path: Path, limits: ImageLimits) -> list[trimesh.Trimesh]:
+    """The triangle meshes trimesh reads from ``path``, every texture within ``limits`` before it is decoded."""
     import trimesh
+    from PIL import Image
 
+    if path.suffix.lower() in (".glb", ".gltf"):
+        check_embedded_images(path, limits)
+    refused: list[str] = []
     try:
-        loaded = trimesh.load(str(path), process=False, resolver=_resolver(path))
+        with warnings.catch_warnings():  # the limits are checked here; Pillow's own bomb warning says nothing more
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            loaded = trimesh.load(str(path), process=False, resolver=bounded_resolver(path, limits, refused, NOT_IMAGES))
     except Exception as exc:  # trimesh raises many types for corrupt files
+        if refused:
+            raise ModelLoadError(refused[0]) from None
         raise ModelLoadError(
             f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
         ) from exc
+    if refused:  # trimesh drops a texture its resolver refuses: the load fails instead, saying why
+        raise ModelLoadError(refused[0])
+    if isinstance(loaded, trimesh.Scene):
+        bound_images(list(loaded.geometry.values()), path, limits)
+    elif isinstance(loaded, trimesh.Trimesh):
+        bound_images([loaded], path, limits)
     if isinstance(loaded, trimesh.Scene):
         meshes = []
         try:
@@ -316,23 +294,13 @@ def _trimesh_meshes(path: Path) -> list[trimesh.Trimesh]:
     raise ModelLoadError(f"{path}: holds no triangle mesh (trimesh read a {type(loaded).__name__})")
 
 
-_TEXTURE_ATTRIBUTES = (
-    "image",
-    "baseColorTexture",
-    "normalTexture",
-    "emissiveTexture",
-    "metallicRoughnessTexture",
-    "occlusionTexture",
-)
-
-
 def _copy_geometry(geometry: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
     """``geometry.copy()``; a texture that does not decode (the copy decodes it) is dropped with a warning."""
     try:
         return geometry.copy()
     except (OSError, ValueError, SyntaxError) as exc:
         material = getattr(geometry.visual, "material", None)
-        for name in _TEXTURE_ATTRIBUTES:
+        for name in TEXTURE_ATTRIBUTES:
             if getattr(material, name, None) is not None:
                 setattr(material, name, None)
         why = " ".join(str(exc).split()) or type(exc).__name__
@@ -429,6 +397,9 @@ def load_model(
     up: str = DEFAULT_UP,
     max_points: int = DEFAULT_MAX_POINTS,
     sha256: str | None = None,
+    *,
+    max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP,
+    oversize: str = DEFAULT_OVERSIZE,
 ) -> Model3D:
     """Load one model from one file, or from several files that are its parts.
 
@@ -448,6 +419,15 @@ def load_model(
         a :class:`~viewvote.model.pointcloud.PointCloudNoteWarning`).
     sha256 : str, optional
         The files' :func:`model_sha256` when the caller has it already (it is not computed again).
+    max_texture_mp : float
+        Largest texture, megapixels (:class:`~viewvote.model.image_limits.ImageLimits`). Each texture's
+        size is read from its header before it is decoded (an MTL's, a PLY's, a glTF's, embedded
+        ones included); a larger one is handled as ``oversize`` says.
+    oversize : {'downscale', 'refuse'}
+        ``'downscale'``: a texture over the limit is decoded reduced (JPEG) or whole within the
+        hard cap of :func:`~viewvote.model.image_limits.decode_cap` and resized to fit, with an
+        :class:`~viewvote.model.image_limits.OversizeImageWarning`; beyond the cap the load fails.
+        ``'refuse'`` (the app): the load fails.
 
     Returns
     -------
@@ -459,13 +439,20 @@ def load_model(
     ------
     ModelLoadError
         A file that is missing, of an unsupported type, unreadable, without triangles or
-        points, or with non-finite mesh coordinates. The message names the file.
+        points, or with non-finite mesh coordinates; a texture over ``max_texture_mp`` with
+        ``oversize='refuse'``, or too large to decode. The message (one line) names the file.
 
     Warns
     -----
     MissingTextureWarning
         A material's texture file is missing; that part renders in its material colour.
+    OversizeImageWarning
+        A texture over ``max_texture_mp`` was downscaled (the file and both sizes named).
     """
+    try:
+        limits = ImageLimits(max_texture_mp, oversize)
+    except (ViewvoteError, TypeError) as exc:
+        raise SettingsError(f"load_model: {exc}") from None
     path_list = [materialize(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
     if not path_list:
         raise ModelLoadError("no model file given")
@@ -495,7 +482,7 @@ def load_model(
             check_ply_header(path)
         # one file's hash is the model's (the same bytes in the same order): the caller's is reused
         hashes.append(sha256 if sha256 is not None and len(path_list) == 1 else _file_hash(source_files([path])))
-        file_parts = _file_parts(path, rotation, hashes[-1])
+        file_parts = _file_parts(path, rotation, hashes[-1], limits)
         if not file_parts:
             raise ModelLoadError(f"{path}: contains no triangles")
         for part in file_parts:
@@ -508,12 +495,12 @@ def load_model(
     return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), digest, up))
 
 
-def _file_parts(path: Path, rotation: NDArray[np.float64], files_sha256: str) -> list[MeshPart]:
-    """The mesh parts of one file, parsed once (:mod:`.mesh_cache`); what trimesh read but cannot be
-    turned into parts is a :class:`ModelLoadError`."""
+def _file_parts(path: Path, rotation: NDArray[np.float64], files_sha256: str, limits: ImageLimits) -> list[MeshPart]:
+    """The mesh parts of one file, parsed once (:mod:`.mesh_cache`, keyed by the texture limit too); what
+    trimesh read but cannot be turned into parts is a :class:`ModelLoadError`."""
 
     def parse() -> list[MeshPart]:
-        meshes = _trimesh_meshes(path)
+        meshes = _trimesh_meshes(path, limits)
         try:
             return [p for p in (_part_from_trimesh(m, rotation) for m in meshes) if p is not None]
         except ModelLoadError:
@@ -523,7 +510,7 @@ def _file_parts(path: Path, rotation: NDArray[np.float64], files_sha256: str) ->
                 f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
             ) from exc
 
-    return cached_parts(path, files_sha256, rotation, parse)
+    return cached_parts(path, files_sha256, rotation, parse, max_texture_mp=limits.max_texture_mp)
 
 
 def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:

@@ -13,6 +13,15 @@ get the network's evaluation transform, exactly like any other image
 ``input_size / crop_pct``, then the centre is cropped to ``input_size``). Nothing here resizes
 them; :func:`load_negative_images` only decodes them to RGB.
 
+Size limit
+----------
+A photo is decoded within the texture limit (:class:`~viewvote.model.image_limits.ImageLimits`, 16.8 MP
+by default), by the rule textures follow (:func:`~viewvote.model.image_limits.bounded_decode`): its size
+is read from the header first; a larger JPEG is decoded reduced (1/2, 1/4 or 1/8 scale) and
+resized to fit, other formats are decoded whole only within the hard cap and resized, with an
+:class:`~viewvote.model.image_limits.OversizeImageWarning`; beyond that (or with ``oversize='refuse'``)
+the photo does not decode, with a one-line reason. A decompression bomb never reaches a decode.
+
 Decoding
 --------
 Files are decoded with Pillow. The EXIF orientation is honoured; greyscale, palette, CMYK and
@@ -36,11 +45,12 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from .._extras import package_file
 from .._files import write_bytes_atomic
 from ..errors import ImageDecodeError
+from .image_limits import DEFAULT_LIMITS, ImageLimits, OversizeImageError, bounded_decode, open_header
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp", ".bmp")
 _SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L", "I;16N")
 _LISTED_FAILURES = 5
-_DECODE_ERRORS = (OSError, ValueError, EOFError, SyntaxError, Image.DecompressionBombError)
+_DECODE_ERRORS = (OSError, ValueError, EOFError, SyntaxError, Image.DecompressionBombError, OversizeImageError)
 
 # Real photos shipped inside installed packages: (name, package, file inside the package).
 _BUNDLED_PHOTOS = (
@@ -112,15 +122,19 @@ def _reason(exc: Exception) -> str:
     """One-line reason why a file does not decode."""
     if isinstance(exc, UnidentifiedImageError):
         return "not an image Pillow can identify"
+    if isinstance(exc, OversizeImageError):  # it names the file: the reason is what follows
+        return str(exc).split(": ", 1)[-1]
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def read_rgb(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
-    """Decode one image file to RGB.
+def read_rgb(path: str | os.PathLike[str], limits: ImageLimits = DEFAULT_LIMITS) -> NDArray[np.uint8]:
+    """Decode one image file to RGB, within the size limit (see the module docstring).
 
     Parameters
     ----------
     path : path-like
+    limits : ImageLimits
+        Largest photo and what a larger one gets (default: downscaled to 16.8 MP with a warning).
 
     Returns
     -------
@@ -130,19 +144,24 @@ def read_rgb(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     Raises
     ------
     ImageDecodeError
-        The file does not decode; the message names it.
+        The file does not decode (or is over the limit and refused); the message names it.
+
+    Warns
+    -----
+    OversizeImageWarning
+        It was downscaled to the limit.
     """
     try:
-        return _decode(path)
+        return _decode(path, limits)
     except _DECODE_ERRORS as exc:
         raise ImageDecodeError(f"cannot decode image {path}: {_reason(exc)}") from exc
 
 
-def _decode(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
-    """:func:`read_rgb` that lets Pillow's errors through."""
-    with Image.open(path) as im:
-        im.load()
-        return _to_rgb(ImageOps.exif_transpose(im))
+def _decode(path: str | os.PathLike[str], limits: ImageLimits) -> NDArray[np.uint8]:
+    """:func:`read_rgb` that lets Pillow's errors (and :class:`OversizeImageError`) through."""
+    with open_header(path) as im:
+        decoded = bounded_decode(im, os.fspath(path), limits, "photo", stacklevel=4)
+        return _to_rgb(ImageOps.exif_transpose(decoded))
 
 
 def _is_hidden(name: str) -> bool:
@@ -158,11 +177,11 @@ def _folder_images(folder: Path, recursive: bool) -> list[Path]:
     return sorted(found)
 
 
-def _decode_all(paths: Sequence[Path]) -> NegativeImages:
+def _decode_all(paths: Sequence[Path], limits: ImageLimits) -> NegativeImages:
     out = NegativeImages()
     for path in paths:
         try:
-            out.images.append(_decode(path))
+            out.images.append(_decode(path, limits))
         except _DECODE_ERRORS as exc:
             out.failed.append((str(path), _reason(exc)))
         else:
@@ -182,7 +201,9 @@ def _none_decodes(failed: list[tuple[str, str]], where: str, base: Path | None) 
 
 
 def load_negative_images(
-    source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], recursive: bool = True
+    source: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    recursive: bool = True,
+    limits: ImageLimits = DEFAULT_LIMITS,
 ) -> NegativeImages:
     """Decode the negative images of a folder or of a list of files.
 
@@ -194,6 +215,8 @@ def load_negative_images(
         files, loaded in the given order whatever their suffix.
     recursive : bool
         Also load the images of sub-folders (folder sources only).
+    limits : ImageLimits
+        Largest photo (see the module docstring); a refused one is listed in ``failed``.
 
     Returns
     -------
@@ -207,7 +230,7 @@ def load_negative_images(
         the images decodes.
     """
     paths = list_negative_files(source, recursive)
-    loaded = _decode_all(paths)
+    loaded = _decode_all(paths, limits)
     if not loaded.images:
         folder = Path(source) if isinstance(source, (str, os.PathLike)) else None
         raise _none_decodes(loaded.failed, f"in {folder} " if folder else "", folder)

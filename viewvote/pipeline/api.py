@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import resolve_target
 from ..networks.choice import NetworkChoice, NetworkInput
@@ -47,6 +48,7 @@ def classify_model(
     target: str | Sequence[str] | None = None,
     up: str = DEFAULT_UP,
     max_points: int = DEFAULT_MAX_POINTS,
+    textures: ImageLimits = DEFAULT_LIMITS,
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     out_dir: str | os.PathLike[str] | None = None,
@@ -78,6 +80,9 @@ def classify_model(
     max_points : int
         Point clouds larger than this are voxel-downsampled when loaded (files only; a Model3D
         is used as it is).
+    textures : ImageLimits
+        The largest texture and what a larger one gets when a file is loaded (see
+        :func:`viewvote.model.model3d.load_model`; a Model3D is used as it is).
     weights : path, optional
         Weights file for a network given by name.
     batch_size : int
@@ -112,7 +117,7 @@ def classify_model(
         With ``run``, the store's views run, when a store is given.
     """
     start = time.perf_counter()
-    source = ModelSource(model, up, max_points)
+    source = ModelSource(model, up, max_points, textures)
     choice = NetworkChoice.of(network, weights, runtime)
     with ViewClassifier(store, renderer=renderer, runtime=runtime, batch_size=batch_size, progress=progress) as classifier:
         if target:

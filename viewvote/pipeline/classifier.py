@@ -14,6 +14,7 @@ a classification served by the store costs neither.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -31,6 +32,7 @@ from ..aggregate.votes import VOTES
 from ..classify.loop import FIRST_BATCH, render_and_score
 from ..classify.scores import Predictions, classify_images
 from ..errors import SettingsError, ViewvoteError
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.model3d import Model3D, load_model, model_sha256
 from ..model.photos import NegativeImages, list_negative_files, load_negative_images
 from ..model.pointcloud import DEFAULT_MAX_POINTS
@@ -77,16 +79,27 @@ class ModelSource:
     max_points : int
         Point clouds larger than this are voxel-downsampled when loaded (see
         :func:`~viewvote.model.model3d.load_model`); part of the views' cache key when not the default.
+    textures : ImageLimits
+        The largest texture and what a larger one gets when loaded (see
+        :func:`~viewvote.model.model3d.load_model`); part of the views' cache key when not the default.
     """
 
-    def __init__(self, model: ModelInput, up: str = DEFAULT_UP, max_points: int = DEFAULT_MAX_POINTS) -> None:
+    def __init__(
+        self,
+        model: ModelInput,
+        up: str = DEFAULT_UP,
+        max_points: int = DEFAULT_MAX_POINTS,
+        textures: ImageLimits = DEFAULT_LIMITS,
+    ) -> None:
         self._sha256: str | None = None
         self.max_points = max_points
+        self.textures = textures
         self.load_s = 0.0
         """Seconds loading the model took (0 for a Model3D given)."""
         if isinstance(model, Model3D):
             self._model: Model3D | None = model
             self.paths, self.up = model.source, model.up
+            self.textures = DEFAULT_LIMITS  # a loaded model is used as it is
         else:
             self._model = None
             self.paths = (os.fspath(model),) if isinstance(model, (str, os.PathLike)) else tuple(os.fspath(p) for p in model)
@@ -112,7 +125,14 @@ class ModelSource:
         """The model (loaded on the first call, which :attr:`load_s` times)."""
         if self._model is None:
             start = time.perf_counter()
-            self._model = load_model(self.paths, up=self.up, max_points=self.max_points, sha256=self._sha256)
+            self._model = load_model(
+                self.paths,
+                up=self.up,
+                max_points=self.max_points,
+                sha256=self._sha256,
+                max_texture_mp=self.textures.max_texture_mp,
+                oversize=self.textures.oversize,
+            )
             self.load_s = time.perf_counter() - start
         return self._model
 
@@ -210,12 +230,14 @@ def views_key(
     key : str
         64 hex characters (:func:`viewvote.store.cache_key`).
     settings : dict
-        ``{'views', 'render', 'up'}``: the run's ``settings`` (and ``max_points`` when not the default,
-        so that the keys of default loads stay as they were).
+        ``{'views', 'render', 'up'}``: the run's ``settings`` (and ``max_points`` and ``textures``
+        when not the defaults, so that the keys of default loads stay as they were).
     """
     settings: dict[str, Any] = {"views": sphere.to_dict(), "render": render.to_dict(), "up": source.up}
     if source.max_points != DEFAULT_MAX_POINTS:
         settings["max_points"] = source.max_points
+    if source.textures != DEFAULT_LIMITS:
+        settings["textures"] = dataclasses.asdict(source.textures)
     return cache_key("views", source.sha256, settings, network, weights_id), settings
 
 

@@ -23,6 +23,7 @@ from ..aggregate.stopping import AnytimeClassifier, StoppingRule
 from ..aggregate.view_order import view_order
 from ..classify.loop import render_and_score
 from ..classify.scores import Predictions
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.pointcloud import DEFAULT_MAX_POINTS
 from ..networks import resolve_target
 from ..networks.choice import NetworkChoice, NetworkInput
@@ -47,6 +48,7 @@ def classify_until_confident(
     target: str | Sequence[str] | None = None,
     up: str = DEFAULT_UP,
     max_points: int = DEFAULT_MAX_POINTS,
+    textures: ImageLimits = DEFAULT_LIMITS,
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = STOP_BATCH,
     out_dir: str | os.PathLike[str] | None = None,
@@ -70,7 +72,7 @@ def classify_until_confident(
         When to stop and the order of the views (default: the vote test at alpha 0.05, ``'spread'`` order).
     target : str or list of str, optional
         Expected class name(s), checked before any rendering.
-    up, max_points, weights, runtime, progress, renderer
+    up, max_points, textures, weights, runtime, progress, renderer
         As for :func:`viewvote.classify_model`.
     batch_size : int
         Views per render batch and forward pass (the first batch holds ``rule.min_views``); the
@@ -93,7 +95,7 @@ def classify_until_confident(
     start = time.perf_counter()
     rule = rule or StoppingRule()
     sphere = views or ViewSphere()
-    source = ModelSource(model, up, max_points)
+    source = ModelSource(model, up, max_points, textures)
     choice = NetworkChoice.of(network, weights, runtime)
     timings: dict[str, float] = {}
     with ViewClassifier(None, renderer=renderer, batch_size=batch_size, progress=progress) as classifier:

@@ -108,7 +108,7 @@ def poisson_mesh(
     min_component: float = 0.02,
     keep: Callable[[NDArray[np.float64]], NDArray[np.bool_]] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Screened Poisson surface of an oriented cloud, trimmed.
+    """Screened Poisson surface of an oriented cloud, trimmed; the same cloud gives the same mesh, bit for bit (one thread).
 
     Parameters
     ----------
@@ -136,7 +136,10 @@ def poisson_mesh(
         raise SettingsError(f"density quantile must be in [0, 1), got {density_quantile}")
     o3d = open3d()
     pcd = to_o3d(points, normals=normals)
-    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth, scale=1.1, linear_fit=False)
+    # one thread: Kazhdan's solver sums in the order its threads finish, so several give other meshes run to run
+    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=depth, scale=1.1, linear_fit=False, n_threads=1
+    )
     densities = np.asarray(densities)
     remove = densities < np.quantile(densities, density_quantile) if density_quantile > 0 else np.zeros(len(densities), bool)
     if trim_distance is not None:

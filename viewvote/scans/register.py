@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from ..settings import ProgressCallback
 from .errors import RegistrationError
-from .o3d import open3d, to_o3d
+from .o3d import open3d, single_threaded, to_o3d
 from .scan import Scan
 from .settings import RegistrationSettings
 from .turntable import (
@@ -466,21 +466,34 @@ def register_scans(
         Neighbouring scans that do not overlap (fitness below ``settings.min_fitness``).
     SettingsError
         Table angles that do not match the number of scans.
+
+    Notes
+    -----
+    Deterministic: the same scans and settings give the same poses, bit for bit, in one process
+    and from run to run. The RANSAC of global registration is seeded (``settings.seed``, plus the
+    source scan's index for each pair), and Open3D runs on one thread meanwhile
+    (:func:`~.o3d.single_threaded`): its threads share the seeded generator and sum partial results
+    in the order they finish. Measured on 2 busy cores, the mug's 15 scans with unknown angles: no
+    loss on a turntable (9-10 s), about 10 % for global registration (4.4 s -> 5.0 s). Registrations
+    in other threads of the process wait meanwhile.
     """
     settings = settings or RegistrationSettings()
     open3d()
     if len(scans) == 1:
         return Registration([np.eye(4)], [], "single scan", None, None, ["one scan: nothing to register"])
     angles = settings.table_angles(len(scans))
-    pairs = PairRegistration.of(scans, settings.voxel_size or auto_voxel(scans), settings)
-    mode, free, notes = coarse_alignment(pairs, angles, progress)
-    poses, odometry_pairs = odometry(pairs, angles, free, progress)
-    loops, dropped = loop_closures(pairs, poses, angles is not None) if settings.loop_closures else ([], [])
-    results = odometry_pairs + loops
-    final = optimise_poses(poses, results, pairs.voxel)
-    for pair in results:  # the quality of the final alignment, pair by pair
-        relative = np.linalg.inv(final[pair.target]) @ final[pair.source]
-        pair.fitness, pair.rmse = evaluate_pair(pairs.levels[pair.source][1], pairs.levels[pair.target][1], relative, pairs.voxel)
-        if pair.kind == "odometry":
-            pairs.check(pair.source, pair.target, pair.fitness)
+    with single_threaded():  # seeded RANSAC and ICP give the same bits only on one thread
+        pairs = PairRegistration.of(scans, settings.voxel_size or auto_voxel(scans), settings)
+        mode, free, notes = coarse_alignment(pairs, angles, progress)
+        poses, odometry_pairs = odometry(pairs, angles, free, progress)
+        loops, dropped = loop_closures(pairs, poses, angles is not None) if settings.loop_closures else ([], [])
+        results = odometry_pairs + loops
+        final = optimise_poses(poses, results, pairs.voxel)
+        for pair in results:  # the quality of the final alignment, pair by pair
+            relative = np.linalg.inv(final[pair.target]) @ final[pair.source]
+            pair.fitness, pair.rmse = evaluate_pair(
+                pairs.levels[pair.source][1], pairs.levels[pair.target][1], relative, pairs.voxel
+            )
+            if pair.kind == "odometry":
+                pairs.check(pair.source, pair.target, pair.fitness)
     return Registration(final, results, mode, pairs.axis, pairs.point, notes + dropped)

@@ -4,16 +4,25 @@ Every SQLite error on a store becomes one line that names the database file: a f
 an SQLite database or is damaged is "not a viewvote store" (:class:`StoreError`); one that cannot
 be written -- a full disk, a read-only folder, an I/O error -- is a :class:`StoreWriteError`
 (an ``OSError`` too, so the CLI reports it as a problem of the machine, not of the input).
+
+A new store is made whole before it appears (:func:`create_database`): its schema is written to a
+hidden temporary database beside it, which is then linked into place only if no file is there yet.
+So a file at a store's path is always a complete store of ours; an empty file, another SQLite
+database or any other file there is someone else's and is refused (left as it is), and two
+processes that make the same new store at once both end up using the one that was linked first.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import secrets
 import sqlite3
 from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
+from .._files import TEMPORARY_SUFFIX
 from ..errors import ViewvoteError
 
 SQLITE_HEADER = b"SQLite format 3\x00"
@@ -138,8 +147,10 @@ class StoreConnection(sqlite3.Connection):
             raise store_error(self.store_path, exc) from None
 
 
-def connect(path: Path, timeout_s: float) -> StoreConnection:
+def connect(path: Path, timeout_s: float, named: Path | None = None) -> StoreConnection:
     """Open (or create) the database ``path`` in autocommit mode, its folder made first, rows as ``sqlite3.Row``.
+
+    Errors name ``named`` (default ``path``): the store that a temporary database is made for.
 
     Raises
     ------
@@ -148,64 +159,84 @@ def connect(path: Path, timeout_s: float) -> StoreConnection:
     StoreWriteError
         The folder or the file cannot be created.
     """
+    named = path if named is None else named
     if path.is_dir():
         raise StoreError(f"{path} is a folder, not a viewvote store; give the store's .db file")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         conn = sqlite3.connect(path, timeout=timeout_s, isolation_level=None, factory=StoreConnection)
     except (OSError, sqlite3.Error) as exc:
-        raise store_error(path, exc) from None
+        raise store_error(named, exc) from None
     assert isinstance(conn, StoreConnection)
-    conn.store_path = path
+    conn.store_path = named
     conn.row_factory = sqlite3.Row
     return conn
 
 
 def check_database(path: Path, conn: sqlite3.Connection) -> None:
-    """Refuse a non-empty ``path`` that is not an SQLite database or is damaged (``PRAGMA quick_check``).
+    """Refuse a ``path`` that is empty, not an SQLite database, or damaged (``PRAGMA quick_check``).
 
     Raises
     ------
     StoreError
-        "``path`` is not a viewvote store ...".
+        "``path`` is an empty file ..." or "``path`` is not a viewvote store ...".
     """
     try:
         with open(path, "rb") as f:
             header = f.read(len(SQLITE_HEADER))
     except OSError as exc:
         raise StoreError(f"cannot read the store {path}: {exc.strerror or exc}") from None
-    if not header:  # new (or emptied): SQLite makes it a database
-        return
+    if not header:  # viewvote never leaves an empty file at a store's path (create_database)
+        raise StoreError(f"{path} is an empty file, not a viewvote store; remove it or choose another --store")
     if header != SQLITE_HEADER:
         raise StoreError(f"{path} is not a viewvote store (not an SQLite database); move it away or use another --store")
     problems = [row[0] for row in conn.execute("PRAGMA quick_check(3)")]
     if problems != ["ok"]:
         raise StoreError(f"{path} is not a viewvote store, or it is damaged ({'; '.join(problems)})")
+    check_schema(conn, path)
 
 
-def init_schema(conn: sqlite3.Connection, path: Path) -> None:
-    """Create the tables of a new store, add the columns an older one lacks, or refuse a file that is not a store.
-
-    Call inside a write transaction.
+def check_schema(conn: sqlite3.Connection, path: Path) -> None:
+    """Refuse a database without viewvote's ``runs`` table and columns, or of a newer schema (reads only).
 
     Raises
     ------
     StoreError
-        A newer schema, or an SQLite database that is not a viewvote store.
+        "``path`` is not a viewvote store ..." or "... has schema version N ...".
     """
     version = conn.execute("PRAGMA user_version").fetchone()[0]
     if version > SCHEMA_VERSION:
         raise StoreError(
             f"the store {path} has schema version {version}; this viewvote reads up to {SCHEMA_VERSION}, upgrade viewvote"
         )
-    tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    if tables and "runs" not in tables:
-        raise StoreError(f"{path} is not a viewvote store (an SQLite database without a runs table)")
+    have = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}  # no rows: no such table
+    if not have:
+        raise StoreError(
+            f"{path} is not a viewvote store (an SQLite database without a runs table); move it away or use another --store"
+        )
+    if not {c for c in COLUMNS if c not in _ADDED_COLUMNS} <= have:
+        raise StoreError(
+            f"{path} is not a viewvote store (its runs table lacks viewvote's columns); move it away or use another --store"
+        )
+
+
+def init_schema(conn: sqlite3.Connection, path: Path, *, new: bool = False) -> None:
+    """Create the tables of a ``new`` store, add the columns an older one lacks, or refuse a file that is not a store.
+
+    Call inside a write transaction. Only a database that viewvote is making (``new``, see
+    :func:`create_database`) is given the tables; an existing one without them is someone else's.
+
+    Raises
+    ------
+    StoreError
+        A newer schema, or an SQLite database that is not a viewvote store.
+    """
+    if not new:
+        check_schema(conn, path)
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
     for statement in _SCHEMA:
         conn.execute(statement)
     have = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}
-    if not {c for c in COLUMNS if c not in _ADDED_COLUMNS} <= have:
-        raise StoreError(f"{path} is not a viewvote store (its runs table lacks viewvote's columns)")
     for column, sql_type in _ADDED_COLUMNS.items():
         if column not in have:
             conn.execute(f"ALTER TABLE runs ADD COLUMN {column} {sql_type}")
@@ -215,16 +246,19 @@ def init_schema(conn: sqlite3.Connection, path: Path) -> None:
 
 
 def open_database(path: Path, timeout_s: float) -> StoreConnection:
-    """Open the store's database ``path`` (WAL mode, the schema made or checked); a new one that fails is removed again.
+    """Open the store's database ``path`` (WAL mode, the schema checked), made first when there is none.
 
     Raises
     ------
     StoreError
-        ``path`` is not a viewvote store or was written by a newer viewvote.
+        ``path`` is an empty file, not a viewvote store, or was written by a newer viewvote.
     StoreWriteError
         It cannot be created or written.
     """
-    created = not path.exists()
+    if path.is_symlink() and not path.exists():
+        raise StoreError(f"{path} is a broken symbolic link, not a viewvote store; remove it or choose another --store")
+    if not path.exists():
+        create_database(path, timeout_s)
     conn = connect(path, timeout_s)
     try:
         check_database(path, conn)
@@ -237,14 +271,66 @@ def open_database(path: Path, timeout_s: float) -> StoreConnection:
             raise store_error(path, exc) from None
     except BaseException:
         conn.close()
-        if created:  # a store that could not be made leaves no file behind
-            remove_database(path)
         raise
     return conn
 
 
+def create_database(path: Path, timeout_s: float) -> None:
+    """Make a new, empty store at ``path`` atomically, unless a file appears there first.
+
+    The schema is written to a hidden ``.<name>.<pid>.<random>.tmp`` beside ``path`` and read once in
+    WAL mode (so a disk without room for its ``-shm`` file makes no store), then closed (no ``-wal`` or
+    ``-shm`` file is left) and hard-linked to ``path`` -- a link never replaces a file, so of several
+    processes making one store at once the first one's is kept and the others drop theirs -- and
+    removed. Where the file system has no hard links it is renamed into place if ``path`` is still free.
+
+    Raises
+    ------
+    StoreError
+        ``path`` is a folder.
+    StoreWriteError
+        The folder or the file cannot be created (a read-only or full file system).
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}{TEMPORARY_SUFFIX}")
+    try:
+        conn = connect(tmp, timeout_s, named=path)
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            with conn:  # commits, or rolls back on an exception
+                init_schema(conn, path, new=True)
+            conn.execute("PRAGMA journal_mode=WAL")  # recorded in the file's header
+            conn.execute("SELECT COUNT(*) FROM runs").fetchone()  # a first read makes the -shm: room for it, or no store
+        finally:
+            conn.close()  # the last connection: checkpoints the WAL and removes it and the -shm file
+        _link_into_place(tmp, path)
+    except (OSError, sqlite3.Error) as exc:  # the commit, the link
+        raise store_error(path, exc) from None
+    finally:
+        remove_database(tmp)
+
+
+def _link_into_place(tmp: Path, path: Path) -> None:
+    """Give the complete database ``tmp`` the name ``path`` too, unless a file is there already (then use that one)."""
+    try:
+        os.link(tmp, path)
+    except FileExistsError:  # another process made the store first: use its
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK, errno.ENOSYS):
+            raise
+        if not path.exists():  # no hard links here (FAT, some network file systems): a rename, racing only at the same instant
+            os.replace(tmp, path)
+        return
+    with suppress(OSError):  # the link on disk before the store is used (a crash keeps a whole store or none)
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 def remove_database(path: Path) -> None:
-    """Remove the database ``path`` and its ``-wal`` and ``-shm`` files, ignoring errors (a store that could not be made)."""
+    """Remove the database ``path`` and its ``-wal`` and ``-shm`` files, ignoring errors (a store's temporary file)."""
     for name in (path, path.with_name(f"{path.name}-wal"), path.with_name(f"{path.name}-shm")):
         with suppress(OSError):
             name.unlink(missing_ok=True)

@@ -125,6 +125,8 @@ class DaskCluster:
         self._pending: dict[str, tuple[Any, Submitted, int]] = {}
         """Dask key -> (future, what was submitted, attempt)."""
         self.description = ""
+        self.dashboard_link: str | None = None
+        """The scheduler's Dask dashboard once connected; None where it serves none (:func:`served_dashboard`)."""
         self._log_levels: dict[str, int] = {}
 
     def __enter__(self) -> Self:
@@ -150,7 +152,7 @@ class DaskCluster:
                     n_workers=n,
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=":0" if _has_bokeh() else None,
+                    dashboard_address="127.0.0.1:0" if _has_bokeh() else None,  # this machine only, as the scheduler
                     env=env,
                     silence_logs=40,  # errors only: a study's output is its own progress
                 )
@@ -160,6 +162,7 @@ class DaskCluster:
             self.__exit__()
             raise ViewvoteError(f"cannot reach the Dask scheduler {self.address or 'of the local cluster'}: {exc}") from None
         self._client.register_plugin(study_worker_plugin())
+        self.dashboard_link = served_dashboard(self._client)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -172,6 +175,7 @@ class DaskCluster:
                 with suppress(OSError, RuntimeError):  # a lost scheduler: nothing is left to close there
                     part.close(timeout=5) if lost else part.close()
         self._client = self._cluster = None
+        self.dashboard_link = None
         for name, level in self._log_levels.items():
             logging.getLogger(name).setLevel(level)
 
@@ -188,10 +192,6 @@ class DaskCluster:
     @property
     def n_workers(self) -> int:
         return max(1, len(self._client.scheduler_info().get("workers", {}))) if self._client is not None else 1
-
-    @property
-    def dashboard_link(self) -> str | None:
-        return self._client.dashboard_link if self._client is not None and _has_bokeh() else None
 
     def put(self, key: Hashable, data: Callable[[], FileBundle | bytes]) -> Hashable:
         """Scatter ``data()`` to the cluster once; the tasks that name ``key`` receive it.
@@ -269,6 +269,33 @@ class DaskCluster:
 
 def _has_bokeh() -> bool:
     return available("bokeh")
+
+
+def served_dashboard(client: Any) -> str | None:
+    """The address of the Dask dashboard that ``client``'s scheduler serves, or None where it serves none.
+
+    ``client.dashboard_link`` is not enough: every scheduler runs an HTTP server (health, metrics), which
+    the client formats into a ``.../status`` link even when the scheduler runs no dashboard
+    (``dask scheduler --no-dashboard``, or no bokeh on its machine). So the scheduler is asked whether
+    a bokeh application is mounted on that server; a scheduler that does not answer (one that refuses
+    to run functions, say) gets no link.
+    """
+
+    def serves_bokeh(dask_scheduler: Any) -> bool:  # runs on the scheduler (sent by value: it needs no viewvote there)
+        try:
+            from bokeh.server.tornado import BokehTornado
+        except ImportError:
+            return False
+        applications = getattr(getattr(dask_scheduler, "http_application", None), "applications", ())
+        return any(isinstance(app, BokehTornado) for app in applications)
+
+    try:
+        if not client.run_on_scheduler(serves_bokeh):
+            return None
+        link = client.dashboard_link
+    except Exception:  # any failure to ask means no link, never a wrong one
+        return None
+    return link if isinstance(link, str) and link else None
 
 
 def executor(workers: int | None, scheduler: str | None) -> InProcess | DaskCluster:

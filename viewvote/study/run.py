@@ -58,7 +58,7 @@ class StudyProgress:
     where : str
         ``'in process'``, ``'2 local worker processes'`` or the scheduler's address.
     dashboard : str or None
-        The Dask dashboard's address (with bokeh installed).
+        The Dask dashboard's address; None where the scheduler serves none.
     """
 
     done: int
@@ -120,7 +120,7 @@ def plan_study(study: Study, batch_size: int = DEFAULT_BATCH_SIZE) -> _Plan:
     """The tasks of ``study`` with their store keys (nothing is rendered or built; model files are hashed)."""
     plan = _Plan(study)
     models = [*study.objects, *(study.negatives.models if study.negatives else ())]
-    plan.sources = {m.name: ModelSource(m.files, m.up) for m in models}
+    plan.sources = {m.name: ModelSource(m.files, m.up, textures=study.textures) for m in models}
     for index, network in enumerate(study.networks):
         plan.weights_ids[index] = network.choice().weights_id
     for combination in study.combinations:
@@ -133,7 +133,7 @@ def plan_study(study: Study, batch_size: int = DEFAULT_BATCH_SIZE) -> _Plan:
             key, settings = views_key(source, sphere, render, network.name, plan.weights_ids[combination.network])
             plan.settings[key] = settings
             plan.views[(model.name, combination)] = ViewsTask(
-                key, model.name, source.sha256, model.up, network, sphere, render, batch_size
+                key, model.name, source.sha256, model.up, network, sphere, render, batch_size, study.textures
             )
     photos = study.negatives.photos if study.negatives else ()
     if photos:

@@ -26,7 +26,10 @@ top-level ``runtime`` sets the default runtime; ``[render]`` / ``[[render]]`` ta
 :class:`~viewvote.views.ViewSphere` fields; ``combinations = [{network = "...", views = 0,
 render = 0}, ...]`` lists the combinations to run instead of their product (``views`` and
 ``render`` index the tables); ``[negatives] other_objects = true`` adds, to each object's
-negatives, the views of the study's objects that share no accepted class with it. A file may
+negatives, the views of the study's objects that share no accepted class with it; a
+``[textures]`` table holds :class:`~viewvote.model.image_limits.ImageLimits` fields (``max_texture_mp =
+16.8``, the largest texture of a model in megapixels, and ``oversize = "downscale"`` or
+``"refuse"``: what a larger one gets when the model is loaded). A file may
 be given as ``"pkg:<package>/<path>"``: a file inside an installed Python package (the
 benchmark suites' models), ``"sh3f:<catalog>/<member>"`` a model of a Sweet Home 3D furniture
 catalog on :func:`~viewvote.model.sh3f.catalog_dirs`, and ``"ARCHIVE!/MEMBER"`` a file inside a
@@ -43,6 +46,7 @@ bad setting) and raises one :class:`StudyFileError` that lists them, one per lin
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -53,6 +57,7 @@ from typing import Any
 from .._checker import FileChecker
 from ..aggregate.votes import VOTES
 from ..errors import ViewvoteError, closest_names
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.photos import bundled_photo_files, list_negative_files
 from ..networks import get_network_spec, resolve_target
 from ..networks.choice import NetworkChoice
@@ -79,6 +84,7 @@ _TOP_KEYS = (
     "categories",
     "objects",
     "references",
+    "textures",
 )
 _OBJECT_KEYS = ("name", "files", "up", "labels", "category", "what", "source", "licence", "attribution")
 _NEGATIVE_KEYS = ("photos", "models", "other_objects")
@@ -198,6 +204,8 @@ class Study:
     references: str | None = None
     """A reference library (its absolute path, or ``'bundled'``): every object is also recognised by
     example with each classifier of the study, and scored against its category (or its labels)."""
+    textures: ImageLimits = DEFAULT_LIMITS
+    """The largest texture of a model and what a larger one gets (the ``[textures]`` table)."""
 
     @property
     def labelled(self) -> tuple[StudyModel, ...]:
@@ -219,6 +227,7 @@ class Study:
             "negatives": None if self.negatives is None else self.negatives.to_dict(),
             "categories": dict(self.categories),
             "references": self.references,
+            **({} if self.textures == DEFAULT_LIMITS else {"textures": dataclasses.asdict(self.textures)}),
         }
 
 
@@ -281,6 +290,7 @@ def load_study(path: str | os.PathLike[str]) -> Study:
     negatives = _negatives(check, data.get("negatives"), networks, {o.name for o in objects})
     combinations = _combinations(check, data.get("combinations"), networks, len(views), len(renders))
     references = _references(check, data.get("references"))
+    textures = _textures(check, data.get("textures"))
     check.finish()
     if check.problems:
         raise StudyFileError(file, check.problems)
@@ -297,7 +307,17 @@ def load_study(path: str | os.PathLike[str]) -> Study:
         description=str(data.get("description", "")),
         categories=categories,
         references=references,
+        textures=textures,
     )
+
+
+def _textures(check: FileChecker, value: object) -> ImageLimits:
+    """``[textures]``: one table of :class:`~viewvote.model.image_limits.ImageLimits` fields (none: the defaults)."""
+    if isinstance(value, list):
+        check.problem(f"textures: expected one table, got {len(value)}")
+        return DEFAULT_LIMITS
+    made = check.settings(ImageLimits, value, "textures")
+    return made[0] if made else DEFAULT_LIMITS
 
 
 def _references(check: FileChecker, value: object) -> str | None:

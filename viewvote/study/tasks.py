@@ -40,6 +40,7 @@ from .._files import file_sha256
 from ..classify.scores import classify_images
 from ..errors import ViewvoteError
 from ..model.archive import materialize
+from ..model.image_limits import DEFAULT_LIMITS, ImageLimits
 from ..model.model3d import load_model, source_files
 from ..model.photos import load_negative_images
 from ..networks import Network
@@ -120,6 +121,8 @@ class ViewsTask:
         With the image size resolved.
     batch_size : int
         Views per render batch and forward pass.
+    textures : ImageLimits
+        The largest texture of the model and what a larger one gets (the study's ``[textures]``).
     """
 
     key: str
@@ -130,6 +133,7 @@ class ViewsTask:
     views: ViewSphere
     render: RenderSettings
     batch_size: int = DEFAULT_BATCH_SIZE
+    textures: ImageLimits = DEFAULT_LIMITS
 
 
 @dataclass(frozen=True)
@@ -311,7 +315,10 @@ def run_views_task(
         network = state.network(task.network, weights)
         with tempfile.TemporaryDirectory(prefix="viewvote-model-") as folder:
             paths = bundle.write(Path(folder))
-            model = load_model(paths, up=task.up, sha256=task.sha256)
+            limits = task.textures
+            model = load_model(
+                paths, up=task.up, sha256=task.sha256, max_texture_mp=limits.max_texture_mp, oversize=limits.oversize
+            )
         probabilities = render_and_classify(
             model,
             network,

@@ -2,7 +2,7 @@
 // from the JSON API; the only arithmetic done here is counting scores against the threshold
 // the slider sets (TP/FN/TN/FP and the rates), so that moving it is instant. The scene mode labels
 // a scene (a job like the others) and shows its objects in a three.js view, coloured by label.
-import { SceneViewer, Viewer } from './viewer.js';
+import { SceneViewer, Viewer, fetchPoints } from './viewer.js';
 import { ThresholdChart } from './charts.js';
 
 const $ = (id) => document.getElementById(id);
@@ -979,7 +979,7 @@ async function openSceneResult(jobId) {
   try {
     const result = await api(`/api/jobs/${encodeURIComponent(jobId)}/result`);
     setMode('scene');
-    showSceneResult(jobId, result);
+    await showSceneResult(jobId, result);
   } catch (error) { alertBox(`Scene result: ${error.message}`); }
 }
 
@@ -991,25 +991,49 @@ function swatch(color) {
   return s;
 }
 
-function showSceneResult(jobId, result) {
+const DOWNLOAD_NAMES = { 'scene.json': 'scene.json', 'scene_labels.ply': 'Labelled PLY', 'scene.png': 'Picture', 'objects.png': 'Views sheet' };
+
+async function showSceneResult(jobId, result) {
   state.sceneResult = result;
   state.sceneJobId = jobId;
   const p = result.points;
-  $('scene-meta').textContent = `${result.scene} · ${result.n_points.toLocaleString()} points (${p.n_shown.toLocaleString()} shown) · support: ${result.support.kind} · ${result.n_objects} object${result.n_objects === 1 ? '' : 's'} · ${result.networks.join(', ')}, ${result.aggregation} vote`;
+  const viewer = state.sceneViewer;
+  $('scene-meta').textContent = `${result.scene} · ${result.n_points.toLocaleString()} points · support: ${result.support.kind} · ${result.n_objects} object${result.n_objects === 1 ? '' : 's'} · ${result.networks.join(', ')}, ${result.aggregation} vote`;
   $('scene-downloads').replaceChildren(...Object.entries(result.downloads || {}).map(([what, url]) =>
-    h('a', { href: url, download: '', text: { 'scene.json': 'scene.json', 'scene_labels.ply': 'Labelled PLY', 'scene.png': 'Picture', 'objects.png': 'Views sheet' }[what] || what })));
+    h('a', { href: url, download: '', text: DOWNLOAD_NAMES[what] || what })));
   $('scene-legend').replaceChildren(
     ...p.label_names.map((name, i) => h('span', {}, swatch(p.label_colors[i]), name)),
     h('span', {}, swatch([170, 170, 170]), 'support'), h('span', {}, swatch([215, 215, 215]), 'no object'));
-  state.sceneViewer.setScene(p, result.objects);
-  state.sceneViewer.showBoxes($('scene-boxes').checked);
+  $('scene-points').textContent = 'Loading the points…';
+  $('scene-objects').replaceChildren();
+  $('scene-object').replaceChildren(h('h2', { text: 'Object' }), h('p', { class: 'empty', text: 'Click an object in the 3D view (or in the list) to see its views and votes.' }));
+  $('scene-section').scrollIntoView({ block: 'start' });
+  let points = null;
+  if (viewer.ok) {
+    viewer.clearScene();
+    try {
+      // as many points as the canvas has pixels, the first of the server's order (every prefix keeps every object)
+      points = await fetchPoints(`/api/jobs/${encodeURIComponent(jobId)}/points.bin`, p, viewer.pixelBudget());
+    } catch (error) {
+      alertBox(`Scene points: ${error.message}`);
+    }
+    if (state.sceneJobId !== jobId) return;  // another result was opened meanwhile
+    if (points) viewer.setScene(points, p.label_colors, result.objects);
+    else viewer.render();
+    viewer.showBoxes($('scene-boxes').checked);
+    viewer.showScanColors($('scene-scan-colors').checked);
+  }
+  const full = result.downloads?.['scene_labels.ply'];
+  const shown = points ? points.count : 0;
+  $('scene-points').replaceChildren(
+    `Showing ${shown.toLocaleString()} of ${result.n_points.toLocaleString()} points. `,
+    full ? h('a', { href: full, download: '', id: 'scene-full-cloud', text: `Download the full cloud (PLY, ${result.n_points.toLocaleString()} points, with objects and labels)` }) : '');
+  $('scene-points').dataset.shown = String(shown);
   $('scene-objects').replaceChildren(...result.objects.map((o) => h('li', {},
     h('button', { type: 'button', class: 'small', 'data-object': o.id, 'aria-pressed': 'false', onclick: () => selectSceneObject(o.id) },
       swatch(o.color), `${o.id}: ${o.label} (${num(o.confidence, 2)})`))));
   if (!result.objects.length) $('scene-objects').replaceChildren(h('li', { class: 'empty', text: (result.notes || []).join(' ') || 'No objects found on the support.' }));
   placeObjectMarks();
-  $('scene-object').replaceChildren(h('h2', { text: 'Object' }), h('p', { class: 'empty', text: 'Click an object in the 3D view (or in the list) to see its views and votes.' }));
-  $('scene-section').scrollIntoView({ block: 'start' });
 }
 
 /** Each object's button knows where the object is on the canvas (its box centre, CSS pixels), for tests and tools. */
@@ -1132,6 +1156,7 @@ function bindEvents() {
   $('scene-select').addEventListener('change', showSceneInfo);
   $('scene-file').addEventListener('change', (e) => uploadScene(e.target.files[0]));
   $('scene-boxes').addEventListener('change', (e) => state.sceneViewer?.showBoxes(e.target.checked));
+  $('scene-scan-colors').addEventListener('change', (e) => state.sceneViewer?.showScanColors(e.target.checked));
   $('scene-reset-view').addEventListener('click', () => { state.sceneViewer?.resetView(); placeObjectMarks(); });
 }
 

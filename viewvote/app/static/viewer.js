@@ -189,16 +189,62 @@ const BOX_EDGES = [[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7
 const BOX_FACES = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]];
 const SUPPORT_GREY = [170, 170, 170], NO_OBJECT = [215, 215, 215];
 
+const TYPED_ARRAYS = { int16: Int16Array, uint16: Uint16Array, uint8: Uint8Array, float32: Float32Array };
+
 /**
- * A labelled scene: its points coloured by their object's label, each object's box outlined, and
- * picking (a click on an object's points, or else inside its box, names the object).
+ * Typed-array views (no copy, no parsing) of a scene result's binary points, as ``points.bin``
+ * sends them (layout: viewvote.app.scenes): the fields one after the other, each for all the
+ * points, in the order of ``header.fields``; a field starts where the one before it ends.
+ * @param {ArrayBuffer} buffer the answer's bytes
+ * @param {object} header the scene result's ``points`` (``fields``: name, dtype, components; ``bytes_per_point``)
+ * @returns {{count: number, position: Int16Array, object: Int16Array, label: Int16Array, color: Uint8Array}}
+ */
+export function decodePoints(buffer, header) {
+  const count = buffer.byteLength / header.bytes_per_point;
+  if (!Number.isInteger(count)) throw new Error(`the points file's ${buffer.byteLength} bytes are no whole number of points`);
+  const out = { count };
+  let offset = 0;
+  for (const field of header.fields) {
+    const Type = TYPED_ARRAYS[field.dtype];
+    if (!Type) throw new Error(`unknown dtype ${field.dtype} in the points file`);
+    out[field.name] = new Type(buffer, offset, count * field.components);
+    offset += count * field.components * Type.BYTES_PER_ELEMENT;
+  }
+  return out;
+}
+
+/**
+ * Fetch a scene result's points for a view that can show ``budget`` of them (the server sends
+ * the first ``min(budget, n_shown)`` of its order, each prefix a decimation that keeps every object).
+ * @param {string} url ``/api/jobs/{id}/points.bin``
+ * @param {object} header the scene result's ``points``
+ * @param {number} budget
+ */
+export function fetchPoints(url, header, budget) {
+  const n = Math.max(1, Math.min(header.n_shown, Math.floor(budget)));
+  return fetch(`${url}?n=${n}`).then((r) => {
+    if (!r.ok) throw new Error(`the scene's points: HTTP ${r.status}`);
+    return r.arrayBuffer();
+  }).then((buffer) => decodePoints(buffer, header));
+}
+
+/** sRGB 0..255 -> linear 0..1, by byte. */
+const SRGB_TO_LINEAR = Float32Array.from({ length: 256 }, (_, i) => new THREE.Color().setRGB(i / 255, 0, 0, THREE.SRGBColorSpace).r);
+
+/**
+ * A labelled scene: its points coloured by their object's label (or by the scan's own colours),
+ * each object's box outlined, and picking (a click on an object's points, or else inside its box,
+ * names the object). The container keeps the viewer as ``container.viewer``, for tests and tools.
  */
 export class SceneViewer extends Viewer {
   constructor(container) {
     super(container);
     if (!this.ok) return;
+    container.viewer = this;
     this.guide.visible = false;
     this.cloud = null;
+    this.data = null;            // the decoded points (decodePoints) and the label colours
+    this.scanColors = false;
     this.boxes = new Map();      // object id -> { lines, hull }
     this.objectOf = null;        // point index -> object id
     this.selected = null;
@@ -206,30 +252,33 @@ export class SceneViewer extends Viewer {
     this.raycaster.params.Points.threshold = 0.012;
   }
 
+  /** How many points the view can show: about one per pixel of its canvas (Infinity while it has no size). */
+  pixelBudget() {
+    if (!this.ok) return 0;
+    const { width, height } = this.renderer.domElement;
+    return width * height || Infinity;
+  }
+
   /**
-   * Show a scene result's points (``result.points``) and its objects' boxes.
-   * @param {object} points xyz (flat), object, label, label_colors
+   * Show a scene's points and its objects' boxes.
+   * @param {object} points decoded (decodePoints): position (int16, normalised), object, label, color
+   * @param {number[][]} labelColors RGB 0..255 of each label
    * @param {object[]} objects each with id, box_corners (flat, 8 corners), color
    */
-  setScene(points, objects) {
+  setScene(points, labelColors, objects) {
     if (!this.ok) return;
     this.clearScene();
-    const n = points.object.length;
+    const n = points.count;
     const geometry = new THREE.BufferGeometry();
-    geometry.setAttribute('position', new THREE.Float32BufferAttribute(points.xyz, 3));
-    const colors = new Float32Array(3 * n);
-    const color = new THREE.Color();
-    for (let i = 0; i < n; i += 1) {
-      const label = points.label[i];
-      const rgb = label >= 0 ? points.label_colors[label] : points.object[i] === -1 ? SUPPORT_GREY : NO_OBJECT;
-      color.setRGB(rgb[0] / 255, rgb[1] / 255, rgb[2] / 255, THREE.SRGBColorSpace);
-      colors[3 * i] = color.r; colors[3 * i + 1] = color.g; colors[3 * i + 2] = color.b;
-    }
-    geometry.setAttribute('color', new THREE.BufferAttribute(colors, 3));
+    // int16 straight to the GPU: WebGL's normalised SHORT reads value / 32767, the view's unit frame
+    geometry.setAttribute('position', new THREE.BufferAttribute(points.position, 3, true));
+    this.data = { points, labelColors };
+    geometry.setAttribute('color', new THREE.BufferAttribute(this._colors(), 3));
     const size = n > 100000 ? 0.006 : n > 20000 ? 0.009 : 0.014;
     this.cloud = new THREE.Points(geometry, new THREE.PointsMaterial({ size, vertexColors: true }));
     this.objectOf = points.object;
     this.scene.add(this.cloud);
+    this.container.dataset.pointsShown = String(n);
     for (const o of objects) {
       const corners = [];
       for (let k = 0; k < 8; k += 1) corners.push(new THREE.Vector3(o.box_corners[3 * k], o.box_corners[3 * k + 1], o.box_corners[3 * k + 2]));
@@ -244,6 +293,36 @@ export class SceneViewer extends Viewer {
       this.boxes.set(o.id, { lines, hull, corners, color: lines.material.color.clone() });
     }
     this.resetView();
+  }
+
+  /** The points' colours (Float32, linear): by label (grey for the support, light grey for no object), or the scan's own. */
+  _colors() {
+    const { points, labelColors } = this.data;
+    const n = points.count;
+    const colors = new Float32Array(3 * n);
+    if (this.scanColors) {
+      for (let i = 0; i < 3 * n; i += 1) colors[i] = SRGB_TO_LINEAR[points.color[i]];
+      return colors;
+    }
+    const palette = labelColors.map((rgb) => rgb.map((c) => SRGB_TO_LINEAR[c]));
+    const support = SUPPORT_GREY.map((c) => SRGB_TO_LINEAR[c]), none = NO_OBJECT.map((c) => SRGB_TO_LINEAR[c]);
+    for (let i = 0; i < n; i += 1) {
+      const label = points.label[i];
+      const rgb = label >= 0 ? palette[label] : points.object[i] === -1 ? support : none;
+      colors[3 * i] = rgb[0]; colors[3 * i + 1] = rgb[1]; colors[3 * i + 2] = rgb[2];
+    }
+    return colors;
+  }
+
+  /** Colour the points by the scan's own colours (true) or by label (false). */
+  showScanColors(scan) {
+    if (!this.ok) return;
+    this.scanColors = Boolean(scan);
+    if (!this.cloud) return;
+    const attribute = this.cloud.geometry.getAttribute('color');
+    attribute.array.set(this._colors());
+    attribute.needsUpdate = true;
+    this.render();
   }
 
   resetView() {
@@ -311,5 +390,7 @@ export class SceneViewer extends Viewer {
     }
     this.boxes.clear();
     this.selected = null;
+    this.data = null;
+    delete this.container.dataset.pointsShown;
   }
 }

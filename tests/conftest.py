@@ -297,3 +297,12 @@ def started() -> Iterator[list[subprocess.Popen[bytes]]]:
             os.killpg(process.pid, signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
             process.wait(5.0)
+
+
+@pytest.fixture(scope="module")
+def module_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """A fresh viewvote cache (``VIEWVOTE_CACHE``) shared by the tests of one module: prepared networks built once there."""
+    with pytest.MonkeyPatch.context() as mp:
+        path = tmp_path_factory.mktemp("viewvote-cache")
+        mp.setenv("VIEWVOTE_CACHE", str(path))
+        yield path

@@ -36,15 +36,6 @@ from viewvote.networks.runtimes import (
 
 
 @pytest.fixture(scope="module")
-def lite0_cache(tmp_path_factory: pytest.TempPathFactory):
-    """A fresh cache (VIEWVOTE_CACHE) shared by the EfficientNet-Lite0 tests of this module."""
-    with pytest.MonkeyPatch.context() as mp:
-        path = tmp_path_factory.mktemp("viewvote-cache")
-        mp.setenv("VIEWVOTE_CACHE", str(path))
-        yield path
-
-
-@pytest.fixture(scope="module")
 def views() -> np.ndarray:
     """The 420 default views of the bundled frying pan, rendered at 224 px."""
     model = viewvote.load_model(viewvote.model.examples.get_example().path)
@@ -59,12 +50,12 @@ def torch_probs(views: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def onnx_net(lite0_cache: Path):
+def onnx_net(module_cache: Path):
     return get_network("efficientnet_lite0", runtime="onnx")
 
 
 @pytest.fixture(scope="module")
-def openvino_net(lite0_cache: Path):
+def openvino_net(module_cache: Path):
     return get_network("efficientnet_lite0", runtime="openvino")
 
 
@@ -152,7 +143,7 @@ BF16_MIN_TOP1_AGREEMENT = 0.97
 
 @pytest.mark.slow
 @pytest.mark.hardware
-def test_openvino_bf16_keeps_top1_and_the_vote(lite0_cache, views, torch_probs):
+def test_openvino_bf16_keeps_top1_and_the_vote(module_cache, views, torch_probs):
     if not runtimes.cpu_supports_bf16():
         pytest.skip("this CPU has no bf16 support in OpenVINO (OPTIMIZATION_CAPABILITIES lacks BF16)")
     net = get_network("efficientnet_lite0", runtime="openvino-bf16")

@@ -21,15 +21,7 @@ from viewvote.settings import RuntimeName
 
 
 @pytest.fixture(scope="module")
-def int8_cache(tmp_path_factory: pytest.TempPathFactory):
-    with pytest.MonkeyPatch.context() as mp:
-        path = tmp_path_factory.mktemp("viewvote-cache")
-        mp.setenv("VIEWVOTE_CACHE", str(path))
-        yield path
-
-
-@pytest.fixture(scope="module")
-def int8_net(int8_cache: Path):
+def int8_net(module_cache: Path):
     return get_network("efficientnet_lite0", runtime="openvino-int8")
 
 
@@ -52,13 +44,13 @@ def test_the_bundled_renders_split_by_model_and_resize() -> None:
         bundled_renders(224, "test")
 
 
-def test_int8_is_validated_on_renders_and_agrees_on_the_bundled_scan(int8_net, int8_cache: Path, frypan) -> None:
+def test_int8_is_validated_on_renders_and_agrees_on_the_bundled_scan(int8_net, module_cache: Path, frypan) -> None:
     runner = int8_net.runner
     assert int8_net.runtime == runner.runtime == RuntimeName.OPENVINO_INT8 and runner.precision == "int8"
     record = runner.validation
     assert record["passed"] and record["n"] == len(bundled_renders(224, "validation")) and record["precision"] == "int8"
     assert INT8_MIN_AGREEMENT <= record["top1_agreement"] <= 1 and 0 < record["max_abs_prob_diff"] < 0.5
-    (stored,) = int8_cache.glob("runtimes/efficientnet_lite0/openvino-int8-*/validation-int8-cpu.json")
+    (stored,) = module_cache.glob("runtimes/efficientnet_lite0/openvino-int8-*/validation-int8-cpu.json")
     assert json.loads(stored.read_text()) == record
     views = render_views(frypan, ViewSphere(azimuth_step=12).views(), RenderSettings(size=224)).images
     fp32 = get_network("efficientnet_lite0", runtime="openvino").predict_proba(views)
@@ -74,14 +66,14 @@ def test_int8_results_are_cached_apart_from_fp32() -> None:
     assert weights_id_for(spec, None, "openvino") == spec.weights_id
 
 
-def test_a_later_process_uses_the_prepared_int8_model_without_torch(int8_net, int8_cache: Path) -> None:
+def test_a_later_process_uses_the_prepared_int8_model_without_torch(int8_net, module_cache: Path) -> None:
     code = (
         "import sys; from viewvote.networks import get_network_spec; "
         "from viewvote.networks.runtimes import prepared_runner; "
         "r = prepared_runner(get_network_spec('efficientnet_lite0'), 'openvino-int8'); "
         "print(r.runtime, r.precision, 'torch' in sys.modules)"
     )
-    env = {**os.environ, "VIEWVOTE_CACHE": str(int8_cache)}
+    env = {**os.environ, "VIEWVOTE_CACHE": str(module_cache)}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300, check=True)
     assert done.stdout.split() == ["openvino-int8", "int8", "False"]
 

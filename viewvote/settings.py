@@ -34,11 +34,19 @@ DEFAULT_MAX_TEXTURE_MP = 16.8
 just above 4096 x 4096 (16.78 MP), the largest texture of the bundled example and of both suites (seven of
 realscan's textures) and the largest side the renderer keeps, so the default changes no suite model."""
 
-OVERSIZE_ACTIONS = ("downscale", "refuse")
+
+class OversizeAction:
+    """What a texture or photo over the limit gets (:data:`OVERSIZE_ACTIONS`), for code that compares or chooses one."""
+
+    DOWNSCALE: Final = "downscale"
+    REFUSE: Final = "refuse"
+
+
+OVERSIZE_ACTIONS = (OversizeAction.DOWNSCALE, OversizeAction.REFUSE)
 """What a texture or photo over the limit gets: downscaled to fit with a warning, or refused with an error."""
 
-DEFAULT_OVERSIZE = "downscale"
-"""The CLI's and the studies' choice of :data:`OVERSIZE_ACTIONS` (the app refuses)."""
+DEFAULT_OVERSIZE = OversizeAction.DOWNSCALE
+"""The CLI's and the studies' choice of :data:`OVERSIZE_ACTIONS` (the app refuses: :data:`OversizeAction.REFUSE`)."""
 
 
 class LayoutName:

@@ -384,8 +384,7 @@ class Scenes(FileUploads[SceneEntry]):
 
     def check(self, paths: list[Path]) -> dict[str, Any]:
         """The scene's facts (:func:`~viewvote.app.offload.check_scene`); :class:`UploadError` when it does not load."""
-        facts = self.offload.call(offload.check_scene, [str(p) for p in paths])
-        return {"info": {"n_points": facts["n_points"], "n_files": len(paths), **facts}}
+        return {"info": self.offload.call(offload.check_scene, [str(p) for p in paths])}
 
 
 class NegativeSets(Collection[NegativeSet]):

@@ -45,7 +45,7 @@ from ..networks.registry import describe, is_builtin, list_networks
 from ..networks.user_networks import registered_cards
 from ..render import encode_png, render_views
 from ..scene import load_scene
-from ..settings import use_passive_openmp
+from ..settings import OversizeAction, use_passive_openmp
 from .glb import model_glb
 from .uploads import UploadError
 
@@ -61,8 +61,6 @@ IDLE_S = 60.0
 """Seconds without a call after which the helper processes stop."""
 MALLOC_ARENAS = 2
 """glibc malloc arenas of the server process (:func:`limit_malloc_arenas`)."""
-UPLOAD_OVERSIZE = "refuse"
-"""What the app does with a texture over the limit (:data:`~viewvote.settings.OVERSIZE_ACTIONS`)."""
 MODELS_KEPT = 3
 """Loaded models a helper process keeps for further previews of the same model."""
 
@@ -259,7 +257,7 @@ def _load(paths: Sequence[str], up: str) -> Model3D:
     if key in _models:
         _models.move_to_end(key)
         return _models[key]
-    model = load_model([Path(p) for p in paths], up=up, oversize=UPLOAD_OVERSIZE)
+    model = load_model([Path(p) for p in paths], up=up, oversize=OversizeAction.REFUSE)
     _models[key] = model
     while len(_models) > MODELS_KEPT:
         _models.popitem(last=False)
@@ -285,7 +283,13 @@ def check_model(paths: Sequence[str], up: str) -> dict[str, Any]:
 
 
 def check_scene(paths: Sequence[str]) -> dict[str, Any]:
-    """``n_points``, ``extent`` (metres) and ``viewpoint`` of an uploaded scene; :class:`UploadError` when it does not load."""
+    """``n_points``, ``n_files``, ``extent`` (metres) and ``viewpoint`` of an uploaded scene.
+
+    Raises
+    ------
+    UploadError
+        The scene does not load, or holds no points.
+    """
     try:
         cloud = load_scene([Path(p) for p in paths] if len(paths) > 1 else Path(paths[0]))
     except ViewvoteError:
@@ -296,7 +300,12 @@ def check_scene(paths: Sequence[str]) -> dict[str, Any]:
     if len(cloud) == 0:
         raise UploadError("the scene holds no points", 422)
     extent = cloud.points.max(axis=0) - cloud.points.min(axis=0)
-    return {"n_points": len(cloud), "extent": [round(float(x), 4) for x in extent], "viewpoint": cloud.viewpoint is not None}
+    return {
+        "n_points": len(cloud),
+        "n_files": len(paths),
+        "extent": [round(float(x), 4) for x in extent],
+        "viewpoint": cloud.viewpoint is not None,
+    }
 
 
 def write_preview_glb(paths: Sequence[str], up: str, target: str) -> None:

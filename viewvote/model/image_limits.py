@@ -32,7 +32,15 @@ from typing import IO
 from PIL import Image
 
 from ..errors import SettingsError, ViewvoteError
-from ..settings import DEFAULT_MAX_TEXTURE_MP, DEFAULT_OVERSIZE, OVERSIZE_ACTIONS, as_floats, check_options, setting
+from ..settings import (
+    DEFAULT_MAX_TEXTURE_MP,
+    DEFAULT_OVERSIZE,
+    OVERSIZE_ACTIONS,
+    OversizeAction,
+    as_floats,
+    check_options,
+    setting,
+)
 
 DECODE_FACTOR = 4
 """Largest whole decode of an image that can only decode whole, in multiples of the limit (see :func:`decode_cap`)."""
@@ -217,7 +225,7 @@ def bounded_decode(
         return im
     width, height = size
     megapixels = width * height / 1e6
-    if limits.oversize == "refuse":
+    if limits.oversize == OversizeAction.REFUSE:
         raise OversizeImageError(
             f"{name}: {what} of {width} x {height} pixels ({megapixels:.1f} MP) is larger than the limit of "
             f"{limits.max_texture_mp:g} MP; make it smaller, or raise max_texture_mp to at least {megapixels:.1f}"

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import ModelLoadError
+from ..settings import OversizeAction
 from .image_limits import ImageLimits, OversizeImageError, bounded_decode, open_header, pillow_opens
 
 if TYPE_CHECKING:
@@ -173,11 +174,11 @@ def check_embedded_images(path: Path, limits: ImageLimits) -> None:
         with im:
             if im.width * im.height <= limits.max_pixels:
                 continue
-            if limits.oversize == "refuse" or not pillow_opens(im.size):
+            if limits.oversize == OversizeAction.REFUSE or not pillow_opens(im.size):
                 try:
-                    bounded_decode(im, label, ImageLimits(limits.max_texture_mp, "refuse"), "texture")
+                    bounded_decode(im, label, ImageLimits(limits.max_texture_mp, OversizeAction.REFUSE), "texture")
                 except OversizeImageError as exc:
-                    if limits.oversize == "refuse":
+                    if limits.oversize == OversizeAction.REFUSE:
                         raise ModelLoadError(str(exc)) from None
                     raise ModelLoadError(
                         f"{label}: texture of {im.width} x {im.height} pixels is too large to decode "

@@ -1,9 +1,11 @@
-"""Fuzz :func:`viewvote.load_model`, the front door to trimesh's loaders (OBJ + MTL, PLY, STL, OFF, GLB, glTF).
+"""Fuzz :func:`viewvote.load_model`: trimesh's loaders (OBJ + MTL, PLY, STL, OFF, GLB, glTF, COLLADA), lib3mf's (3MF),
+the URDF reader (yourdfpy) and MuJoCo's compiler (MJCF).
 
 The first byte of an input picks the file type, the rest is the file; for an OBJ, the part after
 :data:`MTL_SEPARATOR` is its ``material.mtl``. Beside the file lie a real texture (``texture.png``,
 a crop of the bundled scan's) and traps a material may name: a folder (``folder.png``), a FIFO
-(``pipe.png``, which blocks whoever opens it) and a link out of the folder (``link.png``).
+(``pipe.png``, which blocks whoever opens it) and a link out of the folder (``link.png``), which a URDF's meshes
+and an MJCF's meshes and textures may name too.
 
     python fuzz/fuzz_model3d.py CORPUS_DIR [libFuzzer flags]     (or: python fuzz/run.py --target model3d)
 """
@@ -19,7 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _harness
 
-FORMATS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+FORMATS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf", ".dae", ".3mf", ".urdf", ".xml")
+"""The file type an input's first byte picks (new ones appended, so that older seeds keep theirs)."""
 MTL_SEPARATOR = b"\n#@@mtl@@\n"
 TEXTURE = Path(__file__).resolve().parent / "corpus" / "texture.png"
 

@@ -140,6 +140,82 @@ def _patch(mesh: object, n_faces: int = 120) -> object:
     return sub
 
 
+URDF = """<?xml version="1.0"?>
+<robot name="two_links">
+  <material name="red"><color rgba="0.8 0.1 0.1 1"/></material>
+  <link name="base">
+    <visual><origin xyz="0 0 0.05" rpy="0 0 0"/><geometry><box size="0.3 0.2 0.1"/></geometry><material name="red"/></visual>
+    <collision><geometry><box size="3 3 3"/></geometry></collision>
+  </link>
+  <link name="arm">
+    <visual><origin xyz="0 0 0.1"/><geometry><cylinder radius="0.02" length="0.2"/></geometry>
+      <material name="blue"><color rgba="0.1 0.1 0.8 1"/></material></visual>
+    <visual><origin xyz="0 0 0.22"/><geometry><sphere radius="0.03"/></geometry></visual>
+  </link>
+  <joint name="shoulder" type="revolute">
+    <parent link="base"/><child link="arm"/><origin xyz="0.1 0 0.1" rpy="0 0.3 0"/><axis xyz="0 1 0"/>
+    <limit lower="0.5" upper="1.0" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+"""A URDF of two links, primitives and materials, a limited revolute joint, a collision box to ignore."""
+
+URDF_MESH = """<?xml version="1.0"?>
+<robot name="mesh"><link name="base"><visual><geometry><mesh filename="{mesh}" scale="1 1 1"/></geometry></visual>
+<visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link></robot>
+"""
+"""A URDF whose mesh is a trap of the model folder (a FIFO, a folder, a link out, a device)."""
+
+MJCF = """<mujoco model="two bodies">
+  <asset>
+    <texture name="grid" type="2d" file="{texture}"/>
+    <material name="textured" texture="grid" rgba="1 1 1 1"/>
+  </asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="1 1 0.1"/>
+    <body name="block" pos="0 0 0.1" euler="0 0 30">
+      <geom type="box" size="0.1 0.05 0.05" material="textured" contype="0" conaffinity="0" group="1"/>
+      <geom type="box" size="0.1 0.05 0.05" group="0" rgba="1 0 0 0.5"/>
+      <body name="ball" pos="0.2 0 0"><geom type="sphere" size="0.04" rgba="0.1 0.8 0.1 1" contype="0" conaffinity="0"/></body>
+      <body name="rod" pos="-0.2 0 0"><geom type="capsule" fromto="0 0 0 0 0 0.2" size="0.02" contype="0" conaffinity="0"/></body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+"""An MJCF of bodies at offsets: visual-only geoms beside a collision box, a floor, a material with a texture file."""
+
+TEXTURED_DAE = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><up_axis>Z_UP</up_axis></asset>
+  <library_images><image id="img"><init_from>texture.png</init_from></image></library_images>
+  <library_effects><effect id="fx"><profile_COMMON>
+    <newparam sid="surf"><surface type="2D"><init_from>img</init_from></surface></newparam>
+    <newparam sid="samp"><sampler2D><source>surf</source></sampler2D></newparam>
+    <technique sid="common"><lambert><diffuse><texture texture="samp" texcoord="UV0"/></diffuse></lambert></technique>
+  </profile_COMMON></effect></library_effects>
+  <library_materials><material id="mat"><instance_effect url="#fx"/></material></library_materials>
+  <library_geometries><geometry id="tri"><mesh>
+    <source id="pos"><float_array id="pos-a" count="12">0 0 0 1 0 0 1 1 0 0 1 0.5</float_array>
+      <technique_common><accessor source="#pos-a" count="4" stride="3">
+        <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+      </accessor></technique_common></source>
+    <source id="uv"><float_array id="uv-a" count="8">0 0 1 0 1 1 0 1</float_array>
+      <technique_common><accessor source="#uv-a" count="4" stride="2">
+        <param name="S" type="float"/><param name="T" type="float"/></accessor></technique_common></source>
+    <vertices id="verts"><input semantic="POSITION" source="#pos"/></vertices>
+    <triangles count="2" material="m"><input semantic="VERTEX" source="#verts" offset="0"/>
+      <input semantic="TEXCOORD" source="#uv" offset="0" set="0"/><p>0 1 2 0 2 3</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="scene"><node id="n"><matrix>1 0 0 0.1 0 1 0 0 0 0 1 0 0 0 0 1</matrix>
+    <instance_geometry url="#tri"><bind_material><technique_common>
+      <instance_material symbol="m" target="#mat"><bind_vertex_input semantic="UV0" input_semantic="TEXCOORD" input_set="0"/>
+      </instance_material></technique_common></bind_material></instance_geometry></node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#scene"/></scene>
+</COLLADA>
+"""
+"""Two textured triangles at a node's matrix: the COLLADA chain of image, surface, sampler, effect and material."""
+
+
 def models(mesh: object, colors: np.ndarray) -> None:
     import trimesh
 
@@ -181,6 +257,17 @@ def models(mesh: object, colors: np.ndarray) -> None:
     _seed("model3d", "glb", ".glb", formats, trimesh.exchange.gltf.export_glb(trimesh.Scene(tiny)))
     gltf = trimesh.exchange.gltf.export_gltf(trimesh.Scene(tiny), embed_buffers=True)
     _seed("model3d", "gltf_embedded", ".gltf", formats, gltf["model.gltf"])
+    _seed("model3d", "dae", ".dae", formats, trimesh.exchange.dae.export_collada(tiny))
+    _seed("model3d", "dae_textured", ".dae", formats, TEXTURED_DAE.encode())
+    _seed("model3d", "3mf", ".3mf", formats, trimesh.exchange.threemf.export_3MF(small))
+    _seed("model3d", "urdf_primitives", ".urdf", formats, URDF.encode())
+    for trick in ("pipe.png", "folder.png", "link.png", "/dev/zero", "package://x/../../../etc/hostname"):
+        name = "".join(ch if ch.isalnum() else "_" for ch in trick)[:24]
+        _seed("model3d", f"urdf_mesh_{name}", ".urdf", formats, URDF_MESH.format(mesh=trick).encode())
+    _seed("model3d", "mjcf_primitives", ".xml", formats, MJCF.format(texture="texture.png").encode())
+    for trick in ("pipe.png", "folder.png", "/dev/zero"):
+        name = "".join(ch if ch.isalnum() else "_" for ch in trick)[:24]
+        _seed("model3d", f"mjcf_texture_{name}", ".xml", formats, MJCF.format(texture=trick).encode())
 
 
 def uploads() -> None:

@@ -1,8 +1,10 @@
-"""What the app's API tests share: a test client of a fresh app and the wait for a job."""
+"""What the app's API tests share: a test client of a fresh app, the wait for a job, a zip of files to upload."""
 
 from __future__ import annotations
 
+import io
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -28,3 +30,12 @@ def wait_done(client: TestClient, job_id: str, timeout: float = 300.0) -> dict:
             return job
         time.sleep(0.2)
     raise AssertionError(f"job {job_id} did not finish in {timeout} s")
+
+
+def zip_bytes(members: dict[str, bytes]) -> bytes:
+    """A zip (deflated) of ``members``: name inside the zip -> content."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    return buffer.getvalue()

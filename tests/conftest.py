@@ -59,6 +59,17 @@ def _assets() -> Path:
     return Path(next(iter(spec.submodule_search_locations))) / "assets"
 
 
+ASSIMP_MODELS = Path("/usr/share/assimp/models")
+"""Debian's assimp-testmodels: the assimp project's format test corpus (the README's test command installs it)."""
+
+
+@pytest.fixture(scope="session")
+def assimp_corpus() -> Path:
+    """The assimp corpus folder; a missing package fails the test (it is part of the test install), never skips it."""
+    assert (ASSIMP_MODELS / "OBJ").is_dir(), f"{ASSIMP_MODELS} is missing: apt-get install assimp-testmodels"
+    return ASSIMP_MODELS
+
+
 @pytest.fixture(scope="session")
 def assets() -> Path:
     return _assets()

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 fastapi = pytest.importorskip("fastapi", reason="the app extra (fastapi, uvicorn) is not installed")
-from app_client import app_client, wait_done  # noqa: E402
+from app_client import app_client, wait_done, zip_bytes  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from viewvote.aggregate.votes import AGGREGATIONS  # noqa: E402
@@ -36,7 +36,7 @@ SMALL = {"azimuth_step": 60}  # 6 azimuths x 7 polar rings = 42 views
 N_VIEWS = 42
 
 
-def mug_zip(mug_path: Path) -> bytes:
+def mugzip_bytes(mug_path: Path) -> bytes:
     """The real TurboSquid mug as a user would zip it: OBJ + MTL + texture PNG in a folder."""
     folder = mug_path.parent
     buffer = io.BytesIO()
@@ -58,7 +58,7 @@ def client(app_dir: Path) -> Iterator[TestClient]:
 
 @pytest.fixture(scope="module")
 def mug_id(client: TestClient, mug_path: Path) -> str:
-    response = client.post("/api/models?name=red_coffee_mug.zip", content=mug_zip(mug_path))
+    response = client.post("/api/models?name=red_coffee_mug.zip", content=mugzip_bytes(mug_path))
     assert response.status_code == 201, response.text
     return response.json()["id"]
 
@@ -87,7 +87,7 @@ def test_samples_are_listed_by_id(client: TestClient) -> None:
     assert "/" not in json.dumps(pan["files"])
 
 
-def test_upload_real_mug_zip(client: TestClient, mug_id: str) -> None:
+def test_upload_real_mugzip_bytes(client: TestClient, mug_id: str) -> None:
     entry = client.get(f"/api/models/{mug_id}").json()
     assert entry["name"] == "red_coffee_mug" and entry["kind"] == "upload"
     assert entry["files"] == ["red_coffee_mug/red_coffee_mug.obj"]
@@ -100,7 +100,7 @@ def test_upload_real_mug_zip(client: TestClient, mug_id: str) -> None:
     assert glb.headers["content-type"] == "model/gltf-binary"
 
 
-@pytest.mark.parametrize("fmt", ["ply", "glb", "stl", "off", "xyz"])
+@pytest.mark.parametrize("fmt", ["ply", "glb", "stl", "off", "xyz", "dae", "3mf"])
 def test_upload_single_files_typed_by_content(client: TestClient, frypan_path: Path, fmt: str) -> None:
     """One real scan exported to each single-file format; the server tells the type from the bytes."""
     import trimesh
@@ -116,10 +116,28 @@ def test_upload_single_files_typed_by_content(client: TestClient, frypan_path: P
     assert response.status_code == 201, response.text
     entry = response.json()
     assert entry["files"] == [f"scan.{fmt}"]
-    assert entry["up"] == ("y" if fmt == "glb" else "z")
+    assert entry["up"] == ("y" if fmt in ("glb", "dae") else "z")  # trimesh writes COLLADA as Y_UP
     info = entry["info"]
     assert (info["n_points"] > 0) if fmt == "xyz" else (info["n_faces"] > 1000)
     assert client.get(f"/api/models/{entry['id']}/preview.glb?up=z").content[:4] == b"glTF"
+
+
+def test_upload_a_urdf_with_its_meshes_and_refuse_one_that_reads_outside(client: TestClient, frypan_path: Path) -> None:
+    """pybullet's duck as a user zips it (URDF, OBJ, MTL, texture): the URDF is the model; a URDF naming a mesh
+    outside its upload (an absolute path to a real mesh on the server) is refused before it is loaded."""
+    import pybullet_data
+
+    data = Path(pybullet_data.getDataPath())
+    members = {f"duck/{n}": (data / n).read_bytes() for n in ("duck_vhacd.urdf", "duck.obj", "duck.mtl", "duckCM.png")}
+    response = client.post("/api/models?name=duck.zip", content=zip_bytes(members))
+    assert response.status_code == 201, response.text
+    entry = response.json()
+    assert entry["files"] == ["duck/duck_vhacd.urdf"] and entry["info"]["textured"] is True
+    sneaky = members["duck/duck_vhacd.urdf"].replace(b'filename="duck.obj"', f'filename="{frypan_path}"'.encode())
+    refused = client.post("/api/models?name=sneaky.zip", content=zip_bytes({"duck/duck_vhacd.urdf": sneaky}))
+    assert refused.status_code == 422, refused.text
+    assert f"'{frypan_path.name}' from outside its upload" in refused.json()["error"]
+    assert str(frypan_path.parent) not in refused.text  # no server paths
 
 
 def test_views_and_preview(client: TestClient, mug_id: str) -> None:

@@ -10,13 +10,13 @@ from __future__ import annotations
 import io
 import json
 import shutil
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from app_client import zip_bytes
 
 from viewvote.app.catalogue import Catalogue
 from viewvote.app.collection import ID_PATTERN, Collection, NotFoundError, check_id, new_id, read_meta, upload_label
@@ -185,14 +185,6 @@ def _upload(library: Catalogue, data: bytes) -> Path:
     return path
 
 
-def _zip(members: dict[str, bytes]) -> bytes:
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in members.items():
-            z.writestr(name, data)
-    return buffer.getvalue()
-
-
 def _image(array: np.ndarray, fmt: str) -> bytes:
     from PIL import Image
 
@@ -225,7 +217,7 @@ def test_a_real_model_upload_its_listing_and_lookup(library: Catalogue, frypan_p
 def test_a_zipped_model_keeps_its_textures_and_loses_the_zip_ending(library: Catalogue, frypan_path: Path) -> None:
     folder = frypan_path.parent
     members = {f"pan/{p.name}": p.read_bytes() for p in sorted(folder.iterdir()) if p.suffix in (".obj", ".mtl", ".png")}
-    entry = library.models.add(_upload(library, _zip(members)), "pan.zip")
+    entry = library.models.add(_upload(library, zip_bytes(members)), "pan.zip")
     assert entry.name == "pan" and entry.files == ["pan/chefmate_8_frypan.obj"] and entry.info["missing_textures"] == []
     assert entry.info["textured"] and (library.models_dir / entry.id / "files" / "pan" / "texture.png").is_file()
     assert _nothing_pending(library)
@@ -236,7 +228,7 @@ def test_a_zipped_model_keeps_its_textures_and_loses_the_zip_ending(library: Cat
     [
         (b"v 0 0 0\nv nan 1 1\nf 1 2 3\n", "ModelLoadError", None),  # an OBJ's signature, but it does not load
         (b"just some text", "UploadError", 415),
-        (_zip({"readme.txt": b"no model here"}), "UploadError", 415),
+        (zip_bytes({"readme.txt": b"no model here"}), "UploadError", 415),
         (b"PK\x03\x04" + b"\0" * 100, "UploadError", 415),
     ],
 )
@@ -312,11 +304,13 @@ def test_negative_sets_of_real_photos(library: Catalogue, photos: dict[str, np.n
     first, skipped = library.negatives.add(_upload(library, cat), "cat.jpg")
     assert skipped == [] and first.kind == "upload" and first.name == "cat.jpg" and first.names == ["cat.jpg"]
     assert [p.name for p in first.files()] == ["00000.jpg"] and first.folder == library.negatives_dir / first.id
-    grown, skipped = library.negatives.add(_upload(library, _zip({"b/coffee.png": coffee, "readme.txt": b"hi"})), None, first.id)
+    grown, skipped = library.negatives.add(
+        _upload(library, zip_bytes({"b/coffee.png": coffee, "readme.txt": b"hi"})), None, first.id
+    )
     assert skipped == ["readme.txt"] and grown.names == ["cat.jpg", "coffee.png"] and grown.created == first.created
     assert library.negatives.get(first.id).to_dict() == {**grown.to_dict(), "n_images": 2}
     assert library.name_for_path(str(grown.files()[1])) == "coffee.png"
-    zipped, _ = library.negatives.add(_upload(library, _zip({"coffee.png": coffee})), "mine.zip")
+    zipped, _ = library.negatives.add(_upload(library, zip_bytes({"coffee.png": coffee})), "mine.zip")
     assert zipped.name == "mine" and zipped.names == ["coffee.png"]
     sets = library.negatives.entries()
     assert sets[0].kind == "bundled" and sets[0].to_dict()["n_images"] > 0 and {s.id for s in sets[1:]} == {first.id, zipped.id}
@@ -329,7 +323,7 @@ def test_refused_negatives_keep_nothing_and_leave_a_set_as_it_was(library: Catal
     before = (library.negatives_dir / entry.id / "meta.json").read_text(), [p.name for p in entry.files()]
     broken = b"\x89PNG\r\n\x1a\n" + b"\0" * 64  # a PNG's signature, then nothing that decodes
     with pytest.raises(UploadError, match="does not decode"):
-        library.negatives.add(_upload(library, _zip({"a.png": cat, "b.png": broken})), None, entry.id)
+        library.negatives.add(_upload(library, zip_bytes({"a.png": cat, "b.png": broken})), None, entry.id)
     after = library.negatives.get(entry.id)
     assert ((library.negatives_dir / entry.id / "meta.json").read_text(), [p.name for p in after.files()]) == before
     with pytest.raises(UploadError) as caught:
@@ -338,7 +332,7 @@ def test_refused_negatives_keep_nothing_and_leave_a_set_as_it_was(library: Catal
     with pytest.raises(NotFoundError, match=r"^unknown negative set id 'nope'$"):
         library.negatives.add(_upload(library, cat), None, "nope")
     with pytest.raises(UploadError, match="no PNG, JPEG"):
-        library.negatives.add(_upload(library, _zip({"readme.txt": b"hi"})), "x")
+        library.negatives.add(_upload(library, zip_bytes({"readme.txt": b"hi"})), "x")
     assert [p.name for p in library.negatives_dir.iterdir() if p.name != "bundled"] == [entry.id]
     assert _nothing_pending(library)
 
@@ -347,7 +341,7 @@ def test_the_image_limit_of_a_set_holds_for_new_and_existing_sets(tmp_path: Path
     library = Catalogue(tmp_path / "uploads", UploadLimits(max_negative_images=1))
     cat = _image(photos["chelsea"], "PNG")
     with pytest.raises(UploadError, match="at most 1 images") as caught:
-        library.negatives.add(_upload(library, _zip({"a.png": cat, "b.png": cat})), "two")
+        library.negatives.add(_upload(library, zip_bytes({"a.png": cat, "b.png": cat})), "two")
     assert caught.value.status == 413 and list(library.negatives_dir.iterdir()) == []
     entry, _ = library.negatives.add(_upload(library, cat), "one")
     with pytest.raises(UploadError, match="at most 1 images"):

@@ -56,7 +56,7 @@ def test_render_writes_views_and_contact_sheet(frypan_path, tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["classify", "{bad}"], "{bad}: cannot read"),
+        (["classify", "{bad}"], "{bad}: not a binary glTF file"),
         (["classify", "{mug}", "--network", "resnet5O"], "unknown network"),
         (["classify", "{mug}", "--target", "coffe mug"], "did you mean 'coffee mug'"),
         (["classify", "{mug}", "--max-polar", "270"], "polar range"),

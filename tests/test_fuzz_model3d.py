@@ -17,7 +17,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from viewvote import ModelLoadError, load_model
-from viewvote.model.model3d import MissingTextureWarning, model_sha256, source_files, texture_file
+from viewvote.model.mesh_files import texture_file
+from viewvote.model.model3d import MissingTextureWarning, model_sha256, source_files
 
 H = harness("model3d")
 SEEDS = seeds("model3d")
@@ -152,9 +153,7 @@ def test_faces_that_index_past_the_vertices_are_a_load_error(tmp_path):
     header += b"element face 1\nproperty list uchar int vertex_indices\nend_header\n"
     path = tmp_path / "scan.ply"
     path.write_bytes(header + np.eye(3, dtype=np.float32).tobytes() + b"\x03" + np.array([0, 1, 99], np.int32).tobytes())
-    with pytest.raises(
-        ModelLoadError, match=r"scan\.ply: cannot read PLY file \(ValueError: face vertex indices outside 0\.\.2\)"
-    ):
+    with pytest.raises(ModelLoadError, match=r"scan\.ply: a mesh has faces that refer to vertices outside 0\.\.2 \(of its 3\)"):
         load_model(path)
 
 

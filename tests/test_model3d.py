@@ -9,7 +9,8 @@ import trimesh
 
 from viewvote import MissingTextureWarning, ModelLoadError, load_model
 from viewvote.errors import SettingsError
-from viewvote.model.model3d import UP_AXES, MeshPart, is_closed_surface, missing_textures, rotation_to_z
+from viewvote.model.mesh_files import missing_textures
+from viewvote.model.model3d import UP_AXES, MeshPart, is_closed_surface, rotation_to_z
 
 
 def _assert_normalised(model):
@@ -96,7 +97,7 @@ def test_complete_model_raises_no_texture_warning(frypan_path):
 @pytest.mark.parametrize(
     "name, content, message",
     [
-        ("garbage.glb", b"\x00\x01not a gltf binary at all" * 10, "cannot read"),
+        ("garbage.glb", b"\x00\x01not a gltf binary at all" * 10, "not a binary glTF file"),
         ("empty.obj", b"", "empty"),
         ("text.obj", b"this is not\nan obj file\n", "no triangles"),
         ("nan.obj", b"v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n", "non-finite"),

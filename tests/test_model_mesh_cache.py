@@ -28,8 +28,8 @@ def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 def parses(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
     """The files trimesh parses from now on."""
     seen: list[Path] = []
-    parse = model3d._trimesh_meshes
-    monkeypatch.setattr(model3d, "_trimesh_meshes", lambda path, *limits: seen.append(path) or parse(path, *limits))
+    parse = model3d._read_file
+    monkeypatch.setattr(model3d, "_read_file", lambda path, *args: seen.append(path) or parse(path, *args))
     return seen
 
 

@@ -10,13 +10,13 @@ compared with every member by name, by file hash and by geometry (the mesh signa
 from __future__ import annotations
 
 import hashlib
-import re
 import tomllib
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
+from kept_out import LEFT_OUT, REALSCAN_KEPT_OUT
 
 from viewvote.model.archive import materialize
 from viewvote.model.geometry import NEAR, MeshSignature, mesh_signature
@@ -35,10 +35,6 @@ KEPT_OUT = (
     ("BlendSwap-CC-0", "Basketball", "blendswap-cc-0/basketball/basketball.obj"),
 )
 """The models kept for independent checks of the project: (catalog, its name in the catalog, its OBJ)."""
-REALSCAN_KEPT_OUT = re.compile(r"milk|ketchup|bbq|barbecue|moka|white_yellow_mug|panda|teapot|soccer", re.IGNORECASE)
-"""What the realscan suite keeps out (its test's list)."""
-LEFT_OUT = re.compile(rf"mailbox|umbrella|barrel|basketball|{REALSCAN_KEPT_OUT.pattern}", re.IGNORECASE)
-"""Those four and everything the realscan suite keeps out: no member's name, file, tags or description may match."""
 
 
 @pytest.fixture(scope="module")

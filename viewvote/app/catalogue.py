@@ -35,7 +35,7 @@ from typing import Any
 
 from .._files import write_json_atomic
 from ..model.examples import EXAMPLES
-from ..model.model3d import missing_textures
+from ..model.mesh_files import collada_up_axis, missing_textures
 from ..model.photos import write_negative_folder
 from ..model.pointcloud import POINT_SUFFIXES
 from ..scene.cloud import ply_has_no_faces
@@ -50,6 +50,7 @@ from .uploads import (
     UploadLimits,
     content_matches_suffix,
     display_name,
+    is_3mf,
     is_zip,
     model_files_in,
     place_image,
@@ -62,8 +63,12 @@ BUNDLED_NEGATIVES = "bundled"
 
 
 def default_up(paths: list[Path]) -> str:
-    """glTF is Y-up by its specification; scans (OBJ, PLY, STL) are taken as Z-up like the CLI."""
-    return "y" if paths and paths[0].suffix.lower() in (".glb", ".gltf") else "z"
+    """glTF is Y-up by its specification, COLLADA says its axis; scans (OBJ, PLY, STL) and descriptions (URDF,
+    MJCF: Z up in ROS, pybullet and MuJoCo) are taken as Z-up like the CLI."""
+    suffix = paths[0].suffix.lower() if paths else ""
+    if suffix == ".dae":
+        return collada_up_axis(paths[0]) or "y"  # COLLADA's default is Y_UP
+    return "y" if suffix in (".glb", ".gltf") else "z"
 
 
 def check_up(up: str) -> str:
@@ -256,8 +261,9 @@ class FileUploads(Collection[E]):
         """The file(s) of the kind among a zip's ``files``, extracted under ``root`` (:class:`UploadError` if none)."""
 
     @abstractmethod
-    def check(self, paths: list[Path]) -> dict[str, Any]:
-        """Read the upload's ``paths`` once; the fields of its ``meta.json`` beyond its name and files."""
+    def check(self, paths: list[Path], root: Path) -> dict[str, Any]:
+        """Read the upload's ``paths`` (inside ``root``, the upload's files) once; the fields of its ``meta.json``
+        beyond its name and files."""
 
     @staticmethod
     def fields(entry_id: str, folder: Path, meta: dict[str, Any]) -> dict[str, Any]:
@@ -299,11 +305,11 @@ class FileUploads(Collection[E]):
 
         def build(folder: Path) -> dict[str, Any]:
             files_dir = folder / "files"
-            if is_zip(upload):
+            if is_zip(upload) and not is_3mf(upload):
                 paths = self.files_in(safe_extract(upload, files_dir, self.limits), files_dir)
             else:
                 paths = [place_single_model(upload, files_dir, name or "")]
-            fields = self.check(paths)
+            fields = self.check(paths, files_dir)
             return {"name": upload_label(name, paths[0].name), "files": [str(p.relative_to(files_dir)) for p in paths], **fields}
 
         return self.create(upload, build)
@@ -341,10 +347,11 @@ class Models(FileUploads[ModelEntry]):
     def files_in(self, files: list[Path], root: Path) -> list[Path]:
         return model_files_in(files, root)
 
-    def check(self, paths: list[Path]) -> dict[str, Any]:
-        """The suggested up axis and the model's facts; :class:`ModelLoadError` when it does not load."""
+    def check(self, paths: list[Path], root: Path) -> dict[str, Any]:
+        """The suggested up axis and the model's facts; :class:`ModelLoadError` when it does not load, or reads a file
+        outside ``root`` (a URDF's mesh, an MJCF's texture)."""
         up = default_up(paths)
-        info = self.offload.call(offload.check_model, [str(p) for p in paths], up)
+        info = self.offload.call(offload.check_model, [str(p) for p in paths], up, str(root))
         return {"up": up, "info": {**info, "missing_textures": _missing_textures(paths)}}
 
 
@@ -382,7 +389,7 @@ class Scenes(FileUploads[SceneEntry]):
     def files_in(self, files: list[Path], root: Path) -> list[Path]:
         return scene_files_in(files, root)
 
-    def check(self, paths: list[Path]) -> dict[str, Any]:
+    def check(self, paths: list[Path], root: Path) -> dict[str, Any]:
         """The scene's facts (:func:`~viewvote.app.offload.check_scene`); :class:`UploadError` when it does not load."""
         return {"info": self.offload.call(offload.check_scene, [str(p) for p in paths])}
 

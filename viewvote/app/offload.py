@@ -38,7 +38,7 @@ from typing import Any, TypeVar
 
 from .._files import write_bytes_atomic
 from ..errors import ViewvoteError
-from ..model.model3d import Model3D, load_model
+from ..model.model3d import Model3D, load_model, source_files
 from ..networks import get_network_spec, labels, resolve_target, wordnet
 from ..networks.cards import looks_like_path
 from ..networks.registry import describe, is_builtin, list_networks
@@ -277,8 +277,18 @@ def model_info(model: Model3D) -> dict[str, Any]:
     }
 
 
-def check_model(paths: Sequence[str], up: str) -> dict[str, Any]:
-    """The facts of an uploaded model (:func:`model_info`); its load error otherwise."""
+def check_model(paths: Sequence[str], up: str, root: str | None = None) -> dict[str, Any]:
+    """The facts of an uploaded model (:func:`model_info`); its load error otherwise.
+
+    With ``root`` (the upload's folder), a model that would read a file outside it is refused before it
+    is loaded: a URDF's ``package://`` mesh resolved in the server's folders, an MJCF's ``../`` texture.
+    """
+    if root is not None:
+        inside = Path(root).resolve()
+        outside = [f for f in source_files(paths) if not f.resolve().is_relative_to(inside)]
+        if outside:
+            name = Path(paths[0]).name
+            raise UploadError(f"{name} reads '{outside[0].name}' from outside its upload; upload it with its files")
     return model_info(_load(paths, up))
 
 

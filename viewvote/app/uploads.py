@@ -27,7 +27,23 @@ from ..model.model3d import SUFFIXES as MODEL_SUFFIXES
 ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a local file header, or an empty archive's end record
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 # Model files in a zip, strongest first: OBJ parts win over a stray .txt (often a readme).
-_MODEL_PRIORITY = ((".obj",), (".glb", ".gltf"), (".ply",), (".stl",), (".off",), (".pcd", ".npy", ".xyz", ".pts"), (".txt",))
+_MODEL_PRIORITY = (
+    (".urdf",),
+    (".xml",),
+    (".obj",),
+    (".glb", ".gltf"),
+    (".dae",),
+    (".3mf",),
+    (".ply",),
+    (".stl",),
+    (".off",),
+    (".pcd", ".npy", ".xyz", ".pts"),
+    (".txt",),
+)
+"""Which files of a zip are the model, first match first: a description (URDF, MJCF) before the meshes it places."""
+_XML_ROOTS = {"COLLADA": ".dae", "robot": ".urdf", "mujoco": ".xml"}
+"""Root element of an XML model file -> its suffix."""
+_XML_ROOT = re.compile(rb"<([A-Za-z_][\w.-]*)[\s>/]")
 _IMAGE_MAGIC = ((b"\x89PNG\r\n\x1a\n", ".png"), (b"\xff\xd8\xff", ".jpg"), (b"BM", ".bmp"))
 
 
@@ -195,6 +211,11 @@ def sniff_model(path: Path) -> str | None:
     ``facet``), OFF, OBJ (text of OBJ statements with vertices) and XYZ-style point columns.
     """
     head = _head(path)
+    if is_3mf(path):
+        return ".3mf"
+    xml_root = _xml_root(head)
+    if xml_root is not None:
+        return _XML_ROOTS.get(xml_root)
     if head.startswith(b"glTF") and len(head) >= 12 and int.from_bytes(head[4:8], "little") == 2:
         return ".glb"
     if head.startswith((b"ply\n", b"ply\r\n")):
@@ -218,6 +239,16 @@ def sniff_model(path: Path) -> str | None:
     if _looks_like_columns(lines):
         return ".xyz"
     return None
+
+
+def _xml_root(head: bytes) -> str | None:
+    """The root element's name of an XML file from its first bytes (past the declaration, comments, a BOM), or None."""
+    text = head.lstrip(b"\xef\xbb\xbf").lstrip()
+    if not text.startswith(b"<"):
+        return None
+    text = re.sub(rb"<\?.*?\?>|<!--.*?-->|<!DOCTYPE[^>]*>", b"", text, flags=re.DOTALL).lstrip()
+    found = _XML_ROOT.match(text)
+    return found.group(1).decode("ascii", "replace").rpartition(":")[2] if found else None
 
 
 def content_matches_suffix(path: Path) -> bool:
@@ -269,6 +300,17 @@ def is_zip(path: Path) -> bool:
     return _head(path, 4) in ZIP_MAGIC
 
 
+def is_3mf(path: Path) -> bool:
+    """Whether a file is a 3MF package: a zip holding a 3D model part (``3D/*.model``), which is one model, not a folder."""
+    if not is_zip(path):
+        return False
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(n.lower().startswith("3d/") and n.lower().endswith(".model") for n in archive.namelist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return False
+
+
 def safe_extract(zip_path: Path, dest: Path, limits: UploadLimits) -> list[Path]:
     """Extract a zip into ``dest`` under the rules of this module's docstring.
 
@@ -315,6 +357,8 @@ def model_files_in(files: list[Path], root: Path) -> list[Path]:
     """
     for group in _MODEL_PRIORITY:
         found = sorted(f for f in files if f.suffix.lower() in group)
+        if group == (".xml",):  # an XML file is a model only when it is MJCF
+            found = [f for f in found if sniff_model(f) == ".xml"]
         if not found:
             continue
         if group != (".obj",) and len(found) > 1:
@@ -339,8 +383,8 @@ def place_single_model(upload: Path, folder: Path, name: str) -> Path:
     suffix = sniff_model(upload)
     if suffix is None:
         raise UploadError(
-            "unsupported file type: the content is not a zip (OBJ + MTL + textures), PLY, GLB, STL, OFF, "
-            "OBJ or point cloud (PCD, XYZ, NPY)",
+            "unsupported file type: the content is not a zip (OBJ + MTL + textures, a URDF or MJCF with its meshes), "
+            "PLY, GLB, COLLADA, 3MF, STL, OFF, OBJ or point cloud (PCD, XYZ, NPY)",
             415,
         )
     folder.mkdir(parents=True, exist_ok=True)

@@ -83,6 +83,7 @@ def cmd_classify(args: argparse.Namespace) -> int:
             args.model,
             max_points=args.max_points,
             textures=texture_limits(args),
+            package_paths=args.package_path,
             network=network_choices(args)[0],
             target=args.target,
             out_dir=args.out,

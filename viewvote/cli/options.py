@@ -148,6 +148,13 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_MAX_POINTS,
         help=help_text("voxel-downsample larger point clouds", DEFAULT_MAX_POINTS),
     )
+    group.add_argument(
+        "--package-path",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="folder that a URDF's package://NAME/... mesh URIs resolve against (repeatable; after $ROS_PACKAGE_PATH)",
+    )
     add_settings_options(p, ViewSphere, "view sphere")
     add_settings_options(p, RenderSettings, "rendering")
 
@@ -189,7 +196,12 @@ def add_quiet_option(p: argparse.ArgumentParser) -> None:
 def model_from_args(args: argparse.Namespace) -> Any:
     limits = texture_limits(args)
     return load_model(
-        args.model, up=args.up, max_points=args.max_points, max_texture_mp=limits.max_texture_mp, oversize=limits.oversize
+        args.model,
+        up=args.up,
+        max_points=args.max_points,
+        max_texture_mp=limits.max_texture_mp,
+        oversize=limits.oversize,
+        package_paths=args.package_path,
     )
 
 

@@ -39,9 +39,9 @@ from .parts import MeshPart
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 """Bumped when the loader's output for the same file changes: older entries are then ignored (3: textures
-over the texture limit are downscaled to it)."""
+over the texture limit are downscaled to it; 4: points beside a file's meshes are kept, so never cached)."""
 
 CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
 """Mesh formats whose every input file is covered by the key (see the module docstring)."""
@@ -82,6 +82,7 @@ def cached_parts(
     root: Path | None = None,
     *,
     max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP,
+    cacheable: Callable[[], bool] = lambda: True,
 ) -> list[MeshPart]:
     """The parts of mesh file ``path``: from the cache, or from ``parse()``, then cached.
 
@@ -99,6 +100,9 @@ def cached_parts(
         Cache folder; default :func:`mesh_cache_root`.
     max_texture_mp : float
         The texture limit ``parse`` applies, megapixels (part of the key).
+    cacheable : callable
+        Asked after ``parse()``: whether its parts may be cached (not when the file held more than
+        parts, such as points beside its meshes, which the cache does not keep).
     """
     if path.suffix.lower() not in CACHED_SUFFIXES:
         return parse()
@@ -113,7 +117,7 @@ def cached_parts(
         parts = parse()
     for warning in caught:  # passed on as they came, through the caller's filters
         warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
-    if caught:  # e.g. a texture that does not decode: parsed (and warned about) at every load
+    if caught or not parts or not cacheable():  # a texture that does not decode: parsed (and warned about) at every load
         return parts
     try:
         write_parts(entry, parts)

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+from urllib.parse import unquote
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,8 +29,19 @@ from .._files import hash_file
 from ..errors import ModelLoadError, SettingsError, ViewvoteError
 from ..settings import DEFAULT_MAX_TEXTURE_MP, DEFAULT_OVERSIZE, DEFAULT_UP, UP_AXES
 from .archive import ARCHIVE_SUFFIXES, materialize, whole_archive_error
+from .file_checks import parse_error, why_no_geometry
 from .image_limits import ImageLimits
 from .mesh_cache import cached_parts
+from .mesh_files import (
+    TRIMESH_SUFFIXES,
+    FileGeometry,
+    MissingTextureWarning,
+    obj_assets,
+    read_geometry,
+    warn_missing_textures,
+)
+from .mjcf import read_mjcf
+from .mjcf_assets import mjcf_files
 from .parts import MeshPart
 from .pointcloud import (
     DEFAULT_MAX_POINTS,
@@ -40,18 +52,16 @@ from .pointcloud import (
     read_point_cloud,
     voxel_downsample,
 )
-from .textures import TEXTURE_ATTRIBUTES, asset_file, bound_images, bounded_resolver, check_embedded_images
+from .textures import asset_file, gltf_document
+from .threemf import read_3mf
+from .urdf import read_urdf, urdf_files
 
-MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+DESCRIPTION_SUFFIXES = (".urdf", ".xml")
+"""Robot and object descriptions that place mesh files and primitives: URDF, MJCF (MuJoCo's XML)."""
+MESH_SUFFIXES = (*TRIMESH_SUFFIXES, ".3mf", *DESCRIPTION_SUFFIXES)
 SUFFIXES = MESH_SUFFIXES + POINT_SUFFIXES
-NOT_IMAGES = (".mtl", ".bin", *SUFFIXES)
-"""Suffixes of the files trimesh asks its resolver for that are no images (materials, glTF buffers, meshes)."""
 MAX_TEXTURE_SIZE = 4096
 """Largest side of a texture as the renderer keeps it, pixels (a larger one is resized after decoding)."""
-
-
-class MissingTextureWarning(UserWarning):
-    """A material names a texture file that does not exist; the part renders untextured."""
 
 
 @dataclass
@@ -174,138 +184,64 @@ def _file_hash(paths: Sequence[Path]) -> str:
     return digest.hexdigest()
 
 
-_MTLLIB = re.compile(rb"^mtllib[ \t]+(.+?)\s*$", re.MULTILINE)
-_MAP = re.compile(r"^\s*map_Kd\s+(.+?)\s*$", re.MULTILINE)
+def source_files(paths: Sequence[str | os.PathLike[str]], package_paths: Sequence[str | os.PathLike[str]] = ()) -> list[Path]:
+    """Every file a model is read from: each given file, an OBJ's MTL and textures, the files a glTF
+    or COLLADA names, and the mesh files (with theirs) a URDF or MJCF description places.
 
+    Missing files are left out (the load reports them).
 
-def _mtl_files(obj_path: Path) -> list[tuple[str, Path | None]]:
-    """The MTL files an OBJ names: (name as written, the file inside the OBJ's folder or None)."""
-    names = [m.group(1).decode("utf-8", "replace") for m in _MTLLIB.finditer(obj_path.read_bytes())]
-    return [(name, asset_file(obj_path.parent, name)) for name in names]
-
-
-def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
-    """Texture files that an OBJ's materials name but that do not exist.
-
-    Returns
-    -------
-    list of (mtl file, texture name) pairs.
-    """
-    missing: list[tuple[Path, str]] = []
-    for name, mtl in _mtl_files(obj_path):
-        if mtl is None:
-            missing.append((obj_path, Path(name).name or name))
-            continue
-        for tex in _MAP.findall(mtl.read_text("utf-8", "replace")):
-            name = tex.split()[-1]  # options such as "-s 1 1 1" come before the file name
-            if texture_file(mtl, name) is None:
-                missing.append((mtl, name))
-    return missing
-
-
-def texture_file(mtl: Path, name: str) -> Path | None:
-    """The texture file ``name`` of material file ``mtl`` as trimesh finds it, or None.
-
-    The name relative to the MTL's folder, else its file name alone in that folder (exporters
-    write absolute paths of their author's machine, which trimesh falls back from). Only regular
-    files inside that folder count, as for trimesh: a name that leads out of it (``..``, an
-    absolute path, a link) or to a folder, FIFO or device is no texture.
-    """
-    for candidate in (name.strip(), name.strip().lstrip("/"), Path(name.replace("\\", "/")).name):
-        found = asset_file(mtl.parent, candidate) if candidate else None
-        if found is not None:
-            return found
-    return None
-
-
-def source_files(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """Every file a model is read from: each given file, and for an OBJ its MTL and textures.
-
-    Missing MTL or texture files are left out (they warn at load time).
+    Parameters
+    ----------
+    paths : sequence of path
+    package_paths : sequence of path
+        Folders that ``package://NAME/...`` URIs of a URDF resolve against (see :func:`load_model`).
     """
     files: list[Path] = []
     for path in map(materialize, paths):
         files.append(path)
-        if path.suffix.lower() == ".obj" and path.is_file():
-            for _, mtl in _mtl_files(path):
-                if mtl is not None:
-                    files.append(mtl)
-                    textures = (texture_file(mtl, t.split()[-1]) for t in _MAP.findall(mtl.read_text("utf-8", "replace")))
-                    files += [t for t in textures if t is not None]
+        if not path.is_file():
+            continue
+        suffix = path.suffix.lower()
+        if suffix == ".obj":
+            files += obj_assets(path)
+        elif suffix in (".gltf", ".dae"):
+            files += named_files(path)
+        elif suffix in DESCRIPTION_SUFFIXES:
+            placed = urdf_files(path, [Path(p) for p in package_paths]) if suffix == ".urdf" else mjcf_files(path)
+            files += source_files([p for p in placed if p != path])
     return files
 
 
-def model_sha256(paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> str:
+_DAE_FILE = re.compile(rb"<init_from>\s*([^<]+?)\s*</init_from>")
+
+
+def named_files(path: Path) -> list[Path]:
+    """The files beside a glTF (its buffer and image URIs) or COLLADA file (its ``<init_from>`` images) that exist."""
+    if path.suffix.lower() == ".dae":
+        names = [m.group(1).decode("utf-8", "replace") for m in _DAE_FILE.finditer(path.read_bytes())]
+    else:
+        try:
+            document, _ = gltf_document(path)
+            names = [str(item.get("uri", "")) for key in ("buffers", "images") for item in document.get(key, [])]
+        except (OSError, ValueError, AttributeError, TypeError):
+            names = []
+    found = (asset_file(path.parent, unquote(name.removeprefix("file://"))) for name in names if not name.startswith("data:"))
+    return [f for f in found if f is not None]
+
+
+def model_sha256(
+    paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]], package_paths: Sequence[str | os.PathLike[str]] = ()
+) -> str:
     """SHA-256 over the bytes of every file of a model (:func:`source_files`), without loading it.
 
-    It identifies the model in caches: a changed texture changes it too.
+    It identifies the model in caches: a changed texture, or a URDF's mesh found in another package
+    folder, changes it too.
     """
     path_list = [materialize(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
     for path in path_list:
         if not path.is_file():
             raise ModelLoadError(f"{path}: no such file")
-    return _file_hash(source_files(path_list))
-
-
-def _trimesh_meshes(path: Path, limits: ImageLimits) -> list[trimesh.Trimesh]:
-    """The triangle meshes trimesh reads from ``path``, every texture within ``limits`` before it is decoded."""
-    import trimesh
-    from PIL import Image
-
-    if path.suffix.lower() in (".glb", ".gltf"):
-        check_embedded_images(path, limits)
-    refused: list[str] = []
-    try:
-        with warnings.catch_warnings():  # the limits are checked here; Pillow's own bomb warning says nothing more
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            loaded = trimesh.load(str(path), process=False, resolver=bounded_resolver(path, limits, refused, NOT_IMAGES))
-    except Exception as exc:  # trimesh raises many types for corrupt files
-        if refused:
-            raise ModelLoadError(refused[0]) from None
-        raise ModelLoadError(
-            f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
-        ) from exc
-    if refused:  # trimesh drops a texture its resolver refuses: the load fails instead, saying why
-        raise ModelLoadError(refused[0])
-    if isinstance(loaded, trimesh.Scene):
-        bound_images(list(loaded.geometry.values()), path, limits)
-    elif isinstance(loaded, trimesh.Trimesh):
-        bound_images([loaded], path, limits)
-    if isinstance(loaded, trimesh.Scene):
-        meshes = []
-        try:
-            for node in loaded.graph.nodes_geometry:
-                transform, geometry_name = loaded.graph[node]
-                geometry = loaded.geometry[geometry_name]
-                if isinstance(geometry, trimesh.Trimesh):
-                    mesh = _copy_geometry(geometry, path)
-                    mesh.apply_transform(transform)
-                    mesh.metadata["name"] = geometry_name
-                    meshes.append(mesh)
-        except Exception as exc:  # a scene graph of broken transforms or geometry trimesh parsed
-            raise ModelLoadError(
-                f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
-            ) from exc
-        return meshes
-    if isinstance(loaded, trimesh.Trimesh):
-        return [loaded]
-    if isinstance(loaded, trimesh.PointCloud):
-        raise ModelLoadError(f"{path}: holds a point cloud, not a mesh")
-    raise ModelLoadError(f"{path}: holds no triangle mesh (trimesh read a {type(loaded).__name__})")
-
-
-def _copy_geometry(geometry: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
-    """``geometry.copy()``; a texture that does not decode (the copy decodes it) is dropped with a warning."""
-    try:
-        return geometry.copy()
-    except (OSError, ValueError, SyntaxError) as exc:
-        material = getattr(geometry.visual, "material", None)
-        for name in TEXTURE_ATTRIBUTES:
-            if getattr(material, name, None) is not None:
-                setattr(material, name, None)
-        why = " ".join(str(exc).split()) or type(exc).__name__
-        warnings.warn(f"{path}: a texture does not decode ({why}); rendering untextured", MissingTextureWarning, stacklevel=3)
-        return geometry.copy()
+    return _file_hash(source_files(path_list, package_paths))
 
 
 def _image_array(image: object) -> NDArray[np.uint8] | None:
@@ -356,13 +292,16 @@ def _material(visual: object) -> tuple[NDArray[np.float32], NDArray[np.uint8] | 
     return color, texture
 
 
-def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64]) -> MeshPart | None:
+def _part_from_trimesh(mesh: trimesh.Trimesh, rotation: NDArray[np.float64], path: Path) -> MeshPart | None:
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0 or len(vertices) == 0:
         return None
     if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(vertices):
-        raise ValueError(f"face vertex indices outside 0..{len(vertices) - 1}")
+        where = f"mesh {mesh.metadata.get('name')!r}" if mesh.metadata.get("name") else "a mesh"
+        raise ModelLoadError(
+            f"{path}: {where} has faces that refer to vertices outside 0..{len(vertices) - 1} (of its {len(vertices)})"
+        )
     normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
     visual: Any = mesh.visual  # ColorVisuals or TextureVisuals, told apart by .kind below
     uv = vertex_colors = texture = None
@@ -400,14 +339,17 @@ def load_model(
     *,
     max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP,
     oversize: str = DEFAULT_OVERSIZE,
+    package_paths: Sequence[str | os.PathLike[str]] = (),
 ) -> Model3D:
     """Load one model from one file, or from several files that are its parts.
 
     Parameters
     ----------
     paths : path or sequence of paths
-        Meshes: OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, STL, OFF. Point clouds:
-        PLY without faces, PCD, XYZ/TXT/PTS columns, NPY. Several files are merged into one
+        Meshes: OBJ (+ MTL + textures), PLY (vertex colours), GLB/glTF, COLLADA (DAE), 3MF, STL,
+        OFF. Descriptions that place meshes and primitives: URDF (every link's visual geometry),
+        MJCF (MuJoCo's ``.xml``: every visual geom). Point clouds: PLY without faces, a vertex-only
+        OBJ, glTF points, PCD, XYZ/TXT/PTS columns, NPY. Several files are merged into one
         model (e.g. a bottle's body, label and cork, or several scans). A file inside a zip
         archive (a Sweet Home 3D catalog ``.sh3f`` or a ``.zip``) is ``ARCHIVE!/MEMBER``
         (:mod:`viewvote.model.archive`: extracted once into the cache).
@@ -428,6 +370,10 @@ def load_model(
         hard cap of :func:`~viewvote.model.image_limits.decode_cap` and resized to fit, with an
         :class:`~viewvote.model.image_limits.OversizeImageWarning`; beyond the cap the load fails.
         ``'refuse'`` (the app): the load fails.
+    package_paths : sequence of path
+        Folders that a URDF's ``package://NAME/rest`` URIs resolve against (``FOLDER/NAME/rest``,
+        or ``FOLDER/rest`` for a folder named NAME), after the folders of ``$ROS_PACKAGE_PATH``
+        and before the URDF's own folder and its parents.
 
     Returns
     -------
@@ -456,61 +402,82 @@ def load_model(
     path_list = [materialize(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
     if not path_list:
         raise ModelLoadError("no model file given")
+    packages = [Path(p) for p in package_paths]
     rotation = rotation_to_z(up)
     parts: list[MeshPart] = []
     clouds: list[PointCloud] = []
     hashes: list[str] = []
     for path in path_list:
-        if not path.is_file():
-            raise ModelLoadError(f"{path}: no such file")
-        suffix = path.suffix.lower()
-        if suffix in ARCHIVE_SUFFIXES:
-            raise whole_archive_error(path, SUFFIXES)
-        if suffix not in SUFFIXES:
-            raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
-        if path.stat().st_size == 0:
-            raise ModelLoadError(f"{path}: file is empty")
+        suffix = _check_file(path)
         if suffix in POINT_SUFFIXES or (suffix == ".ply" and check_ply_header(path).get("face", 0) == 0):
             clouds.append(_rotated_cloud(_limited(read_point_cloud(path), max_points, path), rotation))
             continue
-        if suffix == ".obj":
-            for mtl, name in missing_textures(path):
-                warnings.warn(
-                    f"{mtl}: texture file {name!r} is missing; rendering untextured", MissingTextureWarning, stacklevel=2
-                )
-        if suffix == ".ply":
-            check_ply_header(path)
         # one file's hash is the model's (the same bytes in the same order): the caller's is reused
-        hashes.append(sha256 if sha256 is not None and len(path_list) == 1 else _file_hash(source_files([path])))
-        file_parts = _file_parts(path, rotation, hashes[-1], limits)
-        if not file_parts:
-            raise ModelLoadError(f"{path}: contains no triangles")
-        for part in file_parts:
-            if not np.isfinite(part.vertices).all():
-                raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
+        hashes.append(sha256 if sha256 is not None and len(path_list) == 1 else _file_hash(source_files([path], packages)))
+        file_parts, file_clouds = _file_geometry(path, rotation, hashes[-1], limits, packages)
         parts.extend(file_parts)
+        clouds.extend(_rotated_cloud(_limited(cloud, max_points, path), rotation) for cloud in file_clouds)
     if sha256 is None:
-        sha256 = hashes[0] if len(path_list) == 1 and hashes else model_sha256(path_list)
-    digest = sha256
-    return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), digest, up))
+        sha256 = hashes[0] if len(path_list) == 1 and hashes else model_sha256(path_list, packages)
+    return normalise(Model3D(parts, clouds, tuple(str(p) for p in path_list), sha256, up))
 
 
-def _file_parts(path: Path, rotation: NDArray[np.float64], files_sha256: str, limits: ImageLimits) -> list[MeshPart]:
-    """The mesh parts of one file, parsed once (:mod:`.mesh_cache`, keyed by the texture limit too); what
-    trimesh read but cannot be turned into parts is a :class:`ModelLoadError`."""
+def _check_file(path: Path) -> str:
+    """Refuse a model file that is missing, empty or of no type :func:`load_model` reads; its suffix, lower case."""
+    if not path.is_file():
+        raise ModelLoadError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix in ARCHIVE_SUFFIXES:
+        raise whole_archive_error(path, SUFFIXES)
+    if suffix not in SUFFIXES:
+        raise ModelLoadError(f"{path}: unsupported file type {path.suffix or '(none)'}; use one of {', '.join(SUFFIXES)}")
+    if path.stat().st_size == 0:
+        raise ModelLoadError(f"{path}: file is empty")
+    if suffix == ".obj":  # before the cache, which would skip the parse: every load says so
+        warn_missing_textures(path, stacklevel=3)
+    if suffix == ".ply":
+        check_ply_header(path)
+    return suffix
+
+
+def _read_file(path: Path, limits: ImageLimits, package_paths: Sequence[Path]) -> FileGeometry:
+    """The geometry of one mesh file or description, by its format's reader."""
+    suffix = path.suffix.lower()
+    if suffix == ".urdf":
+        return FileGeometry(read_urdf(path, limits, package_paths))
+    if suffix == ".xml":
+        return FileGeometry(read_mjcf(path, limits))
+    if suffix == ".3mf":
+        return FileGeometry(read_3mf(path, limits))
+    return read_geometry(path, limits)
+
+
+def _file_geometry(
+    path: Path, rotation: NDArray[np.float64], files_sha256: str, limits: ImageLimits, package_paths: Sequence[Path]
+) -> tuple[list[MeshPart], list[PointCloud]]:
+    """The mesh parts (parsed once: :mod:`.mesh_cache`, keyed by the texture limit too) and point clouds (file
+    units) of one file; what a reader read but cannot be turned into parts is a :class:`ModelLoadError`."""
+    found = FileGeometry()
 
     def parse() -> list[MeshPart]:
-        meshes = _trimesh_meshes(path, limits)
+        nonlocal found
+        found = _read_file(path, limits, package_paths)
         try:
-            return [p for p in (_part_from_trimesh(m, rotation) for m in meshes) if p is not None]
+            return [p for p in (_part_from_trimesh(m, rotation, path) for m in found.meshes) if p is not None]
         except ModelLoadError:
             raise
         except Exception as exc:  # trimesh computes normals and visuals lazily, from what it parsed
-            raise ModelLoadError(
-                f"{path}: cannot read {path.suffix[1:].upper()} file ({type(exc).__name__}: {exc})".splitlines()[0]
-            ) from exc
+            raise parse_error(path, exc) from exc
 
-    return cached_parts(path, files_sha256, rotation, parse, max_texture_mp=limits.max_texture_mp)
+    parts = cached_parts(
+        path, files_sha256, rotation, parse, max_texture_mp=limits.max_texture_mp, cacheable=lambda: not found.clouds
+    )
+    if not parts and not found.clouds:
+        raise ModelLoadError(f"{path}: {why_no_geometry(path, found.n_lines)}")
+    for part in parts:
+        if not np.isfinite(part.vertices).all():
+            raise ModelLoadError(f"{path}: non-finite (NaN or infinite) vertex coordinates")
+    return parts, found.clouds
 
 
 def _limited(cloud: PointCloud, max_points: int, path: Path) -> PointCloud:

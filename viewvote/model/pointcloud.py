@@ -86,10 +86,14 @@ def _from_columns(data: NDArray[np.float64], path: Path) -> PointCloud:
             colors = rest
     elif rest.shape[1] == 4:
         colors = rest
-    return _cloud(points, colors, normals, path)
+    return as_point_cloud(points, colors, normals, path)
 
 
-def _cloud(points: NDArray[np.floating], colors: NDArray | None, normals: NDArray | None, path: Path | None = None) -> PointCloud:
+def as_point_cloud(
+    points: NDArray[np.floating], colors: NDArray | None, normals: NDArray | None, path: Path | None = None
+) -> PointCloud:
+    """A :class:`PointCloud` of (N, 3) ``points``, RGB(A) ``colors`` (0..1 or 0..255; grey when None or of another
+    shape) and (N, 3) ``normals`` (dropped when of another shape)."""
     pts = np.asarray(points, np.float32)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ModelLoadError(f"{path or 'point cloud'}: expected (N, 3) coordinates, got shape {pts.shape}")
@@ -167,7 +171,7 @@ def read_pcd(path: Path) -> PointCloud:
     normals = None
     if {"normal_x", "normal_y", "normal_z"} <= set(values):
         normals = np.stack([values["normal_x"], values["normal_y"], values["normal_z"]], axis=1)
-    return _cloud(points, colors, normals, path)
+    return as_point_cloud(points, colors, normals, path)
 
 
 def _check_pcd_header(
@@ -231,7 +235,7 @@ def read_point_cloud(path: str | Path) -> PointCloud:
                 if len(pick) < 3:
                     raise ModelLoadError(f"{path}: structured array without x, y, z fields")
                 colors = np.stack([array[c] for c in ("red", "green", "blue")], 1) if "red" in names else None
-                cloud = _cloud(np.stack([array[c] for c in pick], 1), colors, None, path)
+                cloud = as_point_cloud(np.stack([array[c] for c in pick], 1), colors, None, path)
             elif array.ndim == 0 or array.size == 0:
                 raise ModelLoadError(f"{path}: contains no points (array of shape {array.shape})")
             else:
@@ -298,7 +302,10 @@ def check_ply_header(path: Path) -> dict[str, int]:
     need = sum(count * max(size, 1) for _, count, size in declared)
     if need > data_bytes:
         what = ", ".join(f"{n} {name}" for name, n in counts.items())
-        raise ModelLoadError(f"{path}: PLY header declares {what}, more than its {data_bytes} data bytes can hold")
+        raise ModelLoadError(
+            f"{path}: PLY header declares {what} elements, at least {need} bytes of data, but the file holds {data_bytes} "
+            "after its header (a truncated file?)"
+        )
     return counts
 
 
@@ -315,7 +322,7 @@ def _read_ply_points(path: Path) -> PointCloud:
     names = getattr(getattr(element, "dtype", None), "names", None) or (tuple(element) if isinstance(element, dict) else ())
     if element is not None and all(k in names for k in ("nx", "ny", "nz")):  # a structured array (binary) or a dict (ASCII)
         normals = np.stack([np.asarray(element["nx"]), np.asarray(element["ny"]), np.asarray(element["nz"])], axis=1)
-    return _cloud(np.asarray(loaded.vertices), colors, normals, path)
+    return as_point_cloud(np.asarray(loaded.vertices), colors, normals, path)
 
 
 def _drop_non_finite(cloud: PointCloud, path: Path) -> PointCloud:

@@ -118,6 +118,29 @@ def _bounded_texture_bytes(data: bytes, name: str, limits: ImageLimits) -> bytes
     return out.getvalue()
 
 
+def gltf_document(path: Path) -> tuple[dict, bytes]:
+    """A glTF file's JSON document and, for a GLB, its binary chunk (``b''`` for a ``.gltf``).
+
+    Raises
+    ------
+    OSError, ValueError, struct.error
+        The file does not read, or is no JSON / GLB container.
+    """
+    raw = path.read_bytes()
+    chunk = b""
+    if raw[:4] == b"glTF":
+        length = struct.unpack_from("<I", raw, 12)[0]
+        header = json.loads(raw[20 : 20 + length])
+        rest = 20 + length
+        if len(raw) >= rest + 8 and raw[rest + 4 : rest + 8] == b"BIN\x00":
+            chunk = raw[rest + 8 : rest + 8 + struct.unpack_from("<I", raw, rest)[0]]
+    else:
+        header = json.loads(raw)
+    if not isinstance(header, dict):
+        raise ValueError(f"the JSON document is a {type(header).__name__}, not an object")
+    return header, chunk
+
+
 def _gltf_embedded_images(path: Path) -> list[tuple[str, bytes]]:
     """The images embedded in a glTF file (a GLB's binary chunk, ``data:`` URIs): ``(label, bytes)`` each.
 
@@ -125,16 +148,7 @@ def _gltf_embedded_images(path: Path) -> list[tuple[str, bytes]]:
     this does not parse is left to trimesh, which reports it.
     """
     try:
-        raw = path.read_bytes()
-        chunk = b""
-        if raw[:4] == b"glTF":
-            length = struct.unpack_from("<I", raw, 12)[0]
-            header = json.loads(raw[20 : 20 + length])
-            rest = 20 + length
-            if len(raw) >= rest + 8 and raw[rest + 4 : rest + 8] == b"BIN\x00":
-                chunk = raw[rest + 8 : rest + 8 + struct.unpack_from("<I", raw, rest)[0]]
-        else:
-            header = json.loads(raw)
+        header, chunk = gltf_document(path)
 
         def buffer(index: int) -> bytes:
             uri = header["buffers"][index].get("uri")

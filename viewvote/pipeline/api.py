@@ -49,6 +49,7 @@ def classify_model(
     up: str = DEFAULT_UP,
     max_points: int = DEFAULT_MAX_POINTS,
     textures: ImageLimits = DEFAULT_LIMITS,
+    package_paths: Sequence[str | os.PathLike[str]] = (),
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = DEFAULT_BATCH_SIZE,
     out_dir: str | os.PathLike[str] | None = None,
@@ -83,6 +84,9 @@ def classify_model(
     textures : ImageLimits
         The largest texture and what a larger one gets when a file is loaded (see
         :func:`viewvote.model.model3d.load_model`; a Model3D is used as it is).
+    package_paths : sequence of path
+        Folders a URDF's ``package://NAME/...`` URIs resolve against, after ``$ROS_PACKAGE_PATH`` (see
+        :func:`viewvote.model.model3d.load_model`).
     weights : path, optional
         Weights file for a network given by name.
     batch_size : int
@@ -117,7 +121,7 @@ def classify_model(
         With ``run``, the store's views run, when a store is given.
     """
     start = time.perf_counter()
-    source = ModelSource(model, up, max_points, textures)
+    source = ModelSource(model, up, max_points, textures, package_paths)
     choice = NetworkChoice.of(network, weights, runtime)
     with ViewClassifier(store, renderer=renderer, runtime=runtime, batch_size=batch_size, progress=progress) as classifier:
         if target:

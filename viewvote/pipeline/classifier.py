@@ -82,6 +82,9 @@ class ModelSource:
     textures : ImageLimits
         The largest texture and what a larger one gets when loaded (see
         :func:`~viewvote.model.model3d.load_model`); part of the views' cache key when not the default.
+    package_paths : sequence of path
+        Folders a URDF's ``package://`` URIs resolve against (see :func:`~viewvote.model.model3d.load_model`);
+        the mesh files found are in the hash.
     """
 
     def __init__(
@@ -90,10 +93,12 @@ class ModelSource:
         up: str = DEFAULT_UP,
         max_points: int = DEFAULT_MAX_POINTS,
         textures: ImageLimits = DEFAULT_LIMITS,
+        package_paths: Sequence[str | os.PathLike[str]] = (),
     ) -> None:
         self._sha256: str | None = None
         self.max_points = max_points
         self.textures = textures
+        self.package_paths = tuple(os.fspath(p) for p in package_paths)
         self.load_s = 0.0
         """Seconds loading the model took (0 for a Model3D given)."""
         if isinstance(model, Model3D):
@@ -109,7 +114,7 @@ class ModelSource:
     def sha256(self) -> str:
         """SHA-256 of the model's files (:func:`~viewvote.model.model3d.model_sha256`), read once."""
         if self._sha256 is None:
-            self._sha256 = self._model.sha256 if self._model is not None else model_sha256(self.paths)
+            self._sha256 = self._model.sha256 if self._model is not None else model_sha256(self.paths, self.package_paths)
         return self._sha256
 
     @property
@@ -132,6 +137,7 @@ class ModelSource:
                 sha256=self._sha256,
                 max_texture_mp=self.textures.max_texture_mp,
                 oversize=self.textures.oversize,
+                package_paths=self.package_paths,
             )
             self.load_s = time.perf_counter() - start
         return self._model

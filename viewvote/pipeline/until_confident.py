@@ -49,6 +49,7 @@ def classify_until_confident(
     up: str = DEFAULT_UP,
     max_points: int = DEFAULT_MAX_POINTS,
     textures: ImageLimits = DEFAULT_LIMITS,
+    package_paths: Sequence[str | os.PathLike[str]] = (),
     weights: str | os.PathLike[str] | None = None,
     batch_size: int = STOP_BATCH,
     out_dir: str | os.PathLike[str] | None = None,
@@ -72,7 +73,7 @@ def classify_until_confident(
         When to stop and the order of the views (default: the vote test at alpha 0.05, ``'spread'`` order).
     target : str or list of str, optional
         Expected class name(s), checked before any rendering.
-    up, max_points, textures, weights, runtime, progress, renderer
+    up, max_points, textures, package_paths, weights, runtime, progress, renderer
         As for :func:`viewvote.classify_model`.
     batch_size : int
         Views per render batch and forward pass (the first batch holds ``rule.min_views``); the
@@ -95,7 +96,7 @@ def classify_until_confident(
     start = time.perf_counter()
     rule = rule or StoppingRule()
     sphere = views or ViewSphere()
-    source = ModelSource(model, up, max_points, textures)
+    source = ModelSource(model, up, max_points, textures, package_paths)
     choice = NetworkChoice.of(network, weights, runtime)
     timings: dict[str, float] = {}
     with ViewClassifier(None, renderer=renderer, batch_size=batch_size, progress=progress) as classifier:

@@ -36,7 +36,7 @@ SMALL = {"azimuth_step": 60}  # 6 azimuths x 7 polar rings = 42 views
 N_VIEWS = 42
 
 
-def mugzip_bytes(mug_path: Path) -> bytes:
+def mug_zip(mug_path: Path) -> bytes:
     """The real TurboSquid mug as a user would zip it: OBJ + MTL + texture PNG in a folder."""
     folder = mug_path.parent
     buffer = io.BytesIO()
@@ -58,7 +58,7 @@ def client(app_dir: Path) -> Iterator[TestClient]:
 
 @pytest.fixture(scope="module")
 def mug_id(client: TestClient, mug_path: Path) -> str:
-    response = client.post("/api/models?name=red_coffee_mug.zip", content=mugzip_bytes(mug_path))
+    response = client.post("/api/models?name=red_coffee_mug.zip", content=mug_zip(mug_path))
     assert response.status_code == 201, response.text
     return response.json()["id"]
 
@@ -87,7 +87,7 @@ def test_samples_are_listed_by_id(client: TestClient) -> None:
     assert "/" not in json.dumps(pan["files"])
 
 
-def test_upload_real_mugzip_bytes(client: TestClient, mug_id: str) -> None:
+def test_upload_real_mug_zip(client: TestClient, mug_id: str) -> None:
     entry = client.get(f"/api/models/{mug_id}").json()
     assert entry["name"] == "red_coffee_mug" and entry["kind"] == "upload"
     assert entry["files"] == ["red_coffee_mug/red_coffee_mug.obj"]

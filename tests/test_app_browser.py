@@ -326,7 +326,8 @@ def test_error_states(context, server: str) -> None:
     page.wait_for_selector("#upload-status.error")
     assert "unsupported file type" in page.locator("#upload-status").inner_text()
     page.fill("#target", "coffe mugg")
-    sync_api.expect(page.locator("#target-status")).to_have_text(re.compile("did you mean"))
+    # the check runs in a model helper, which may have to start first (a busy machine took over 5 s)
+    sync_api.expect(page.locator("#target-status")).to_have_text(re.compile("did you mean"), timeout=60_000)
     assert page.locator("#target").get_attribute("aria-invalid") == "true"
     page.fill("#azimuth-step", "-3")
     page.wait_for_selector("#views-count.error")

@@ -3,26 +3,17 @@
 from __future__ import annotations
 
 import io
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from app_client import app_client, wait_done
+from app_client import app_client, wait_done, zip_bytes
 from fastapi.testclient import TestClient
 
 from viewvote.app.jobs import DONE
 
 SMALL = {"azimuth_step": 90, "polar_step": 60}
-
-
-def _zip(files: dict[str, bytes]) -> bytes:
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in files.items():
-            z.writestr(name, data)
-    return buffer.getvalue()
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -52,7 +43,7 @@ def library_zip(mug_path: Path, photos: dict[str, np.ndarray]) -> bytes:
         files[f"mug/{name}"] = (folder / name).read_bytes()
     files["photos/coffee.png"] = _png(photos["coffee"])
     files["photos/chelsea.png"] = _png(photos["chelsea"])
-    return _zip(files)
+    return zip_bytes(files)
 
 
 def test_the_bundled_library_is_listed(client: TestClient) -> None:
@@ -80,14 +71,15 @@ def test_an_uploaded_library_is_checked_and_jobs_are_matched_to_it(client: TestC
 
 def test_bad_libraries_are_refused_and_nothing_is_kept(client: TestClient) -> None:
     before = client.get("/api/references").json()["references"]
-    missing = client.post("/api/references", content=_zip({"lib.toml": b'[[references]]\nlabel = "x"\nfiles = ["gone.obj"]\n'}))
+    gone = zip_bytes({"lib.toml": b'[[references]]\nlabel = "x"\nfiles = ["gone.obj"]\n'})
+    missing = client.post("/api/references", content=gone)
     assert missing.status_code == 422 and "lib.toml: references[0].files: missing file gone.obj" in missing.json()["error"]
     outside = client.post(
-        "/api/references", content=_zip({"lib.toml": b'[[references]]\nlabel = "x"\nfiles = ["../../etc/passwd"]\n'})
+        "/api/references", content=zip_bytes({"lib.toml": b'[[references]]\nlabel = "x"\nfiles = ["../../etc/passwd"]\n'})
     )
     assert outside.status_code == 422 and "outside the upload" in outside.json()["error"]
     assert client.post("/api/references", content=b"not a zip").status_code == 415
-    two = client.post("/api/references", content=_zip({"a.toml": b"", "b.toml": b""}))
+    two = client.post("/api/references", content=zip_bytes({"a.toml": b"", "b.toml": b""}))
     assert two.status_code == 422 and "one library .toml" in two.json()["error"]
     bad_job = client.post("/api/jobs", json={"model": "sample-frying_pan", "references": "no-such-library"})
     assert bad_job.status_code == 404

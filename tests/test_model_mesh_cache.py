@@ -14,7 +14,7 @@ import trimesh
 from PIL import Image
 
 from viewvote import load_model
-from viewvote.model import mesh_cache, model3d
+from viewvote.model import model3d
 from viewvote.model.mesh_cache import evict, mesh_cache_root
 
 
@@ -109,12 +109,43 @@ def test_a_file_whose_parse_warns_is_not_cached_and_warns_every_time(frypan_path
     assert len(parses) == 2 and not list(cache.glob("*.npz"))
 
 
-def test_gltf_files_are_never_cached(tmp_path: Path, cache: Path, frypan_path: Path) -> None:
-    gltf = tmp_path / "pan.gltf"
-    trimesh.load(frypan_path, force="mesh").export(gltf)
+def test_a_gltf_is_cached_with_its_buffer_in_the_key(tmp_path: Path, cache: Path, parses: list[Path], frypan_path: Path) -> None:
+    mesh = trimesh.load(frypan_path, force="mesh")
+    for name, scale in (("pan", 1.0), ("bigger", 2.0)):
+        (tmp_path / name).mkdir()
+        mesh.copy().apply_scale(scale).export(tmp_path / name / "pan.gltf")  # the JSON and its .bin beside it
+    gltf = tmp_path / "pan" / "pan.gltf"
+    first = load_model(gltf)
+    assert load_model(gltf).n_faces == first.n_faces and parses == [gltf]  # the second load came from the cache
+    for buffer in (tmp_path / "bigger").glob("*.bin"):  # the same layout, other vertices
+        (tmp_path / "pan" / buffer.name).write_bytes(buffer.read_bytes())
     load_model(gltf)
-    assert not cache.exists() or not list(cache.glob("*.npz"))
-    assert ".gltf" not in mesh_cache.CACHED_SUFFIXES
+    assert parses == [gltf, gltf]
+
+
+@pytest.mark.parametrize(("name", "reader"), [("urdf", "yourdfpy"), ("xml", "mujoco"), ("3mf", "lib3mf")])
+def test_a_warm_load_of_a_description_or_3mf_imports_neither_trimesh_nor_its_reader(
+    frypan_path: Path, cache: Path, tmp_path: Path, name: str, reader: str
+) -> None:
+    shutil.copytree(frypan_path.parent, tmp_path / "pan")
+    obj = tmp_path / "pan" / frypan_path.name
+    path = tmp_path / "pan" / f"pan.{name}"
+    if name == "urdf":
+        visual = f'<visual><geometry><mesh filename="{obj.name}"/></geometry></visual>'
+        path.write_text(f'<robot name="pan"><link name="base">{visual}</link></robot>')
+    elif name == "xml":
+        geom = f'<geom type="mesh" mesh="{obj.stem}"/>'
+        path.write_text(f'<mujoco><asset><mesh file="{obj.name}"/></asset><worldbody>{geom}</worldbody></mujoco>')
+    else:
+        path.write_bytes(trimesh.exchange.threemf.export_3MF(trimesh.load(obj, force="mesh")))
+    code = (
+        "import sys; from viewvote import load_model; m = load_model(sys.argv[1], up='z'); "
+        f"print(m.n_faces, 'trimesh' in sys.modules or {reader!r} in sys.modules)"
+    )
+    command = [sys.executable, "-c", code, str(path)]
+    runs = [subprocess.run(command, capture_output=True, text=True, check=True) for _ in "ab"]
+    (faces_cold, cold), (faces_warm, warm) = (r.stdout.split() for r in runs)
+    assert (cold, warm) == ("True", "False") and faces_cold == faces_warm
 
 
 def test_eviction_removes_the_oldest_entries_first(tmp_path: Path) -> None:

@@ -8,7 +8,7 @@ as Java's jar URLs (and Sweet Home 3D itself) write them::
 
 :func:`materialize` extracts the member's folder (the OBJ and the MTL and textures beside it:
 a model never reads files outside its own folder, see
-:func:`~viewvote.model.model3d.texture_file`) into ``$VIEWVOTE_CACHE/archives/<key>/`` the first
+:func:`~viewvote.model.mesh_files.texture_file`) into ``$VIEWVOTE_CACHE/archives/<key>/`` the first
 time, and returns the extracted member's path; later calls find it there. The key is a hash of
 the archive's file name and the names, sizes and CRC-32s of the extracted members, so a changed
 archive is extracted anew and an unchanged one is never re-read. A folder appears complete or not

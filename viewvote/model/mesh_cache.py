@@ -12,8 +12,12 @@ read back is rebuilt; the oldest are removed beyond :data:`MAX_CACHE_BYTES`. A f
 warns (a texture that does not decode, or one downscaled to the texture limit) is not cached, so
 that every load says so.
 
-Only self-contained formats are cached (:data:`CACHED_SUFFIXES`): a ``.gltf`` may name buffers
-and images that its hash would not cover.
+Every format whose input files the hash covers is cached (:data:`CACHED_SUFFIXES`): a ``.gltf``'s
+buffers and images, a COLLADA file's images, the meshes (with their MTLs and textures) a URDF
+places and the meshes, textures and includes of an MJCF are in it
+(:func:`~viewvote.model.model3d.source_files`); the version of the package that parses a format
+beside trimesh (:data:`READERS`) is in the key too. A warm load of a URDF, an MJCF or a 3MF then
+imports neither yourdfpy, MuJoCo nor lib3mf.
 """
 
 from __future__ import annotations
@@ -43,8 +47,10 @@ FORMAT_VERSION = 4
 """Bumped when the loader's output for the same file changes: older entries are then ignored (3: textures
 over the texture limit are downscaled to it; 4: points beside a file's meshes are kept, so never cached)."""
 
-CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".stl", ".off")
-"""Mesh formats whose every input file is covered by the key (see the module docstring)."""
+CACHED_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off", ".dae", ".3mf", ".urdf", ".xml")
+"""Formats whose every input file is covered by the key (see the module docstring)."""
+READERS = {".dae": "pycollada", ".3mf": "lib3mf", ".urdf": "yourdfpy", ".xml": "mujoco"}
+"""Suffix -> the package that parses it (with trimesh, or instead of it): its version is part of the key."""
 
 MAX_CACHE_BYTES = 2 << 30
 """Most bytes the cache keeps; the least recently written entries go first."""
@@ -57,20 +63,27 @@ def mesh_cache_root() -> Path:
     return cache_dir("meshes")
 
 
-def cache_key(files_sha256: str, rotation: NDArray[np.float64], max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP) -> str:
-    """The entry name for a file whose source files hash to ``files_sha256``, read with ``rotation`` and the
-    texture limit ``max_texture_mp`` (megapixels)."""
+def _version(package: str) -> str:
     try:
-        trimesh_version = importlib.metadata.version("trimesh")
+        return importlib.metadata.version(package)
     except importlib.metadata.PackageNotFoundError:
-        trimesh_version = "none"
-    ident = {
+        return "none"
+
+
+def cache_key(
+    files_sha256: str, rotation: NDArray[np.float64], max_texture_mp: float = DEFAULT_MAX_TEXTURE_MP, suffix: str = ""
+) -> str:
+    """The entry name for a file of ``suffix`` whose source files hash to ``files_sha256``, read with ``rotation``
+    and the texture limit ``max_texture_mp`` (megapixels)."""
+    ident: dict[str, object] = {
         "files": files_sha256,
         "rotation": np.round(rotation, 12).tolist(),
         "max_texture_mp": float(max_texture_mp),
         "format": FORMAT_VERSION,
-        "trimesh": trimesh_version,
+        "trimesh": _version("trimesh"),
     }
+    if suffix.lower() in READERS:
+        ident["reader"] = f"{READERS[suffix.lower()]} {_version(READERS[suffix.lower()])}"
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:32]
 
 
@@ -106,7 +119,7 @@ def cached_parts(
     """
     if path.suffix.lower() not in CACHED_SUFFIXES:
         return parse()
-    entry = (root or mesh_cache_root()) / f"{cache_key(files_sha256, rotation, max_texture_mp)}.npz"
+    entry = (root or mesh_cache_root()) / f"{cache_key(files_sha256, rotation, max_texture_mp, path.suffix)}.npz"
     if entry.is_file():
         try:
             return read_parts(entry)

@@ -102,7 +102,8 @@ def missing_textures(obj_path: Path) -> list[tuple[Path, str]]:
 def texture_file(mtl: Path, name: str) -> Path | None:
     """The texture file ``name`` of material file ``mtl`` as trimesh finds it, or None.
 
-    The name relative to the MTL's folder, else its file name alone in that folder (exporters
+    The same for any file that names files beside it (a glTF's buffers and images, a COLLADA's
+    images). The name relative to the MTL's folder, else its file name alone in that folder (exporters
     write absolute paths of their author's machine, which trimesh falls back from). Only regular
     files inside that folder count, as for trimesh: a name that leads out of it (``..``, an
     absolute path, a link) or to a folder, FIFO or device is no texture.

@@ -38,6 +38,7 @@ from .mesh_files import (
     MissingTextureWarning,
     obj_assets,
     read_geometry,
+    texture_file,
     warn_missing_textures,
 )
 from .mjcf import read_mjcf
@@ -52,7 +53,7 @@ from .pointcloud import (
     read_point_cloud,
     voxel_downsample,
 )
-from .textures import asset_file, gltf_document
+from .textures import gltf_document
 from .threemf import read_3mf
 from .urdf import read_urdf, urdf_files
 
@@ -225,8 +226,8 @@ def named_files(path: Path) -> list[Path]:
             names = [str(item.get("uri", "")) for key in ("buffers", "images") for item in document.get(key, [])]
         except (OSError, ValueError, AttributeError, TypeError):
             names = []
-    found = (asset_file(path.parent, unquote(name.removeprefix("file://"))) for name in names if not name.startswith("data:"))
-    return [f for f in found if f is not None]
+    found = (texture_file(path, unquote(n.removeprefix("file://"))) for n in names if n.strip() and not n.startswith("data:"))
+    return list(dict.fromkeys(f for f in found if f is not None))  # where trimesh's resolver looks, as for an MTL's textures
 
 
 def model_sha256(

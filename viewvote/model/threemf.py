@@ -201,6 +201,19 @@ def _fail(path: Path, problem: str) -> ModelLoadError:
     return ModelLoadError(f"{path}: {problem}")
 
 
+ZIP_ERRORS = (
+    zipfile.BadZipFile,
+    zipfile.LargeZipFile,
+    EOFError,
+    NotImplementedError,
+    OSError,
+    RuntimeError,
+    ValueError,
+    zlib.error,
+)
+"""What Python's zipfile raises on a damaged archive."""
+
+
 def check_package(path: Path) -> None:
     """Refuse a file that is no zip archive, or a zip that holds no 3D model or lacks a texture its model names.
 
@@ -239,30 +252,9 @@ def check_package(path: Path) -> None:
                     if kind == TEXTURE_RELATIONSHIP and target.lower() not in names:
                         raise _fail(path, f"the model references a texture that is not in the package (/{target})")
             _check_instances(path, archive)
-    except (
-        zipfile.BadZipFile,
-        zipfile.LargeZipFile,
-        EOFError,
-        NotImplementedError,
-        OSError,
-        RuntimeError,
-        ValueError,
-        zlib.error,
-    ) as exc:
+    except ZIP_ERRORS as exc:  # ValueError: a member's name that is not UTF-8 although its flag says so
         raise _fail(path, f"a damaged zip archive ({' '.join(str(exc).split()) or type(exc).__name__})") from None
 
-
-ZIP_ERRORS = (
-    zipfile.BadZipFile,
-    zipfile.LargeZipFile,
-    EOFError,
-    NotImplementedError,
-    OSError,
-    RuntimeError,
-    ValueError,
-    zlib.error,
-)
-"""What Python's zipfile raises on a damaged archive."""
 
 _TAG = re.compile(rb"<(?:[\w.-]+:)?(object|component)\s([^>]*)>")
 _ATTRIBUTE = re.compile(rb'(?:^|\s)(?:[\w.-]+:)?(id|objectid|path)\s*=\s*"([^"]*)"')

@@ -23,10 +23,12 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import platform
 import re
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -212,9 +214,6 @@ def run_mjcf(network: Any, renderer: Renderer) -> list[dict[str, Any]]:
 
 def run_loads() -> list[dict[str, Any]]:
     """Cold and warm ``load_model`` of :data:`LOAD_FILES`, each in a fresh process with its own parsed-mesh cache."""
-    import os
-    import tempfile
-
     roots = {
         "assimp": CORPUS,
         "pybullet_data": _package_dir("pybullet_data"),

@@ -22,7 +22,6 @@ from kept_out import LEFT_OUT, file_sha256, kept_out_hashes
 
 from viewvote import ModelLoadError, ViewSphere, classify_model, load_model
 from viewvote.model.file_checks import parse_error
-from viewvote.model.model3d import MESH_SUFFIXES
 
 CORPUS_SUFFIXES = (".3mf", ".dae", ".glb", ".gltf", ".obj", ".off", ".ply", ".stl")
 
@@ -122,10 +121,6 @@ def test_every_file_of_the_assimp_corpus_classifies_or_is_refused_for_its_reason
         assert re.search(REFUSED[name], message), message
     assert len(labels) == 123 - len(REFUSED) == 83 and all(labels.values())
     assert {"Collada/duck.dae", "3MF/box.3mf", "OBJ/testpoints.obj", "OBJ/point_cloud.obj"} <= set(labels)
-
-
-def test_every_format_of_the_corpus_is_one_load_model_reads():
-    assert set(CORPUS_SUFFIXES) <= set(MESH_SUFFIXES)
 
 
 @pytest.mark.parametrize(

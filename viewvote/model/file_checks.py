@@ -107,9 +107,8 @@ def check_gltf(path: Path) -> None:
         value = document.get(key, [])
         if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
             raise _fail(path, f"not a valid glTF: {key!r} must be an array of objects")
-    for key in ("scene",):
-        if key in document and not _index_in(document[key], document.get("scenes", [])):
-            raise _fail(path, f"not a valid glTF: 'scene' is {document[key]!r}, not the index of one of its scenes")
+    if "scene" in document and not _index_in(document["scene"], document.get("scenes", [])):
+        raise _fail(path, f"not a valid glTF: 'scene' is {document['scene']!r}, not the index of one of its scenes")
     buffer_sizes = _buffer_sizes(path, document, len(chunk))
     views = document.get("bufferViews", [])
     for i, view in enumerate(views):

@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 
 from .._extras import require
 from ..errors import ModelLoadError
+from . import primitives
 from .image_limits import ImageLimits, OversizeImageWarning, fit_size
 from .mesh_files import MissingTextureWarning
 from .mjcf_assets import Reference, Unreadable, check_builtin, check_files, exists, root_tag, scan
@@ -82,13 +83,6 @@ MIN_MASS = 1e-9
 
 MIN_INERTIA = 1e-15
 """Lower bound on a body's principal inertia the compile sets (kg m^2)."""
-
-SPHERE_SUBDIVISIONS = 3
-"""Icosphere subdivisions of spheres and ellipsoids (642 vertices)."""
-
-ROUND_SECTIONS = 32
-"""Segments around a cylinder or capsule."""
-
 
 _OPENING = re.compile(r"(?:Error opening file|resource not found[^:]*:)\s*'(?P<file>[^']+)'", re.IGNORECASE)
 _CONTEXT = re.compile(r"^(?:Element|Object)\b.*\bline \d+", re.IGNORECASE)
@@ -463,24 +457,17 @@ def _primitive(kind: int, size: NDArray[np.float64], mujoco: Any) -> tuple[NDArr
     """A primitive geom's triangles in its own frame from ``geom_size`` (metres): (V, 3) vertices, (F, 3) faces.
 
     Box: half-extents; sphere: radius; capsule and cylinder: radius, half-length along z;
-    ellipsoid: the three radii. None for another type.
+    ellipsoid: the three radii (:mod:`.primitives`). None for another type.
     """
-    import trimesh
-
     geom = mujoco.mjtGeom
-    if kind == int(geom.mjGEOM_BOX):
-        box = trimesh.creation.box(extents=2 * size[:3])
-        box.unmerge_vertices()  # flat faces: no normal averaged across a corner
-        made = box
-    elif kind == int(geom.mjGEOM_SPHERE):
-        made = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=float(size[0]))
-    elif kind == int(geom.mjGEOM_ELLIPSOID):
-        made = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=1.0)
-        made.vertices = made.vertices * size[:3]
-    elif kind == int(geom.mjGEOM_CAPSULE):
-        made = trimesh.creation.capsule(height=2 * float(size[1]), radius=float(size[0]), count=[ROUND_SECTIONS, ROUND_SECTIONS])
-    elif kind == int(geom.mjGEOM_CYLINDER):
-        made = trimesh.creation.cylinder(radius=float(size[0]), height=2 * float(size[1]), sections=ROUND_SECTIONS)
-    else:
+    shapes = {
+        int(geom.mjGEOM_BOX): lambda: primitives.box(2 * size[:3]),
+        int(geom.mjGEOM_SPHERE): lambda: primitives.sphere(size[0]),
+        int(geom.mjGEOM_ELLIPSOID): lambda: primitives.ellipsoid(size[:3]),
+        int(geom.mjGEOM_CAPSULE): lambda: primitives.capsule(size[0], 2 * size[1]),
+        int(geom.mjGEOM_CYLINDER): lambda: primitives.cylinder(size[0], 2 * size[1]),
+    }
+    if kind not in shapes:
         return None
+    made = shapes[kind]()
     return np.asarray(made.vertices, dtype=np.float64), np.asarray(made.faces, dtype=np.int64)

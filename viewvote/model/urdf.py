@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from .._extras import require
 from ..errors import ModelLoadError
+from . import primitives
 from .file_checks import parse_error, why_no_geometry
 from .image_limits import ImageLimits
 from .mesh_files import TRIMESH_SUFFIXES, FileGeometry, read_geometry, warn_missing_textures
@@ -53,12 +54,6 @@ ROS_PACKAGE_PATH = "ROS_PACKAGE_PATH"
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar", "spherical")
 """Joint types read (``spherical`` is pybullet's ball joint); floating, planar and spherical joints are at rest."""
 GEOMETRY_TAGS = ("box", "cylinder", "sphere", "mesh")
-CYLINDER_SECTIONS = 48
-"""Sides of a ``<cylinder>``'s triangle mesh."""
-SPHERE_SUBDIVISIONS = 3
-"""Subdivisions of the icosphere of a ``<sphere>`` (1280 triangles)."""
-SHARP_EDGE = math.radians(30)
-"""Primitives' normals are split at edges sharper than this (a box's and a cylinder's rims)."""
 MAX_VISUALS = 10_000
 """Most ``<visual>`` elements read from one URDF (real robots have a few hundred at most)."""
 MAX_FACES = 50_000_000
@@ -512,18 +507,12 @@ def _visual_meshes(
 
 
 def _primitive(geometry: Any) -> trimesh.Trimesh:
-    """A ``<box>``, ``<cylinder>`` (along Z) or ``<sphere>`` centred on the origin; normals split at sharp edges."""
-    import trimesh
-
+    """A ``<box>``, ``<cylinder>`` (along Z) or ``<sphere>`` centred on the origin (:mod:`.primitives`)."""
     if geometry.sphere is not None:
-        return trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS, radius=geometry.sphere.radius)
+        return primitives.sphere(geometry.sphere.radius)
     if geometry.box is not None:
-        shape = trimesh.creation.box(extents=geometry.box.size)
-    else:
-        shape = trimesh.creation.cylinder(
-            radius=geometry.cylinder.radius, height=geometry.cylinder.length, sections=CYLINDER_SECTIONS
-        )
-    return trimesh.graph.smooth_shade(shape, angle=SHARP_EDGE, facet_minarea=None)
+        return primitives.box(geometry.box.size)
+    return primitives.cylinder(geometry.cylinder.radius, geometry.cylinder.length)
 
 
 def _find_mesh(path: Path, filename: str, package_paths: Sequence[Path]) -> tuple[Path | None, list[Path]]:
